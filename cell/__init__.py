@@ -1,0 +1,25 @@
+"""The cell configuration shared by the planner, the drivers and the streamer (it imports none of them)."""
+
+from cell.config import (
+    BusConfig,
+    CellConfig,
+    GunConfig,
+    HeartbeatConfig,
+    JointConfig,
+    ZenohConfig,
+    load_cell,
+    parse_cell,
+)
+from cell.errors import ConfigError
+
+__all__ = [
+    "BusConfig",
+    "CellConfig",
+    "ConfigError",
+    "GunConfig",
+    "HeartbeatConfig",
+    "JointConfig",
+    "ZenohConfig",
+    "load_cell",
+    "parse_cell",
+]

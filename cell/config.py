@@ -1,0 +1,381 @@
+"""The cell configuration: joints, gun node, bus, cycle, Zenoh and run records.
+
+Loaded from YAML into frozen dataclasses. Every key is checked: unknown keys, missing keys, wrong types and
+values out of range raise :class:`ConfigError` naming the file, the key path and the reason. All values are
+SI (metres, radians, seconds, litres per minute) except ``counts_per_unit`` and ``offset_counts``, which only
+the drivers use.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from cell.errors import ConfigError
+
+JOINT_KINDS = ("prismatic", "revolute")
+UNIT_OF_KIND = {"prismatic": "m", "revolute": "rad"}
+
+
+@dataclass(frozen=True)
+class JointConfig:
+    """One axis. ``counts = sign * counts_per_unit * position + offset_counts`` (position in m or rad)."""
+
+    name: str
+    kind: str  # "prismatic" | "revolute"
+    node_id: int
+    counts_per_unit: float
+    sign: int
+    offset_counts: int
+    position_min: float
+    position_max: float
+    velocity_max: float
+    acceleration_max: float
+    jerk_max: float
+    following_error_window: float
+    eds: Path | None  # device file of the drive; None = the drive shipped with ductpaint
+
+    @property
+    def unit(self) -> str:
+        return UNIT_OF_KIND[self.kind]
+
+
+@dataclass(frozen=True)
+class GunConfig:
+    node_id: int
+    valve_on_delay_s: float
+    valve_off_delay_s: float
+    flux_min_l_min: float
+    flux_max_l_min: float
+    eds: Path | None
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    interface: str  # python-can interface name: socketcan, virtual, ...
+    channel: str
+    bitrate: int
+    load_budget: float  # largest allowed share of the bit rate used per cycle
+    frame_sharing: bool  # two axes per RPDO by dummy mapping, where the drives allow it
+
+
+@dataclass(frozen=True)
+class HeartbeatConfig:
+    master_node_id: int
+    master_period_s: float  # the master's heartbeat, sent from the control cycle
+    node_period_s: float  # heartbeat producer time configured on every node
+    consumer_timeout_s: float  # how long a missing heartbeat is tolerated (both directions)
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    mode: str  # "peer" | "client"
+    listen: tuple[str, ...]
+    connect: tuple[str, ...]
+    prefix: str  # key prefix, ductpaint/<cell>
+    config_file: Path | None  # extra Zenoh settings (access control, TLS); JSON5
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    name: str
+    joints: tuple[JointConfig, ...]
+    gun: GunConfig
+    bus: BusConfig
+    heartbeat: HeartbeatConfig
+    period_s: float
+    zenoh: ZenohConfig
+    run_dir: Path
+    source: Path | None = None
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    def joint(self, name: str) -> JointConfig:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise KeyError(name)
+
+
+# --- validation helpers -------------------------------------------------------------------------------------
+
+
+class _Reader:
+    """Walks a parsed YAML mapping, recording the key path for error messages."""
+
+    def __init__(self, file: str, data: Any, path: str = "") -> None:
+        self.file = file
+        self.data = data
+        self.path = path
+
+    def fail(self, reason: str, key: str | None = None) -> ConfigError:
+        where = self._key(key) if key is not None else (self.path or "(top level)")
+        return ConfigError(f"{self.file}: {where}: {reason}")
+
+    def _key(self, key: str | int) -> str:
+        if isinstance(key, int):
+            return f"{self.path}[{key}]"
+        return f"{self.path}.{key}" if self.path else key
+
+    def mapping(self, allowed: set[str], required: set[str]) -> None:
+        if not isinstance(self.data, dict):
+            raise self.fail(f"expected a mapping, got {_kind(self.data)}")
+        for k in self.data:
+            if not isinstance(k, str):
+                raise self.fail(f"keys must be strings, got {k!r}")
+            if k not in allowed:
+                raise self.fail(f"unknown key (allowed: {', '.join(sorted(allowed))})", k)
+        for k in sorted(required):
+            if k not in self.data:
+                raise self.fail("missing key", k)
+
+    def sub(self, key: str | int) -> _Reader:
+        return _Reader(self.file, self.data[key], self._key(key))
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def str(self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
+        v = self.data.get(key, default)
+        if not isinstance(v, str) or not v:
+            raise self.fail(f"expected a non-empty string, got {_kind(v)}", key)
+        if choices is not None and v not in choices:
+            raise self.fail(f"must be one of {', '.join(choices)}, got {v!r}", key)
+        return v
+
+    def num(
+        self,
+        key: str,
+        default: float | None = None,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+    ) -> float:
+        v = self.data.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(f"expected a number, got {_kind(v)}", key)
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.fail(f"must be finite, got {v}", key)
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise self.fail(f"must be {'>' if lo_open else '>='} {lo:g}, got {v:g}", key)
+        if hi is not None and v > hi:
+            raise self.fail(f"must be <= {hi:g}, got {v:g}", key)
+        return v
+
+    def int(self, key: str, default: int | None = None, lo: int | None = None, hi: int | None = None) -> int:
+        v = self.data.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(f"expected an integer, got {_kind(v)}", key)
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise self.fail(f"must be in [{lo}, {hi}], got {v}", key)
+        return v
+
+    def bool(self, key: str, default: bool | None = None) -> bool:
+        v = self.data.get(key, default)
+        if not isinstance(v, bool):
+            raise self.fail(f"expected true or false, got {_kind(v)}", key)
+        return v
+
+    def str_list(self, key: str, default: list[str] | None = None) -> tuple[str, ...]:
+        v = self.data.get(key, default)
+        if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+            raise self.fail(f"expected a list of strings, got {_kind(v)}", key)
+        return tuple(v)
+
+    def path_or_none(self, key: str, base: Path) -> Path | None:
+        v = self.data.get(key)
+        if v is None:
+            return None
+        if not isinstance(v, str) or not v:
+            raise self.fail(f"expected a file path, got {_kind(v)}", key)
+        p = Path(v)
+        return p if p.is_absolute() else (base / p)
+
+
+def _kind(v: Any) -> str:
+    if v is None:
+        return "nothing"
+    if isinstance(v, bool):
+        return f"a boolean ({v})"
+    if isinstance(v, (int, float)):
+        return f"a number ({v})"
+    if isinstance(v, str):
+        return f"a string ({v!r})"
+    if isinstance(v, list):
+        return "a list"
+    if isinstance(v, dict):
+        return "a mapping"
+    return type(v).__name__
+
+
+_JOINT_KEYS = {
+    "name", "kind", "node_id", "counts_per_unit", "sign", "offset_counts", "position_min", "position_max",
+    "velocity_max", "acceleration_max", "jerk_max", "following_error_window", "eds",
+}
+_JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign"}
+
+
+def _joint(r: _Reader, base: Path) -> JointConfig:
+    r.mapping(_JOINT_KEYS, _JOINT_REQUIRED)
+    kind = r.str("kind", choices=JOINT_KINDS)
+    pmin = r.num("position_min")
+    pmax = r.num("position_max")
+    if pmax <= pmin:
+        raise r.fail(f"must be greater than position_min ({pmin:g}), got {pmax:g}", "position_max")
+    sign = r.int("sign", 1)
+    if sign not in (-1, 1):
+        raise r.fail(f"must be 1 or -1, got {sign}", "sign")
+    counts = r.num("counts_per_unit", lo=0.0, lo_open=True)
+    offset = r.int("offset_counts", 0, lo=-(2**31), hi=2**31 - 1)
+    for p in (pmin, pmax):
+        c = sign * counts * p + offset
+        if not -(2**31) <= c <= 2**31 - 1:
+            raise r.fail(f"position limit {p:g} maps to {c:.0f} counts, outside INTEGER32", "counts_per_unit")
+    return JointConfig(
+        name=r.str("name"),
+        kind=kind,
+        node_id=r.int("node_id", lo=1, hi=127),
+        counts_per_unit=counts,
+        sign=sign,
+        offset_counts=offset,
+        position_min=pmin,
+        position_max=pmax,
+        velocity_max=r.num("velocity_max", lo=0.0, lo_open=True),
+        acceleration_max=r.num("acceleration_max", lo=0.0, lo_open=True),
+        jerk_max=r.num("jerk_max", lo=0.0, lo_open=True),
+        following_error_window=r.num("following_error_window", lo=0.0, lo_open=True),
+        eds=r.path_or_none("eds", base),
+    )
+
+
+def _gun(r: _Reader, base: Path) -> GunConfig:
+    keys = {"node_id", "valve_on_delay_s", "valve_off_delay_s", "flux_min_l_min", "flux_max_l_min", "eds"}
+    r.mapping(keys, keys - {"eds"})
+    fmin = r.num("flux_min_l_min", lo=0.0)
+    fmax = r.num("flux_max_l_min", lo=0.0, lo_open=True, hi=10.0)
+    if fmax <= fmin:
+        raise r.fail(f"must be greater than flux_min_l_min ({fmin:g}), got {fmax:g}", "flux_max_l_min")
+    return GunConfig(
+        node_id=r.int("node_id", lo=1, hi=127),
+        valve_on_delay_s=r.num("valve_on_delay_s", lo=0.0, hi=1.0),
+        valve_off_delay_s=r.num("valve_off_delay_s", lo=0.0, hi=1.0),
+        flux_min_l_min=fmin,
+        flux_max_l_min=fmax,
+        eds=r.path_or_none("eds", base),
+    )
+
+
+def _bus(r: _Reader) -> BusConfig:
+    keys = {"interface", "channel", "bitrate", "load_budget", "frame_sharing"}
+    r.mapping(keys, {"interface", "channel", "bitrate"})
+    return BusConfig(
+        interface=r.str("interface"),
+        channel=r.str("channel"),
+        bitrate=r.int("bitrate", lo=10_000, hi=1_000_000),
+        load_budget=r.num("load_budget", 0.7, lo=0.0, lo_open=True, hi=1.0),
+        frame_sharing=r.bool("frame_sharing", False),
+    )
+
+
+def _heartbeat(r: _Reader, period_s: float) -> HeartbeatConfig:
+    keys = {"master_node_id", "master_period_s", "node_period_s", "consumer_timeout_s"}
+    r.mapping(keys, set())
+    hb = HeartbeatConfig(
+        master_node_id=r.int("master_node_id", 0x7F, lo=1, hi=127),
+        master_period_s=r.num("master_period_s", 0.1, lo=0.001, hi=10.0),
+        node_period_s=r.num("node_period_s", 0.1, lo=0.001, hi=10.0),
+        consumer_timeout_s=r.num("consumer_timeout_s", 0.3, lo=0.002, hi=30.0),
+    )
+    if hb.master_period_s < period_s:
+        raise r.fail(f"must be at least the cycle period ({period_s:g} s)", "master_period_s")
+    for key in ("master_period_s", "node_period_s"):
+        if hb.consumer_timeout_s <= getattr(hb, key):
+            raise r.fail(f"must exceed {key} ({getattr(hb, key):g} s)", "consumer_timeout_s")
+    return hb
+
+
+def _zenoh(r: _Reader, cell_name: str, base: Path) -> ZenohConfig:
+    keys = {"mode", "listen", "connect", "prefix", "config_file"}
+    r.mapping(keys, set())
+    mode = r.str("mode", "peer", choices=("peer", "client"))
+    listen = r.str_list("listen", ["tcp/127.0.0.1:7447"] if mode == "peer" else [])
+    connect = r.str_list("connect", [])
+    for key, eps in (("listen", listen), ("connect", connect)):
+        for ep in eps:
+            if "/" not in ep or ep.split("/", 1)[0] not in ("tcp", "udp", "tls", "quic", "unixsock-stream"):
+                raise r.fail(f"not a Zenoh endpoint (like tcp/127.0.0.1:7447): {ep!r}", key)
+    if mode == "client" and not connect:
+        raise r.fail("a client needs at least one endpoint to connect to", "connect")
+    prefix = r.str("prefix", f"ductpaint/{cell_name}")
+    if any(ch in prefix for ch in "*$?#") or prefix.startswith("/") or prefix.endswith("/"):
+        raise r.fail(f"not a plain key expression: {prefix!r}", "prefix")
+    return ZenohConfig(mode, listen, connect, prefix, r.path_or_none("config_file", base))
+
+
+_TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "run_dir"}
+
+
+def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> CellConfig:
+    """Validate a parsed YAML document; relative paths are resolved against ``base``."""
+    base = base or Path.cwd()
+    r = _Reader(file, data)
+    r.mapping(_TOP_KEYS, {"name", "joints", "gun", "bus"})
+    name = r.str("name")
+    if not all(ch.isalnum() or ch in "-_" for ch in name):
+        raise r.fail(f"use letters, digits, '-' and '_' only, got {name!r}", "name")
+    period = r.num("period_s", 0.004, lo=0.001, hi=0.010)
+    jr = r.sub("joints")
+    if not isinstance(jr.data, list) or not jr.data:
+        raise jr.fail(f"expected a non-empty list of joints, got {_kind(jr.data)}")
+    joints = tuple(_joint(jr.sub(i), base) for i in range(len(jr.data)))
+    gun = _gun(r.sub("gun"), base)
+    seen_names: dict[str, int] = {}
+    seen_nodes: dict[int, str] = {gun.node_id: "gun"}
+    for i, j in enumerate(joints):
+        if j.name in seen_names:
+            raise jr.fail(f"joint name {j.name!r} used twice (joints[{seen_names[j.name]}])", i)
+        seen_names[j.name] = i
+        if j.node_id in seen_nodes:
+            raise jr.fail(f"node_id {j.node_id} already used by {seen_nodes[j.node_id]}", i)
+        seen_nodes[j.node_id] = f"joint {j.name}"
+    hb = _heartbeat(r.sub("heartbeat") if r.has("heartbeat") else _Reader(file, {}, "heartbeat"), period)
+    if hb.master_node_id in seen_nodes:
+        raise r.fail(f"master_node_id {hb.master_node_id} is used by {seen_nodes[hb.master_node_id]}",
+                     "heartbeat")
+    zr = r.sub("zenoh") if r.has("zenoh") else _Reader(file, {}, "zenoh")
+    run_dir = r.path_or_none("run_dir", base) or (base / "runs")
+    return CellConfig(
+        name=name,
+        joints=joints,
+        gun=gun,
+        bus=_bus(r.sub("bus")),
+        heartbeat=hb,
+        period_s=period,
+        zenoh=_zenoh(zr, name, base),
+        run_dir=run_dir,
+        source=None,
+    )
+
+
+def load_cell(path: str | Path) -> CellConfig:
+    """Read and validate a cell configuration file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        raise ConfigError(f"{path}: {where}not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    cfg = parse_cell(data, str(path), path.resolve().parent)
+    return replace(cfg, source=path.resolve())

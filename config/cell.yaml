@@ -1,0 +1,150 @@
+# The reference cell: the 10-DOF duct-painting arm (3 prismatic boom stages, 7 revolute joints) and the
+# spray-gun I/O node on one CAN bus. SI units (m, rad, s, L/min); counts only for the drives' encoders.
+# Simulated runs (`ductpaint demo`, `ductpaint run --sim`) use this file with the bus replaced by python-can's
+# virtual interface; everything else stays as here.
+name: cell1
+period_s: 0.004
+bus:
+  interface: socketcan
+  channel: can0
+  bitrate: 1000000
+  load_budget: 0.7
+  frame_sharing: false
+heartbeat:
+  master_node_id: 0x7F
+  master_period_s: 0.1
+  node_period_s: 0.1
+  consumer_timeout_s: 0.3
+joints:
+  - name: j1
+    kind: prismatic
+    node_id: 1
+    counts_per_unit: 1000000  # 1 um
+    sign: 1
+    offset_counts: 0
+    position_min: 0.0
+    position_max: 1.1
+    velocity_max: 0.30
+    acceleration_max: 1.0
+    jerk_max: 8.0
+    following_error_window: 0.005
+  - name: j2
+    kind: prismatic
+    node_id: 2
+    counts_per_unit: 1000000  # 1 um
+    sign: 1
+    offset_counts: 0
+    position_min: 0.0
+    position_max: 1.1
+    velocity_max: 0.30
+    acceleration_max: 1.0
+    jerk_max: 8.0
+    following_error_window: 0.005
+  - name: j3
+    kind: prismatic
+    node_id: 3
+    counts_per_unit: 1000000  # 1 um
+    sign: 1
+    offset_counts: 0
+    position_min: 0.0
+    position_max: 1.1
+    velocity_max: 0.30
+    acceleration_max: 1.0
+    jerk_max: 8.0
+    following_error_window: 0.005
+  - name: j4  # bend, +/-100 deg
+    kind: revolute
+    node_id: 4
+    counts_per_unit: 166886.0  # 2^20 counts per turn
+    sign: 1
+    offset_counts: 0
+    position_min: -1.745329
+    position_max: 1.745329
+    velocity_max: 1.2
+    acceleration_max: 4.0
+    jerk_max: 40.0
+    following_error_window: 0.02
+  - name: j5  # bend, +/-100 deg
+    kind: revolute
+    node_id: 5
+    counts_per_unit: 166886.0  # 2^20 counts per turn
+    sign: 1
+    offset_counts: 0
+    position_min: -1.745329
+    position_max: 1.745329
+    velocity_max: 1.2
+    acceleration_max: 4.0
+    jerk_max: 40.0
+    following_error_window: 0.02
+  - name: j6  # roll about the link, +/-180 deg
+    kind: revolute
+    node_id: 6
+    counts_per_unit: 166886.0  # 2^20 counts per turn
+    sign: 1
+    offset_counts: 0
+    position_min: -3.141593
+    position_max: 3.141593
+    velocity_max: 1.2
+    acceleration_max: 4.0
+    jerk_max: 40.0
+    following_error_window: 0.02
+  - name: j7  # bend, +/-100 deg
+    kind: revolute
+    node_id: 7
+    counts_per_unit: 166886.0  # 2^20 counts per turn
+    sign: 1
+    offset_counts: 0
+    position_min: -1.745329
+    position_max: 1.745329
+    velocity_max: 1.2
+    acceleration_max: 4.0
+    jerk_max: 40.0
+    following_error_window: 0.02
+  - name: j8  # roll about the link, +/-180 deg
+    kind: revolute
+    node_id: 8
+    counts_per_unit: 166886.0  # 2^20 counts per turn
+    sign: 1
+    offset_counts: 0
+    position_min: -3.141593
+    position_max: 3.141593
+    velocity_max: 1.2
+    acceleration_max: 4.0
+    jerk_max: 40.0
+    following_error_window: 0.02
+  - name: j9  # bend, +/-100 deg
+    kind: revolute
+    node_id: 9
+    counts_per_unit: 166886.0  # 2^20 counts per turn
+    sign: 1
+    offset_counts: 0
+    position_min: -1.745329
+    position_max: 1.745329
+    velocity_max: 1.2
+    acceleration_max: 4.0
+    jerk_max: 40.0
+    following_error_window: 0.02
+  - name: j10  # roll about the link, +/-210 deg
+    kind: revolute
+    node_id: 10
+    counts_per_unit: 166886.0  # 2^20 counts per turn
+    sign: 1
+    offset_counts: 0
+    position_min: -3.665191
+    position_max: 3.665191
+    velocity_max: 1.2
+    acceleration_max: 4.0
+    jerk_max: 40.0
+    following_error_window: 0.02
+gun:
+  node_id: 11
+  valve_on_delay_s: 0.040
+  valve_off_delay_s: 0.024
+  flux_min_l_min: 0.05
+  flux_max_l_min: 0.30
+zenoh:
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]
+  connect: []
+  prefix: ductpaint/cell1
+run_dir: ../runs

@@ -1,0 +1,598 @@
+"""The plan file: a YAML manifest plus binary arrays (numpy ``.npz``), versioned and checksummed.
+
+A plan is a folder::
+
+    <plan>/manifest.yaml   human-readable: what made it, joints and limits, segments, gun events, figures
+    <plan>/arrays.npz      t (N,) [s], q (N, n) [m|rad], qd (N, n) [m/s|rad/s]
+
+The manifest holds the sha256 of ``arrays.npz``. The joint trajectory is the piecewise cubic Hermite spline
+through (t, q, qd); a planner that writes the knots of a C2 cubic spline with its exact derivatives gets that
+spline back exactly. :class:`Trajectory` samples it at any time.
+
+Loading checks everything a streamer relies on and raises :class:`PlanError` with the file, the joint, the
+time and the value: the format version, the checksum, shapes, finiteness, strictly increasing times, and,
+against a cell, the joint names and kinds, the limits the plan assumed, and positions, velocities,
+accelerations and jerks of the trajectory within the cell's limits.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import io
+import math
+import os
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from cell import CellConfig
+from plans.errors import PlanError
+
+FORMAT = "ductpaint-plan"
+VERSION = 1
+MANIFEST = "manifest.yaml"
+ARRAYS = "arrays.npz"
+SEGMENT_KINDS = ("entry", "ring", "transition", "exit")
+PASSES = ("A", "B")
+LIMIT_TOLERANCE = 0.01  # a trajectory may touch a limit; 1 % over is refused
+_REL = 1e-9
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """A joint as the plan knows it: name, kind, and the limits the planner assumed (SI)."""
+
+    name: str
+    kind: str
+    position_min: float
+    position_max: float
+    velocity_max: float
+    acceleration_max: float
+    jerk_max: float
+
+    @property
+    def unit(self) -> str:
+        return "m" if self.kind == "prismatic" else "rad"
+
+    @classmethod
+    def from_cell(cls, cell: CellConfig) -> tuple[JointSpec, ...]:
+        return tuple(
+            cls(j.name, j.kind, j.position_min, j.position_max, j.velocity_max, j.acceleration_max, j.jerk_max)
+            for j in cell.joints
+        )
+
+
+@dataclass(frozen=True)
+class Segment:
+    kind: str  # entry | ring | transition | exit
+    t_start: float
+    t_end: float
+    pass_: str | None = None  # "A" | "B" for rings
+    ring: int | None = None  # global ring index, 0-based, painting order
+    nozzle_speed_m_s: float | None = None  # planned speed of the spray-pattern centre on a ring
+
+
+@dataclass(frozen=True)
+class GunEvent:
+    t: float
+    on: bool
+    flux_l_min: float  # flux while on; 0 for an off event
+    ring: int | None = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    name: str
+    joints: tuple[JointSpec, ...]
+    t: np.ndarray  # (N,) s, strictly increasing, t[0] == 0
+    q: np.ndarray  # (N, n)
+    qd: np.ndarray  # (N, n)
+    segments: tuple[Segment, ...] = ()
+    gun_events: tuple[GunEvent, ...] = ()
+    made_by: dict[str, Any] = field(default_factory=dict)
+    figures: dict[str, Any] = field(default_factory=dict)
+    created: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def rings(self) -> tuple[Segment, ...]:
+        return tuple(s for s in self.segments if s.kind == "ring")
+
+    def gun_on_s(self) -> float:
+        return sum(b.t - a.t for a, b in _gun_intervals(self.gun_events))
+
+    def paint_l(self) -> float:
+        return sum((b.t - a.t) * a.flux_l_min / 60.0 for a, b in _gun_intervals(self.gun_events))
+
+    def trajectory(self) -> Trajectory:
+        return Trajectory(self.t, self.q, self.qd)
+
+
+def _gun_intervals(events: Sequence[GunEvent]) -> list[tuple[GunEvent, GunEvent]]:
+    return [(a, b) for a, b in zip(events[::2], events[1::2], strict=False) if a.on and not b.on]
+
+
+# --- the spline ----------------------------------------------------------------------------------------------
+
+
+class Trajectory:
+    """Piecewise cubic Hermite spline through (t, q, qd), sampled with derivatives up to jerk.
+
+    On [t_k, t_k+1] with h = t_k+1 - t_k and u = (t - t_k)/h the polynomial is
+    q(t) = c0 + c1 (t-t_k) + c2 (t-t_k)^2 + c3 (t-t_k)^3 with c0 = q_k, c1 = qd_k,
+    c2 = (3 Δq/h - 2 qd_k - qd_k+1)/h, c3 = (qd_k + qd_k+1 - 2 Δq/h)/h^2.
+    """
+
+    def __init__(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
+        self.t = np.ascontiguousarray(t, dtype=float)
+        h = np.diff(self.t)[:, None]
+        dq = np.diff(q, axis=0)
+        slope = dq / h
+        self._c0 = np.ascontiguousarray(q[:-1], dtype=float)
+        self._c1 = np.ascontiguousarray(qd[:-1], dtype=float)
+        self._c2 = (3.0 * slope - 2.0 * qd[:-1] - qd[1:]) / h
+        self._c3 = (qd[:-1] + qd[1:] - 2.0 * slope) / (h * h)
+        self._end_q = np.array(q[-1], dtype=float)
+        self._end_qd = np.array(qd[-1], dtype=float)
+        self._hint = 0
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def n_joints(self) -> int:
+        return self._c0.shape[1]
+
+    def _segment(self, t: float) -> int:
+        k = self._hint
+        ts = self.t
+        if ts[k] <= t < ts[k + 1]:
+            return k
+        if k + 2 < len(ts) and ts[k + 1] <= t < ts[k + 2]:
+            self._hint = k + 1
+            return k + 1
+        k = int(np.searchsorted(ts, t, side="right")) - 1
+        k = min(max(k, 0), len(ts) - 2)
+        self._hint = k
+        return k
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """q, dq/dt, d2q/dt2, d3q/dt3 at time t (clamped to the plan: constant outside it)."""
+        if t >= self.t[-1]:
+            z = np.zeros_like(self._end_q)
+            return self._end_q.copy(), z, z, z
+        if t <= self.t[0]:
+            t = float(self.t[0])
+        k = self._segment(t)
+        x = t - self.t[k]
+        c0, c1, c2, c3 = self._c0[k], self._c1[k], self._c2[k], self._c3[k]
+        q = c0 + x * (c1 + x * (c2 + x * c3))
+        v = c1 + x * (2.0 * c2 + 3.0 * x * c3)
+        a = 2.0 * c2 + 6.0 * x * c3
+        return q, v, a, 6.0 * c3
+
+    def position(self, t: float) -> np.ndarray:
+        return self.sample(t)[0]
+
+    def sample_many(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vectorised q, qd, qdd at the times ``ts`` (within the plan)."""
+        ts = np.clip(np.asarray(ts, dtype=float), self.t[0], self.t[-1])
+        k = np.clip(np.searchsorted(self.t, ts, side="right") - 1, 0, len(self.t) - 2)
+        x = (ts - self.t[k])[:, None]
+        c0, c1, c2, c3 = self._c0[k], self._c1[k], self._c2[k], self._c3[k]
+        q = c0 + x * (c1 + x * (c2 + x * c3))
+        v = c1 + x * (2.0 * c2 + 3.0 * x * c3)
+        a = 2.0 * c2 + 6.0 * x * c3
+        return q, v, a
+
+    def peaks(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """Per joint, the largest |velocity|, |acceleration| and |jerk| of the spline and the time of each.
+
+        Velocity is quadratic per segment (extreme at a segment end or where the acceleration is zero),
+        acceleration linear (extreme at a segment end), jerk constant.
+        """
+        h = np.diff(self.t)[:, None]
+        t0 = self.t[:-1, None]
+        a0 = 2.0 * self._c2
+        a1 = a0 + 6.0 * h * self._c3
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_star = np.where(self._c3 != 0.0, -self._c2 / (3.0 * self._c3), 0.0)
+        x_star = np.where((x_star > 0.0) & (x_star < h), x_star, 0.0)
+        v_star = np.abs(self._c1 + x_star * (2.0 * self._c2 + 3.0 * x_star * self._c3))
+        v_all = np.vstack([np.maximum(np.abs(self._c1), v_star), np.abs(self._end_qd)[None, :]])
+        t_v = np.vstack([t0 + x_star, np.full((1, self.n_joints), self.t[-1])])
+        a_all = np.maximum(np.abs(a0), np.abs(a1))
+        j_all = np.abs(6.0 * self._c3)
+        cols = np.arange(self.n_joints)
+        out = []
+        for values, times in ((v_all, t_v), (a_all, np.broadcast_to(t0, a_all.shape)),
+                              (j_all, np.broadcast_to(t0, j_all.shape))):
+            k = np.argmax(values, axis=0)
+            out.append((values[k, cols], times[k, cols]))
+        return tuple(out)
+
+
+# --- writing -------------------------------------------------------------------------------------------------
+
+
+def _arrays_bytes(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    # Fixed member order and no compression: the same plan gives the same bytes and checksum.
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name, arr in (("t", t), ("q", q), ("qd", qd)):
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.ascontiguousarray(arr, dtype="<f8"), allow_pickle=False)
+            zf.writestr(info, member.getvalue())
+    return buf.getvalue()
+
+
+def save_plan(plan: Plan, folder: str | Path) -> Path:
+    """Write the plan folder (arrays first, manifest last, each atomically)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    data = _arrays_bytes(plan.t, plan.q, plan.qd)
+    manifest = {
+        "format": FORMAT,
+        "version": VERSION,
+        "name": plan.name,
+        "created": plan.created or _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "made_by": _plain(plan.made_by),
+        "duration_s": float(plan.t[-1]),
+        "joints": [
+            {
+                "name": j.name,
+                "kind": j.kind,
+                "unit": j.unit,
+                "position_min": float(j.position_min),
+                "position_max": float(j.position_max),
+                "velocity_max": float(j.velocity_max),
+                "acceleration_max": float(j.acceleration_max),
+                "jerk_max": float(j.jerk_max),
+            }
+            for j in plan.joints
+        ],
+        "arrays": {
+            "file": ARRAYS,
+            "sha256": hashlib.sha256(data).hexdigest(),
+            "samples": int(plan.t.shape[0]),
+        },
+        "segments": [
+            {
+                "kind": s.kind,
+                "t_start": float(s.t_start),
+                "t_end": float(s.t_end),
+                **({"pass": s.pass_} if s.pass_ is not None else {}),
+                **({"ring": int(s.ring)} if s.ring is not None else {}),
+                **({"nozzle_speed_m_s": float(s.nozzle_speed_m_s)} if s.nozzle_speed_m_s is not None else {}),
+            }
+            for s in plan.segments
+        ],
+        "gun_events": [
+            {"t": float(e.t), "on": bool(e.on), "flux_l_min": float(e.flux_l_min),
+             **({"ring": int(e.ring)} if e.ring is not None else {})}
+            for e in plan.gun_events
+        ],
+        "figures": _plain(plan.figures),
+    }
+    _atomic_write(folder / ARRAYS, data)
+    _atomic_write(folder / MANIFEST, yaml.safe_dump(manifest, sort_keys=False, width=110).encode())
+    return folder
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars and arrays to plain YAML types."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+# --- loading -------------------------------------------------------------------------------------------------
+
+
+def load_plan(folder: str | Path, cell: CellConfig | None = None) -> Plan:
+    """Read and validate a plan; with ``cell``, also check it against the cell's joints and limits."""
+    folder = Path(folder)
+    mpath = folder / MANIFEST
+    where = str(mpath)
+    if not folder.is_dir():
+        raise PlanError(f"{folder}: not a plan folder (expected {MANIFEST} and {ARRAYS} inside)")
+    try:
+        raw = yaml.safe_load(mpath.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise PlanError(f"{where}: cannot read: {exc.strerror or exc}") from None
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise PlanError(f"{where}: not valid YAML ({exc})") from None
+    m = _M(where, raw)
+    m.mapping()
+    fmt = m.get("format", str)
+    if fmt != FORMAT:
+        raise m.fail("format", f"expected {FORMAT!r}, got {fmt!r}")
+    version = m.get("version", int)
+    if version != VERSION:
+        raise m.fail("version", f"plan format version {version} is not supported (this reads {VERSION})")
+    name = m.get("name", str)
+    joints = _joints(m)
+    arrays = m.sub("arrays")
+    arrays.mapping()
+    file = arrays.get("file", str)
+    if "/" in file or "\\" in file or file.startswith("."):
+        raise arrays.fail("file", f"must be a file name inside the plan folder, got {file!r}")
+    sha = arrays.get("sha256", str)
+    apath = folder / file
+    try:
+        data = apath.read_bytes()
+    except OSError as exc:
+        raise PlanError(f"{apath}: cannot read: {exc.strerror or exc}") from None
+    actual = hashlib.sha256(data).hexdigest()
+    if actual != sha:
+        raise PlanError(f"{apath}: checksum mismatch (manifest says {sha[:12]}…, file is {actual[:12]}…): "
+                        "the arrays were changed or truncated; plan again or restore the file")
+    t, q, qd = _read_arrays(apath, data, len(joints))
+    samples = arrays.get("samples", int)
+    if samples != t.shape[0]:
+        raise arrays.fail("samples", f"manifest says {samples} samples, arrays have {t.shape[0]}")
+    _check_times(apath, t)
+    duration = m.get("duration_s", (int, float))
+    if not math.isclose(float(duration), float(t[-1]), rel_tol=1e-9, abs_tol=1e-9):
+        raise m.fail("duration_s", f"says {duration} s but the trajectory ends at {t[-1]:.6f} s")
+    segments = _segments(m, float(t[-1]))
+    gun = _gun_events(m, float(t[-1]))
+    made_by = m.get("made_by", dict)
+    figures = m.get("figures", dict)
+    created = m.get("created", str)
+    plan = Plan(name, joints, t, q, qd, segments, gun, made_by, figures, created)
+    if cell is not None:
+        check_against_cell(plan, cell, where=str(folder))
+    return plan
+
+
+class _M:
+    """Key access into the manifest with the key path in every error."""
+
+    def __init__(self, where: str, data: Any, path: str = "") -> None:
+        self.where, self.data, self.path = where, data, path
+
+    def fail(self, key: str | None, reason: str) -> PlanError:
+        k = f"{self.path}.{key}" if (self.path and key) else (key or self.path or "(top level)")
+        return PlanError(f"{self.where}: {k}: {reason}")
+
+    def mapping(self) -> None:
+        if not isinstance(self.data, dict):
+            raise self.fail(None, f"expected a mapping, got {type(self.data).__name__}")
+
+    def get(self, key: str, types: type | tuple[type, ...], optional: bool = False) -> Any:
+        if key not in self.data:
+            if optional:
+                return None
+            raise self.fail(key, "missing key")
+        v = self.data[key]
+        bad_bool = isinstance(v, bool) and bool not in (types if isinstance(types, tuple) else (types,))
+        if bad_bool or not isinstance(v, types):
+            names = "/".join(x.__name__ for x in (types if isinstance(types, tuple) else (types,)))
+            raise self.fail(key, f"expected {names}, got {type(v).__name__} ({v!r:.40})")
+        return v
+
+    def num(self, key: str, optional: bool = False) -> float | None:
+        v = self.get(key, (int, float), optional)
+        if v is None:
+            return None
+        if not math.isfinite(v):
+            raise self.fail(key, f"must be finite, got {v}")
+        return float(v)
+
+    def sub(self, key: str | int) -> _M:
+        if isinstance(key, int):
+            return _M(self.where, self.data[key], f"{self.path}[{key}]")
+        if key not in self.data:
+            raise self.fail(key, "missing key")
+        return _M(self.where, self.data[key], f"{self.path}.{key}" if self.path else key)
+
+    def items(self, key: str) -> list[_M]:
+        v = self.get(key, list)
+        sub = _M(self.where, v, f"{self.path}.{key}" if self.path else key)
+        out = [sub.sub(i) for i in range(len(v))]
+        for it in out:
+            it.mapping()
+        return out
+
+
+def _joints(m: _M) -> tuple[JointSpec, ...]:
+    out = []
+    names = set()
+    for jm in m.items("joints"):
+        name = jm.get("name", str)
+        if name in names:
+            raise jm.fail("name", f"joint {name!r} listed twice")
+        names.add(name)
+        kind = jm.get("kind", str)
+        if kind not in ("prismatic", "revolute"):
+            raise jm.fail("kind", f"must be prismatic or revolute, got {kind!r}")
+        spec = JointSpec(name, kind, *(jm.num(k) for k in (
+            "position_min", "position_max", "velocity_max", "acceleration_max", "jerk_max")))
+        if spec.position_max <= spec.position_min:
+            raise jm.fail("position_max", "must be greater than position_min")
+        for k in ("velocity_max", "acceleration_max", "jerk_max"):
+            if getattr(spec, k) <= 0:
+                raise jm.fail(k, "must be positive")
+        out.append(spec)
+    if not out:
+        raise m.fail("joints", "a plan needs at least one joint")
+    return tuple(out)
+
+
+def _read_arrays(apath: Path, data: bytes, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            missing = [k for k in ("t", "q", "qd") if k not in z.files]
+            if missing:
+                raise PlanError(f"{apath}: missing arrays: {', '.join(missing)}")
+            t, q, qd = (np.asarray(z[k]) for k in ("t", "q", "qd"))
+    except PlanError:
+        raise
+    except Exception as exc:  # numpy/zipfile raise many kinds for a damaged file
+        raise PlanError(f"{apath}: cannot read the arrays ({type(exc).__name__}: {exc})") from None
+    for name, arr in (("t", t), ("q", q), ("qd", qd)):
+        if arr.dtype.kind not in "fi":
+            raise PlanError(f"{apath}: array {name} has dtype {arr.dtype}, expected float64")
+    if t.ndim != 1 or t.shape[0] < 2:
+        raise PlanError(f"{apath}: t must be a 1-D array of at least 2 samples, got shape {t.shape}")
+    for name, arr in (("q", q), ("qd", qd)):
+        if arr.shape != (t.shape[0], n):
+            raise PlanError(f"{apath}: {name} has shape {arr.shape}, expected ({t.shape[0]}, {n}) "
+                            f"for {t.shape[0]} samples of {n} joints")
+    t, q, qd = (np.asarray(a, dtype=float) for a in (t, q, qd))
+    for name, arr in (("t", t), ("q", q), ("qd", qd)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            raise PlanError(f"{apath}: array {name} has a non-finite value at index {tuple(int(i) for i in idx)}")
+    return t, q, qd
+
+
+def _check_times(apath: Path, t: np.ndarray) -> None:
+    if t[0] != 0.0:
+        raise PlanError(f"{apath}: the trajectory must start at t = 0, starts at {t[0]:g} s")
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0.0)
+    if bad.size:
+        k = int(bad[0])
+        raise PlanError(f"{apath}: times not strictly increasing at sample {k + 1} "
+                        f"(t = {t[k]:.6f} s then {t[k + 1]:.6f} s)")
+
+
+def _segments(m: _M, duration: float) -> tuple[Segment, ...]:
+    out: list[Segment] = []
+    prev_end = 0.0
+    for sm in m.items("segments"):
+        kind = sm.get("kind", str)
+        if kind not in SEGMENT_KINDS:
+            raise sm.fail("kind", f"must be one of {', '.join(SEGMENT_KINDS)}, got {kind!r}")
+        t0, t1 = sm.num("t_start"), sm.num("t_end")
+        if not (0.0 <= t0 < t1 <= duration * (1 + _REL) + 1e-9):
+            raise sm.fail("t_end", f"segment [{t0:g}, {t1:g}] s is empty or outside the plan [0, {duration:g}] s")
+        if t0 < prev_end - 1e-9:
+            raise sm.fail("t_start", f"segment starts at {t0:g} s, before the previous one ends ({prev_end:g} s)")
+        prev_end = t1
+        pass_ = sm.get("pass", str, optional=True)
+        if pass_ is not None and pass_ not in PASSES:
+            raise sm.fail("pass", f"must be A or B, got {pass_!r}")
+        ring = sm.get("ring", int, optional=True)
+        if ring is not None and ring < 0:
+            raise sm.fail("ring", f"must be >= 0, got {ring}")
+        if kind == "ring" and ring is None:
+            raise sm.fail("ring", "a ring segment needs its ring index")
+        speed = sm.num("nozzle_speed_m_s", optional=True)
+        if speed is not None and speed <= 0:
+            raise sm.fail("nozzle_speed_m_s", f"must be positive, got {speed:g}")
+        out.append(Segment(kind, t0, t1, pass_, ring, speed))
+    return tuple(out)
+
+
+def _gun_events(m: _M, duration: float) -> tuple[GunEvent, ...]:
+    out: list[GunEvent] = []
+    for i, em in enumerate(m.items("gun_events")):
+        t = em.num("t")
+        if not 0.0 <= t <= duration:
+            raise em.fail("t", f"gun event at {t:g} s is outside the plan [0, {duration:g}] s")
+        on = em.get("on", bool)
+        flux = em.num("flux_l_min")
+        ring = em.get("ring", int, optional=True)
+        if out and t <= out[-1].t:
+            raise em.fail("t", f"gun events out of order: {t:g} s after {out[-1].t:g} s")
+        expected_on = i % 2 == 0
+        if on != expected_on:
+            raise em.fail("on", f"expected an {'on' if expected_on else 'off'} event (events alternate on, off)")
+        if on and flux <= 0:
+            raise em.fail("flux_l_min", f"an on event needs a positive flux, got {flux:g}")
+        out.append(GunEvent(t, on, flux, ring))
+    if out and out[-1].on:
+        raise m.fail("gun_events", f"the gun is left on at the end of the plan (last event at {out[-1].t:g} s)")
+    return tuple(out)
+
+
+def check_against_cell(plan: Plan, cell: CellConfig, where: str = "plan") -> None:
+    """Refuse a plan made for other joints, for looser limits, or that leaves the cell's limits.
+
+    Raises one :class:`PlanError` whose message has one line per problem.
+    """
+    problems = plan_problems(plan, cell, where)
+    if problems:
+        raise PlanError("\n".join(problems))
+
+
+def plan_problems(plan: Plan, cell: CellConfig, where: str = "plan") -> list[str]:
+    names = plan.joint_names
+    if names != cell.joint_names:
+        return [f"{where}: made for joints {', '.join(names)}; the cell {cell.name!r} has "
+                f"{', '.join(cell.joint_names)}"]
+    problems: list[str] = []
+    for pj, cj in zip(plan.joints, cell.joints, strict=True):
+        if pj.kind != cj.kind:
+            problems.append(f"{where}: joint {pj.name} is {pj.kind} in the plan, {cj.kind} in the cell")
+            continue
+        for k in ("velocity_max", "acceleration_max", "jerk_max", "position_max", "position_min"):
+            pv, cv = getattr(pj, k), getattr(cj, k)
+            looser = pv < cv if k == "position_min" else pv > cv
+            if looser and not math.isclose(pv, cv, rel_tol=_REL, abs_tol=1e-12):
+                problems.append(f"{where}: joint {pj.name}: the plan assumed {k} = {pv:g} {pj.unit}, the cell "
+                                f"allows {cv:g}: plan again for this cell")
+    if problems:
+        return problems
+    traj = plan.trajectory()
+    for i, j in enumerate(cell.joints):
+        span = j.position_max - j.position_min
+        bad = np.flatnonzero((plan.q[:, i] < j.position_min - 1e-9 * span)
+                             | (plan.q[:, i] > j.position_max + 1e-9 * span))
+        if bad.size:
+            k = int(bad[0])
+            problems.append(f"{where}: joint {j.name} at t = {plan.t[k]:.3f} s: position {plan.q[k, i]:.6g} "
+                            f"{j.unit} outside its limits [{j.position_min:g}, {j.position_max:g}]")
+    vmax, amax, jmax = traj.peaks()
+    for label, (peak, at), key, unit in (
+        ("velocity", vmax, "velocity_max", "/s"),
+        ("acceleration", amax, "acceleration_max", "/s²"),
+        ("jerk", jmax, "jerk_max", "/s³"),
+    ):
+        for i, j in enumerate(cell.joints):
+            lim = getattr(j, key)
+            if peak[i] > lim * (1 + LIMIT_TOLERANCE):
+                problems.append(f"{where}: joint {j.name} at t = {at[i]:.3f} s: {label} {peak[i]:.4g} "
+                                f"{j.unit}{unit} exceeds the cell's limit {lim:g} {j.unit}{unit}")
+    for e in plan.gun_events:
+        if e.on and not cell.gun.flux_min_l_min <= e.flux_l_min <= cell.gun.flux_max_l_min:
+            problems.append(f"{where}: gun event at t = {e.t:.3f} s (ring {e.ring}): flux {e.flux_l_min:g} "
+                            f"L/min outside the gun's range [{cell.gun.flux_min_l_min:g}, "
+                            f"{cell.gun.flux_max_l_min:g}]")
+    return problems
