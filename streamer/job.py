@@ -1,0 +1,548 @@
+"""The job: state machine, commands, faults, and the setpoints of one cycle. Plain data in, plain data out.
+
+``Job.update(Inputs) -> Outputs`` takes the feedback, the commands that arrived and the time, and returns
+the joint setpoints, the gun output, requests to the drives, command replies and events. It has no clock,
+no I/O and no threads: the cycle (``streamer/cycle.py``) feeds it, which is what lets a whole job run in
+virtual time, deterministically.
+
+States (DESIGN.md §3: in the duct every stop is along the path)::
+
+    idle ─enable→ enabling ─(drives enabled)→ ready ─start→ approach ─(at plan start)→ running
+    running ─pause→ pausing ─(ṡ = 0)→ paused ─resume→ resuming ─(ṡ = override)→ running
+    running/pausing/resuming ─stop→ stopping ─(ṡ = 0)→ stopped ─retract→ retracting ─(s = 0)→ done
+    running ─(end of plan)→ done;  any ─fault→ fault ─reset→ enabling → ready | stopped | approach (rejoin)
+
+A command that does not fit the state is refused with the reason and changes nothing.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cell import CellConfig
+from plans.planfile import Plan, Segment, Trajectory
+from streamer.freemove import FreeMove
+from streamer.gun import GunTiming
+from streamer.timescale import SPEED_MAX, SPEED_MIN, PathBounds, TimeScale
+
+STATES = ("idle", "enabling", "ready", "approach", "running", "pausing", "paused", "resuming", "stopping",
+          "stopped", "retracting", "done", "fault")
+VERBS = ("enable", "disable", "load", "start", "pause", "resume", "stop", "retract", "speed", "reset", "status")
+PATH_STATES = ("running", "pausing", "resuming", "stopping", "retracting")
+GUN_STATES = ("running", "pausing", "resuming", "stopping")
+ENABLE_TIMEOUT_S = 5.0
+ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of q(s)
+LIMIT_TOLERANCE = 0.01
+# backward differences of the last four setpoints: velocity, acceleration and jerk (times dt, dt², dt³)
+_DIFF = np.array([[0.0, 0.0, -1.0, 1.0], [0.0, 1.0, -2.0, 1.0], [-1.0, 3.0, -3.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class PreparedPlan:
+    """A plan made ready for the cycle (built outside it: this takes milliseconds)."""
+
+    plan: Plan
+    source: str
+    bounds: PathBounds
+    gun: GunTiming
+    seg_starts: tuple[float, ...]
+    traj: Trajectory
+    rings: tuple[Segment, ...]
+    ring_starts: tuple[float, ...]
+
+
+def prepare_plan(plan: Plan, cell: CellConfig, source: str = "") -> PreparedPlan:
+    lim = [np.array([getattr(j, k) for j in cell.joints]) for k in ("velocity_max", "acceleration_max",
+                                                                    "jerk_max")]
+    return PreparedPlan(plan, source or plan.name, PathBounds(plan, *lim), GunTiming(plan, cell.gun),
+                        tuple(s.t_start for s in plan.segments), plan.trajectory(), plan.rings,
+                        tuple(r.t_start for r in plan.rings))
+
+
+@dataclass(frozen=True)
+class Command:
+    verb: str
+    args: dict[str, Any] = field(default_factory=dict)
+    token: int = 0  # routes the reply back to whoever asked
+
+
+@dataclass(frozen=True)
+class Reply:
+    token: int
+    ok: bool
+    state: str
+    error: str | None
+    extra: dict[str, Any] | None = None
+
+
+@dataclass
+class Inputs:
+    """One cycle's input: time [s], feedback from the drives, commands, the cycle's own health."""
+
+    t: float
+    positions: np.ndarray | None = None  # actual joint positions (SI); None before the first feedback
+    following_error: np.ndarray | None = None
+    enabled: bool = False
+    faulted: bool = False
+    drive_events: Sequence[Any] = ()  # objects with node, joint, kind, text (drivers.DriveEvent)
+    commands: Sequence[Command] = ()
+    cycle_fault: str | None = None  # overrun streak, bus error: set by the cycle
+
+
+@dataclass
+class Outputs:
+    positions: np.ndarray
+    gun_on: bool
+    flux_l_min: float
+    requests: list[tuple[str, tuple[str, ...] | None]]  # ("enable", None), ("quick_stop", ("j4",)), ...
+    replies: list[Reply]
+    events: list[dict[str, Any]]
+
+
+class Refused(Exception):
+    """A command that does not fit: the reason goes back in the reply."""
+
+
+class Job:
+    def __init__(self, cell: CellConfig) -> None:
+        self.cell = cell
+        self.period_s = cell.period_s
+        n = len(cell.joints)
+        self.names = cell.joint_names
+        self.q_min = np.array([j.position_min for j in cell.joints])
+        self.q_max = np.array([j.position_max for j in cell.joints])
+        self.lim = np.array([[j.velocity_max, j.acceleration_max, j.jerk_max] for j in cell.joints]).T
+        dt = self.period_s
+        self._inv_lim = 1.0 / (self.lim * np.array([[dt], [dt * dt], [dt**3]]))
+        self.fe_window = np.array([j.following_error_window for j in cell.joints])
+        self.state = "idle"
+        self.prepared: PreparedPlan | None = None
+        self.ts: TimeScale | None = None
+        self.free = FreeMove(cell, self.period_s)
+        self.speed = 1.0
+        self.q_cmd = np.zeros(n)
+        self.q_act: np.ndarray | None = None
+        self.fe = np.zeros(n)
+        self.fe_max_job = 0.0
+        self.in_path = False  # the arm is on the plan's path (somewhere in the duct)
+        self.t = 0.0
+        self.faults: list[dict[str, Any]] = []
+        self._enable_since = 0.0
+        self._after_enable = "ready"
+        self._after_approach = "running"
+        self._gun_on = False
+        self._flux = 0.0
+        self._hist: list[np.ndarray] = []
+        self.limit_violations = 0
+        self.peak_ratio = np.zeros(3)  # largest |v|, |a|, |j| of the setpoints over the limits
+        self._ring_idx = -1  # index into plan.rings of the ring being painted
+        self._ring_ok = True
+        self._ring_reason: str | None = None
+        self.rings_done: list[dict[str, Any]] = []
+        self.gun_on_s = 0.0
+        self.paint_l = 0.0
+        self._events: list[dict[str, Any]] = []
+        self._requests: list[tuple[str, tuple[str, ...] | None]] = []
+
+    # --- the cycle's entry point ------------------------------------------------------------------------
+    def update(self, inp: Inputs) -> Outputs:
+        self.t = inp.t
+        self._events = []
+        self._requests = []
+        if inp.positions is not None:
+            self.q_act = np.asarray(inp.positions, dtype=float)
+        if inp.following_error is not None:
+            self.fe = np.asarray(inp.following_error, dtype=float)
+            if self.state not in ("idle", "enabling"):
+                self.fe_max_job = max(self.fe_max_job, float(np.max(np.abs(self.fe))))
+        self._check_faults(inp)
+        replies = [self._command(c) for c in inp.commands]
+        self._advance(inp)
+        q = self._setpoint()
+        self._gun(q)
+        self._monitor(q)
+        return Outputs(q, self._gun_on, self._flux, self._requests, replies, self._events)
+
+    # --- events and state ----------------------------------------------------------------------------
+    def _event(self, kind: str, **data: Any) -> None:
+        ev = {"t": round(self.t, 6), "kind": kind, **data}
+        if self.ts is not None:
+            ev.setdefault("plan_time", round(self.ts.state.s, 6))
+        self._events.append(ev)
+
+    def _goto(self, state: str, why: str = "") -> None:
+        if state != self.state:
+            self._event("state", previous=self.state, state=state, **({"reason": why} if why else {}))
+            self.state = state
+
+    # --- commands ----------------------------------------------------------------------------------------
+    def _command(self, c: Command) -> Reply:
+        try:
+            if c.verb not in VERBS:
+                raise Refused(f"unknown command {c.verb!r}; commands: {', '.join(VERBS)}")
+            extra = getattr(self, f"_cmd_{c.verb}")(c.args)
+        except Refused as exc:
+            self._event("command", verb=c.verb, ok=False, error=str(exc))
+            return Reply(c.token, False, self.state, str(exc))
+        if c.verb != "status":
+            self._event("command", verb=c.verb, ok=True)
+        return Reply(c.token, True, self.state, None, extra)
+
+    def _need(self, *states: str, verb: str) -> None:
+        if self.state not in states:
+            raise Refused(f"{verb} is not possible in state {self.state} (possible in: {', '.join(states)})")
+
+    def _cmd_status(self, args: dict) -> dict:
+        return {"status": self.snapshot()}
+
+    def _cmd_enable(self, args: dict) -> None:
+        self._need("idle", verb="enable")
+        self._start_enabling("stopped" if self.in_path else "ready")
+
+    def _start_enabling(self, then: str) -> None:
+        self._requests.append(("enable", None))
+        self._enable_since = self.t
+        self._after_enable = then
+        self._goto("enabling")
+
+    def _cmd_disable(self, args: dict) -> None:
+        self._need("ready", "done", "stopped", "paused", "enabling", verb="disable")
+        if self.state == "paused":
+            self._goto("stopped", "disable while paused: the job ends here")
+        self._requests.append(("disable", None))
+        self._goto("idle")
+
+    def _cmd_load(self, args: dict) -> None:
+        self._need("idle", "ready", "done", verb="load")
+        prepared = args.get("prepared")
+        if not isinstance(prepared, PreparedPlan):
+            raise Refused("load needs a plan: {\"plan\": \"<plan folder>\"}")
+        if prepared.plan.joint_names != self.names:
+            raise Refused(f"plan {prepared.plan.name!r} is for joints {', '.join(prepared.plan.joint_names)}")
+        self.prepared = prepared
+        self.ts = TimeScale(prepared.bounds, self.period_s)
+        self.in_path = False
+        self._event("plan", plan=prepared.plan.name, source=prepared.source, duration_s=prepared.plan.duration_s,
+                    rings=len(prepared.plan.rings))
+
+    def _cmd_start(self, args: dict) -> None:
+        self._need("ready", "done", verb="start")
+        if self.prepared is None or self.ts is None:
+            raise Refused("no plan loaded: load one first ({\"plan\": \"<plan folder>\"})")
+        self.ts.reset(0.0)
+        self._ring_idx = -1
+        self.rings_done = []
+        self.fe_max_job = 0.0
+        self.limit_violations = 0
+        self.peak_ratio[:] = 0.0
+        self.gun_on_s = self.paint_l = 0.0
+        self._event("job", action="start", plan=self.prepared.plan.name)
+        self._approach(self.prepared.traj.position(0.0), "running")
+
+    def _approach(self, target: np.ndarray, then: str) -> None:
+        self.free.start(self.q_cmd, np.zeros_like(self.q_cmd), np.zeros_like(self.q_cmd), target)
+        self._after_approach = then
+        self._hist = [self.q_cmd.copy()] * 3  # the move starts from rest
+        self._goto("approach")
+
+    def _cmd_pause(self, args: dict) -> None:
+        self._need("running", "resuming", verb="pause")
+        assert self.ts is not None
+        self.ts.set_rate(0.0)
+        self._goto("pausing")
+
+    def _cmd_resume(self, args: dict) -> None:
+        self._need("paused", "pausing", verb="resume")
+        assert self.ts is not None
+        self.ts.set_rate(self.speed)
+        self._goto("resuming")
+
+    def _cmd_stop(self, args: dict) -> None:
+        self._need("approach", "running", "pausing", "paused", "resuming", "retracting", verb="stop")
+        if self.state == "approach":
+            self.free.start(self.free.q, self.free.v, self.free.a, None)
+            self._after_approach = "ready"
+            self._goto("stopping", "stop during the approach: braking outside the duct")
+            return
+        assert self.ts is not None
+        self.ts.set_rate(0.0)
+        self._goto("stopping")
+
+    def _cmd_retract(self, args: dict) -> None:
+        self._need("paused", "stopped", verb="retract")
+        if not self.in_path or self.ts is None:
+            raise Refused("the arm is not on the plan's path: nothing to retract along")
+        self.ts.goto(0.0)
+        self._goto("retracting", "back along the path to the duct entry, gun closed")
+
+    def _cmd_speed(self, args: dict) -> None:
+        value = args.get("percent", args.get("value"))
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise Refused("speed needs {\"percent\": <number from 10 to 120>}")
+        if not SPEED_MIN * 100 - 1e-9 <= value <= SPEED_MAX * 100 + 1e-9:
+            raise Refused(f"speed {value:g} % is outside {SPEED_MIN * 100:g}–{SPEED_MAX * 100:g} %")
+        self.speed = float(value) / 100.0
+        if self.ts is not None and self.state in ("running", "resuming"):
+            self.ts.set_rate(self.speed)
+        self._event("speed", percent=float(value))
+
+    def _cmd_reset(self, args: dict) -> None:
+        self._need("fault", "done", verb="reset")
+        if self.state == "done":
+            self._goto("ready")
+            return
+        if not self._at_rest():
+            raise Refused("the arm is still stopping along the path; reset once it is at rest")
+        self.faults = []
+        self._requests.append(("fault_reset", None))
+        self._start_enabling("stopped" if self.in_path else "ready")
+
+    # --- faults --------------------------------------------------------------------------------------------
+    def _fault(self, source: str, text: str, joint: str | None = None, node: int | None = None) -> None:
+        key = (source, joint)
+        if any((f["source"], f.get("joint")) == key for f in self.faults):
+            return
+        f = {"source": source, "text": text, **({"joint": joint} if joint else {}),
+             **({"node": node} if node is not None else {})}
+        self.faults.append(f)
+        self._event("fault", **f)
+        if self.state == "fault":
+            if joint:
+                self._requests.append(("quick_stop", (joint,)))
+            return
+        self._gun_on, self._flux = False, 0.0
+        if joint is not None and source != "following_error":
+            self._requests.append(("quick_stop", (joint,)))
+        elif source == "bus":
+            self._requests.append(("quick_stop", None))
+        if self.state == "approach" or (self.state == "stopping" and not self.free.finished):
+            self.free.start(self.free.q, self.free.v, self.free.a, None)
+        elif self.ts is not None and self.state in PATH_STATES:
+            self.ts.set_rate(0.0)
+        self._goto("fault", text)
+
+    def _check_faults(self, inp: Inputs) -> None:
+        for ev in inp.drive_events:
+            kind = str(getattr(ev, "kind", "fault"))
+            if kind in ("info", "warning", "boot_ok", "enabled", "disabled"):
+                self._event("drive", kind=kind, text=str(getattr(ev, "text", "")),
+                            joint=getattr(ev, "joint", None), node=getattr(ev, "node", None))
+                continue
+            self._fault(kind, str(getattr(ev, "text", kind)), getattr(ev, "joint", None),
+                        getattr(ev, "node", None))
+        if inp.cycle_fault:
+            self._fault("bus" if "bus" in inp.cycle_fault else "cycle", inp.cycle_fault)
+        if inp.faulted and self.state not in ("idle", "fault"):
+            self._fault("drive", "a drive reports a fault (statusword)")
+        if self.state in ("approach", *PATH_STATES, "paused", "stopped", "ready", "done"):
+            bad = np.flatnonzero(np.abs(self.fe) > self.fe_window)
+            for i in bad:
+                self._fault("following_error", f"joint {self.names[i]}: following error {self.fe[i]:.4g} "
+                            f"exceeds its window {self.fe_window[i]:g}", self.names[i])
+            if self.state not in ("ready", "done") and not inp.enabled and not inp.faulted and not self.faults:
+                self._fault("drive", "the drives left operation enabled")
+
+    # --- motion ------------------------------------------------------------------------------------------
+    def _at_rest(self) -> bool:
+        if self.state == "fault" and not self.free.finished:
+            return False
+        return self.ts is None or self.ts.at_rest
+
+    def _advance(self, inp: Inputs) -> None:
+        st = self.state
+        if st == "enabling":
+            if inp.enabled and not inp.faulted:
+                if self._after_enable == "stopped" and self._off_path():
+                    assert self.prepared is not None and self.ts is not None
+                    target = self.prepared.traj.position(self.ts.state.s)
+                    self._approach(target, "stopped")
+                    self._event("rejoin", reason="an axis left the path while stopped: moving back onto it")
+                else:
+                    self._goto(self._after_enable)
+            elif self.t - self._enable_since > ENABLE_TIMEOUT_S:
+                self._fault("enable", f"the drives did not reach operation enabled within {ENABLE_TIMEOUT_S:g} s")
+        elif st == "approach" and self.free.finished:
+            if self._after_approach == "running":
+                assert self.ts is not None
+                self.in_path = True
+                self.ts.reset(0.0)
+                self.ts.set_rate(self.speed)
+                self._goto("running")
+            else:
+                self._goto(self._after_approach)
+
+    def _off_path(self) -> bool:
+        if self.q_act is None or self.prepared is None or self.ts is None:
+            return False
+        q = self.prepared.traj.position(self.ts.state.s)
+        return bool(np.max(np.abs(self.q_act - q)) > ON_PATH_TOL * 10)
+
+    def _setpoint(self) -> np.ndarray:
+        st = self.state
+        free_active = st == "approach" or (st in ("stopping", "fault") and not self.free.finished)
+        if st in ("idle", "enabling"):
+            if self.q_act is not None:
+                self.q_cmd = self.q_act.copy()
+            self._hist = []
+            return self.q_cmd
+        if free_active:
+            self.q_cmd = self.free.step()
+            if st == "stopping" and self.free.finished:
+                self._goto(self._after_approach)
+            return self.q_cmd
+        ts = self.ts
+        if ts is None or not (st in PATH_STATES or st == "fault"):
+            return self.q_cmd
+        if st == "fault" and ts.at_rest:
+            return self.q_cmd
+        r = ts.step(self.speed)
+        assert self.prepared is not None
+        self.q_cmd = self.prepared.traj.position(r.s)
+        self._path_transitions()
+        return self.q_cmd
+
+    def _path_transitions(self) -> None:
+        ts = self.ts
+        assert ts is not None and self.prepared is not None
+        r = ts.state
+        st = self.state
+        if st == "running" and r.s >= ts.end_s:
+            self._ring_progress()
+            self.in_path = False
+            self._event("job", action="done", plan=self.prepared.plan.name)
+            self._goto("done", "end of plan")
+        elif st in ("pausing", "stopping") and ts.at_rest:
+            self._goto("paused" if st == "pausing" else "stopped")
+        elif st == "resuming" and abs(r.sd - min(self.speed, ts.bounds.bounds(r.s, self.speed).speed_cap)) < 1e-9 \
+                and abs(r.sdd) < 1e-9:
+            self._goto("running")
+        elif st == "retracting" and ts.at_rest and ts.goal is not None and abs(r.s - ts.goal) < 1e-9:
+            self.in_path = False
+            self._event("job", action="retracted", plan=self.prepared.plan.name)
+            self._goto("done", "retracted to the duct entry")
+
+    # --- gun -------------------------------------------------------------------------------------------------
+    def _gun(self, q: np.ndarray) -> None:
+        if self.prepared is None or self.ts is None or self.state not in (*GUN_STATES, "fault", "retracting"):
+            self._set_gun(False, 0.0)
+            return
+        r = self.ts.state
+        cmd = self.prepared.gun.command(r.s, r.sd, allowed=self.state in GUN_STATES)
+        self._set_gun(cmd.on, cmd.flux_l_min)
+        self._ring_progress(cmd)
+
+    def _set_gun(self, on: bool, flux: float) -> None:
+        if on != self._gun_on:
+            self._event("gun", on=on, flux_l_min=round(flux, 6))
+        self._gun_on, self._flux = on, flux
+        if on:
+            self.gun_on_s += self.period_s
+            self.paint_l += flux * self.period_s / 60.0
+
+    def _ring_progress(self, cmd: Any = None) -> None:
+        """Mark rings started, completed and incomplete as the path moves forward."""
+        assert self.prepared is not None and self.ts is not None
+        rings = self.prepared.rings
+        s = self.ts.state.s
+        if self._ring_idx >= 0:
+            ring = rings[self._ring_idx]
+            interrupted = cmd is not None and (cmd.low_flux or (cmd.planned_on and self.state not in GUN_STATES))
+            if interrupted and self._ring_ok and self.state != "retracting":
+                self._ring_ok = False
+                self._ring_reason = ("gun closed: flux below the gun's range at this speed" if cmd.low_flux
+                                     else f"gun closed in state {self.state}")
+                self._event("ring_incomplete", ring=ring.ring, reason=self._ring_reason)
+            if s >= ring.t_end and self.state != "retracting":
+                entry = {"ring": ring.ring, "pass": ring.pass_, "t_start": ring.t_start, "t_end": ring.t_end,
+                         "complete": self._ring_ok, "reason": self._ring_reason, "speed": self.speed}
+                self.rings_done.append(entry)
+                self._event("ring_done", **entry)
+                self._ring_idx = -1
+        if self._ring_idx < 0 and self.state in GUN_STATES:
+            k = bisect.bisect_right(self.prepared.ring_starts, s) - 1
+            if k >= 0 and s < rings[k].t_end and all(d["ring"] != rings[k].ring for d in self.rings_done):
+                self._ring_idx = k
+                self._ring_ok, self._ring_reason = True, None
+                self._event("ring_start", ring=rings[k].ring, pass_=rings[k].pass_)
+
+    # --- limits ------------------------------------------------------------------------------------------------
+    def _monitor(self, q: np.ndarray) -> None:
+        """Finite differences of the setpoints against the limits; the last guard on positions."""
+        out = (q < self.q_min) | (q > self.q_max)
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            q[:] = np.clip(q, self.q_min, self.q_max)
+            self._fault("limit_guard", f"joint {self.names[i]}: setpoint outside its position limits: held")
+        h = self._hist
+        h.append(q.copy())
+        if len(h) > 4:
+            del h[0]
+        if len(h) < 4:
+            return
+        ratio = (np.abs(_DIFF @ np.array(h)) * self._inv_lim).max(axis=1)  # v, a, j over their limits
+        np.maximum(self.peak_ratio, ratio, out=self.peak_ratio)
+        if ratio.max() > 1 + LIMIT_TOLERANCE:
+            self.limit_violations += 1
+            if self.limit_violations <= 10:
+                self._event("limit", ratio=[round(float(x), 4) for x in ratio])
+
+    # --- the snapshot --------------------------------------------------------------------------------------------
+    def segment(self) -> dict[str, Any] | None:
+        if self.prepared is None or self.ts is None:
+            return None
+        k = bisect.bisect_right(self.prepared.seg_starts, self.ts.state.s) - 1
+        if k < 0:
+            return None
+        seg = self.prepared.plan.segments[k]
+        return {"kind": seg.kind, "ring": seg.ring, "pass": seg.pass_}
+
+    def snapshot(self) -> dict[str, Any]:
+        """The state as plain JSON-able data (the …/state payload, without the cycle figures)."""
+        fe_abs = np.abs(self.fe)
+        k = int(np.argmax(fe_abs)) if fe_abs.size else 0
+        plan = self.prepared.plan if self.prepared else None
+        r = self.ts.state if self.ts else None
+        seg = self.segment()
+        return {
+            "t": round(self.t, 6),
+            "state": self.state,
+            "plan": plan.name if plan else None,
+            "plan_time_s": round(r.s, 6) if r else None,
+            "rate": round(r.sd, 6) if r else None,
+            "progress": round(r.s / plan.duration_s, 6) if (r and plan) else None,
+            "segment": seg["kind"] if seg else None,
+            "ring": seg["ring"] if seg else None,
+            "pass": seg["pass"] if seg else None,
+            "speed_percent": round(self.speed * 100, 3),
+            "q_cmd": [round(float(x), 7) for x in self.q_cmd],
+            "q_act": [round(float(x), 7) for x in self.q_act] if self.q_act is not None else None,
+            "following_error_max": {"value": float(fe_abs[k]) if fe_abs.size else 0.0, "joint": self.names[k],
+                                    "job_max": self.fe_max_job},
+            "gun": {"on": self._gun_on, "flux_l_min": round(self._flux, 6)},
+            "rings_done": len(self.rings_done),
+            "faults": list(self.faults),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        plan = self.prepared.plan if self.prepared else None
+        return {
+            "state": self.state,
+            "plan": plan.name if plan else None,
+            "plan_time_s": self.ts.state.s if self.ts else None,
+            "rings_painted": sum(1 for d in self.rings_done if d["complete"]),
+            "rings_incomplete": sum(1 for d in self.rings_done if not d["complete"]),
+            "rings_planned": len(plan.rings) if plan else 0,
+            "gun_on_s": self.gun_on_s,
+            "paint_l": self.paint_l,
+            "following_error_max": self.fe_max_job,
+            "limit_violations": self.limit_violations,
+            "peak_over_limit": {"velocity": float(self.peak_ratio[0]), "acceleration": float(self.peak_ratio[1]),
+                                "jerk": float(self.peak_ratio[2])},
+            "faults": list(self.faults),
+        }

@@ -1,0 +1,243 @@
+"""Time scaling along the planned path: plan time s, its rate ṡ, and the joint setpoints q(s).
+
+Inside a duct there is no room to leave the path, so pausing, resuming, slowing and stopping all scale time
+instead of braking joints one by one. The streamer keeps the path parameter s (plan time, [s]) and its rate
+ṡ (dimensionless: 1 = the planned speed). A 1-DOF Ruckig drives ṡ (jerk-limited) towards a target in
+[0, override]; the setpoint is q(s) from the plan's spline.
+
+By the chain rule, with q', q'', q''' the plan's derivatives with respect to plan time::
+
+    q̇ = q' ṡ
+    q̈ = q'' ṡ² + q' s̈
+    q⃛ = q''' ṡ³ + 3 q'' ṡ s̈ + q' s⃛
+
+With V, A, J the largest |q'|, |q''|, |q'''| of a joint over the stretch of path that can be reached before
+the next bound update, and u the largest ṡ of the move (the current or the target rate), the joint stays
+within its limits (v_max, a_max, j_max) if::
+
+    u ≤ v_max / V,   u² A + V s̈_max ≤ a_max,   u³ J + 3 u A s̈_max + V s⃛_max ≤ j_max
+
+:class:`PathBounds` solves these for u (the speed cap), s̈_max and s⃛_max, taking the tightest joint. Half
+of the jerk left after u³J goes to the s̈ term, half to s⃛. At ṡ = 1 steady, s̈ = s⃛ = 0: the setpoints are
+the plan's own, so a plan within the cell's limits runs at 100 % unchanged.
+
+The peaks are kept per block of plan time (:data:`BLOCK_S`) and the bounds use the blocks within
+:data:`LOOKAHEAD_S` on both sides of s (both sides: retracting runs the path backwards), so a stretch where
+the plan leaves little room slows the motion before it is reached, not after.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+
+from plans.planfile import Plan
+
+BLOCK_S = 0.25  # plan time per block of precomputed peaks [s]
+LOOKAHEAD_S = 4.0  # window of path the bounds cover on each side of s [s of plan time]; > any stopping distance
+SPEED_MIN, SPEED_MAX = 0.10, 1.20  # operator speed override range (10 %–120 %)
+SDD_FLOOR = 0.02  # smallest s̈ bound [1/s]: where a plan uses all its acceleration, pausing is slow, not stuck
+SDDD_FLOOR = 0.05  # smallest s⃛ bound [1/s²]
+U_GRID = 100  # the bounds' rate grid (1 %)
+_TINY = 1e-12
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The rate bounds at a point of the path: speed cap u_max, s̈_max [1/s], s⃛_max [1/s²]."""
+
+    speed_cap: float
+    sdd_max: float
+    sddd_max: float
+
+
+class PathBounds:
+    """Per-block peaks of |q'|, |q''|, |q'''| of the plan's cubic Hermite spline, and the rate bounds.
+
+    The spline on [t_k, t_k+1] is the one :class:`plans.planfile.Trajectory` documents:
+    c1 = qd_k, c2 = (3Δq/h − 2qd_k − qd_k+1)/h, c3 = (qd_k + qd_k+1 − 2Δq/h)/h².
+    """
+
+    def __init__(self, plan: Plan, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
+                 safety: float = 0.995) -> None:
+        t, q, qd = plan.t, plan.q, plan.qd
+        h = np.diff(t)[:, None]
+        slope = np.diff(q, axis=0) / h
+        c1 = qd[:-1]
+        c2 = (3.0 * slope - 2.0 * qd[:-1] - qd[1:]) / h
+        c3 = (qd[:-1] + qd[1:] - 2.0 * slope) / (h * h)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xs = np.where(c3 != 0.0, -c2 / (3.0 * c3), 0.0)
+        xs = np.where((xs > 0.0) & (xs < h), xs, 0.0)
+        v = np.maximum.reduce([np.abs(c1), np.abs(qd[1:]), np.abs(c1 + xs * (2.0 * c2 + 3.0 * xs * c3))])
+        a0 = 2.0 * c2
+        a = np.maximum(np.abs(a0), np.abs(a0 + 6.0 * h * c3))
+        j = np.abs(6.0 * c3)
+        self.duration_s = float(t[-1])
+        nblocks = max(1, math.ceil(self.duration_s / BLOCK_S))
+        block = np.minimum((t[:-1] / BLOCK_S).astype(int), nblocks - 1)
+        self._v = np.zeros((nblocks, q.shape[1]))
+        self._a = np.zeros_like(self._v)
+        self._j = np.zeros_like(self._v)
+        np.maximum.at(self._v, block, v)
+        np.maximum.at(self._a, block, a)
+        np.maximum.at(self._j, block, j)
+        # an interval longer than a block also counts in the blocks it spans
+        end_block = np.minimum((t[1:] / BLOCK_S).astype(int), nblocks - 1)
+        for k in np.flatnonzero(end_block > block):
+            sl = slice(block[k], end_block[k] + 1)
+            self._v[sl] = np.maximum(self._v[sl], v[k])
+            self._a[sl] = np.maximum(self._a[sl], a[k])
+            self._j[sl] = np.maximum(self._j[sl], j[k])
+        self.v_max = np.asarray(v_max, dtype=float) * safety
+        self.a_max = np.asarray(a_max, dtype=float) * safety
+        self.j_max = np.asarray(j_max, dtype=float) * safety
+        # window maxima per block, precomputed: the bounds at s only look up its block
+        span = int(math.ceil(LOOKAHEAD_S / BLOCK_S))
+        self._wv, self._wa, self._wj = (np.array([x[max(k - span, 0):k + span + 1].max(axis=0)
+                                                  for k in range(nblocks)]) for x in (self._v, self._a, self._j))
+        self._nblocks = nblocks
+        self._cache: dict[tuple[int, int], Bounds] = {}
+
+    def peaks(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Largest |q'|, |q''|, |q'''| per joint within the lookahead window around s."""
+        k = min(max(int(s / BLOCK_S), 0), self._nblocks - 1)
+        return self._wv[k], self._wa[k], self._wj[k]
+
+    def bounds(self, s: float, u: float) -> Bounds:
+        """Rate bounds around s for a move whose rate stays within [0, u] (u ≥ 0).
+
+        u is rounded up to a grid of 1/U_GRID (the bounds only get tighter as u grows), so the bounds of
+        a block are computed once per grid value and cached.
+        """
+        k = min(max(int(s / BLOCK_S), 0), self._nblocks - 1)
+        ui = int(math.ceil(max(u, 0.0) * U_GRID - 1e-9))
+        b = self._cache.get((k, ui))
+        if b is None:
+            b = self._cache[(k, ui)] = self._bounds(k, ui / U_GRID)
+        return b
+
+    def _bounds(self, k: int, u: float) -> Bounds:
+        V, A, J = self._wv[k], self._wa[k], self._wj[k]
+        V = np.maximum(V, _TINY)
+        cap = float(min(np.min(self.v_max / V),
+                        np.min(np.sqrt(self.a_max / np.maximum(A, _TINY))),
+                        np.min(np.cbrt(self.j_max / np.maximum(J, _TINY)))))
+        u = min(u, cap)
+        a_room = self.a_max - A * u * u
+        j_room = self.j_max - J * u**3
+        sdd = float(np.min(a_room / V))
+        with np.errstate(divide="ignore"):
+            sdd_j = np.where(A * u > _TINY, 0.5 * j_room / np.maximum(3.0 * A * u, _TINY), np.inf)
+        sdd = max(min(sdd, float(np.min(sdd_j))), SDD_FLOOR)
+        sddd = max(float(np.min((j_room - 3.0 * A * u * sdd) / V)), SDDD_FLOOR)
+        return Bounds(cap, sdd, sddd)
+
+
+@dataclass
+class Rate:
+    """The time-scaling state after a step: s [s], ṡ [–], s̈ [1/s], s⃛ [1/s²]."""
+
+    s: float
+    sd: float
+    sdd: float
+    sddd: float
+
+
+class TimeScale:
+    """s and ṡ driven by a 1-DOF Ruckig; plain data in and out, one :meth:`step` per cycle.
+
+    Two modes: ``rate`` (velocity interface: ṡ → target, s keeps running; for run, pause, resume, speed
+    changes and stops) and ``goto`` (position interface: s → a target plan time at rest; for retract).
+    """
+
+    def __init__(self, bounds: PathBounds, period_s: float, s0: float = 0.0) -> None:
+        self.bounds = bounds
+        self.period_s = period_s
+        self._otg = Ruckig(1, period_s)
+        self._inp = InputParameter(1)
+        self._out = OutputParameter(1)
+        self._inp.current_position = [s0]
+        self._inp.current_velocity = [0.0]
+        self._inp.current_acceleration = [0.0]
+        self._inp.target_acceleration = [0.0]
+        self._inp.target_velocity = [0.0]
+        self._inp.target_position = [s0]
+        self.state = Rate(s0, 0.0, 0.0, 0.0)
+        self.target_rate = 0.0
+        self.goal: float | None = None  # goto target, None in rate mode
+        self.end_s = bounds.duration_s
+
+    # --- requests ----------------------------------------------------------------------------------------
+    def set_rate(self, rate: float) -> None:
+        """Drive ṡ towards ``rate`` (0 = stop along the path)."""
+        self.goal = None
+        self.target_rate = max(0.0, rate)
+
+    def goto(self, s_target: float) -> None:
+        """Move along the path to plan time ``s_target`` and stop there (either direction)."""
+        self.goal = min(max(s_target, 0.0), self.end_s)
+
+    @property
+    def at_rest(self) -> bool:
+        st = self.state
+        return abs(st.sd) < 1e-9 and abs(st.sdd) < 1e-9
+
+    # --- the step ------------------------------------------------------------------------------------------
+    def step(self, speed: float) -> Rate:
+        """Advance one period. ``speed`` is the operator override (the goto's rate limit)."""
+        st = self.state
+        inp, out = self._inp, self._out
+        if self.goal is not None:
+            u = max(abs(st.sd), speed)
+            b = self.bounds.bounds(st.s, u)
+            inp.control_interface = ControlInterface.Position
+            inp.target_position = [self.goal]
+            inp.target_velocity = [0.0]
+            inp.max_velocity = [max(min(speed, b.speed_cap), 1e-3)]
+        else:
+            u = max(st.sd, self.target_rate)
+            b = self.bounds.bounds(st.s, u)
+            inp.control_interface = ControlInterface.Velocity
+            inp.target_velocity = [min(self.target_rate, b.speed_cap)]
+            inp.max_velocity = [SPEED_MAX * 2]
+        inp.max_acceleration = [b.sdd_max]
+        inp.max_jerk = [b.sddd_max]
+        inp.current_position = [st.s]
+        inp.current_velocity = [st.sd]
+        inp.current_acceleration = [st.sdd]
+        result = self._otg.update(inp, out)
+        if result not in (Result.Working, Result.Finished):
+            # Ruckig refused the input (should not happen with positive bounds): hold the rate, report it
+            raise ArithmeticError(f"time scaling: Ruckig returned {result} at s = {st.s:.4f} s, ṡ = {st.sd:.4f}")
+        s, sd, sdd = out.new_position[0], out.new_velocity[0], out.new_acceleration[0]
+        sddd = (sdd - st.sdd) / self.period_s
+        if self.goal is not None and result == Result.Finished:
+            s, sd, sdd = self.goal, 0.0, 0.0
+        if s >= self.end_s:  # the plan ends at rest: clamp s, the joints are already still
+            s, sd, sdd = self.end_s, 0.0, 0.0
+        elif s <= 0.0 and sd <= 0.0:
+            s, sd, sdd = 0.0, 0.0, 0.0
+        if abs(sd) < 1e-12 and abs(sdd) < 1e-9 and self.goal is None and self.target_rate == 0.0:
+            sd, sdd = 0.0, 0.0
+        self.state = Rate(s, sd, sdd, sddd)
+        return self.state
+
+    def reset(self, s: float) -> None:
+        """Hold still at plan time s (after a free move or a fault)."""
+        self.state = Rate(min(max(s, 0.0), self.end_s), 0.0, 0.0, 0.0)
+        self.target_rate = 0.0
+        self.goal = None
+
+
+def joint_motion(sample: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], r: Rate
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Joint position, velocity, acceleration and jerk of q(s(t)) (the chain rule above)."""
+    q, d1, d2, d3 = sample
+    v = d1 * r.sd
+    a = d2 * r.sd * r.sd + d1 * r.sdd
+    j = d3 * r.sd**3 + 3.0 * d2 * r.sd * r.sdd + d1 * r.sddd
+    return q, v, a, j
