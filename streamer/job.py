@@ -39,6 +39,8 @@ GUN_STATES = ("running", "pausing", "resuming", "stopping")
 ENABLE_TIMEOUT_S = 5.0
 ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of q(s)
 LIMIT_TOLERANCE = 0.01
+# drive events that are reported, not faults (a garbage frame is counted and ignored by the drivers)
+INFO_EVENTS = ("bad_frame", "info", "warning")
 # backward differences of the last four setpoints: velocity, acceleration and jerk (times dt, dt², dt³)
 _DIFF = np.array([[0.0, 0.0, -1.0, 1.0], [0.0, 1.0, -2.0, 1.0], [-1.0, 3.0, -3.0, 1.0]])
 
@@ -330,7 +332,7 @@ class Job:
     def _check_faults(self, inp: Inputs) -> None:
         for ev in inp.drive_events:
             kind = str(getattr(ev, "kind", "fault"))
-            if kind in ("info", "warning", "boot_ok", "enabled", "disabled"):
+            if kind in INFO_EVENTS:
                 self._event("drive", kind=kind, text=str(getattr(ev, "text", "")),
                             joint=getattr(ev, "joint", None), node=getattr(ev, "node", None))
                 continue
