@@ -30,7 +30,8 @@ USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, PlanError, UsageErr
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse prints usage + exits 2; keep it to one clear line
-        raise UsageError(f"{self.prog.removeprefix("ductpaint").strip() or "usage"}: {message}")
+        where = self.prog.removeprefix("ductpaint").strip()
+        raise UsageError(f"{where}: {message}" if where else message)
 
 
 def build_parser() -> argparse.ArgumentParser:
