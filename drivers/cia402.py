@@ -1,0 +1,125 @@
+"""The CiA 402 drive state machine, seen from the master: statusword -> state, request -> next controlword.
+
+The master never waits for a drive: each cycle it decodes the statusword the drive sent at the last SYNC and
+emits the one controlword that moves the axis a step toward what was asked (enable, disable, quick stop, fault
+reset). Target position equals the actual position until the drive reports *operation enabled*, so enabling
+never makes the axis jump.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# Statusword bits (CiA 402, 0x6041)
+SW_READY = 1 << 0
+SW_SWITCHED_ON = 1 << 1
+SW_OPERATION_ENABLED = 1 << 2
+SW_FAULT = 1 << 3
+SW_VOLTAGE_ENABLED = 1 << 4
+SW_QUICK_STOP = 1 << 5  # 0 = quick stop active
+SW_SWITCH_ON_DISABLED = 1 << 6
+SW_WARNING = 1 << 7
+SW_REMOTE = 1 << 9
+SW_TARGET_REACHED = 1 << 10
+SW_INTERNAL_LIMIT = 1 << 11
+SW_OP_MODE_12 = 1 << 12  # CSP: drive follows the target; IP: interpolation active
+SW_FOLLOWING_ERROR = 1 << 13
+
+# Controlword commands (0x6040)
+CW_DISABLE_VOLTAGE = 0x0000
+CW_QUICK_STOP = 0x0002
+CW_SHUTDOWN = 0x0006
+CW_SWITCH_ON = 0x0007
+CW_ENABLE_OPERATION = 0x000F
+CW_FAULT_RESET = 0x0080
+CW_IP_ENABLE = 0x0010  # bit 4 in interpolated position mode: interpolation active
+
+NOT_READY = "not_ready_to_switch_on"
+SWITCH_ON_DISABLED = "switch_on_disabled"
+READY = "ready_to_switch_on"
+SWITCHED_ON = "switched_on"
+OPERATION_ENABLED = "operation_enabled"
+QUICK_STOP_ACTIVE = "quick_stop_active"
+FAULT_REACTION = "fault_reaction_active"
+FAULT = "fault"
+UNKNOWN = "unknown"  # no statusword received yet
+
+MODE_IP = 7
+MODE_CSP = 8
+
+
+def decode_state(sw: int) -> str:
+    """The CiA 402 state encoded in a statusword (masks of CiA 402 table 30)."""
+    if sw & 0x4F == 0x00:
+        return NOT_READY
+    if sw & 0x4F == 0x40:
+        return SWITCH_ON_DISABLED
+    if sw & 0x6F == 0x21:
+        return READY
+    if sw & 0x6F == 0x23:
+        return SWITCHED_ON
+    if sw & 0x6F == 0x27:
+        return OPERATION_ENABLED
+    if sw & 0x6F == 0x07:
+        return QUICK_STOP_ACTIVE
+    if sw & 0x4F == 0x0F:
+        return FAULT_REACTION
+    if sw & 0x4F == 0x08:
+        return FAULT
+    return UNKNOWN
+
+
+ENABLE, DISABLE, QUICK_STOP, FAULT_RESET = "enable", "disable", "quick_stop", "fault_reset"
+
+
+@dataclass
+class Axis:
+    """Master-side state of one drive: the request and the controlword it yields, one step per cycle."""
+
+    mode: int = MODE_CSP
+    request: str = DISABLE
+    state: str = UNKNOWN
+    _reset_phase: int = 0  # fault reset: 0 = bit 7 low, then 1 = bit 7 high (the rising edge)
+
+    def ask(self, request: str) -> None:
+        self.request = request
+        self._reset_phase = 0
+
+    def update(self, statusword: int | None) -> int:
+        """Decode ``statusword`` (None: none received yet) and return the next controlword."""
+        if statusword is not None:
+            self.state = decode_state(statusword)
+        s, r = self.state, self.request
+        if r == FAULT_RESET:
+            if s not in (FAULT, FAULT_REACTION):
+                self.request = DISABLE
+                return CW_DISABLE_VOLTAGE
+            if self._reset_phase == 0:
+                self._reset_phase = 1
+                return CW_DISABLE_VOLTAGE
+            self._reset_phase = 0
+            return CW_FAULT_RESET
+        if s in (FAULT, FAULT_REACTION, UNKNOWN, NOT_READY):
+            return CW_DISABLE_VOLTAGE
+        if r == QUICK_STOP:
+            if s in (OPERATION_ENABLED, QUICK_STOP_ACTIVE):
+                return CW_QUICK_STOP
+            self.request = DISABLE  # quick stop done (or never needed): the axis stays disabled
+            return CW_DISABLE_VOLTAGE
+        if r == DISABLE:
+            return CW_DISABLE_VOLTAGE if s in (SWITCH_ON_DISABLED, READY, QUICK_STOP_ACTIVE) else CW_SHUTDOWN
+        # r == ENABLE: one transition per cycle
+        if s == SWITCH_ON_DISABLED:
+            return CW_SHUTDOWN
+        if s == READY:
+            return CW_SWITCH_ON
+        if s == QUICK_STOP_ACTIVE:
+            return CW_DISABLE_VOLTAGE
+        return self.enabled_word()
+
+    def enabled_word(self) -> int:
+        return CW_ENABLE_OPERATION | (CW_IP_ENABLE if self.mode == MODE_IP else 0)
+
+    @property
+    def enabled(self) -> bool:
+        return self.state == OPERATION_ENABLED

@@ -1,0 +1,59 @@
+"""The drivers' error family and the texts of CANopen error codes (EMCY, SDO abort)."""
+
+from __future__ import annotations
+
+from canopen.emcy import EmcyError
+from canopen.sdo.exceptions import SdoAbortedError
+
+
+class DriveFault(RuntimeError):
+    """The bus, a node or a drive cannot do what was asked. The message names the node, joint and object."""
+
+
+# CiA 301 / CiA 402 emergency error codes that drives report; canopen's table names only the classes.
+_EMCY_CODES = {
+    0x0000: "error reset or no error",
+    0x1000: "generic error",
+    0x2310: "continuous over-current",
+    0x2320: "short circuit at outputs",
+    0x3210: "DC link over-voltage",
+    0x3220: "DC link under-voltage",
+    0x4210: "excess temperature device",
+    0x4310: "excess temperature drive",
+    0x5530: "data storage (non-volatile memory) error",
+    0x6010: "software reset (watchdog)",
+    0x7305: "incremental sensor 1 fault",
+    0x7500: "communication error",
+    0x8110: "CAN overrun (objects lost)",
+    0x8120: "CAN in error passive mode",
+    0x8130: "life guard error or heartbeat error",
+    0x8140: "recovered from bus off",
+    0x8210: "PDO not processed due to length error",
+    0x8220: "PDO length exceeded",
+    0x8611: "following error",
+    0x8612: "reference limit",
+    0x9000: "external error",
+    0xFF00: "device specific",
+}
+
+_REGISTER_BITS = ("generic", "current", "voltage", "temperature", "communication", "device profile",
+                  "reserved", "manufacturer")
+
+
+def emcy_text(code: int, register: int, data: bytes = b"") -> str:
+    """``0x8611 following error (class Monitoring), register 0x21: generic, device profile``."""
+    name = _EMCY_CODES.get(code)
+    cls = EmcyError(code, register, data, 0.0).get_desc()
+    what = f"{name} (class {cls})" if name and cls else (name or cls or "unknown code")
+    bits = [n for i, n in enumerate(_REGISTER_BITS) if register >> i & 1]
+    text = f"EMCY 0x{code:04X} {what}, error register 0x{register:02X}"
+    if bits:
+        text += f" ({', '.join(bits)})"
+    if any(data):
+        text += f", data {data.hex()}"
+    return text
+
+
+def abort_text(code: int) -> str:
+    """The CiA 301 text of an SDO abort code, from canopen's table."""
+    return str(SdoAbortedError(code))

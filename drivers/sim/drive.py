@@ -1,0 +1,211 @@
+"""A simulated CiA 402 servo drive: device state machine, cyclic synchronous position (8) and interpolated
+position (7) following with a second-order lag, software position limits, following-error detection, quick
+stop, the heartbeat-consumer reaction of 0x6007 and EMCY on faults. Positions are in counts.
+
+The axis follows its target as a critically damped second-order system with natural frequency ``omega``
+(rad/s): e(t) = (e0 + (v0 + omega e0) t) exp(-omega t), e = position - target, integrated exactly between
+frames. At a constant velocity v the lag is 2 v / omega.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from canopen.sdo.exceptions import SdoAbortedError
+
+from drivers import cia402
+from drivers.sim.node import ABORT_VALUE_RANGE, SimNode
+
+SW_MASKED = {
+    cia402.NOT_READY: 0x0000,
+    cia402.SWITCH_ON_DISABLED: 0x0040,
+    cia402.READY: 0x0021,
+    cia402.SWITCHED_ON: 0x0023,
+    cia402.OPERATION_ENABLED: 0x0027,
+    cia402.QUICK_STOP_ACTIVE: 0x0007,
+    cia402.FAULT_REACTION: 0x000F,
+    cia402.FAULT: 0x0008,
+}
+EMCY_FOLLOWING_ERROR = 0x8611
+EMCY_HEARTBEAT = 0x8130
+
+
+class SimDrive(SimNode):
+    def __init__(self, node_id: int, eds: Path, send, name: str, master_id: int = 0x7F,
+                 omega: float = 2 * math.pi * 30.0, initial_counts: int = 0) -> None:
+        self.omega = omega
+        self.initial_counts = initial_counts
+        super().__init__(node_id, eds, send, name, master_id)
+        self.frozen: int | None = None  # reported position while feedback is frozen
+        self._reset_application()
+
+    def _reset_application(self) -> None:
+        self.state = cia402.SWITCH_ON_DISABLED
+        self.pos = float(getattr(self, "pos", self.initial_counts))
+        self.vel = 0.0
+        self.target = self.pos
+        self.demand = self.pos  # target in effect (after limits)
+        self.controlword = 0
+        self.mode = 0
+        self.error_code = 0
+        self.limit_active = False
+        self.following_error = False
+        self.ip_active = False
+
+    # --- process values ---------------------------------------------------------------------------------
+
+    @property
+    def statusword(self) -> int:
+        sw = SW_MASKED[self.state] | cia402.SW_REMOTE
+        if self.state in (cia402.READY, cia402.SWITCHED_ON, cia402.OPERATION_ENABLED, cia402.FAULT_REACTION,
+                          cia402.QUICK_STOP_ACTIVE):
+            sw |= cia402.SW_VOLTAGE_ENABLED
+        if self.state != cia402.QUICK_STOP_ACTIVE and self.state not in (cia402.SWITCH_ON_DISABLED,
+                                                                          cia402.NOT_READY, cia402.FAULT):
+            sw |= cia402.SW_QUICK_STOP
+        if self.limit_active:
+            sw |= cia402.SW_INTERNAL_LIMIT
+        if self.following_error:
+            sw |= cia402.SW_FOLLOWING_ERROR
+        if self.state == cia402.OPERATION_ENABLED and (self.mode == cia402.MODE_CSP or self.ip_active):
+            sw |= cia402.SW_OP_MODE_12
+        if abs(self.pos - self.demand) < 2 and abs(self.vel) < 50:
+            sw |= cia402.SW_TARGET_REACHED
+        return sw
+
+    @property
+    def reported_position(self) -> int:
+        return self.frozen if self.frozen is not None else round(self.pos)
+
+    def read_live(self, index: int, sub: int):
+        if index == 0x6041:
+            return self.statusword
+        if index == 0x6064:
+            return max(-(2**31), min(2**31 - 1, self.reported_position))
+        if index == 0x6061:
+            return self.mode
+        if index == 0x60F4:
+            return round(self.demand - self.pos)
+        if index == 0x603F:
+            return self.error_code
+        if index == 0x1001:
+            return 0x01 if self.state in (cia402.FAULT, cia402.FAULT_REACTION) else 0
+        return None
+
+    def write_live(self, index: int, sub: int, value) -> None:
+        if index == 0x6060:
+            supported = self._value(0x6502, 0, 0)
+            bit = {1: 0x01, 3: 0x04, 6: 0x20, 7: 0x40, 8: 0x80}.get(value)
+            if bit is None or not supported & bit:
+                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            self.mode = value
+        elif index == 0x6040:
+            self._controlword(value)
+        elif index == 0x607A and self.mode == cia402.MODE_CSP:
+            self.target = float(value)
+        elif index == 0x60C1 and sub == 1 and self.mode == cia402.MODE_IP:
+            self.target = float(value)
+
+    # --- device state machine (CiA 402 figure 4) --------------------------------------------------------
+
+    def _controlword(self, cw: int) -> None:
+        old = self.controlword
+        self.controlword = cw
+        s = self.state
+        if s == cia402.FAULT:
+            if cw & 0x80 and not old & 0x80:
+                self.state = cia402.SWITCH_ON_DISABLED
+                self.following_error = False
+                self.error_code = 0
+                self.emcy(0x0000, 0x00)
+            return
+        if s == cia402.FAULT_REACTION:
+            return
+        if cw & 0x02 == 0:  # disable voltage
+            self.state = cia402.SWITCH_ON_DISABLED
+        elif cw & 0x06 == 0x02:  # quick stop
+            if s == cia402.OPERATION_ENABLED:
+                self._start_quick_stop()
+            elif s in (cia402.READY, cia402.SWITCHED_ON):
+                self.state = cia402.SWITCH_ON_DISABLED
+        elif cw & 0x0F == 0x06:  # shutdown
+            if s in (cia402.SWITCH_ON_DISABLED, cia402.SWITCHED_ON, cia402.OPERATION_ENABLED):
+                self.state = cia402.READY
+        elif cw & 0x0F == 0x07:  # switch on / disable operation
+            if s in (cia402.READY, cia402.OPERATION_ENABLED):
+                self.state = cia402.SWITCHED_ON
+        elif cw & 0x0F == 0x0F:  # enable operation
+            if s in (cia402.SWITCHED_ON, cia402.QUICK_STOP_ACTIVE) and self.mode in (cia402.MODE_CSP,
+                                                                                    cia402.MODE_IP):
+                self.state = cia402.OPERATION_ENABLED
+                self.demand = self.pos
+        self.ip_active = bool(cw & 0x10) and self.state == cia402.OPERATION_ENABLED
+
+    def _start_quick_stop(self) -> None:
+        self.state = cia402.QUICK_STOP_ACTIVE
+        self.demand = self.pos + self.vel / self.omega  # the ramp: come to rest just ahead
+
+    def fault(self, code: int, register: int = 0x01) -> None:
+        if self.state in (cia402.FAULT, cia402.FAULT_REACTION):
+            return
+        self.error_code = code
+        self.state = cia402.FAULT_REACTION
+        self.demand = self.pos + self.vel / self.omega
+        self.emcy(code, register)
+
+    def on_master_lost(self) -> None:
+        option = self._value(0x6007, 0, 1) if self.has(0x6007) else 1  # without 0x6007: fault
+        if option == 1:
+            self.fault(EMCY_HEARTBEAT, 0x11)
+        elif option == 2:
+            self.state = cia402.SWITCH_ON_DISABLED
+        elif option == 3 and self.state == cia402.OPERATION_ENABLED:
+            self._start_quick_stop()
+
+    # --- dynamics -----------------------------------------------------------------------------------------
+
+    def advance(self, now: float) -> None:
+        dt = now - self.now
+        if dt <= 0:
+            return
+        moving = self.state in (cia402.OPERATION_ENABLED, cia402.QUICK_STOP_ACTIVE, cia402.FAULT_REACTION)
+        if moving:
+            w = self.omega
+            e0 = self.pos - self.demand
+            b = self.vel + w * e0
+            k = math.exp(-w * dt)
+            self.pos = self.demand + (e0 + b * dt) * k
+            self.vel = (self.vel - w * b * dt) * k
+        else:
+            self.vel = 0.0
+        self.now = now
+        if self.state == cia402.FAULT_REACTION and abs(self.vel) < 1.0:
+            self.state = cia402.FAULT
+        if self.state == cia402.QUICK_STOP_ACTIVE and abs(self.vel) < 1.0:
+            option = self._value(0x605A, 0, 2) if self.has(0x605A) else 2
+            if option in (0, 1, 2, 3):
+                self.state = cia402.SWITCH_ON_DISABLED
+
+    def before_tpdo(self) -> None:
+        """At the SYNC: take the new target, check limits and the following error."""
+        if self.state != cia402.OPERATION_ENABLED:
+            return
+        if self.mode == cia402.MODE_IP and not self.ip_active:
+            return
+        target = self.target
+        lo, hi = self._limits()
+        self.limit_active = not lo <= target <= hi
+        self.demand = min(max(target, lo), hi)
+        window = self._value(0x6065, 0, 0xFFFFFFFF) if self.has(0x6065) else 0xFFFFFFFF
+        if window != 0xFFFFFFFF and abs(self.demand - self.pos) > window:
+            self.following_error = True
+            self.fault(EMCY_FOLLOWING_ERROR, 0x21)
+
+    def _limits(self) -> tuple[float, float]:
+        if not (self.has(0x607D, 1) and self.has(0x607D, 2)):
+            return -math.inf, math.inf
+        lo, hi = self._value(0x607D, 1, -(2**31)), self._value(0x607D, 2, 2**31 - 1)
+        if lo == 0 and hi == 0:
+            return -math.inf, math.inf
+        return float(lo), float(hi)
