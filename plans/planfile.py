@@ -40,6 +40,8 @@ MANIFEST = "manifest.yaml"
 ARRAYS = "arrays.npz"
 SEGMENT_KINDS = ("entry", "ring", "transition", "exit")
 PASSES = ("A", "B")
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml where built: the manifest of a long plan
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # has thousands of segments and gun events
 LIMIT_TOLERANCE = 0.01  # a trajectory may touch a limit; 1 % over is refused
 _REL = 1e-9
 
@@ -290,7 +292,7 @@ def save_plan(plan: Plan, folder: str | Path) -> Path:
         "figures": _plain(plan.figures),
     }
     _atomic_write(folder / ARRAYS, data)
-    _atomic_write(folder / MANIFEST, yaml.safe_dump(manifest, sort_keys=False, width=110).encode())
+    _atomic_write(folder / MANIFEST, yaml.dump(manifest, Dumper=_DUMPER, sort_keys=False, width=110).encode())
     return folder
 
 
@@ -329,7 +331,7 @@ def load_plan(folder: str | Path, cell: CellConfig | None = None) -> Plan:
     if not folder.is_dir():
         raise PlanError(f"{folder}: not a plan folder (expected {MANIFEST} and {ARRAYS} inside)")
     try:
-        raw = yaml.safe_load(mpath.read_text(encoding="utf-8"))
+        raw = yaml.load(mpath.read_text(encoding="utf-8"), Loader=_LOADER)
     except OSError as exc:
         raise PlanError(f"{where}: cannot read: {exc.strerror or exc}") from None
     except (yaml.YAMLError, UnicodeDecodeError) as exc:

@@ -36,7 +36,7 @@ def synthetic_plan(
 ) -> Plan:
     """A plan for ``cell``'s joints: every joint oscillates around the middle of its range."""
     n = len(cell.joints)
-    samples = int(round(duration_s * rate_hz)) + 1
+    samples = round(duration_s * rate_hz) + 1
     t = np.linspace(0.0, duration_s, samples)
     ramp = min(5.0, duration_s / 4)
     win, dwin = _window(t, duration_s, ramp)

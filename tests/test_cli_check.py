@@ -18,10 +18,15 @@ CELL_YAML = ROOT / "config" / "cell.yaml"
 
 
 def ductpaint(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    """Run the installed console script where there is one (CI), else the checkout's module."""
+    script = Path(sys.executable).with_name("ductpaint")
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
-    return subprocess.run([sys.executable, "-m", "streamer", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=ROOT)
+    if script.exists():
+        cmd = [str(script)]
+    else:
+        cmd = [sys.executable, "-m", "streamer"]
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT)
 
 
 @pytest.fixture(scope="module")

@@ -104,7 +104,8 @@ def test_relative_paths_resolve_against_the_file(tmp_path, cell_yaml_text):
 
 _leaves = st.one_of(st.none(), st.booleans(), st.integers(-(2**40), 2**40),
                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
-                    st.lists(st.integers(), max_size=2), st.dictionaries(st.text(max_size=3), st.integers(), max_size=2))
+                    st.lists(st.integers(), max_size=2),
+                    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2))
 
 
 def _paths(obj, prefix=()):

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
-import re
 import dataclasses
 import hashlib
+import re
 
 import numpy as np
 import pytest
@@ -135,7 +136,7 @@ def test_wrong_shape(tmp_path, plan):
 
 def test_other_joints_are_refused(tmp_path, plan, cell):
     joints = tuple(dataclasses.replace(j, name=f"axis{i}") for i, j in enumerate(plan.joints))
-    with pytest.raises(PlanError, match="made for joints axis0, .*the cell 'cell1' has j1"):
+    with pytest.raises(PlanError, match=r"made for joints axis0, .*the cell 'cell1' has j1"):
         load_plan(_save(tmp_path, _with(plan, joints=joints)), cell)
 
 
@@ -180,7 +181,7 @@ def test_gun_events_outside_and_out_of_order(tmp_path, plan):
     with pytest.raises(PlanError, match=r"gun_events\[1\]\.t: gun events out of order"):
         load_plan(_save(tmp_path, _with(plan, gun_events=tuple(ev)), "a"))
     late = (*plan.gun_events[:-1], GunEvent(plan.duration_s + 5, False, 0.0, 2))
-    with pytest.raises(PlanError, match="outside the plan"):
+    with pytest.raises(PlanError, match=r"outside the plan"):
         load_plan(_save(tmp_path, _with(plan, gun_events=late), "b"))
     left_on = plan.gun_events[:-1]
     with pytest.raises(PlanError, match="gun is left on"):
@@ -204,7 +205,7 @@ def test_unsupported_version(tmp_path, plan):
 def test_arrays_file_must_stay_inside_the_folder(tmp_path, plan):
     folder = _save(tmp_path, plan)
     _edit_manifest(folder, lambda m: m["arrays"].update(file="../elsewhere.npz"))
-    with pytest.raises(PlanError, match="arrays.file: must be a file name inside the plan folder"):
+    with pytest.raises(PlanError, match=r"arrays\.file: must be a file name inside the plan folder"):
         load_plan(folder)
 
 
@@ -246,10 +247,8 @@ def test_mutated_manifests_raise_only_plan_error(tmp_path_factory, small_plan, c
         else:
             parent[path[-1]] = data.draw(_leaf)
     (folder / MANIFEST).write_text(yaml.safe_dump(doc))
-    try:
+    with contextlib.suppress(PlanError):  # refusing is fine; any other exception fails the test
         load_plan(folder, cell)
-    except PlanError:
-        pass
 
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -258,7 +257,8 @@ def test_mutated_arrays_raise_only_plan_error(tmp_path_factory, small_plan, cell
     t, q, qd = small_plan.t.copy(), small_plan.q.copy(), small_plan.qd.copy()
     arrays = {"t": t, "q": q, "qd": qd}
     kind = data.draw(st.sampled_from(["nan", "inf", "shuffle", "shape", "big"]))
-    name = data.draw(st.sampled_from(sorted(arrays)))
+    # a huge last time is a valid (long, slow) plan; a huge position or velocity is not
+    name = data.draw(st.sampled_from(["q", "qd"] if kind == "big" else sorted(arrays)))
     arr = arrays[name]
     idx = data.draw(st.integers(0, arr.size - 1))
     if kind in ("nan", "inf", "big"):
