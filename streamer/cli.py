@@ -14,9 +14,11 @@ import sys
 from collections.abc import Sequence
 
 from cell import ConfigError
+from drivers import DriveFault
 from plans.errors import PlanError
+from streamer.errors import StreamerError
 
-COMMANDS = ("check",)  # the order of the help text
+COMMANDS = ("check", "demo")  # the order of the help text
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
@@ -25,7 +27,7 @@ class UsageError(Exception):
     """Bad input on the command line or in a file it names (exit status 2)."""
 
 
-USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, PlanError, UsageError)
+USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, PlanError, UsageError, StreamerError, DriveFault)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,184 @@
+"""``ductpaint demo``: the whole system on a simulated cell, in virtual time unless ``--realtime``.
+
+Boots the simulated drives and gun node on a python-can virtual bus (the cell config with the bus swapped),
+starts the streamer with an embedded Zenoh session on loopback, runs the reference plan and prints a summary.
+A run folder (events, state trace, candump log, journal) is written under ``--run-dir``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from cell import CellConfig, load_cell
+from plans.planfile import Plan, load_plan, save_plan
+from streamer.cli import UsageError, emit_json
+from streamer.errors import StreamerError
+
+DEFAULT_CELL = Path(__file__).resolve().parents[2] / "config" / "cell.yaml"
+DEMO_PLAN_S = 40.0
+
+
+def reference_plan(cell: CellConfig) -> Plan:
+    """The plan the demo runs. Until the planner's reference plan exists: a synthetic one for the cell.
+
+    The one function to switch when the planner lands (plan the reference duct here instead).
+    """
+    from plans.synthetic import synthetic_plan
+
+    return synthetic_plan(cell, duration_s=DEMO_PLAN_S, rings=4, name="demo-synthetic")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="run the reference plan on a simulated cell (virtual time by default)")
+    p.add_argument("--cell", default=str(DEFAULT_CELL), help="cell configuration (default: config/cell.yaml)")
+    p.add_argument("--plan", help="plan folder to run instead of the reference plan")
+    p.add_argument("--realtime", action="store_true", help="run on the wall clock with the real-time settings")
+    p.add_argument("--until", type=float, metavar="SECONDS", help="stop along the path at this plan time")
+    p.add_argument("--script", metavar="SCRIPT", help="commands at job times (e.g. '30 pause', '35 resume')")
+    p.add_argument("--can-log", metavar="FILE", help="also copy the candump log of every frame here")
+    p.add_argument("--run-dir", metavar="DIR", help="folder for run records (default: the cell's run_dir)")
+    p.add_argument("--listen", metavar="ENDPOINT", action="append",
+                   help="Zenoh listen endpoint (default: the cell's, tcp/127.0.0.1:7447)")
+    p.add_argument("--no-zenoh", action="store_true", help="run without the Zenoh session")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from streamer.job import prepare_plan
+    from streamer.runner import END_STATES, Streamer, virtual_cell
+    from streamer.runrecord import RunRecord
+    from streamer.script import ScriptFeed, load_script
+    from streamer.sim_rig import boot_sim
+
+    if args.until is not None and not args.until > 0:
+        raise UsageError(f"demo: --until {args.until:g}: must be a positive number of seconds of plan time")
+    for ep in args.listen or []:
+        if not ep.startswith(("tcp/127.", "tcp/localhost:", "udp/127.", "tcp/[::1]")):
+            raise UsageError(f"demo: --listen {ep}: the demo listens on loopback only (tcp/127.0.0.1:PORT)")
+    cell = load_cell(args.cell)
+    steps = load_script(args.script) if args.script else []
+    root = Path(args.run_dir) if args.run_dir else cell.run_dir
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StreamerError(f"{root}: cannot create the run folder: {exc.strerror or exc}") from None
+    vcell = virtual_cell(cell)
+    if args.plan:
+        plan_dir = Path(args.plan)
+        plan = load_plan(plan_dir, vcell)
+    else:
+        plan = reference_plan(vcell)
+    header = {"plan": plan.name, "cell": cell.name, "period_s": cell.period_s,
+              "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+              "mode": "realtime" if args.realtime else "virtual"}
+    record = RunRecord(root, plan.name, header)
+    if not args.plan:
+        plan_dir = save_plan(plan, record.folder / "plan")  # saved first, then loaded like any plan
+        plan = load_plan(plan_dir, vcell)
+    header["plan_dir"] = str(plan_dir)
+    header["plan_sha256"] = hashlib.sha256((Path(plan_dir) / "arrays.npz").read_bytes()).hexdigest()
+    record.journal.records[0].update({k: header[k] for k in ("plan_dir", "plan_sha256")})
+    record.journal.append({"kind": "plan", "rings": [r.ring for r in plan.rings],
+                           "duration_s": plan.duration_s})
+    console = _console(args)
+    rig = boot_sim(cell, can_log=record.can_log, realtime=args.realtime)
+    try:
+        feed = ScriptFeed(steps, prepare_plan(plan, rig.cell, str(plan_dir)), until_s=args.until)
+        streamer = Streamer(rig.cell, rig.drivers, sim=rig.sim, realtime=args.realtime,
+                            zenoh=not args.no_zenoh, listen=args.listen, record=record, script=feed)
+        wall0 = time.perf_counter()
+        try:
+            max_job_s = plan.duration_s * 12 + 60 + (steps[-1].t if steps else 0.0)
+            until = lambda job: feed.finished and job.state in END_STATES  # noqa: E731
+            _run_with_progress(streamer, plan, until, max_job_s, console)
+        finally:
+            wall = time.perf_counter() - wall0
+            summary = streamer.close()
+    finally:
+        rig.close()
+    summary["wall_s"] = wall
+    summary["job_s"] = streamer.cycle.k * cell.period_s
+    summary["virtual_speed"] = (summary["job_s"] / wall) if (wall > 0 and not args.realtime) else None
+    summary["gun_record"] = _gun_figures(rig.sim)
+    if args.can_log:
+        Path(args.can_log).write_bytes(record.can_log.read_bytes())
+        summary["can_log"] = str(args.can_log)
+    ok = summary["state"] in ("done", "stopped") and not summary["faults"]
+    summary["ok"] = ok
+    if args.json:
+        emit_json(_plain(summary))
+    else:
+        _print(summary, console)
+    return 0 if ok else 1
+
+
+def _console(args: argparse.Namespace):
+    from rich.console import Console
+
+    return Console(file=sys.stderr if args.json else sys.stdout)
+
+
+def _run_with_progress(streamer, plan: Plan, until, max_job_s: float, console) -> None:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]{task.fields[state]:<10}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+                  TextColumn("plan {task.completed:6.1f}/{task.total:.0f} s"), TextColumn("{task.fields[extra]}"),
+                  TimeElapsedColumn(), console=console, transient=False) as bar:
+        task = bar.add_task("job", total=plan.duration_s, state="idle", extra="")
+
+        def on_cycle(cycle) -> None:
+            job = cycle.job
+            s = job.ts.state.s if job.ts else 0.0
+            seg = job.segment()
+            ring = f"ring {seg['ring']} {seg['pass']}" if seg and seg["ring"] is not None else (seg or {}).get("kind", "")
+            gun = "gun on" if job._gun_on else ""
+            bar.update(task, completed=s, state=job.state, extra=f"{ring:<10} {gun}")
+
+        streamer.run(until, max_job_s, on_cycle, every=50)
+        on_cycle(streamer.cycle)
+
+
+def _gun_figures(sim) -> dict[str, Any]:
+    recs = sim.gun.records
+    return {"switches": len(recs), "on": sum(1 for r in recs if r.on)}
+
+
+def _plain(obj: Any) -> Any:
+    return json.loads(json.dumps(obj, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+def _print(s: dict[str, Any], console) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"ductpaint demo: {s['plan']}", show_header=False)
+    c = s["cycle"]
+    rows = [
+        ("result", f"{s['state']}" + (" (faults: " + "; ".join(f["text"] for f in s["faults"]) + ")"
+                                      if s["faults"] else "")),
+        ("duration", f"{s['job_s']:.1f} s job time (plan time {s['plan_time_s']:.1f} s), {s['wall_s']:.1f} s wall"
+         + (f", {s['virtual_speed']:.1f}× real time" if s.get("virtual_speed") else "")),
+        ("rings painted", f"{s['rings_painted']} of {s['rings_planned']}"
+         + (f" ({s['rings_incomplete']} incomplete)" if s["rings_incomplete"] else "")),
+        ("gun on", f"{s['gun_on_s']:.2f} s"),
+        ("paint used", f"{s['paint_l'] * 1000:.1f} mL"),
+        ("largest following error", f"{s['following_error_max'] * 1000:.3f} mm|mrad"),
+        ("limit violations", f"{s['limit_violations']} (peak v {s['peak_over_limit']['velocity']:.0%}, "
+         f"a {s['peak_over_limit']['acceleration']:.0%}, j {s['peak_over_limit']['jerk']:.0%} of the limits)"),
+        ("cycle", f"{c['cycles']} cycles of {c['period_ms']:g} ms, {c['overruns']} overruns"
+         + (f", compute p50 {c['compute_ms']['p50']:.3f} / p99 {c['compute_ms']['p99']:.3f} / max "
+            f"{c['compute_ms']['max']:.3f} ms" if c["compute_ms"]["max"] else "")),
+        ("run record", s.get("run_dir", "")),
+    ]
+    if s.get("realtime"):
+        rows.append(("real time", s["realtime"]))
+    for k, v in rows:
+        t.add_row(k, v)
+    console.print(t)
