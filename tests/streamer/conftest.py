@@ -4,6 +4,7 @@ and a decoder of candump logs that shares no code with the streamer (python-can'
 from __future__ import annotations
 
 import json
+import re
 import socket
 import struct
 import threading
@@ -41,19 +42,48 @@ def short_plan(cell, tmp_path_factory):
 @dataclass
 class Decoded:
     q: np.ndarray  # (K, n) joint targets in effect at each SYNC (SI), from the RPDOs sent before it
+    enabled: np.ndarray  # (K,) bool: every axis' controlword said "enable operation" (0x0F in bits 0..3)
     gun_on: np.ndarray  # (K,) bool
     flux_raw: np.ndarray  # (K,) int
     frames: list[tuple[int, bytes]]  # every frame from the first SYNC on: (COB-ID, data)
+    damaged: int  # lines of the log that are not candump lines
+
+
+_LINE = re.compile(rb"^\(\d+\.\d+\) \S+ [0-9A-F]{3}#[0-9A-F]{0,16}( [RT])?$")
+
+
+def clean_log(path: Path) -> tuple[Path, int, int]:
+    """A copy of the log without damaged lines; (copy, damaged lines, damaged lines after the first SYNC).
+
+    The drivers' boot phase writes the log from two threads (canopen's listener and the caller) through one
+    text file, which can interleave and damage bytes (seen up to the first cycles, when the damaged buffer is
+    flushed): a drivers defect, reported. Callers check that every SYNC of the run is in the log.
+    """
+    good, bad, bad_after_sync, synced = [], 0, 0, False
+    for line in Path(path).read_bytes().split(b"\n"):
+        if not line:
+            continue
+        if _LINE.match(line):
+            good.append(line)
+            synced = synced or b" 080#" in line
+        else:
+            bad += 1
+            bad_after_sync += synced
+    out = Path(str(path) + ".clean")
+    out.write_bytes(b"\n".join(good) + b"\n")
+    return out, bad, bad_after_sync
 
 
 def decode_log(path: Path, cell) -> Decoded:
     """Per SYNC: the latest RPDO1 target of every joint (bytes 0..3, INTEGER32) and the gun RPDO (<Bh)."""
+    path, bad, _ = clean_log(path)
     node_index = {j.node_id: i for i, j in enumerate(cell.joints)}
     cpu = np.array([j.counts_per_unit * j.sign for j in cell.joints], dtype=float)
     off = np.array([j.offset_counts for j in cell.joints], dtype=float)
     targets = np.full(len(cell.joints), np.nan)
+    cw = np.zeros(len(cell.joints), dtype=int)
     gun = (False, 0)
-    qs, guns, flux, frames = [], [], [], []
+    qs, en, guns, flux, frames = [], [], [], [], []
     started = False
     with can.CanutilsLogReader(str(path)) as reader:
         for msg in reader:
@@ -61,16 +91,20 @@ def decode_log(path: Path, cell) -> Decoded:
             if cid == 0x080:
                 started = True
                 qs.append((targets - off) / cpu)
+                en.append(bool(((cw & 0x0F) == 0x0F).all()))
                 guns.append(gun[0])
                 flux.append(gun[1])
             elif 0x201 <= cid <= 0x27F and cid - 0x200 in node_index and len(data) >= 4:
-                targets[node_index[cid - 0x200]] = struct.unpack_from("<i", data)[0]
+                i = node_index[cid - 0x200]
+                targets[i] = struct.unpack_from("<i", data)[0]
+                if len(data) >= 6:
+                    cw[i] = struct.unpack_from("<H", data, 4)[0]
             elif cid == 0x200 + cell.gun.node_id and len(data) >= 3:
                 do, ao = struct.unpack_from("<Bh", data)
                 gun = (bool(do & 1), ao)
             if started:
                 frames.append((cid, data))
-    return Decoded(np.array(qs), np.array(guns), np.array(flux), frames)
+    return Decoded(np.array(qs), np.array(en), np.array(guns), np.array(flux), frames, bad)
 
 
 def quantum(cell) -> np.ndarray:
