@@ -315,11 +315,13 @@ class Job:
         self.faults.append(f)
         self._event("fault", **f)
         if self.state == "fault":
-            if joint:
+            if joint is not None and joint in self.names:
                 self._requests.append(("quick_stop", (joint,)))
             return
+        if self._gun_on:  # at once: before anything else this cycle
+            self._event("gun", on=False, flux_l_min=0.0, reason="fault")
         self._gun_on, self._flux = False, 0.0
-        if joint is not None and source != "following_error":
+        if joint is not None and joint in self.names:
             self._requests.append(("quick_stop", (joint,)))
         elif source == "bus":
             self._requests.append(("quick_stop", None))

@@ -1,0 +1,143 @@
+"""Each fault while painting: the gun closes at once, the healthy axes stop along the path, the lost axis is
+quick-stopped, and the job stays in fault until reset. Driven through Zenoh against the simulated cell."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+
+def _painting(live, short_plan) -> None:
+    folder, _ = short_plan
+    c = live.client
+    assert c.cmd("load", {"plan": str(folder)})["ok"]
+    assert c.cmd("enable")["ok"]
+    c.wait(lambda s: s["state"] == "ready", 20, "ready")
+    assert c.cmd("start")["ok"]
+    c.wait(lambda s: s["state"] == "running" and s["gun"]["on"], 60, "painting")
+
+
+def _fault_checks(live, source: str | tuple[str, ...], joint: str | None) -> dict:
+    c = live.client
+    sources = (source,) if isinstance(source, str) else source
+    s = c.wait(lambda s: s["state"] == "fault", 20, f"fault ({source})")
+    c.wait(lambda s: s["rate"] == 0.0, 20, "at rest along the path")
+    ev = [e for e in c.events if e["kind"] == "fault"]
+    assert ev and ev[0]["source"] in sources, ev
+    if joint is not None:
+        assert ev[0]["joint"] == joint
+    t_fault = ev[0]["t"]
+    gun_off = [e for e in c.events if e["kind"] == "gun" and not e["on"] and e["t"] >= t_fault]
+    assert gun_off and gun_off[0]["t"] == t_fault  # in the same cycle as the fault
+    # refused while in fault; nothing changes
+    r = c.cmd("start")
+    assert not r["ok"] and r["state"] == "fault"
+    r = c.cmd("resume")
+    assert not r["ok"] and r["state"] == "fault"
+    return s
+
+
+def _on_path_after(live) -> None:
+    """Every setpoint from the fault on is on the plan's path (the job's own record of what it sent)."""
+    job = live.job
+    traj = job.prepared.traj
+    q = traj.position(job.ts.state.s)
+    assert max(abs(q - job.q_cmd)) < 1e-12
+
+
+def _others_enabled(live, lost: int) -> None:
+    """The lost axis left operation enabled (quick stop); the healthy ones still follow the path."""
+    from drivers import cia402
+
+    sim = live.rig.sim
+    for j in live.rig.cell.joints:
+        state = sim.drive(j.node_id).state
+        if j.node_id == lost:
+            assert state != cia402.OPERATION_ENABLED, (j.name, state)
+        else:
+            assert state == cia402.OPERATION_ENABLED, (j.name, state)
+
+
+def test_heartbeat_loss_quick_stops_that_axis(live, short_plan):
+    _painting(live, short_plan)
+    live.rig.sim.silence(5)
+    # a silent node's feedback stops first: its following error or its heartbeat, whichever comes first
+    _fault_checks(live, ("heartbeat_lost", "following_error", "feedback_missing"), "j5")
+    live.client.wait(lambda s: any(f["source"] == "heartbeat_lost" for f in s["faults"]), 20, "heartbeat lost")
+    _on_path_after(live)
+    _others_enabled(live, 5)
+    live.rig.sim.silence(5, False)
+
+
+def test_emcy_then_reset_and_retract(live, short_plan):
+    _painting(live, short_plan)
+    live.rig.sim.inject_emcy(4, 0x2310)
+    _fault_checks(live, "emcy", "j4")
+    _on_path_after(live)
+    _others_enabled(live, 4)
+    c = live.client
+    r = c.cmd("reset")
+    assert r["ok"], r
+    s = c.wait(lambda s: s["state"] == "stopped", 30, "stopped after the reset")
+    assert not s["faults"]
+    assert c.cmd("retract")["ok"]
+    c.wait(lambda s: s["state"] == "done", 60, "retracted")
+
+
+def test_following_error(live, short_plan):
+    _painting(live, short_plan)
+    live.rig.sim.freeze(2)  # encoder stuck: the drive moves on, the feedback does not
+    _fault_checks(live, "following_error", "j2")
+    _on_path_after(live)
+    _others_enabled(live, 2)
+
+
+def test_drive_fault(live, short_plan):
+    _painting(live, short_plan)
+    live.rig.sim.fault(7)
+    s = live.client.wait(lambda s: s["state"] == "fault", 20, "fault")
+    assert any(f.get("joint") == "j7" for f in s["faults"])
+    live.client.wait(lambda s: s["rate"] == 0.0 and not s["gun"]["on"], 20, "at rest, gun closed")
+
+
+def test_bus_error(live, short_plan):
+    _painting(live, short_plan)
+    with live.rig.sim._lock:
+        live.rig.sim.bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True, is_extended_id=True,
+                                          data=bytes(8)))
+    _fault_checks(live, "bus_error", None)
+
+
+@pytest.mark.parametrize("period_s", [0.002])
+def test_overrun_streak_is_a_fault(cell, short_plan, tmp_path, period_s):
+    """A cycle that cannot keep its deadlines (here: 3 ms of extra work in a 2 ms cycle) faults the job."""
+    import dataclasses
+    import time
+
+    from streamer.job import prepare_plan
+    from streamer.runner import Streamer
+    from streamer.script import ScriptFeed
+    from streamer.sim_rig import boot_sim
+
+    _, plan = short_plan
+    fast = dataclasses.replace(cell, period_s=period_s)
+    rig = boot_sim(fast, realtime=True)
+    try:
+        feed = ScriptFeed([], prepare_plan(plan, rig.cell))
+        slow = {"on": False}
+
+        def script(job, t):
+            if job.state == "running" and job.ts.state.s > 0.5:
+                slow["on"] = True
+            if slow["on"]:
+                time.sleep(0.003)
+            return feed(job, t)
+
+        st = Streamer(rig.cell, rig.drivers, realtime=True, zenoh=False, script=script, overrun_limit=5)
+        st.run(lambda job: job.state == "fault" and job.ts.at_rest, max_job_s=30.0)
+        summary = st.close()
+    finally:
+        rig.close()
+    assert summary["state"] == "fault"
+    assert summary["faults"][0]["source"] == "cycle" and "overrun" in summary["faults"][0]["text"]
+    assert summary["cycle"]["worst_overrun_streak"] >= 5
