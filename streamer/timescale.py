@@ -170,6 +170,8 @@ class TimeScale:
         self.target_rate = 0.0
         self.goal: float | None = None  # goto target, None in rate mode
         self.end_s = bounds.duration_s
+        self.clamped = 0  # steps where ṡ would have gone below zero in rate mode (see step)
+        self._u_hold = 0.0
 
     # --- requests ----------------------------------------------------------------------------------------
     def set_rate(self, rate: float) -> None:
@@ -199,10 +201,21 @@ class TimeScale:
             inp.target_velocity = [0.0]
             inp.max_velocity = [max(min(speed, b.speed_cap), 1e-3)]
         else:
-            u = max(st.sd, self.target_rate)
-            b = self.bounds.bounds(st.s, u)
+            # the bounds of a transition are those of its fastest rate, held until it ends: bounds that loosen
+            # as ṡ falls would let Ruckig brake later and later and overshoot below zero at the end
+            b_now = self.bounds.bounds(st.s, max(self._u_hold, st.sd))
+            want = min(self.target_rate,
+                       self.bounds.bounds(st.s, max(self._u_hold, st.sd, self.target_rate)).speed_cap)
+            if st.sdd < 0.0 and want > st.sd and st.sd - st.sdd * st.sdd / (2.0 * b_now.sddd_max) < 0.0:
+                # late in a stop: turning s̈ around at the jerk bound would take ṡ below zero (the path
+                # backwards), so the stop finishes with its own bounds and the new rate follows from rest
+                target, b = 0.0, b_now
+            else:
+                target = want
+                self._u_hold = max(self._u_hold, st.sd, target)
+                b = self.bounds.bounds(st.s, self._u_hold)
             inp.control_interface = ControlInterface.Velocity
-            inp.target_velocity = [min(self.target_rate, b.speed_cap)]
+            inp.target_velocity = [target]
             inp.max_velocity = [SPEED_MAX * 2]
         inp.max_acceleration = [b.sdd_max]
         inp.max_jerk = [b.sddd_max]
@@ -217,12 +230,18 @@ class TimeScale:
         sddd = (sdd - st.sdd) / self.period_s
         if self.goal is not None and result == Result.Finished:
             s, sd, sdd = self.goal, 0.0, 0.0
+        if self.goal is None and sd < 0.0:
+            # never backwards in rate mode (a bound that tightened mid-stop): hold at rest where ṡ crossed 0
+            self.clamped += 1
+            s, sd, sdd = max(s, st.s), 0.0, 0.0
         if s >= self.end_s:  # the plan ends at rest: clamp s, the joints are already still
             s, sd, sdd = self.end_s, 0.0, 0.0
         elif s <= 0.0 and sd <= 0.0:
             s, sd, sdd = 0.0, 0.0, 0.0
         if abs(sd) < 1e-12 and abs(sdd) < 1e-9 and self.goal is None and self.target_rate == 0.0:
             sd, sdd = 0.0, 0.0
+        if self.goal is None and abs(sdd) < 1e-9 and abs(sd - min(self.target_rate, b.speed_cap)) < 1e-9:
+            self._u_hold = sd  # the transition has ended: the bounds may loosen from here
         self.state = Rate(s, sd, sdd, sddd)
         return self.state
 
@@ -231,6 +250,7 @@ class TimeScale:
         self.state = Rate(min(max(s, 0.0), self.end_s), 0.0, 0.0, 0.0)
         self.target_rate = 0.0
         self.goal = None
+        self._u_hold = 0.0
 
 
 def joint_motion(sample: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], r: Rate
