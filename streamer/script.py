@@ -16,6 +16,7 @@ time). Commands are fed to the job in the cycle itself, so a script run in virtu
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,7 @@ class Step:
 
 def parse_script(text: str, where: str = "<script>") -> list[Step]:
     stripped = text.strip()
-    if stripped.startswith(("-", "[")):
+    if re.match(r"(-\s|\[)", stripped):  # a YAML list ("-5 pause" is a text line with a bad time)
         return _from_yaml(stripped, where)
     steps = []
     for n, line in enumerate(text.splitlines(), 1):
