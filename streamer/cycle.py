@@ -14,7 +14,6 @@ replies to the :class:`CommandPort`. A cycle that ends after the next deadline i
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -176,7 +175,3 @@ class Cycle:
                 on_cycle(self)
             if until(self.job):
                 break
-
-
-def wall() -> float:
-    return time.perf_counter()

@@ -8,6 +8,7 @@ Zenoh session and every helper thread are created before this is called (DESIGN.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import gc
@@ -60,14 +61,10 @@ def make_realtime(priority: int = 80, cpu: int | None = None, lock_memory: bool 
 
 def undo_realtime() -> None:
     """Back to normal scheduling on the calling thread (end of a job, tests)."""
-    try:
+    with contextlib.suppress(PermissionError, OSError, AttributeError):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (PermissionError, OSError, AttributeError):
-        pass
-    try:
+    with contextlib.suppress(OSError, AttributeError):
         os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
-    except (OSError, AttributeError):
-        pass
 
 
 class GcPaused:

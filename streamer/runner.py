@@ -13,7 +13,6 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from cell import CellConfig
@@ -155,8 +154,3 @@ class Streamer:
         if self.zio is not None:
             self.zio.close()
         return summary
-
-
-def run_folder(root: str | Path, plan_name: str, header: dict[str, Any], folder: str | Path | None = None
-               ) -> RunRecord:
-    return RunRecord(root, plan_name, header, folder)

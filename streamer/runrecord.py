@@ -113,8 +113,8 @@ class RunRecord:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.can_log = self.folder / "can.log"
-        self._events = open(self.folder / "events.jsonl", "a", encoding="utf-8")
-        self._trace = open(self.folder / "state.jsonl", "a", encoding="utf-8")
+        self._events = open(self.folder / "events.jsonl", "a", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        self._trace = open(self.folder / "state.jsonl", "a", encoding="utf-8")  # noqa: SIM115
         self.journal = Journal(self.folder, header)
         self._next_trace = 0.0
 

@@ -96,7 +96,7 @@ class PathBounds:
         self.a_max = np.asarray(a_max, dtype=float) * safety
         self.j_max = np.asarray(j_max, dtype=float) * safety
         # window maxima per block, precomputed: the bounds at s only look up its block
-        span = int(math.ceil(LOOKAHEAD_S / BLOCK_S))
+        span = math.ceil(LOOKAHEAD_S / BLOCK_S)
         self._wv, self._wa, self._wj = (np.array([x[max(k - span, 0):k + span + 1].max(axis=0)
                                                   for k in range(nblocks)]) for x in (self._v, self._a, self._j))
         self._nblocks = nblocks
@@ -114,7 +114,7 @@ class PathBounds:
         a block are computed once per grid value and cached.
         """
         k = min(max(int(s / BLOCK_S), 0), self._nblocks - 1)
-        ui = int(math.ceil(max(u, 0.0) * U_GRID - 1e-9))
+        ui = math.ceil(max(u, 0.0) * U_GRID - 1e-9)
         b = self._cache.get((k, ui))
         if b is None:
             b = self._cache[(k, ui)] = self._bounds(k, ui / U_GRID)

@@ -138,7 +138,10 @@ def _run_with_progress(streamer, plan: Plan, until, max_job_s: float, console) -
             job = cycle.job
             s = job.ts.state.s if job.ts else 0.0
             seg = job.segment()
-            ring = f"ring {seg['ring']} {seg['pass']}" if seg and seg["ring"] is not None else (seg or {}).get("kind", "")
+            if seg and seg["ring"] is not None:
+                ring = f"ring {seg['ring']} {seg['pass']}"
+            else:
+                ring = (seg or {}).get("kind", "")
             gun = "gun on" if job._gun_on else ""
             bar.update(task, completed=s, state=job.state, extra=f"{ring:<10} {gun}")
 

@@ -189,7 +189,7 @@ def test_following_error_beyond_the_window(cell, plan):
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(st.sampled_from(VERBS + ("noise",)), min_size=1, max_size=25), st.integers(0, 400))
+@given(st.lists(st.sampled_from((*VERBS, "noise")), min_size=1, max_size=25), st.integers(0, 400))
 def test_any_command_sequence_keeps_the_machine_consistent(cell, plan, verbs, gap):
     """Whatever arrives, the state stays a known one, a refused command changes nothing, the gun is closed
     outside the painting states and the setpoints stay within the position limits."""

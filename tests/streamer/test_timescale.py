@@ -90,7 +90,7 @@ def test_retract_runs_backwards_to_the_entry_within_limits(tight):
 def test_speed_above_the_plan_is_capped_by_the_limits(tight):
     """At 120 % a plan that already uses 90 % of the velocity limit runs at most at 1/0.9 of its speed."""
     plan, lim = tight
-    q, s, worst = _run(plan, lim, [], int(25.0 / DT), speed=1.2)
+    _, s, worst = _run(plan, lim, [], int(25.0 / DT), speed=1.2)
     assert (worst <= 1.01).all()
     rate = np.diff(s) / DT
     assert rate.max() > 1.0  # it did go faster than planned where the limits allow
