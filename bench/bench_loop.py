@@ -1,0 +1,185 @@
+"""Benchmark of the streamer's control loop. ``python bench/bench_loop.py [--json] [--seconds S]``
+
+1. Compute time per cycle (read → update → write → sync; 10 axes, gun, Zenoh publishing to a subscriber) at
+   4 ms and 1 ms, on the wall clock with the real-time settings where granted, the simulated cell running in
+   its own thread (it shares the CPUs and the GIL: the figures include that).
+2. Wake-up lateness of that loop against a bare timer loop (same clock, same settings, no work) measured in the
+   same run: the ratio of the p99s says what the loop adds.
+3. Virtual-time speed: seconds of plan per second of wall time in lock-step with the simulated cell, and the
+   same for the streamer's own update alone (what the streamer costs without drivers and simulator).
+
+Figures are distributions (p50/p99/max) and ratios measured in one run; nothing here is a pass/fail test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cell import load_cell  # noqa: E402
+from plans.synthetic import synthetic_plan  # noqa: E402
+from streamer.clock import RealClock  # noqa: E402
+from streamer.job import Command, Inputs, Job, prepare_plan  # noqa: E402
+from streamer.rt import GcPaused, make_realtime, undo_realtime  # noqa: E402
+from streamer.runner import END_STATES, Streamer  # noqa: E402
+from streamer.script import ScriptFeed  # noqa: E402
+from streamer.sim_rig import boot_sim  # noqa: E402
+
+CELL = Path(__file__).resolve().parents[1] / "config" / "cell.yaml"
+
+
+def _pct(a: np.ndarray) -> dict:
+    a = np.asarray(a) * 1e3
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
+            "n": int(a.size)}
+
+
+def bare_timer(period_s: float, cycles: int) -> np.ndarray:
+    """Lateness of a loop that only sleeps to absolute deadlines, on a real-time thread like the cycle's."""
+    out = np.zeros(cycles)
+
+    def run() -> None:
+        make_realtime()
+        clock = RealClock()
+        t0 = clock.now() + period_s
+        with GcPaused():
+            for k in range(cycles):
+                d = t0 + k * period_s
+                clock.sleep_until(d)
+                out[k] = clock.now() - d
+        undo_realtime()
+
+    th = threading.Thread(target=run)
+    th.start()
+    th.join()
+    return out
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loop_realtime(period_s: float, seconds: float) -> dict:
+    import zenoh
+
+    cell = dataclasses.replace(load_cell(CELL), period_s=period_s)
+    rig = boot_sim(cell, realtime=True)
+    port = _free_port()
+    try:
+        plan = synthetic_plan(rig.cell, duration_s=max(seconds, 8.0), rings=2)
+        feed = ScriptFeed([], prepare_plan(plan, rig.cell))
+        st = Streamer(rig.cell, rig.drivers, realtime=True, listen=[f"tcp/127.0.0.1:{port}"], script=feed,
+                      overrun_limit=10**9)
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps("peer"))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        client = zenoh.open(conf)
+        got = {"state": 0}
+        sub = client.declare_subscriber(f"{rig.cell.zenoh.prefix}/state",
+                                        lambda s: got.__setitem__("state", got["state"] + 1))
+        time.sleep(0.3)
+        limit = seconds
+        st.run(lambda job: st.cycle.k * period_s >= limit or job.state in ("fault",), max_job_s=limit + 1)
+        summary = st.close()
+        sub.undeclare()
+        client.close()
+    finally:
+        rig.close()
+    n = min(st.cycle.stats.cycles, len(st.cycle.stats.compute_s))
+    skip = int(0.5 / period_s)  # the boot-to-loop transition
+    c = st.cycle.stats.compute_s[skip:n]
+    w = st.cycle.stats.late_s[skip:n]
+    return {"period_ms": period_s * 1e3, "compute_ms": _pct(c), "lateness_ms": _pct(w),
+            "overruns": st.cycle.stats.overruns, "state": summary["state"], "states_received": got["state"],
+            "realtime": st.rt_report, "_late": w}
+
+
+def virtual_speed(seconds: float) -> dict:
+    cell = load_cell(CELL)
+    rig = boot_sim(cell)
+    try:
+        plan = synthetic_plan(rig.cell, duration_s=seconds, rings=2)
+        feed = ScriptFeed([], prepare_plan(plan, rig.cell))
+        st = Streamer(rig.cell, rig.drivers, sim=rig.sim, zenoh=False, script=feed)
+        w0 = time.perf_counter()
+        st.run(lambda job: feed.finished and job.state in END_STATES, max_job_s=seconds * 3 + 10)
+        wall = time.perf_counter() - w0
+        st.close()
+    finally:
+        rig.close()
+    job_s = st.cycle.k * cell.period_s
+    # the streamer's own update alone, fed the feedback of perfectly following drives
+    job = Job(cell)
+    prepared = prepare_plan(plan, cell)
+    q = np.array([0.5 * (j.position_min + j.position_max) for j in cell.joints])
+    cmds = [Command("load", {"prepared": prepared}), Command("enable")]
+    enabled = False
+    k = 0
+    w0 = time.perf_counter()
+    while True:
+        c = cmds if k == 0 else ([Command("start")] if job.state == "ready" else [])
+        out = job.update(Inputs(k * cell.period_s, q, np.zeros_like(q), enabled, False, (), c))
+        enabled = enabled or any(r == "enable" for r, _ in out.requests)
+        q = out.positions
+        k += 1
+        if job.state == "done" or k > 10**6:
+            break
+        if k % 10 == 0:
+            job.snapshot()  # the 25 Hz snapshot at 4 ms
+    core_wall = time.perf_counter() - w0
+    return {"plan_s": plan.duration_s, "job_s": job_s, "wall_s": wall, "plan_s_per_wall_s": plan.duration_s / wall,
+            "streamer_update_us": core_wall / k * 1e6,
+            "streamer_alone_plan_s_per_wall_s": plan.duration_s / core_wall,
+            "others_us_per_cycle": (wall / st.cycle.k - core_wall / k) * 1e6}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--seconds", type=float, default=6.0, help="wall seconds per real-time loop (default 6)")
+    args = ap.parse_args()
+    out: dict = {"loops": []}
+    for period in (0.004, 0.001):
+        res = loop_realtime(period, args.seconds)
+        bare = bare_timer(period, len(res["_late"]))
+        late = res.pop("_late")
+        res["bare_timer_lateness_ms"] = _pct(bare)
+        res["lateness_p99_ratio"] = float(np.percentile(late, 99) / max(np.percentile(bare, 99), 1e-9))
+        res["compute_p99_share_of_period"] = res["compute_ms"]["p99"] / (period * 1e3)
+        out["loops"].append(res)
+    out["virtual"] = virtual_speed(20.0)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    for r in out["loops"]:
+        print(f"cycle {r['period_ms']:g} ms: compute p50 {r['compute_ms']['p50']:.3f} p99 {r['compute_ms']['p99']:.3f} "
+              f"max {r['compute_ms']['max']:.3f} ms (p99 = {r['compute_p99_share_of_period']:.0%} of the period), "
+              f"{r['overruns']} overruns in {r['compute_ms']['n']} cycles")
+        b = r["bare_timer_lateness_ms"]
+        print(f"  wake-up lateness p50 {r['lateness_ms']['p50']:.3f} p99 {r['lateness_ms']['p99']:.3f} max "
+              f"{r['lateness_ms']['max']:.3f} ms; bare timer p50 {b['p50']:.3f} p99 {b['p99']:.3f} max {b['max']:.3f}"
+              f" ms; p99 ratio {r['lateness_p99_ratio']:.2f}; states received {r['states_received']}")
+        print(f"  {r['realtime']}")
+    v = out["virtual"]
+    print(f"virtual time: {v['plan_s']:g} s plan in {v['wall_s']:.2f} s wall = {v['plan_s_per_wall_s']:.1f} s of plan "
+          f"per wall second (with drivers and simulated cell); streamer update alone {v['streamer_update_us']:.0f} µs"
+          f"/cycle = {v['streamer_alone_plan_s_per_wall_s']:.0f} s/s; drivers + simulator "
+          f"{v['others_us_per_cycle']:.0f} µs/cycle")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
