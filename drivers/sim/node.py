@@ -203,6 +203,10 @@ class SimNode:
     def has(self, index: int, sub: int = 0) -> bool:
         return self._var(index, sub) is not None
 
+    def value(self, index: int, sub: int = 0) -> int:
+        """The value of an object as the node's SDO server would answer it (for tests and tools)."""
+        return self._value(index, sub, 0)
+
     def _value(self, index: int, sub: int, default: int = 0) -> int:
         var = self._var(index, sub)
         if var is None:
