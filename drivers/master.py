@@ -13,6 +13,7 @@ INTEGER32 + statusword UNSIGNED16, both synchronous (transmission type 1); gun R
 from __future__ import annotations
 
 import struct
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -137,6 +138,7 @@ class Drivers:
         self._names = cell.joint_names
         self._gun = cell.gun
         self._hb = cell.heartbeat
+        self._log_lock = threading.Lock()
         self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
         self._events: list[DriveEvent] = []
         self.counters = {"frames_rx": 0, "frames_tx": 0, "bad_frames": 0, "unknown_cob_id": 0, "short_frames": 0,
@@ -175,15 +177,15 @@ class Drivers:
     # --- frames -------------------------------------------------------------------------------------------
 
     def _record(self, msg: can.Message, rx: bool) -> None:
-        if rx:
-            self.counters["frames_rx"] += 1
-        else:
-            self.counters["frames_tx"] += 1
-        if self._log is not None:
-            if not rx:
-                msg = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id, data=bytes(msg.data),
-                                  is_extended_id=msg.is_extended_id, is_rx=False, channel=self.cell.bus.channel)
-            self._log.on_message_received(msg)
+        # during boot the Notifier thread records received frames while this thread records sent ones
+        with self._log_lock:
+            self.counters["frames_rx" if rx else "frames_tx"] += 1
+            if self._log is not None:
+                if not rx:
+                    msg = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
+                                      data=bytes(msg.data), is_extended_id=msg.is_extended_id, is_rx=False,
+                                      channel=self.cell.bus.channel)
+                self._log.on_message_received(msg)
 
     def _send(self, msg: can.Message, now_s: float) -> None:
         try:
@@ -664,9 +666,10 @@ class Drivers:
     def close(self) -> None:
         """Stop recording. The bus stays open (it belongs to the caller)."""
         self._booted = False
-        if self._log is not None:
-            self._log.stop()
-            self._log = None
+        with self._log_lock:
+            if self._log is not None:
+                self._log.stop()
+                self._log = None
 
 
 class _Sdo:
