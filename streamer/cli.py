@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from cell import ConfigError
+from drivers import DriveFault
 from plans.errors import PlanError
 
 COMMANDS = ("check",)  # the order of the help text
@@ -25,7 +26,7 @@ class UsageError(Exception):
     """Bad input on the command line or in a file it names (exit status 2)."""
 
 
-USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, PlanError, UsageError)
+USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, PlanError, DriveFault, UsageError)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from cell import load_cell
+from drivers import DriveFault, bus_load
 from plans.planfile import load_plan
 from streamer.cli import emit_json
 
@@ -56,7 +57,13 @@ def plan_summary(plan, cell) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     cell = load_cell(args.cell)
-    out: dict = {"ok": True, "cell": cell_summary(cell)}
+    load = bus_load(cell)
+    if not load.ok:
+        try:
+            load.check()
+        except DriveFault as exc:
+            raise DriveFault(f"{args.cell}: bus: {exc}") from None
+    out: dict = {"ok": True, "cell": cell_summary(cell) | {"bus_load": load.as_dict()}}
     if args.plan:
         out["plan"] = plan_summary(load_plan(args.plan, cell), cell)
     if args.json:
@@ -75,6 +82,10 @@ def _print(out: dict) -> None:
     console.print(f"cell [bold]{c['cell']}[/]: {len(c['joints'])} joints, gun node {c['gun_node']}, "
                   f"{c['bus']['interface']}/{c['bus']['channel']} at {c['bus']['bitrate']} bit/s, "
                   f"cycle {c['period_s'] * 1000:g} ms: valid")
+    b = c["bus_load"]
+    console.print(f"bus load [bold]{b['load']:.1%}[/] of the bit rate per cycle: {b['bits_per_cycle']} worst-case "
+                  f"bits, {b['frames_per_cycle']} frames{', frame sharing' if b['frame_sharing'] else ''} "
+                  f"(budget {b['budget']:.0%})", highlight=False)
     p = out.get("plan")
     if not p:
         return
