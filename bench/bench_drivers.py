@@ -6,9 +6,9 @@ One cycle of driver work: take in 10 TPDOs (position + statusword) and decode th
 RPDOs (target + controlword) and the gun RPDO, send the SYNC and the master heartbeat when due. Ours is
 ``Drivers.read`` + ``write`` + ``sync`` (struct packing, frames read from the bus directly); the baseline does
 the same through canopen's PDO maps (``Map.on_message`` decoding, ``Variable.raw``, ``Map.transmit``) and
-canopen's SYNC producer. Both run on python-can's virtual bus, cycle by cycle interleaved, with the TPDOs put on
-the bus before each timed cycle. Prints p50/p99/max per cycle and the ratio of the medians, then the bus load of
-the reference cell at 1 Mbit/s for 4 ms and 2 ms cycles with and without frame sharing.
+canopen's SYNC producer. Both run on python-can's virtual bus, cycle by cycle interleaved, with the TPDOs put
+on the bus before each timed cycle. Prints p50/p99/max per cycle and the ratio of the medians, then the bus
+load of the reference cell at 1 Mbit/s for 4 ms and 2 ms cycles with and without frame sharing.
 """
 
 from __future__ import annotations
@@ -55,8 +55,11 @@ class _NullBus(can.BusABC):
 
 def _percentiles(xs: list[float]) -> dict:
     a = np.array(xs) * 1e6
-    return {"p50_us": float(np.percentile(a, 50)), "p99_us": float(np.percentile(a, 99)),
-            "max_us": float(a.max())}
+    return {
+        "p50_us": float(np.percentile(a, 50)),
+        "p99_us": float(np.percentile(a, 99)),
+        "max_us": float(a.max()),
+    }
 
 
 def _canopen_nodes(cell, network):
@@ -92,8 +95,9 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     base = load_cell(ROOT / "config" / "cell.yaml")
-    cell = dataclasses.replace(base, bus=dataclasses.replace(base.bus, interface="virtual",
-                                                             channel=f"bench-{uuid.uuid4().hex[:8]}"))
+    cell = dataclasses.replace(
+        base, bus=dataclasses.replace(base.bus, interface="virtual", channel=f"bench-{uuid.uuid4().hex[:8]}")
+    )
     n = len(cell.joints)
     period = cell.period_s
 
@@ -104,7 +108,7 @@ def main() -> int:
     drv = Drivers(cell, bus)
     drv.boot()
     sim.close()
-    # the baseline: canopen's PDO objects on a bus of their own, so that neither path copies frames for the other
+    # the baseline: canopen's PDO objects on a bus of their own (neither path copies frames for the other)
     channel2 = cell.bus.channel + "-canopen"
     bus2 = can.Bus(interface="virtual", channel=channel2)
     network = canopen.Network(bus2)
@@ -112,12 +116,20 @@ def main() -> int:
     # the nodes' side of each bus: puts the TPDOs on it and takes (and drops) what the master sends
     peer = can.Bus(interface="virtual", channel=cell.bus.channel)
     peer2 = can.Bus(interface="virtual", channel=channel2)
-    tpdos = [can.Message(arbitration_id=0x180 + j.node_id, is_extended_id=False,
-                         data=struct.pack("<iH", round(0.5 * (j.position_min + j.position_max) * j.counts_per_unit),
-                                          0x1237))
-             for j in cell.joints]
-    heartbeats = [can.Message(arbitration_id=0x700 + nid, data=b"\x05", is_extended_id=False)
-                  for nid in [j.node_id for j in cell.joints] + [cell.gun.node_id]]
+    tpdos = [
+        can.Message(
+            arbitration_id=0x180 + j.node_id,
+            is_extended_id=False,
+            data=struct.pack(
+                "<iH", round(0.5 * (j.position_min + j.position_max) * j.counts_per_unit), 0x1237
+            ),
+        )
+        for j in cell.joints
+    ]
+    heartbeats = [
+        can.Message(arbitration_id=0x700 + nid, data=b"\x05", is_extended_id=False)
+        for nid in [j.node_id for j in cell.joints] + [cell.gun.node_id]
+    ]
     gains = np.array([j.sign * j.counts_per_unit for j in cell.joints])
     offsets = np.array([j.offset_counts for j in cell.joints], dtype=float)
     hb_every = round(cell.heartbeat.master_period_s / period)
@@ -205,8 +217,13 @@ def main() -> int:
         for p in (0.004, 0.002):
             b = bus_load(base, sharing=sharing, period_s=p, bitrate=1_000_000)
             loads[f"{p * 1e3:g}ms{'_shared' if sharing else ''}"] = {
-                "period_ms": p * 1e3, "frame_sharing": sharing, "bits_per_cycle": b.bits_per_cycle,
-                "frames_per_cycle": b.frames_per_cycle, "load": round(b.load, 4), "within_budget": b.ok}
+                "period_ms": p * 1e3,
+                "frame_sharing": sharing,
+                "bits_per_cycle": b.bits_per_cycle,
+                "frames_per_cycle": b.frames_per_cycle,
+                "load": round(b.load, 4),
+                "within_budget": b.ok,
+            }
     out = {
         "cycles": args.cycles,
         "work": f"{n} TPDOs in, {n} RPDOs + gun RPDO + SYNC + heartbeat out",
@@ -214,9 +231,12 @@ def main() -> int:
         "canopen_pdo": base_p,
         "ratio_p50": base_p["p50_us"] / ours_p["p50_us"],
         "ratio_p99": base_p["p99_us"] / ours_p["p99_us"],
-        "null_bus": {"drivers": ours_null, "canopen_pdo": base_null,
-                     "ratio_p50": base_null["p50_us"] / ours_null["p50_us"],
-                     "ratio_p99": base_null["p99_us"] / ours_null["p99_us"]},
+        "null_bus": {
+            "drivers": ours_null,
+            "canopen_pdo": base_null,
+            "ratio_p50": base_null["p50_us"] / ours_null["p50_us"],
+            "ratio_p99": base_null["p99_us"] / ours_null["p99_us"],
+        },
         "bus_load_1mbit": loads,
         "budget": base.bus.load_budget,
     }
@@ -226,17 +246,23 @@ def main() -> int:
         print(json.dumps(out))
         return 0
     print(f"driver work per cycle ({out['work']}), {args.cycles} cycles, interleaved:")
-    for title, (o, b) in (("on python-can's virtual bus", (ours_p, base_p)),
-                          ("driver code only (a bus that costs nothing)", (ours_null, base_null))):
+    for title, (o, b) in (
+        ("on python-can's virtual bus", (ours_p, base_p)),
+        ("driver code only (a bus that costs nothing)", (ours_null, base_null)),
+    ):
         print(f" {title}:")
         for name, p in (("drivers (struct)", o), ("canopen PDO objects", b)):
-            print(f"  {name:22s} p50 {p['p50_us']:7.1f} us   p99 {p['p99_us']:7.1f} us   max {p['max_us']:8.1f} us")
-        print(f"  canopen / drivers: {b['p50_us'] / o['p50_us']:.2f}x at p50, {b['p99_us'] / o['p99_us']:.2f}x at p99")
+            print(f"  {name:22s} p50 {p['p50_us']:7.1f} us   p99 {p['p99_us']:7.1f} us   "
+                  f"max {p['max_us']:8.1f} us")
+        print(f"  canopen / drivers: {b['p50_us'] / o['p50_us']:.2f}x at p50, "
+              f"{b['p99_us'] / o['p99_us']:.2f}x at p99")
     print(f"bus load at 1 Mbit/s (worst-case bits with stuffing; budget {base.bus.load_budget:.0%}):")
     for v in loads.values():
-        print(f"  {v['period_ms']:g} ms {'shared ' if v['frame_sharing'] else 'plain  '} "
-              f"{v['bits_per_cycle']:5d} bits  {v['frames_per_cycle']:2d} frames  {v['load']:6.1%}  "
-              f"{'ok' if v['within_budget'] else 'over budget'}")
+        print(
+            f"  {v['period_ms']:g} ms {'shared ' if v['frame_sharing'] else 'plain  '} "
+            f"{v['bits_per_cycle']:5d} bits  {v['frames_per_cycle']:2d} frames  {v['load']:6.1%}  "
+            f"{'ok' if v['within_budget'] else 'over budget'}"
+        )
     return 0
 
 

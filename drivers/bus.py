@@ -1,5 +1,7 @@
-"""The CAN bus from the cell configuration, through python-can: ``socketcan``/``can0`` on the cell, ``virtual``
-in tests and simulated runs, ``vcan0`` where a laptop has one. Switching is configuration, not code."""
+"""The CAN bus from the cell configuration, through python-can: ``socketcan``/``can0`` on the cell,
+``virtual`` in tests and simulated runs, ``vcan0`` where a laptop has one. Switching is configuration, not
+code.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ def open_bus(bus: BusConfig, **overrides) -> can.BusABC:
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
         hint = ""
         if kwargs["interface"] == "socketcan":
-            hint = (f": is the interface up? (ip link set {kwargs['channel']} up type can bitrate "
-                    f"{kwargs['bitrate']}, or the systemd-networkd unit)")
+            hint = (
+                f": is the interface up? (ip link set {kwargs['channel']} up type can bitrate "
+                f"{kwargs['bitrate']}, or the systemd-networkd unit)"
+            )
         raise DriveFault(f"bus {kwargs['interface']}/{kwargs['channel']}: cannot open: {exc}{hint}") from None

@@ -1,17 +1,17 @@
 """Worst-case CAN bus load of the cyclic traffic for a cell: bits per cycle with bit stuffing.
 
-A standard (11-bit identifier) data frame with n data bytes takes at most ``8n + 47 + floor((34 + 8n - 1) / 4)``
-bits on the wire: 47 bits of frame overhead (SOF, identifier, control, CRC, delimiters, ACK, EOF, intermission)
-plus the worst case of one stuff bit per four bits over the 34 + 8n stuffable bits. An 8-byte frame is 135 bits,
-a SYNC (no data) 55.
+A standard (11-bit identifier) data frame with n data bytes takes at most ``8n+47+floor((34+8n-1)/4)`` bits on
+the wire: 47 bits of frame overhead (SOF, identifier, control, CRC, delimiters, ACK, EOF, intermission) plus
+the worst case of one stuff bit per four bits over the 34 + 8n stuffable bits. An 8-byte frame is 135 bits, a
+SYNC (no data) 55.
 
-Per cycle the bus carries: one RPDO per axis (target position INTEGER32 + controlword UNSIGNED16, 6 bytes), one
-TPDO per axis (position actual value INTEGER32 + statusword UNSIGNED16, 6 bytes), the gun RPDO (digital outputs
-UNSIGNED8 + analog output INTEGER16, 3 bytes) and the SYNC. With frame sharing (CiA 301 dummy mapping), two axes
-whose device files allow Dummy0007 share one 8-byte RPDO carrying both targets; their controlwords then travel in
-a second RPDO sent only when they change (enabling, stopping), so it is not steady-state traffic. Heartbeats
-(1 byte) of the master and every node are spread over their periods and counted as their average per cycle,
-rounded up.
+Per cycle the bus carries: one RPDO per axis (target position INTEGER32 + controlword UNSIGNED16, 6 bytes),
+one TPDO per axis (position actual value INTEGER32 + statusword UNSIGNED16, 6 bytes), the gun RPDO (digital
+outputs UNSIGNED8 + analog output INTEGER16, 3 bytes) and the SYNC. With frame sharing (CiA 301 dummy
+mapping), two axes whose device files allow Dummy0007 share one 8-byte RPDO carrying both targets; their
+controlwords then travel in a second RPDO sent only when they change (enabling, stopping), so it is not
+steady-state traffic. Heartbeats (1 byte) of the master and every node are spread over their periods and
+counted as their average per cycle, rounded up.
 """
 
 from __future__ import annotations
@@ -98,17 +98,21 @@ class BusLoad:
         }
 
     def summary(self) -> str:
-        return (f"bus load {self.load:.1%} of {self.bitrate / 1e6:g} Mbit/s per {self.period_s * 1e3:g} ms cycle "
-                f"({self.bits_per_cycle} worst-case bits, {self.frames_per_cycle} frames"
-                f"{', frame sharing' if self.sharing else ''}; budget {self.budget:.0%})")
+        return (
+            f"bus load {self.load:.1%} of {self.bitrate / 1e6:g} Mbit/s per {self.period_s * 1e3:g} ms cycle "
+            f"({self.bits_per_cycle} worst-case bits, {self.frames_per_cycle} frames"
+            f"{', frame sharing' if self.sharing else ''}; budget {self.budget:.0%})"
+        )
 
     def check(self) -> None:
         """Raise DriveFault when the load exceeds the budget."""
         if not self.ok:
             raise DriveFault(
-                f"bus load {self.load:.1%} exceeds the budget {self.budget:.0%} ({self.bits_per_cycle} bits per "
-                f"{self.period_s * 1e3:g} ms cycle at {self.bitrate} bit/s): lengthen period_s, raise the bit rate"
-                f"{'' if self.sharing else ', or enable bus.frame_sharing where the drives allow it'}")
+                f"bus load {self.load:.1%} exceeds the budget {self.budget:.0%} "
+                f"({self.bits_per_cycle} bits per {self.period_s * 1e3:g} ms cycle at {self.bitrate} bit/s): "
+                "lengthen period_s, raise the bit rate"
+                f"{'' if self.sharing else ', or enable bus.frame_sharing where the drives allow it'}"
+            )
 
 
 def dummy_allowed(eds: Path | None, node_id: int) -> bool:
@@ -120,7 +124,9 @@ def dummy_allowed(eds: Path | None, node_id: int) -> bool:
 def load_od(path: Path, node_id: int) -> canopen.ObjectDictionary:
     try:
         return canopen.import_od(str(path), node_id)
-    except Exception as exc:  # the parser raises many kinds (OSError, configparser errors, ValueError, KeyError)
+    except (
+        Exception
+    ) as exc:  # the parser raises many kinds (OSError, configparser errors, ValueError, KeyError)
         raise DriveFault(f"node {node_id}: cannot read device file {path}: {exc}") from None
 
 
@@ -139,8 +145,9 @@ def share_pairs(cell: CellConfig) -> tuple[tuple[int, int], ...]:
     return tuple(pairs)
 
 
-def bus_load(cell: CellConfig, sharing: bool | None = None, period_s: float | None = None,
-             bitrate: int | None = None) -> BusLoad:
+def bus_load(
+    cell: CellConfig, sharing: bool | None = None, period_s: float | None = None, bitrate: int | None = None
+) -> BusLoad:
     """The worst-case load of ``cell``'s cyclic traffic (defaults from the cell's bus and cycle)."""
     sharing = cell.bus.frame_sharing if sharing is None else sharing
     period = cell.period_s if period_s is None else period_s
@@ -150,11 +157,23 @@ def bus_load(cell: CellConfig, sharing: bool | None = None, period_s: float | No
     shared = 2 * len(pairs)
     groups = []
     if pairs:
-        groups.append(FrameGroup("shared axis RPDOs (2 targets)", len(pairs), SHARED_RPDO_BYTES,
-                                 len(pairs) * frame_bits(SHARED_RPDO_BYTES)))
+        groups.append(
+            FrameGroup(
+                "shared axis RPDOs (2 targets)",
+                len(pairs),
+                SHARED_RPDO_BYTES,
+                len(pairs) * frame_bits(SHARED_RPDO_BYTES),
+            )
+        )
     if n - shared:
-        groups.append(FrameGroup("axis RPDOs (target + controlword)", n - shared, AXIS_RPDO_BYTES,
-                                 (n - shared) * frame_bits(AXIS_RPDO_BYTES)))
+        groups.append(
+            FrameGroup(
+                "axis RPDOs (target + controlword)",
+                n - shared,
+                AXIS_RPDO_BYTES,
+                (n - shared) * frame_bits(AXIS_RPDO_BYTES),
+            )
+        )
     groups += [
         FrameGroup("axis TPDOs (position + statusword)", n, AXIS_TPDO_BYTES, n * frame_bits(AXIS_TPDO_BYTES)),
         FrameGroup("gun RPDO (on/off + flux)", 1, GUN_RPDO_BYTES, frame_bits(GUN_RPDO_BYTES)),
@@ -162,13 +181,26 @@ def bus_load(cell: CellConfig, sharing: bool | None = None, period_s: float | No
     ]
     hb = cell.heartbeat
     per_cycle = period / hb.master_period_s + (n + 1) * period / hb.node_period_s
-    groups.append(FrameGroup("heartbeats (average)", math.ceil(per_cycle), HEARTBEAT_BYTES,
-                             math.ceil(per_cycle * frame_bits(HEARTBEAT_BYTES))))
+    groups.append(
+        FrameGroup(
+            "heartbeats (average)",
+            math.ceil(per_cycle),
+            HEARTBEAT_BYTES,
+            math.ceil(per_cycle * frame_bits(HEARTBEAT_BYTES)),
+        )
+    )
     notes = []
     if sharing and shared < n:
         alone = [cell.joints[i].name for i in range(n) if all(i not in p for p in pairs)]
         notes.append(f"not sharing (device file lacks Dummy0007, or odd one out): {', '.join(alone)}")
     if pairs:
         notes.append("controlwords of sharing axes go in RPDO2 only when they change (not counted)")
-    return BusLoad(period, rate, bool(sharing), tuple(groups), cell.bus.load_budget,
-                   tuple((cell.joints[a].name, cell.joints[b].name) for a, b in pairs), tuple(notes))
+    return BusLoad(
+        period,
+        rate,
+        bool(sharing),
+        tuple(groups),
+        cell.bus.load_budget,
+        tuple((cell.joints[a].name, cell.joints[b].name) for a, b in pairs),
+        tuple(notes),
+    )

@@ -36,18 +36,37 @@ _EMCY_CODES = {
     0xFF00: "device specific",
 }
 
-_CLASSES = {0x1: "Generic Error", 0x2: "Current", 0x3: "Voltage", 0x4: "Temperature", 0x5: "Device Hardware",
-            0x6: "Device Software", 0x7: "Additional Modules", 0x8: "Monitoring", 0x9: "External Error",
-            0xF: "Additional Functions"}
-_REGISTER_BITS = ("generic", "current", "voltage", "temperature", "communication", "device profile",
-                  "reserved", "manufacturer")
+_CLASSES = {
+    0x1: "Generic Error",
+    0x2: "Current",
+    0x3: "Voltage",
+    0x4: "Temperature",
+    0x5: "Device Hardware",
+    0x6: "Device Software",
+    0x7: "Additional Modules",
+    0x8: "Monitoring",
+    0x9: "External Error",
+    0xF: "Additional Functions",
+}
+_REGISTER_BITS = (
+    "generic",
+    "current",
+    "voltage",
+    "temperature",
+    "communication",
+    "device profile",
+    "reserved",
+    "manufacturer",
+)
 
 
 def emcy_text(code: int, register: int, data: bytes = b"") -> str:
     """``0x8611 following error (class Monitoring), register 0x21: generic, device profile``."""
     name = _EMCY_CODES.get(code)
     cls = EmcyError(code, register, data, 0.0).get_desc() or _CLASSES.get(code >> 12, "")
-    what = f"{name} (class {cls})" if name and cls else (name or (f"(class {cls})" if cls else "unknown code"))
+    what = (
+        f"{name} (class {cls})" if name and cls else (name or (f"(class {cls})" if cls else "unknown code"))
+    )
     bits = [n for i, n in enumerate(_REGISTER_BITS) if register >> i & 1]
     text = f"EMCY 0x{code:04X} {what}, error register 0x{register:02X}"
     if bits:

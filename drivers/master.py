@@ -116,7 +116,9 @@ def _period_code(period_s: float) -> tuple[int, int]:
         value = period_s / 10.0**index
         if abs(value - round(value)) < 1e-6 and round(value) <= 255:
             return round(value), index
-    raise DriveFault(f"cycle period {period_s} s cannot be written to 0x60C2 (value * 10^index, value <= 255)")
+    raise DriveFault(
+        f"cycle period {period_s} s cannot be written to 0x60C2 (value * 10^index, value <= 255)"
+    )
 
 
 def _ms(seconds: float) -> int:
@@ -141,8 +143,16 @@ class Drivers:
         self._log_lock = threading.Lock()
         self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
         self._events: list[DriveEvent] = []
-        self.counters = {"frames_rx": 0, "frames_tx": 0, "bad_frames": 0, "unknown_cob_id": 0, "short_frames": 0,
-                         "emcy": 0, "bus_errors": 0, "send_errors": 0}
+        self.counters = {
+            "frames_rx": 0,
+            "frames_tx": 0,
+            "bad_frames": 0,
+            "unknown_cob_id": 0,
+            "short_frames": 0,
+            "emcy": 0,
+            "bus_errors": 0,
+            "send_errors": 0,
+        }
         self._reported_bad: set[tuple[int, str]] = set()
         self._booted = False
         self._faults: set[str] = set()  # latched master-side faults (until fault_reset)
@@ -168,10 +178,15 @@ class Drivers:
         self._lo = np.array([j.position_min for j in cell.joints])
         self._hi = np.array([j.position_max for j in cell.joints])
         self._window = np.array([j.following_error_window for j in cell.joints])
-        self._gun_msg = can.Message(arbitration_id=0x200 + self._gun.node_id, data=bytearray(3), is_extended_id=False)
+        self._gun_msg = can.Message(
+            arbitration_id=0x200 + self._gun.node_id, data=bytearray(3), is_extended_id=False
+        )
         self._sync_msg = can.Message(arbitration_id=SYNC_ID, data=b"", is_extended_id=False)
-        self._hb_msg = can.Message(arbitration_id=0x700 + self._hb.master_node_id, data=bytes([NMT_OPERATIONAL]),
-                                   is_extended_id=False)
+        self._hb_msg = can.Message(
+            arbitration_id=0x700 + self._hb.master_node_id,
+            data=bytes([NMT_OPERATIONAL]),
+            is_extended_id=False,
+        )
         self._build_cyclic()
 
     # --- frames -------------------------------------------------------------------------------------------
@@ -182,9 +197,14 @@ class Drivers:
             self.counters["frames_rx" if rx else "frames_tx"] += 1
             if self._log is not None:
                 if not rx:
-                    msg = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
-                                      data=bytes(msg.data), is_extended_id=msg.is_extended_id, is_rx=False,
-                                      channel=self.cell.bus.channel)
+                    msg = can.Message(
+                        timestamp=time.time(),
+                        arbitration_id=msg.arbitration_id,
+                        data=bytes(msg.data),
+                        is_extended_id=msg.is_extended_id,
+                        is_rx=False,
+                        channel=self.cell.bus.channel,
+                    )
                 self._log.on_message_received(msg)
 
     def _send(self, msg: can.Message, now_s: float) -> None:
@@ -197,8 +217,14 @@ class Drivers:
                 self._event(0, None, "bus_error", f"sending 0x{msg.arbitration_id:03X} failed: {exc}", now_s)
             elif now_s - self._send_fail_since > self._hb.consumer_timeout_s and "bus" not in self._faults:
                 self._faults.add("bus")
-                self._event(0, None, "bus_error", f"frames cannot be sent for {now_s - self._send_fail_since:.2f} s:"
-                            " the drives will stop on their heartbeat consumers", now_s)
+                self._event(
+                    0,
+                    None,
+                    "bus_error",
+                    f"frames cannot be sent for {now_s - self._send_fail_since:.2f} s:"
+                    " the drives will stop on their heartbeat consumers",
+                    now_s,
+                )
             return
         self._send_fail_since = None
         self._record(msg, False)
@@ -212,16 +238,24 @@ class Drivers:
         paired = {i for p in self._pairs for i in p}
         self._out = []
         for a, b in self._pairs:
-            msg = can.Message(arbitration_id=0x200 + self._axes[a].joint.node_id, data=bytearray(8),
-                              is_extended_id=False)
+            msg = can.Message(
+                arbitration_id=0x200 + self._axes[a].joint.node_id, data=bytearray(8), is_extended_id=False
+            )
             self._out.append((msg, (a, b)))
         for i, ax in enumerate(self._axes):
             if i in paired:
-                self._cw_frames[i] = can.Message(arbitration_id=0x300 + ax.joint.node_id, data=bytearray(2),
-                                                 is_extended_id=False)
+                self._cw_frames[i] = can.Message(
+                    arbitration_id=0x300 + ax.joint.node_id, data=bytearray(2), is_extended_id=False
+                )
             else:
-                self._out.append((can.Message(arbitration_id=0x200 + ax.joint.node_id, data=bytearray(6),
-                                              is_extended_id=False), (i,)))
+                self._out.append(
+                    (
+                        can.Message(
+                            arbitration_id=0x200 + ax.joint.node_id, data=bytearray(6), is_extended_id=False
+                        ),
+                        (i,),
+                    )
+                )
         self._last_cw: dict[int, int | None] = dict.fromkeys(self._cw_frames)
         rx: dict[int, tuple[str, int]] = {}
         for i, ax in enumerate(self._axes):
@@ -246,7 +280,7 @@ class Drivers:
         expected = set(self._node_names)
 
         class _Watch(can.Listener):
-            def on_message_received(inner, msg: can.Message) -> None:  # noqa: N805 - closes over self
+            def on_message_received(inner, msg: can.Message) -> None:
                 self._record(msg, True)
                 nid = msg.arbitration_id - 0x700
                 if nid in expected and msg.dlc >= 1 and not msg.is_remote_frame:
@@ -257,19 +291,32 @@ class Drivers:
         try:
             seen.clear()
             network.send_message(0, bytes([NMT_RESET_COMM, 0]))
-            self._wait(lambda: all(seen.get(n) == NMT_BOOTUP for n in expected), timeout_s,
-                       lambda: self._missing("no boot-up", [n for n in expected if seen.get(n) != NMT_BOOTUP],
-                                             timeout_s, "check power, wiring, node ids and the bit rate"))
+            self._wait(
+                lambda: all(seen.get(n) == NMT_BOOTUP for n in expected),
+                timeout_s,
+                lambda: self._missing(
+                    "no boot-up",
+                    [n for n in expected if seen.get(n) != NMT_BOOTUP],
+                    timeout_s,
+                    "check power, wiring, node ids and the bit rate",
+                ),
+            )
             for ax in self._axes:
                 self._configure_drive(network, ax, report)
             self._configure_gun(network, report)
             seen.clear()
             network.send_message(0, bytes([NMT_START, 0]))
             wait_s = max(timeout_s, 3 * self._hb.node_period_s)
-            self._wait(lambda: all(seen.get(n) == NMT_OPERATIONAL for n in expected), wait_s,
-                       lambda: self._missing("no heartbeat in operational state", [
-                           n for n in expected if seen.get(n) != NMT_OPERATIONAL], wait_s,
-                           "the node did not start (NMT start) or does not produce its heartbeat"))
+            self._wait(
+                lambda: all(seen.get(n) == NMT_OPERATIONAL for n in expected),
+                wait_s,
+                lambda: self._missing(
+                    "no heartbeat in operational state",
+                    [n for n in expected if seen.get(n) != NMT_OPERATIONAL],
+                    wait_s,
+                    "the node did not start (NMT start) or does not produce its heartbeat",
+                ),
+            )
         finally:
             notifier.stop(timeout=1.0)
         for ax in self._axes:
@@ -316,17 +363,23 @@ class Drivers:
         sdo = _Sdo(node, f"node {nid} ({j.name})", eds, report)
         modes = sdo.read(0x6502, 0) if sdo.has(0x6502) else None
         if modes is None:
-            report.warnings.append(f"{sdo.who}: {eds.name} lacks 0x6502 (supported drive modes): assuming CSP")
+            report.warnings.append(
+                f"{sdo.who}: {eds.name} lacks 0x6502 (supported drive modes): assuming CSP"
+            )
             modes = 0x80
         if modes & 0x80:
             mode = cia402.MODE_CSP
         elif modes & 0x40:
             mode = cia402.MODE_IP
-            report.warnings.append(f"{sdo.who}: no cyclic synchronous position mode (0x6502 = 0x{modes:08X}): "
-                                   "running interpolated position mode (7), setpoints in 0x60C1:01")
+            report.warnings.append(
+                f"{sdo.who}: no cyclic synchronous position mode (0x6502 = 0x{modes:08X}): "
+                "running interpolated position mode (7), setpoints in 0x60C1:01"
+            )
         else:
-            raise DriveFault(f"{sdo.who}: supports neither cyclic synchronous position (8) nor interpolated "
-                             f"position mode (7): 0x6502 = 0x{modes:08X}; use a drive that offers one of them")
+            raise DriveFault(
+                f"{sdo.who}: supports neither cyclic synchronous position (8) nor interpolated "
+                f"position mode (7): 0x6502 = 0x{modes:08X}; use a drive that offers one of them"
+            )
         ax.sm = cia402.Axis(mode=mode)
         report.modes[j.name] = MODES[mode]
         sdo.write(0x6060, 0, mode)
@@ -335,8 +388,10 @@ class Drivers:
             sdo.write(0x60C2, 1, value)
             sdo.write(0x60C2, 2, index)
         else:
-            report.warnings.append(f"{sdo.who}: {eds.name} lacks 0x60C2 (interpolation time period): the drive "
-                                   "does not know the cycle period")
+            report.warnings.append(
+                f"{sdo.who}: {eds.name} lacks 0x60C2 (interpolation time period): the drive "
+                "does not know the cycle period"
+            )
         target = (0x60C1, 1) if mode == cia402.MODE_IP else (0x607A, 0)
         idx = self._axes.index(ax)
         pair = next((p for p in self._pairs if idx in p), None)
@@ -359,34 +414,44 @@ class Drivers:
         if sdo.has(0x6007):
             sdo.write(0x6007, 0, ABORT_QUICK_STOP)
         else:
-            report.warnings.append(f"{sdo.who}: {eds.name} lacks 0x6007 (abort connection option): when the "
-                                   "master's heartbeat stops the drive reacts as its firmware does, not by a "
-                                   "configured quick stop")
+            report.warnings.append(
+                f"{sdo.who}: {eds.name} lacks 0x6007 (abort connection option): when the "
+                "master's heartbeat stops the drive reacts as its firmware does, not by a "
+                "configured quick stop"
+            )
         if sdo.has(0x6065):
             sdo.write(0x6065, 0, ax.scaling.distance_to_counts(j.following_error_window))
         else:
-            report.warnings.append(f"{sdo.who}: {eds.name} lacks 0x6065 (following error window): only the "
-                                   "master watches the following error")
+            report.warnings.append(
+                f"{sdo.who}: {eds.name} lacks 0x6065 (following error window): only the "
+                "master watches the following error"
+            )
         if sdo.has(0x605A):
             sdo.write(0x605A, 0, QUICK_STOP_OPTION)
         else:
-            report.warnings.append(f"{sdo.who}: {eds.name} lacks 0x605A (quick stop option code): the drive's "
-                                   "own quick-stop behaviour applies")
+            report.warnings.append(
+                f"{sdo.who}: {eds.name} lacks 0x605A (quick stop option code): the drive's "
+                "own quick-stop behaviour applies"
+            )
         if sdo.has(0x607D, 1) and sdo.has(0x607D, 2):
             lo, hi = ax.scaling.limits_to_counts(j.position_min, j.position_max)
             sdo.write(0x607D, 1, lo)
             sdo.write(0x607D, 2, hi)
         else:
-            report.warnings.append(f"{sdo.who}: {eds.name} lacks 0x607D (software position limits): only the "
-                                   "streamer's limits protect the axis")
+            report.warnings.append(
+                f"{sdo.who}: {eds.name} lacks 0x607D (software position limits): only the "
+                "streamer's limits protect the axis"
+            )
 
     def _heartbeats(self, sdo: _Sdo, eds: Path) -> None:
         sdo.write(0x1017, 0, _ms(self._hb.node_period_s))
         if sdo.has(0x1016, 1):
             sdo.write(0x1016, 1, self._hb.master_node_id << 16 | _ms(self._hb.consumer_timeout_s))
         else:
-            sdo.report.warnings.append(f"{sdo.who}: {eds.name} lacks 0x1016 (heartbeat consumer): the node "
-                                       "cannot notice that the master stopped")
+            sdo.report.warnings.append(
+                f"{sdo.who}: {eds.name} lacks 0x1016 (heartbeat consumer): the node "
+                "cannot notice that the master stopped"
+            )
 
     def _configure_gun(self, network: _Network, report: BootReport) -> None:
         g = self._gun
@@ -395,8 +460,10 @@ class Drivers:
         sdo = _Sdo(node, f"gun node {g.node_id}", eds, report)
         for index in (0x6200, 0x6411):
             if not sdo.has(index, 1):
-                raise DriveFault(f"{sdo.who}: {eds} lacks 0x{index:04X}:01; the gun node needs digital output "
-                                 "0x6200:01 (bit 0 = gun on) and analog output 0x6411:01 (flux)")
+                raise DriveFault(
+                    f"{sdo.who}: {eds} lacks 0x{index:04X}:01; the gun node needs digital output "
+                    "0x6200:01 (bit 0 = gun on) and analog output 0x6411:01 (flux)"
+                )
         sdo.write(0x6200, 1, 0)
         sdo.write(0x6411, 1, 0)
         sdo.map_pdo(0x1400, 0x200 + g.node_id, list(gun.RPDO_MAPPING), SYNCHRONOUS)
@@ -406,11 +473,15 @@ class Drivers:
             sdo.disable_pdo(0x1800 + k)
         self._heartbeats(sdo, eds)
         if sdo.has(0x6206, 1) and sdo.has(0x6207, 1):
-            sdo.write(0x6206, 1, gun.GUN_ON_BIT)  # on a communication error, output bit 0 takes its error value
+            sdo.write(
+                0x6206, 1, gun.GUN_ON_BIT
+            )  # on a communication error, output bit 0 takes its error value
             sdo.write(0x6207, 1, 0)  # ... which is "gun off"
         else:
-            report.warnings.append(f"{sdo.who}: {eds.name} lacks 0x6206/0x6207 (error mode/value output): the "
-                                   "gun node's own default decides the gun state on a communication error")
+            report.warnings.append(
+                f"{sdo.who}: {eds.name} lacks 0x6206/0x6207 (error mode/value output): the "
+                "gun node's own default decides the gun state on a communication error"
+            )
 
     # --- the cyclic path ----------------------------------------------------------------------------------
 
@@ -441,8 +512,13 @@ class Drivers:
             self._record(msg, True)
             if msg.is_error_frame:
                 self.counters["bus_errors"] += 1
-                self._event(0, None, "bus_error", f"error frame 0x{msg.arbitration_id:08X} data "
-                            f"{bytes(msg.data).hex()}", now_s)
+                self._event(
+                    0,
+                    None,
+                    "bus_error",
+                    f"error frame 0x{msg.arbitration_id:08X} data {bytes(msg.data).hex()}",
+                    now_s,
+                )
                 continue
             h = None if msg.is_extended_id or msg.is_remote_frame else rx.get(msg.arbitration_id)
             if h is None:
@@ -483,9 +559,14 @@ class Drivers:
             self._reported_bad.add(key)
             nid = msg.arbitration_id & 0x7F
             node = nid if nid in self._node_names else 0
-            self._event(node, self._node_names.get(node), "bad_frame",
-                        f"ignored 0x{msg.arbitration_id:03X} [{len(msg.data)}] {bytes(msg.data).hex()}: {reason}"
-                        " (counted; further ones are not reported)", now_s)
+            self._event(
+                node,
+                self._node_names.get(node),
+                "bad_frame",
+                f"ignored 0x{msg.arbitration_id:03X} [{len(msg.data)}] {bytes(msg.data).hex()}: {reason}"
+                " (counted; further ones are not reported)",
+                now_s,
+            )
 
     def _heartbeat(self, nid: int, state: int, now_s: float) -> None:
         self._hb_seen[nid] = now_s
@@ -499,12 +580,22 @@ class Drivers:
             return
         if state == NMT_BOOTUP:
             self._faults.add(f"bootup {nid}")
-            self._event(nid, name, "bootup", f"node {nid} ({name}) booted unexpectedly: it lost its configuration;"
-                        " boot the drives again", now_s)
+            self._event(
+                nid,
+                name,
+                "bootup",
+                f"node {nid} ({name}) booted unexpectedly: it lost its configuration; boot the drives again",
+                now_s,
+            )
         elif state != NMT_OPERATIONAL:
             self._faults.add(f"nmt {nid}")
-            self._event(nid, name, "nmt_state", f"node {nid} ({name}) is {NMT_STATE_NAMES.get(state, hex(state))},"
-                        " not operational", now_s)
+            self._event(
+                nid,
+                name,
+                "nmt_state",
+                f"node {nid} ({name}) is {NMT_STATE_NAMES.get(state, hex(state))}, not operational",
+                now_s,
+            )
 
     def _watch(self, now_s: float) -> None:
         timeout = self._hb.consumer_timeout_s
@@ -512,9 +603,14 @@ class Drivers:
             if seen is not None and nid not in self._hb_lost and now_s - seen > timeout:
                 self._hb_lost.add(nid)
                 self._faults.add(f"hb {nid}")
-                self._event(nid, self._node_names[nid], "heartbeat_lost",
-                            f"no heartbeat from node {nid} ({self._node_names[nid]}) for {now_s - seen:.3f} s "
-                            f"(timeout {timeout:g} s)", now_s)
+                self._event(
+                    nid,
+                    self._node_names[nid],
+                    "heartbeat_lost",
+                    f"no heartbeat from node {nid} ({self._node_names[nid]}) for {now_s - seen:.3f} s "
+                    f"(timeout {timeout:g} s)",
+                    now_s,
+                )
         for ax in self._axes:
             j = ax.joint
             sw = ax.statusword
@@ -522,13 +618,24 @@ class Drivers:
             if sw is not None:
                 fault = bool(sw & cia402.SW_FAULT)
                 if fault and not ax.fault_reported:
-                    self._event(j.node_id, j.name, "fault", f"drive {j.name} (node {j.node_id}) reports a fault "
-                                f"(statusword 0x{sw:04X})", now_s)
+                    self._event(
+                        j.node_id,
+                        j.name,
+                        "fault",
+                        f"drive {j.name} (node {j.node_id}) reports a fault (statusword 0x{sw:04X})",
+                        now_s,
+                    )
                 ax.fault_reported = fault
                 fe = bool(sw & cia402.SW_FOLLOWING_ERROR)
                 if fe and not ax.fe_reported:
-                    self._event(j.node_id, j.name, "following_error", f"drive {j.name} (node {j.node_id}) reports "
-                                f"a following error (statusword 0x{sw:04X})", now_s)
+                    self._event(
+                        j.node_id,
+                        j.name,
+                        "following_error",
+                        f"drive {j.name} (node {j.node_id}) reports "
+                        f"a following error (statusword 0x{sw:04X})",
+                        now_s,
+                    )
                     ax.fe_reported = True
                 elif not fe and "fe " + j.name not in self._faults:
                     ax.fe_reported = False
@@ -536,8 +643,13 @@ class Drivers:
                 if not ax.missing_reported:
                     ax.missing_reported = True
                     self._faults.add(f"fb {j.name}")
-                    self._event(j.node_id, j.name, "feedback_missing", f"no TPDO from {j.name} (node {j.node_id}) "
-                                f"for {now_s - ax.seen_s:.3f} s", now_s)
+                    self._event(
+                        j.node_id,
+                        j.name,
+                        "feedback_missing",
+                        f"no TPDO from {j.name} (node {j.node_id}) for {now_s - ax.seen_s:.3f} s",
+                        now_s,
+                    )
             else:
                 ax.missing_reported = False
 
@@ -555,10 +667,14 @@ class Drivers:
             if key not in self._faults and not ax.fe_reported:
                 ax.fe_reported = True
                 self._faults.add(key)
-                self._event(ax.joint.node_id, ax.joint.name, "following_error",
-                            f"{ax.joint.name}: following error {fe[i]:+.4g} {ax.joint.unit} exceeds the window "
-                            f"{ax.joint.following_error_window:g} {ax.joint.unit} (feedback frozen or axis blocked?)",
-                            now_s)
+                self._event(
+                    ax.joint.node_id,
+                    ax.joint.name,
+                    "following_error",
+                    f"{ax.joint.name}: following error {fe[i]:+.4g} {ax.joint.unit} exceeds the window "
+                    f"{ax.joint.following_error_window:g} {ax.joint.unit} (feedback frozen or axis blocked?)",
+                    now_s,
+                )
         events, self._events = self._events, []
         states = tuple(ax.sm.state for ax in self._axes)
         faulted = bool(self._faults) or any(s in (cia402.FAULT, cia402.FAULT_REACTION) for s in states)
@@ -578,8 +694,10 @@ class Drivers:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             j = self.cell.joints[i]
-            raise DriveFault(f"write(): joint {j.name} setpoint {q[i]} {j.unit} outside its limits "
-                             f"[{j.position_min:g}, {j.position_max:g}]: nothing sent")
+            raise DriveFault(
+                f"write(): joint {j.name} setpoint {q[i]} {j.unit} outside its limits "
+                f"[{j.position_min:g}, {j.position_max:g}]: nothing sent"
+            )
         flux_raw = gun.flux_to_raw(self._gun, flux_l_min)
         targets = np.rint(np.where(live, q, 0.0) * self._gain + self._offset).astype(np.int64)
         for i, ax in enumerate(self._axes):
@@ -602,7 +720,9 @@ class Drivers:
                 self._last_cw[i] = cw
                 struct.pack_into("<H", msg.data, 0, cw)
                 self._send(msg, now_s)
-        gun.RPDO_STRUCT.pack_into(self._gun_msg.data, 0, gun.GUN_ON_BIT if self._gun_on else 0, self._gun_flux_raw)
+        gun.RPDO_STRUCT.pack_into(
+            self._gun_msg.data, 0, gun.GUN_ON_BIT if self._gun_on else 0, self._gun_flux_raw
+        )
         self._send(self._gun_msg, now_s)
         self._wrote = True
 
@@ -611,7 +731,9 @@ class Drivers:
         if the loop stops, both stop, and the nodes' heartbeat consumers stop the axes and close the gun."""
         if not self._booted:
             raise DriveFault("sync() before boot(): boot the drives first")
-        if not self._wrote:  # nothing written this cycle: hold the last setpoints, keep the state machines going
+        if (
+            not self._wrote
+        ):  # nothing written this cycle: hold the last setpoints, keep the state machines going
             for ax in self._axes:
                 if not (ax.sm.enabled and ax.sm.request == cia402.ENABLE):
                     ax.target = ax.actual
@@ -620,7 +742,11 @@ class Drivers:
         self._syncs += 1
         for ax in self._axes:
             ax.target_in_effect = ax.target
-        if self._next_master_hb is None or now_s >= self._next_master_hb or now_s < self._next_master_hb - 1.0:
+        if (
+            self._next_master_hb is None
+            or now_s >= self._next_master_hb
+            or now_s < self._next_master_hb - 1.0
+        ):
             self._send(self._hb_msg, now_s)
             self._next_master_hb = now_s + self._hb.master_period_s
         self._wrote = False
@@ -703,8 +829,10 @@ class _Sdo:
         try:
             raw = self.node.sdo.upload(index, sub)
         except SdoAbortedError as exc:
-            raise DriveFault(f"{self.who}: reading {self._name(index, sub)} refused: SDO abort "
-                             f"0x{exc.code:08X} ({abort_text(exc.code)})") from None
+            raise DriveFault(
+                f"{self.who}: reading {self._name(index, sub)} refused: SDO abort "
+                f"0x{exc.code:08X} ({abort_text(exc.code)})"
+            ) from None
         except SdoCommunicationError as exc:
             raise DriveFault(f"{self.who}: reading {self._name(index, sub)}: no SDO answer ({exc})") from None
         finally:
@@ -717,8 +845,9 @@ class _Sdo:
         try:
             self.node.sdo.download(index, sub, var.encode_raw(value))
         except SdoAbortedError as exc:
-            raise DriveFault(f"{self.who}: writing {what} refused: SDO abort 0x{exc.code:08X} "
-                             f"({abort_text(exc.code)})") from None
+            raise DriveFault(
+                f"{self.who}: writing {what} refused: SDO abort 0x{exc.code:08X} ({abort_text(exc.code)})"
+            ) from None
         except SdoCommunicationError as exc:
             raise DriveFault(f"{self.who}: writing {what}: no SDO answer ({exc})") from None
         finally:
@@ -735,10 +864,14 @@ class _Sdo:
             index, sub = e >> 16, e >> 8 & 0xFF
             if index <= 7:  # dummy entry
                 if f"Dummy{index:04d}" not in self.od:
-                    raise DriveFault(f"{self.who}: {self.eds.name} does not allow dummy mapping Dummy{index:04d}")
+                    raise DriveFault(
+                        f"{self.who}: {self.eds.name} does not allow dummy mapping Dummy{index:04d}"
+                    )
                 continue
             if not self.has(index, sub) or not self._var(index, sub).pdo_mappable:
-                raise DriveFault(f"{self.who}: {self.eds.name}: 0x{index:04X}:{sub:02X} cannot be mapped to a PDO")
+                raise DriveFault(
+                    f"{self.who}: {self.eds.name}: 0x{index:04X}:{sub:02X} cannot be mapped to a PDO"
+                )
         if not self.has(mapping, len(entries)):
             raise DriveFault(f"{self.who}: 0x{mapping:04X} has fewer than {len(entries)} mapping entries")
         self.write(comm, 1, cob_id | PDO_DISABLED)

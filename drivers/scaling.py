@@ -37,7 +37,9 @@ class Scaling:
             raise DriveFault(f"joint {self.name}: position {position} is not a number")
         c = round(self.gain * position) + self.offset_counts
         if not INT32_MIN <= c <= INT32_MAX:
-            raise DriveFault(f"joint {self.name}: position {position:g} maps to {c} counts, outside INTEGER32")
+            raise DriveFault(
+                f"joint {self.name}: position {position:g} maps to {c} counts, outside INTEGER32"
+            )
         return c
 
     def to_si(self, counts: int) -> float:

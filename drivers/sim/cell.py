@@ -1,9 +1,9 @@
 """Simulated drives and gun node of a cell on their own python-can bus instance (same channel as the master).
 
 ``step(now_s)`` runs them in lock-step in the caller's thread: advance every node to ``now_s``, process every
-pending frame, then produce heartbeats and check the heartbeat consumers. Same inputs, same frames. ``start()``
-runs the same steps in a thread on the monotonic clock, for the boot (the master blocks on SDO) or for real-time
-runs; ``stop()`` returns to lock-step.
+pending frame, then produce heartbeats and check the heartbeat consumers. Same inputs, same frames.
+``start()`` runs the same steps in a thread on the monotonic clock, for the boot (the master blocks on SDO) or
+for real-time runs; ``stop()`` returns to lock-step.
 """
 
 from __future__ import annotations
@@ -25,19 +25,37 @@ from drivers.sim.node import SimNode
 class SimCell:
     """The cell's nodes: ``drives`` (by joint order), ``gun``; fault injection by node id."""
 
-    def __init__(self, cell: CellConfig, channel: str | None = None, interface: str = "virtual",
-                 omega: float | None = None, initial_positions=None, **bus_kwargs) -> None:
+    def __init__(
+        self,
+        cell: CellConfig,
+        channel: str | None = None,
+        interface: str = "virtual",
+        omega: float | None = None,
+        initial_positions=None,
+        **bus_kwargs,
+    ) -> None:
         self.cell = cell
         self.bus = can.Bus(interface=interface, channel=channel or cell.bus.channel, **bus_kwargs)
         self._lock = threading.RLock()
         master = cell.heartbeat.master_node_id
         self.drives: list[SimDrive] = []
         for i, j in enumerate(cell.joints):
-            start = 0.5 * (j.position_min + j.position_max) if initial_positions is None else initial_positions[i]
+            start = (
+                0.5 * (j.position_min + j.position_max) if initial_positions is None else initial_positions[i]
+            )
             counts = round(j.sign * j.counts_per_unit * start) + j.offset_counts
             kw = {"omega": omega} if omega else {}
-            self.drives.append(SimDrive(j.node_id, Path(j.eds or DRIVE_EDS), self._send, j.name, master,
-                                        initial_counts=counts, **kw))
+            self.drives.append(
+                SimDrive(
+                    j.node_id,
+                    Path(j.eds or DRIVE_EDS),
+                    self._send,
+                    j.name,
+                    master,
+                    initial_counts=counts,
+                    **kw,
+                )
+            )
         self.gun = SimGun(cell.gun, Path(cell.gun.eds or GUN_EDS), self._send, master)
         self.nodes: dict[int, SimNode] = {d.id: d for d in self.drives} | {self.gun.id: self.gun}
         self._master_hb = 0x700 + master
@@ -172,7 +190,9 @@ class SimCell:
         try:
             return self.nodes[node_id]
         except KeyError:
-            raise DriveFault(f"the simulated cell has no node {node_id} (nodes: {sorted(self.nodes)})") from None
+            raise DriveFault(
+                f"the simulated cell has no node {node_id} (nodes: {sorted(self.nodes)})"
+            ) from None
 
     def drive(self, node_id: int) -> SimDrive:
         node = self.node(node_id)

@@ -32,8 +32,16 @@ EMCY_HEARTBEAT = 0x8130
 
 
 class SimDrive(SimNode):
-    def __init__(self, node_id: int, eds: Path, send, name: str, master_id: int = 0x7F,
-                 omega: float = 2 * math.pi * 30.0, initial_counts: int = 0) -> None:
+    def __init__(
+        self,
+        node_id: int,
+        eds: Path,
+        send,
+        name: str,
+        master_id: int = 0x7F,
+        omega: float = 2 * math.pi * 30.0,
+        initial_counts: int = 0,
+    ) -> None:
         self.omega = omega
         self.initial_counts = initial_counts
         super().__init__(node_id, eds, send, name, master_id)
@@ -58,11 +66,19 @@ class SimDrive(SimNode):
     @property
     def statusword(self) -> int:
         sw = SW_MASKED[self.state] | cia402.SW_REMOTE
-        if self.state in (cia402.READY, cia402.SWITCHED_ON, cia402.OPERATION_ENABLED, cia402.FAULT_REACTION,
-                          cia402.QUICK_STOP_ACTIVE):
+        if self.state in (
+            cia402.READY,
+            cia402.SWITCHED_ON,
+            cia402.OPERATION_ENABLED,
+            cia402.FAULT_REACTION,
+            cia402.QUICK_STOP_ACTIVE,
+        ):
             sw |= cia402.SW_VOLTAGE_ENABLED
-        if self.state != cia402.QUICK_STOP_ACTIVE and self.state not in (cia402.SWITCH_ON_DISABLED,
-                                                                          cia402.NOT_READY, cia402.FAULT):
+        if self.state != cia402.QUICK_STOP_ACTIVE and self.state not in (
+            cia402.SWITCH_ON_DISABLED,
+            cia402.NOT_READY,
+            cia402.FAULT,
+        ):
             sw |= cia402.SW_QUICK_STOP
         if self.limit_active:
             sw |= cia402.SW_INTERNAL_LIMIT
@@ -102,9 +118,9 @@ class SimDrive(SimNode):
             self.mode = value
         elif index == 0x6040:
             self._controlword(value)
-        elif index == 0x607A and self.mode == cia402.MODE_CSP:
-            self.target = float(value)
-        elif index == 0x60C1 and sub == 1 and self.mode == cia402.MODE_IP:
+        elif (index == 0x607A and self.mode == cia402.MODE_CSP) or (
+            index == 0x60C1 and sub == 1 and self.mode == cia402.MODE_IP
+        ):
             self.target = float(value)
 
     # --- device state machine (CiA 402 figure 4) --------------------------------------------------------
@@ -135,11 +151,10 @@ class SimDrive(SimNode):
         elif cw & 0x0F == 0x07:  # switch on / disable operation
             if s in (cia402.READY, cia402.OPERATION_ENABLED):
                 self.state = cia402.SWITCHED_ON
-        elif cw & 0x0F == 0x0F:  # enable operation
-            if s in (cia402.SWITCHED_ON, cia402.QUICK_STOP_ACTIVE) and self.mode in (cia402.MODE_CSP,
-                                                                                    cia402.MODE_IP):
-                self.state = cia402.OPERATION_ENABLED
-                self.demand = self.pos
+        elif (cw & 0x0F == 0x0F and s in (cia402.SWITCHED_ON, cia402.QUICK_STOP_ACTIVE)
+              and self.mode in (cia402.MODE_CSP, cia402.MODE_IP)):  # enable operation
+            self.state = cia402.OPERATION_ENABLED
+            self.demand = self.pos
         self.ip_active = bool(cw & 0x10) and self.state == cia402.OPERATION_ENABLED
 
     def _start_quick_stop(self) -> None:

@@ -1,7 +1,8 @@
 """A simulated spray-gun I/O node (CiA 401 style): digital output 0x6200:01 bit 0 opens the gun, analog output
 0x6411:01 sets the flux. The valve follows the output after the cell's valve on/off delays. It records every
 command and every valve change with its time; when the master's heartbeat stops it drives its outputs to the
-error values (0x6206/0x6207: gun closed)."""
+error values (0x6206/0x6207: gun closed).
+"""
 
 from __future__ import annotations
 

@@ -2,8 +2,8 @@
 producer and consumer, PDOs as configured through its own object dictionary, EMCY.
 
 The node does not own a thread or a clock: ``SimCell`` hands it frames and the time. PDO mappings and COB-IDs
-are read from the node's object dictionary (what the master wrote by SDO), so the simulator checks the master's
-configuration instead of assuming it.
+are read from the node's object dictionary (what the master wrote by SDO), so the simulator checks the
+master's configuration instead of assuming it.
 """
 
 from __future__ import annotations
@@ -38,7 +38,9 @@ class _Tx:
 class _Pdo:
     __slots__ = ("cob_id", "entries", "size", "transmission", "valid")
 
-    def __init__(self, cob_id: int, valid: bool, transmission: int, entries: list[tuple[int, int, int]]) -> None:
+    def __init__(
+        self, cob_id: int, valid: bool, transmission: int, entries: list[tuple[int, int, int]]
+    ) -> None:
         self.cob_id = cob_id
         self.valid = valid
         self.transmission = transmission
@@ -57,7 +59,7 @@ class SimNode:
         self.master_id = master_id
         self.od = canopen.import_od(str(eds), node_id)
         self.local = canopen.LocalNode(node_id, self.od)
-        # NmtSlave would start a heartbeat thread on writes to 0x1017; the simulator produces heartbeats itself.
+        # NmtSlave would start a heartbeat thread on writes to 0x1017; the simulator makes its own heartbeats.
         self.local._write_callbacks.clear()
         self.local.sdo.network = _Tx(self)
         self.local.add_read_callback(self._on_read)
@@ -181,8 +183,12 @@ class SimNode:
         if self._next_hb is not None and now >= self._next_hb:
             self.send(0x700 + self.id, bytes([self.nmt]))
             self._next_hb = max(self._next_hb + self._hb_period, now - self._hb_period)
-        if (self._consumer_s > 0 and self._master_seen is not None and not self.master_lost
-                and now - self._master_seen > self._consumer_s):
+        if (
+            self._consumer_s > 0
+            and self._master_seen is not None
+            and not self.master_lost
+            and now - self._master_seen > self._consumer_s
+        ):
             self.master_lost = True
             self.emcy(0x8130, 0x11)
             self.on_master_lost()
@@ -190,7 +196,7 @@ class SimNode:
     def on_master_lost(self) -> None:
         """Subclasses react to the loss of the master's heartbeat."""
 
-    # --- object dictionary ------------------------------------------------------------------------------------
+    # --- object dictionary ----------------------------------------------------------------------------------
 
     def _var(self, index: int, sub: int) -> ODVariable | None:
         if index not in self.od:
@@ -198,7 +204,7 @@ class SimNode:
         obj = self.od[index]
         if isinstance(obj, ODVariable):
             return obj
-        return obj[sub] if sub in obj else None
+        return obj.get(sub)
 
     def has(self, index: int, sub: int = 0) -> bool:
         return self._var(index, sub) is not None
@@ -324,7 +330,7 @@ class SimNode:
     def _apply_pdo(self, pdo: _Pdo, data: bytes) -> None:
         pos = 0
         for index, sub, size in pdo.entries:
-            chunk = data[pos:pos + size]
+            chunk = data[pos : pos + size]
             pos += size
             if index <= 7:
                 continue

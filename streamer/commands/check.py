@@ -83,9 +83,10 @@ def _print(out: dict) -> None:
                   f"{c['bus']['interface']}/{c['bus']['channel']} at {c['bus']['bitrate']} bit/s, "
                   f"cycle {c['period_s'] * 1000:g} ms: valid")
     b = c["bus_load"]
-    console.print(f"bus load [bold]{b['load']:.1%}[/] of the bit rate per cycle: {b['bits_per_cycle']} worst-case "
-                  f"bits, {b['frames_per_cycle']} frames{', frame sharing' if b['frame_sharing'] else ''} "
-                  f"(budget {b['budget']:.0%})", highlight=False)
+    console.print(f"bus load [bold]{b['load']:.1%}[/] of the bit rate per cycle: {b['bits_per_cycle']} "
+                  f"worst-case bits, {b['frames_per_cycle']} frames"
+                  f"{', frame sharing' if b['frame_sharing'] else ''} (budget {b['budget']:.0%})",
+                  highlight=False)
     p = out.get("plan")
     if not p:
         return

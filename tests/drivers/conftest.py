@@ -81,8 +81,10 @@ class Rig:
             fb = self.cycle(**kw)
             if pred(fb):
                 return fb
-        raise AssertionError(f"condition not reached in {max_cycles} cycles; states {self.fb.axis_states}, "
-                             f"events {self.events}")
+        raise AssertionError(
+            f"condition not reached in {max_cycles} cycles; states {self.fb.axis_states}, "
+            f"events {self.events}"
+        )
 
     def enable(self):
         self.drv.enable()
@@ -99,8 +101,14 @@ class Rig:
 
 BUS_KINDS = [
     pytest.param("virtual", id="virtual"),
-    pytest.param("socketcan", id="vcan0", marks=[
-        pytest.mark.vcan, pytest.mark.skipif(not HAS_VCAN, reason="no /sys/class/net/vcan0 on this machine")]),
+    pytest.param(
+        "socketcan",
+        id="vcan0",
+        marks=[
+            pytest.mark.vcan,
+            pytest.mark.skipif(not HAS_VCAN, reason="no /sys/class/net/vcan0 on this machine"),
+        ],
+    ),
 ]
 
 

@@ -32,7 +32,9 @@ def test_boot_configures_ten_drives_and_the_gun_node(rig):
         assert d.value(0x605A) == 2
         assert d.value(0x6065) == round(j.following_error_window * j.counts_per_unit)
         lo, hi = d.value(0x607D, 1), d.value(0x607D, 2)
-        assert lo == round(j.position_min * j.counts_per_unit) and hi == round(j.position_max * j.counts_per_unit)
+        assert lo == round(j.position_min * j.counts_per_unit) and hi == round(
+            j.position_max * j.counts_per_unit
+        )
     g = rig.sim.gun
     assert g.nmt == NMT_OPERATIONAL
     assert g.value(0x1400, 1) == 0x20B and g.value(0x1400, 2) == 1
@@ -72,8 +74,11 @@ def test_sdo_abort_fails_the_boot_with_node_object_and_code(make_rig):
 def test_a_mode_the_drive_does_not_support_is_refused_by_the_drive(make_rig):
     rig = make_rig()
     rig.sim.drive(2).refusals[(0x6060, 0)] = 0x06090030
-    with pytest.raises(DriveFault, match=r"node 2 \(j2\): writing 0x6060:00 .* = 8 .*SDO abort 0x06090030 "
-                                         r"\(.*Value range of parameter exceeded\)"):
+    with pytest.raises(
+        DriveFault,
+        match=r"node 2 \(j2\): writing 0x6060:00 .* = 8 .*SDO abort 0x06090030 "
+        r"\(.*Value range of parameter exceeded\)",
+    ):
         rig.boot()
 
 
@@ -99,7 +104,9 @@ def test_mixed_cell_boots_enables_and_streams(cell, bus_kind, make_rig):
     assert report.modes["j3"] == "ip" and report.modes["j7"] == "ip"
     text = "\n".join(report.warnings)
     assert "node 2 (j2): cia402_slave.eds lacks 0x6007" in text
-    assert "node 3 (j3): prbt_0_1.dcf lacks 0x6007" in text and "node 3 (j3): prbt_0_1.dcf lacks 0x605A" in text
+    assert (
+        "node 3 (j3): prbt_0_1.dcf lacks 0x6007" in text and "node 3 (j3): prbt_0_1.dcf lacks 0x605A" in text
+    )
     assert "node 3 (j3): no cyclic synchronous position mode (0x6502 = 0x00000043)" in text
     assert not any("node 1 " in w for w in report.warnings)
     prbt = rig.sim.drive(3)

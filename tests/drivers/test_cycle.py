@@ -20,7 +20,9 @@ def test_enable_holds_the_actual_position_then_disable(rig):
     assert set(fb.axis_states) == {"unknown"}  # no TPDO before the first SYNC
     fb = rig.cycle()
     assert set(fb.axis_states) == {"switch_on_disabled"} and not fb.enabled and not fb.faulted
-    assert np.allclose(fb.positions, [0.5 * (j.position_min + j.position_max) for j in rig.cell.joints], atol=1e-5)
+    assert np.allclose(
+        fb.positions, [0.5 * (j.position_min + j.position_max) for j in rig.cell.joints], atol=1e-5
+    )
     rig.drv.enable()
     # even a wrong setpoint while enabling is not sent: the target stays at the actual position
     seen = []
@@ -94,11 +96,13 @@ def test_bad_setpoints_are_refused_and_nothing_is_sent(rig):
         rig.drv.write(bad, False, 0.0)
     bad = q.copy()
     bad[0] = 1.2
-    with pytest.raises(DriveFault, match=r"joint j1 setpoint 1.2 m outside its limits \[0, 1.1\]: nothing sent"):
+    with pytest.raises(
+        DriveFault, match=r"joint j1 setpoint 1.2 m outside its limits \[0, 1.1\]: nothing sent"
+    ):
         rig.drv.write(bad, False, 0.0)
     with pytest.raises(DriveFault, match=r"\(9,\) positions for 10 joints"):
         rig.drv.write(q[:9], False, 0.0)
-    with pytest.raises(DriveFault, match="gun node 11: flux 0.5 L/min outside 0..0.3 L/min"):
+    with pytest.raises(DriveFault, match=r"gun node 11: flux 0\.5 L/min outside 0\.\.0\.3 L/min"):
         rig.drv.write(q, True, 0.5)
     with pytest.raises(DriveFault, match="no joint 'j11'"):
         rig.drv.quick_stop(["j11"])
@@ -112,8 +116,12 @@ def _drive_a_ramp(rig, cycles=60):
     rig.enable()
     start = rig.fb.positions.copy()
     step = np.linspace(0.0005, 0.005, len(start))
-    rig.run(cycles, positions=lambda t, fb: start + step * min(1.0, (rig.k % cycles) / cycles), gun_on=True,
-            flux=0.2)
+    rig.run(
+        cycles,
+        positions=lambda t, fb: start + step * min(1.0, (rig.k % cycles) / cycles),
+        gun_on=True,
+        flux=0.2,
+    )
     rig.run(2, positions=start + step, gun_on=False)
 
 
@@ -129,13 +137,15 @@ def test_the_candump_log_reproduces_the_setpoints_sent(make_rig, tmp_path):
     tx = [m for m in frames if not m.is_rx]
     rx = [m for m in frames if m.is_rx]
     assert tx and rx
-    assert any(m.arbitration_id == 0x601 for m in tx) and any(m.arbitration_id == 0x581 for m in rx)  # boot SDO
+    assert any(m.arbitration_id == 0x601 for m in tx) and any(
+        m.arbitration_id == 0x581 for m in rx
+    )  # boot SDO
     syncs = [i for i, m in enumerate(tx) if m.arbitration_id == 0x080]
     assert len(syncs) == rig.k
     by_cycle = []
     last = -1
     for s in syncs:
-        frames_of_cycle = {m.arbitration_id: m for m in tx[last + 1:s]}
+        frames_of_cycle = {m.arbitration_id: m for m in tx[last + 1 : s]}
         last = s
         by_cycle.append(frames_of_cycle)
     for k, q in rig.sent:
@@ -192,7 +202,7 @@ def test_frame_sharing_puts_two_axes_in_one_rpdo(cell, make_rig, bus_kind, tmp_p
     rig.drv.close()
     tx = [m for m in can.CanutilsLogReader(str(log)) if not m.is_rx]
     syncs = [i for i, m in enumerate(tx) if m.arbitration_id == 0x080]
-    steady = tx[syncs[-2] + 1:syncs[-1]]
+    steady = tx[syncs[-2] + 1 : syncs[-1]]
     ids = sorted(m.arbitration_id for m in steady)
     assert ids == [0x201, 0x203, 0x205, 0x207, 0x209, 0x20B]  # 5 shared RPDOs + the gun, no controlwords
     assert all(len(m.data) == 8 for m in steady if m.arbitration_id != 0x20B)

@@ -21,8 +21,10 @@ def painting(rig):
 
 def _streamer(rig):
     """What the streamer does on a fault: close the gun, hold the position."""
+
     def q(t, fb):
         return fb.positions
+
     return {"positions": q, "gun_on": False}
 
 
@@ -34,8 +36,12 @@ def test_a_silent_node_is_reported_and_stops_itself(painting):
     rig = painting
     rig.sim.silence(3)
     hb = rig.cell.heartbeat.consumer_timeout_s
-    fb = rig.until(lambda fb: _of(rig, "heartbeat_lost", 3) and _of(rig, "feedback_missing", 3),
-                   int(2 * hb / rig.cell.period_s), gun_on=True, flux=0.17)
+    fb = rig.until(
+        lambda fb: _of(rig, "heartbeat_lost", 3) and _of(rig, "feedback_missing", 3),
+        int(2 * hb / rig.cell.period_s),
+        gun_on=True,
+        flux=0.17,
+    )
     assert fb.faulted
     assert "no heartbeat from node 3 (j3)" in _of(rig, "heartbeat_lost", 3)[0].text
     assert _of(rig, "feedback_missing", 3)
@@ -54,8 +60,10 @@ def test_an_emcy_is_decoded_to_text(painting):
     fb = rig.cycle(gun_on=True, flux=0.17)
     (e,) = _of(rig, "emcy", 4)
     assert e.joint == "j4"
-    assert e.text == ("EMCY 0x4310 excess temperature drive (class Temperature), error register 0x09 (generic, "
-                      "temperature), data 2a00000000")
+    assert e.text == (
+        "EMCY 0x4310 excess temperature drive (class Temperature), error register 0x09 (generic, "
+        "temperature), data 2a00000000"
+    )
     assert fb.enabled and not fb.faulted  # a warning: the drive still runs
     assert fb.counters["emcy"] == 1
 
@@ -85,9 +93,17 @@ def test_frozen_feedback_is_a_following_error(painting):
     rig.sim.freeze(6)
     ramp = np.zeros(10)
     ramp[5] = 0.1  # rad
-    fb = rig.until(lambda fb: _of(rig, "following_error", 6), 100,
-                   positions=lambda t, fb: start + ramp * min(1.0, (rig.k - k0) / 50), gun_on=True, flux=0.17) \
-        if (k0 := rig.k) is not None else None
+    fb = (
+        rig.until(
+            lambda fb: _of(rig, "following_error", 6),
+            100,
+            positions=lambda t, fb: start + ramp * min(1.0, (rig.k - k0) / 50),
+            gun_on=True,
+            flux=0.17,
+        )
+        if (k0 := rig.k) is not None
+        else None
+    )
     (e,) = _of(rig, "following_error", 6)
     assert "j6: following error" in e.text and "exceeds the window 0.02 rad" in e.text
     assert fb.faulted

@@ -1,4 +1,4 @@
-"""Pure parts of the drivers: scaling, the CiA 402 state machine, the bus-load model, device files, the bus."""
+"""Pure parts of the drivers: scaling, CiA 402 state machine, bus-load model, device files, the bus."""
 
 from __future__ import annotations
 
@@ -23,10 +23,15 @@ from tests.drivers.conftest import CIA402_SLAVE, PRBT, virtual_cell
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-# --- scaling --------------------------------------------------------------------------------------------------
+# --- scaling ------------------------------------------------------------------------------------------------
 
-@given(counts=st.floats(1.0, 1e7), sign=st.sampled_from([-1, 1]), offset=st.integers(-10**6, 10**6),
-       x=st.floats(-100.0, 100.0))
+
+@given(
+    counts=st.floats(1.0, 1e7),
+    sign=st.sampled_from([-1, 1]),
+    offset=st.integers(-(10**6), 10**6),
+    x=st.floats(-100.0, 100.0),
+)
 def test_scaling_round_trips_within_one_count(counts, sign, offset, x):
     s = Scaling("j", counts, sign, offset)
     c = None
@@ -50,13 +55,24 @@ def test_scaling_sign_swaps_the_limits_and_rejects_nan():
         Scaling("j1", 1e9, 1, 0).to_counts(3.0)
 
 
-# --- CiA 402 --------------------------------------------------------------------------------------------------
+# --- CiA 402 ------------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize(("sw", "state"), [
-    (0x0000, c4.NOT_READY), (0x0250, c4.SWITCH_ON_DISABLED), (0x0231, c4.READY), (0x0233, c4.SWITCHED_ON),
-    (0x0237, c4.OPERATION_ENABLED), (0x1637, c4.OPERATION_ENABLED), (0x0217, c4.QUICK_STOP_ACTIVE),
-    (0x021F, c4.FAULT_REACTION), (0x0218, c4.FAULT), (0x2238, c4.FAULT),
-])
+
+@pytest.mark.parametrize(
+    ("sw", "state"),
+    [
+        (0x0000, c4.NOT_READY),
+        (0x0250, c4.SWITCH_ON_DISABLED),
+        (0x0231, c4.READY),
+        (0x0233, c4.SWITCHED_ON),
+        (0x0237, c4.OPERATION_ENABLED),
+        (0x1637, c4.OPERATION_ENABLED),
+        (0x0217, c4.QUICK_STOP_ACTIVE),
+        (0x021F, c4.FAULT_REACTION),
+        (0x0218, c4.FAULT),
+        (0x2238, c4.FAULT),
+    ],
+)
 def test_statusword_decoding(sw, state):
     assert c4.decode_state(sw) == state
 
@@ -79,7 +95,8 @@ def test_enable_takes_one_transition_per_cycle_and_fault_reset_makes_an_edge():
     assert ax.update(0x0250) == 0x00 and ax.request == c4.DISABLE
 
 
-# --- bus load -------------------------------------------------------------------------------------------------
+# --- bus load -----------------------------------------------------------------------------------------------
+
 
 def test_frame_bits_with_stuffing():
     assert frame_bits(8) == 135 and frame_bits(0) == 55 and frame_bits(6) == 115 and frame_bits(1) == 65
@@ -93,7 +110,9 @@ def test_reference_cell_load_at_4_and_2_ms(cell):
     assert at4.load == pytest.approx(0.618) and at4.ok
     at2 = bus_load(cell, period_s=0.002)
     assert at2.load > 1.0 and not at2.ok
-    with pytest.raises(DriveFault, match=r"bus load 122.8% exceeds the budget 70% .*enable bus.frame_sharing"):
+    with pytest.raises(
+        DriveFault, match=r"bus load 122.8% exceeds the budget 70% .*enable bus.frame_sharing"
+    ):
         at2.check()
     shared = bus_load(cell, sharing=True, period_s=0.002)
     assert shared.pairs == (("j1", "j2"), ("j3", "j4"), ("j5", "j6"), ("j7", "j8"), ("j9", "j10"))
@@ -113,22 +132,41 @@ def test_only_drives_that_allow_dummy_mapping_share(cell):
 
 def test_check_prints_the_bus_load_and_refuses_a_config_above_the_budget(cell_yaml_text, tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT)
-    ok = subprocess.run([sys.executable, "-m", "streamer", "check", "--cell", f"{ROOT}/config/cell.yaml"],
-                        capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
+    ok = subprocess.run(
+        [sys.executable, "-m", "streamer", "check", "--cell", f"{ROOT}/config/cell.yaml"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert ok.returncode == 0 and "bus load 61.8%" in ok.stdout and "2472 worst-case" in ok.stdout
-    js = subprocess.run([sys.executable, "-m", "streamer", "check", "--cell", f"{ROOT}/config/cell.yaml",
-                         "--json"], capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
+    js = subprocess.run(
+        [sys.executable, "-m", "streamer", "check", "--cell", f"{ROOT}/config/cell.yaml", "--json"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert json.loads(js.stdout)["cell"]["bus_load"]["bits_per_cycle"] == 2472
     fast = tmp_path / "cell.yaml"
     fast.write_text(cell_yaml_text.replace("period_s: 0.004", "period_s: 0.002"))
-    r = subprocess.run([sys.executable, "-m", "streamer", "check", "--cell", str(fast)], capture_output=True,
-                       text=True, env=env, timeout=60, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "streamer", "check", "--cell", str(fast)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and "bus load 122.8% exceeds the budget 70%" in r.stderr
     assert str(fast) in r.stderr
 
 
-# --- device files, EMCY, bus ---------------------------------------------------------------------------------
+# --- device files, EMCY, bus --------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("path", [DRIVE_EDS, GUN_EDS, CIA402_SLAVE, PRBT], ids=lambda p: p.name)
 def test_device_files_parse(path):
@@ -148,9 +186,13 @@ def test_our_drive_file_offers_what_the_master_configures():
 
 
 def test_emcy_text_names_code_class_and_register():
-    assert emcy_text(0x8130, 0x11) == ("EMCY 0x8130 life guard error or heartbeat error (class Monitoring), "
-                                       "error register 0x11 (generic, communication)")
-    assert emcy_text(0x5432, 0x80).startswith("EMCY 0x5432 (class Device Hardware), error register 0x80 (manufacturer)")
+    assert emcy_text(0x8130, 0x11) == (
+        "EMCY 0x8130 life guard error or heartbeat error (class Monitoring), "
+        "error register 0x11 (generic, communication)"
+    )
+    assert emcy_text(0x5432, 0x80).startswith(
+        "EMCY 0x5432 (class Device Hardware), error register 0x80 (manufacturer)"
+    )
 
 
 def test_open_bus_errors_name_the_bus(cell):
