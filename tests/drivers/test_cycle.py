@@ -212,3 +212,48 @@ def test_frame_sharing_puts_two_axes_in_one_rpdo(cell, make_rig, bus_kind, tmp_p
 
 def test_reference_cell_loads(cell):
     assert load_cell(cell.source).joints == cell.joints
+
+
+def test_quick_stop_one_axis_while_moving(rig):
+    fb = rig.enable()
+    start = fb.positions.copy()
+    ramp = np.zeros(10)
+    ramp[0] = 0.2  # m, j1
+    k0 = rig.k
+    def q(t, fb):
+        return start + ramp * min(1.0, (rig.k - k0) / 400)  # 0.125 m/s
+
+    rig.run(40, positions=q)
+    assert abs(rig.sim.drives[0].vel) > 100  # counts/s: it moves
+    rig.drv.quick_stop(["j1"])
+    seen = set()
+    fb = rig.until(lambda fb: seen.add(fb.axis_states[0]) or fb.axis_states[0] == "switch_on_disabled", 50,
+                   positions=q)
+    assert "quick_stop_active" in seen
+    assert abs(rig.sim.drives[0].vel) < 1.0
+    assert all(s == "operation_enabled" for s in fb.axis_states[1:])
+    assert not fb.faulted and rig.events == []
+
+
+def test_real_time_mode_with_the_simulator_thread(cell):
+    """The same master against the simulator's own thread on the monotonic clock (as ductpaint demo runs)."""
+    import time
+
+    rig = Rig(virtual_cell(cell))
+    try:
+        rig.sim.start()
+        rig.drv.boot()
+        rig.drv.enable()
+        period = rig.cell.period_s
+        t0 = time.monotonic()
+        fb = None
+        for k in range(150):
+            now = t0 + k * period
+            while time.monotonic() < now:
+                time.sleep(0.0005)
+            fb = rig.drv.read(now)
+            rig.drv.write(fb.positions, False, 0.0)
+            rig.drv.sync(now)
+        assert fb.enabled and not fb.faulted, fb.events
+    finally:
+        rig.close()

@@ -176,3 +176,36 @@ def test_a_hung_loop_stops_every_axis_and_closes_the_gun(painting):
     assert off.reason == "master heartbeat lost" and not off.on
     assert off.valve_s == pytest.approx(off.time_s + rig.cell.gun.valve_off_delay_s)
     assert all(code == 0x8130 for _, code, _ in g.emcy_sent)
+
+
+def test_a_silent_gun_node_is_reported_and_closes_the_gun_itself(painting):
+    rig = painting
+    rig.sim.silence(11)
+    hb = rig.cell.heartbeat.consumer_timeout_s
+    fb = rig.until(lambda fb: _of(rig, "heartbeat_lost", 11), int(2 * hb / rig.cell.period_s), gun_on=True,
+                   flux=0.17)
+    assert fb.faulted and _of(rig, "heartbeat_lost", 11)[0].joint == "gun"
+    rig.run(int(0.2 / rig.cell.period_s), gun_on=True, flux=0.17)
+    assert not rig.sim.gun.output_on and rig.sim.gun.records[-1].reason == "master heartbeat lost"
+
+
+def test_error_frames_and_failing_sends_are_bus_errors(painting, monkeypatch):
+    rig = painting
+    rig.sim.bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True, data=bytes(8)))
+    fb = rig.cycle(gun_on=True, flux=0.17)
+    (e,) = [e for e in fb.events if e.kind == "bus_error"]
+    assert e.text.startswith("error frame 0x20000004") and fb.counters["bus_errors"] == 1
+    assert not fb.faulted
+
+    def refuse(msg, timeout=None):
+        raise can.CanOperationError("Failed to transmit: No buffer space available")
+
+    monkeypatch.setattr(rig.bus, "send", refuse)
+    fb = rig.cycle(gun_on=True, flux=0.17)  # never raises in the cycle
+    fb = rig.cycle(gun_on=True, flux=0.17)
+    assert [e.kind for e in fb.events] == ["bus_error"] and "No buffer space" in fb.events[0].text
+    assert not fb.faulted  # a short hiccup is not a fault...
+    fb = rig.run(int(1.5 * rig.cell.heartbeat.consumer_timeout_s / rig.cell.period_s), gun_on=True, flux=0.17)
+    assert fb.faulted  # ... but frames that cannot go out for longer than the nodes tolerate are
+    assert "frames cannot be sent for" in " ".join(e.text for e in rig.events)
+    assert fb.counters["send_errors"] > 50
