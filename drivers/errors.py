@@ -78,4 +78,6 @@ def emcy_text(code: int, register: int, data: bytes = b"") -> str:
 
 def abort_text(code: int) -> str:
     """The CiA 301 text of an SDO abort code, from canopen's table."""
-    return str(SdoAbortedError(code))
+    text = str(SdoAbortedError(code))
+    _, _, desc = text.partition(", ")
+    return desc or "unknown abort code"
