@@ -66,7 +66,7 @@ class Feedback:
     axis_states: tuple[str, ...]  # CiA 402 state names (drivers.cia402)
     enabled: bool  # every axis in operation enabled
     faulted: bool  # a drive fault or a fault the master detected, latched until fault_reset()
-    following_error: np.ndarray  # (n,) target in effect minus actual, SI (0 for axes not enabled)
+    following_error: np.ndarray  # (n,) target followed until the last SYNC minus actual, SI (0: not enabled)
     events: list[DriveEvent]
     counters: dict[str, int]
 
@@ -88,7 +88,8 @@ class _Axis:
     actual: int = 0  # counts, last TPDO
     statusword: int | None = None
     target: int = 0  # counts, last sent
-    target_in_effect: int = 0  # sent before the last SYNC
+    target_in_effect: int = 0  # sent before the last SYNC (the drive took it at that SYNC)
+    target_followed: int = 0  # sent before the SYNC before: what the drive followed until the last SYNC
     controlword: int = 0
     seen_s: float | None = None
     fault_reported: bool = False
@@ -657,7 +658,8 @@ class Drivers:
         actual = np.array([ax.actual for ax in self._axes], dtype=float)
         pos = (actual - self._offset) / self._gain
         self._positions = pos
-        tgt = (np.array([ax.target_in_effect for ax in self._axes], dtype=float) - self._offset) / self._gain
+        # the position sampled at SYNC k results from following the target taken at SYNC k-1
+        tgt = (np.array([ax.target_followed for ax in self._axes], dtype=float) - self._offset) / self._gain
         enabled_each = np.array([ax.sm.enabled for ax in self._axes])
         fe = np.where(enabled_each, tgt - pos, 0.0)
         over = np.abs(fe) > self._window
@@ -741,6 +743,7 @@ class Drivers:
         self._send(self._sync_msg, now_s)
         self._syncs += 1
         for ax in self._axes:
+            ax.target_followed = ax.target_in_effect
             ax.target_in_effect = ax.target
         if (
             self._next_master_hb is None

@@ -29,6 +29,7 @@ SW_MASKED = {
 }
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_HEARTBEAT = 0x8130
+STANDSTILL = 100.0  # counts/s below which a stopping axis counts as at rest
 
 
 class SimDrive(SimNode):
@@ -39,7 +40,7 @@ class SimDrive(SimNode):
         send,
         name: str,
         master_id: int = 0x7F,
-        omega: float = 2 * math.pi * 30.0,
+        omega: float = 2 * math.pi * 50.0,
         initial_counts: int = 0,
     ) -> None:
         self.omega = omega
@@ -195,27 +196,29 @@ class SimDrive(SimNode):
         else:
             self.vel = 0.0
         self.now = now
-        if self.state == cia402.FAULT_REACTION and abs(self.vel) < 1.0:
+        if self.state == cia402.FAULT_REACTION and abs(self.vel) < STANDSTILL:
             self.state = cia402.FAULT
-        if self.state == cia402.QUICK_STOP_ACTIVE and abs(self.vel) < 1.0:
+        if self.state == cia402.QUICK_STOP_ACTIVE and abs(self.vel) < STANDSTILL:
             option = self._value(0x605A, 0, 2) if self.has(0x605A) else 2
             if option in (0, 1, 2, 3):
                 self.state = cia402.SWITCH_ON_DISABLED
 
     def before_tpdo(self) -> None:
-        """At the SYNC: take the new target, check limits and the following error."""
+        """At the SYNC: check the following error against the demand of the last cycle, take the new target
+        (within the software limits)."""
         if self.state != cia402.OPERATION_ENABLED:
             return
         if self.mode == cia402.MODE_IP and not self.ip_active:
+            return
+        window = self._value(0x6065, 0, 0xFFFFFFFF) if self.has(0x6065) else 0xFFFFFFFF
+        if window != 0xFFFFFFFF and abs(self.demand - self.pos) > window:
+            self.following_error = True
+            self.fault(EMCY_FOLLOWING_ERROR, 0x21)
             return
         target = self.target
         lo, hi = self._limits()
         self.limit_active = not lo <= target <= hi
         self.demand = min(max(target, lo), hi)
-        window = self._value(0x6065, 0, 0xFFFFFFFF) if self.has(0x6065) else 0xFFFFFFFF
-        if window != 0xFFFFFFFF and abs(self.demand - self.pos) > window:
-            self.following_error = True
-            self.fault(EMCY_FOLLOWING_ERROR, 0x21)
 
     def _limits(self) -> tuple[float, float]:
         if not (self.has(0x607D, 1) and self.has(0x607D, 2)):
