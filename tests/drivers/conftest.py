@@ -45,6 +45,7 @@ class Rig:
         self.events = []
         self.fb = None
         self.sent = []  # (cycle, positions) written
+        self.states = []  # axis states the master reported in each cycle
 
     @property
     def t(self) -> float:
@@ -65,6 +66,7 @@ class Rig:
         q = fb.positions if positions is None else positions(t, fb) if callable(positions) else positions
         self.drv.write(q, gun_on, flux)
         self.sent.append((self.k, np.array(q, dtype=float)))
+        self.states.append(fb.axis_states)
         if sync:
             self.drv.sync(t)
         self.sim.step(t)

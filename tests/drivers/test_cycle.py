@@ -148,17 +148,24 @@ def test_the_candump_log_reproduces_the_setpoints_sent(make_rig, tmp_path):
         frames_of_cycle = {m.arbitration_id: m for m in tx[last + 1 : s]}
         last = s
         by_cycle.append(frames_of_cycle)
+    compared = 0
     for k, q in rig.sent:
         cycle = by_cycle[k]
+        enabled = rig.states[k]  # what the master knew when it wrote cycle k
         for i, j in enumerate(cell.joints):
-            target = struct.unpack("<i", bytes(cycle[0x200 + j.node_id].data[:4]))[0]
-            cw = struct.unpack("<H", bytes(cycle[0x200 + j.node_id].data[4:6]))[0]
-            if cw == 0x0F and rig.sim is not None and k >= 5:  # enabled: the setpoint is what was written
+            target, cw = struct.unpack("<iH", bytes(cycle[0x200 + j.node_id].data))
+            if enabled[i] == "operation_enabled":  # the setpoint written is the one sent
+                assert cw == 0x0F
                 assert target == round(q[i] * j.counts_per_unit * j.sign) + j.offset_counts
+                compared += 1
         gun = bytes(cycle[0x200 + cell.gun.node_id].data)
         assert len(gun) == 3
+    assert compared >= 10 * 55
     gun_on = [bytes(c[0x20B].data)[0] & 1 for c in by_cycle]
     assert sum(gun_on) == 60
+    flux = {struct.unpack("<h", bytes(c[0x20B].data[1:3]))[0]
+            for c, on in zip(by_cycle, gun_on, strict=True) if on}
+    assert flux == {round(0.2 / cell.gun.flux_max_l_min * 32767)}
     assert any(m.arbitration_id == 0x77F for m in tx)  # the master heartbeat is in the log too
     assert sum(1 for m in rx if m.arbitration_id == 0x181) >= rig.k - 1
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import can
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from drivers.sim.node import NMT_PRE_OPERATIONAL
 
@@ -209,3 +211,34 @@ def test_error_frames_and_failing_sends_are_bus_errors(painting, monkeypatch):
     assert fb.faulted  # ... but frames that cannot go out for longer than the nodes tolerate are
     assert "frames cannot be sent for" in " ".join(e.text for e in rig.events)
     assert fb.counters["send_errors"] > 50
+
+
+_frames = st.lists(st.tuples(
+    st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans(), st.booleans()), min_size=1, max_size=12)
+
+
+def test_any_frame_is_taken_without_raising(cell):
+    """Fuzz the receive path: whatever arrives, read() returns, counts and never raises."""
+    from tests.drivers.conftest import Rig, virtual_cell
+
+    rig = Rig(virtual_cell(cell))
+    try:
+        rig.boot()
+        rig.enable()
+
+        @settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+        @given(frames=_frames)
+        def fuzz(frames):
+            for can_id, data, extended, remote in frames:
+                if can_id in (0x000, 0x080) or 0x600 <= can_id < 0x680:
+                    continue  # NMT, SYNC and SDO requests would command the simulated nodes themselves
+                rig.sim.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=extended,
+                                             is_remote_frame=remote and not data))
+            before = rig.drv.counters["frames_rx"]
+            fb = rig.drv.read(rig.t)
+            assert fb.counters["frames_rx"] >= before
+            assert np.all(np.isfinite(fb.positions))
+
+        fuzz()
+    finally:
+        rig.close()
