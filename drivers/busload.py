@@ -115,10 +115,11 @@ class BusLoad:
             )
 
 
-def dummy_allowed(eds: Path | None, node_id: int) -> bool:
-    """Whether a device file allows Dummy0007 (UNSIGNED32) mapping, needed to share an RPDO."""
+def can_share(eds: Path | None, node_id: int) -> bool:
+    """Whether a drive can share an RPDO: its device file allows Dummy0007 (UNSIGNED32) mapping and has a
+    second RPDO (0x1401/0x1601) for the controlword."""
     od = load_od(eds or DRIVE_EDS, node_id)
-    return "Dummy0007" in od
+    return "Dummy0007" in od and 0x1401 in od and 0x1601 in od
 
 
 def load_od(path: Path, node_id: int) -> canopen.ObjectDictionary:
@@ -135,7 +136,7 @@ def share_pairs(cell: CellConfig) -> tuple[tuple[int, int], ...]:
     pairs: list[tuple[int, int]] = []
     waiting: int | None = None
     for i, j in enumerate(cell.joints):
-        if not dummy_allowed(j.eds, j.node_id):
+        if not can_share(j.eds, j.node_id):
             continue
         if waiting is None:
             waiting = i

@@ -26,7 +26,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from cell import CellConfig, JointConfig
 from drivers import cia402, gun
-from drivers.busload import DRIVE_EDS, GUN_EDS, load_od, share_pairs
+from drivers.busload import DRIVE_EDS, GUN_EDS, bus_load, load_od, share_pairs
 from drivers.errors import DriveFault, abort_text, emcy_text
 from drivers.scaling import Scaling
 
@@ -275,6 +275,7 @@ class Drivers:
         start them. Raises DriveFault naming the node, the object and the abort code."""
         t0 = time.monotonic()
         self._booted = False
+        bus_load(self.cell).check()  # refused before a single frame goes out
         network = _Network(self.bus, self._record)
         self._network = network
         seen: dict[int, int] = {}

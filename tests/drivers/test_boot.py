@@ -125,3 +125,13 @@ def test_mixed_cell_boots_enables_and_streams(cell, bus_kind, make_rig):
     assert moved[6] == pytest.approx(0.003, abs=2e-5)
     assert prbt.ip_active
     assert "bad_frame" not in rig.kinds()
+
+
+def test_a_cell_above_the_bus_load_budget_is_refused_before_any_frame(cell, bus_kind, make_rig):
+    fast = virtual_cell(dataclasses.replace(cell, period_s=0.002), bus_kind)
+    rig = make_rig(fast)
+    rx = rig.sim.frames_rx
+    with pytest.raises(DriveFault, match=r"bus load 122.8% exceeds the budget 70%"):
+        rig.drv.boot()
+    rig.sim.step(0.01)
+    assert rig.sim.frames_rx == rx and rig.drv.counters["frames_tx"] == 0
