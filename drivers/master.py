@@ -40,6 +40,7 @@ SYNCHRONOUS = 1  # PDO transmission type: every SYNC
 EVENT_DRIVEN = 0xFF
 PDO_DISABLED = 0x80000000
 DUMMY_U32 = 0x00070020
+MAX_FRAMES_PER_READ = 1000  # a 1 Mbit/s bus carries under 100 frames per 4 ms: the bound only stops a flood
 MODES = {cia402.MODE_CSP: "csp", cia402.MODE_IP: "ip"}
 
 _AXIS = struct.Struct("<iH")  # target / actual position INTEGER32 + controlword / statusword UNSIGNED16
@@ -502,7 +503,7 @@ class Drivers:
         self._last_now = now_s
         bus = self.bus
         rx = self._rx
-        while True:
+        for _ in range(MAX_FRAMES_PER_READ):
             try:
                 msg = bus.recv(0.0)
             except can.CanError as exc:
@@ -549,6 +550,10 @@ class Drivers:
                 self._event(i, self._node_names[i], "emcy", emcy_text(code, data[2], bytes(data[3:8])), now_s)
             else:  # SDO answer outside boot: nobody asked
                 self._bad(msg, "bad_frames", "SDO response outside boot", now_s)
+        else:
+            self.counters["bus_errors"] += 1
+            self._event(0, None, "bus_error", f"more than {MAX_FRAMES_PER_READ} frames since the last cycle: "
+                        "the rest waits for the next one (a node floods the bus?)", now_s)
         self._watch(now_s)
         return self._feedback(now_s)
 

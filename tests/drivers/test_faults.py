@@ -242,3 +242,13 @@ def test_any_frame_is_taken_without_raising(cell):
         fuzz()
     finally:
         rig.close()
+
+
+def test_a_flood_of_frames_does_not_hold_the_cycle(painting):
+    rig = painting
+    for _ in range(1500):
+        rig.sim.send_raw(0x6A5, b"\x00")
+    fb = rig.cycle(gun_on=True, flux=0.17)
+    assert any("more than 1000 frames since the last cycle" in e.text for e in fb.events)
+    fb = rig.cycle(gun_on=True, flux=0.17)  # the rest is taken in the next cycle
+    assert fb.counters["unknown_cob_id"] == 1500 and fb.enabled
