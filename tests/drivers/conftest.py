@@ -114,6 +114,17 @@ BUS_KINDS = [
 ]
 
 
+@pytest.fixture
+def vcell():
+    """``virtual_cell(cell, interface="virtual", **bus_changes)``: a cell on a bus of its own."""
+    return virtual_cell
+
+
+@pytest.fixture
+def rig_cls():
+    return Rig
+
+
 @pytest.fixture(params=BUS_KINDS)
 def bus_kind(request) -> str:
     return request.param

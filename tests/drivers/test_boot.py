@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
 from drivers import DriveFault
 from drivers.sim.node import NMT_OPERATIONAL, NMT_PRE_OPERATIONAL
-from tests.drivers.conftest import CIA402_SLAVE, PRBT, virtual_cell
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "eds"
+CIA402_SLAVE, PRBT = DATA / "cia402_slave.eds", DATA / "prbt_0_1.dcf"
 
 
 def test_boot_configures_ten_drives_and_the_gun_node(rig):
@@ -89,7 +92,7 @@ def test_a_node_that_never_starts_is_named(make_rig):
         rig.boot(timeout_s=0.3)
 
 
-def _mixed(cell, bus_kind):
+def _mixed(cell, bus_kind, virtual_cell):
     joints = list(cell.joints)
     joints[1] = dataclasses.replace(joints[1], eds=CIA402_SLAVE)
     joints[2] = dataclasses.replace(joints[2], eds=PRBT)
@@ -97,8 +100,8 @@ def _mixed(cell, bus_kind):
     return virtual_cell(dataclasses.replace(cell, joints=tuple(joints)), bus_kind)
 
 
-def test_mixed_cell_boots_enables_and_streams(cell, bus_kind, make_rig):
-    rig = make_rig(_mixed(cell, bus_kind))
+def test_mixed_cell_boots_enables_and_streams(cell, bus_kind, make_rig, vcell):
+    rig = make_rig(_mixed(cell, bus_kind, vcell))
     report = rig.boot()
     assert report.modes["j1"] == "csp" and report.modes["j2"] == "csp"
     assert report.modes["j3"] == "ip" and report.modes["j7"] == "ip"
@@ -127,8 +130,8 @@ def test_mixed_cell_boots_enables_and_streams(cell, bus_kind, make_rig):
     assert "bad_frame" not in rig.kinds()
 
 
-def test_a_cell_above_the_bus_load_budget_is_refused_before_any_frame(cell, bus_kind, make_rig):
-    fast = virtual_cell(dataclasses.replace(cell, period_s=0.002), bus_kind)
+def test_a_cell_above_the_bus_load_budget_is_refused_before_any_frame(cell, bus_kind, make_rig, vcell):
+    fast = vcell(dataclasses.replace(cell, period_s=0.002), bus_kind)
     rig = make_rig(fast)
     rx = rig.sim.frames_rx
     with pytest.raises(DriveFault, match=r"bus load 122.8% exceeds the budget 70%"):

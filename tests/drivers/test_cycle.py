@@ -11,7 +11,6 @@ import pytest
 from cell import load_cell
 from drivers import DriveFault, bus_load
 from plans.synthetic import synthetic_plan
-from tests.drivers.conftest import Rig, virtual_cell
 
 
 def test_enable_holds_the_actual_position_then_disable(rig):
@@ -170,11 +169,11 @@ def test_the_candump_log_reproduces_the_setpoints_sent(make_rig, tmp_path):
     assert sum(1 for m in rx if m.arbitration_id == 0x181) >= rig.k - 1
 
 
-def test_lock_step_runs_are_deterministic(cell, tmp_path):
+def test_lock_step_runs_are_deterministic(cell, tmp_path, rig_cls, vcell):
     runs = []
     for n in range(2):
         log = tmp_path / f"run{n}.log"
-        rig = Rig(virtual_cell(cell), can_log=log)
+        rig = rig_cls(vcell(cell), can_log=log)
         try:
             rig.boot()
             k_boot = rig.drv.counters["frames_tx"], rig.drv.counters["frames_rx"]
@@ -191,8 +190,8 @@ def test_lock_step_runs_are_deterministic(cell, tmp_path):
     assert len(runs[0]) > 1000
 
 
-def test_frame_sharing_puts_two_axes_in_one_rpdo(cell, make_rig, bus_kind, tmp_path):
-    shared = virtual_cell(cell, bus_kind, frame_sharing=True)
+def test_frame_sharing_puts_two_axes_in_one_rpdo(cell, make_rig, bus_kind, tmp_path, vcell):
+    shared = vcell(cell, bus_kind, frame_sharing=True)
     log = tmp_path / "shared.log"
     rig = make_rig(shared, can_log=log)
     rig.boot()
@@ -242,11 +241,11 @@ def test_quick_stop_one_axis_while_moving(rig):
     assert not fb.faulted and rig.events == []
 
 
-def test_real_time_mode_with_the_simulator_thread(cell):
+def test_real_time_mode_with_the_simulator_thread(cell, rig_cls, vcell):
     """The same master against the simulator's own thread on the monotonic clock (as ductpaint demo runs)."""
     import time
 
-    rig = Rig(virtual_cell(cell))
+    rig = rig_cls(vcell(cell))
     try:
         rig.sim.start()
         rig.drv.boot()

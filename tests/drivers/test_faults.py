@@ -217,11 +217,9 @@ _frames = st.lists(st.tuples(
     st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans(), st.booleans()), min_size=1, max_size=12)
 
 
-def test_any_frame_is_taken_without_raising(cell):
+def test_any_frame_is_taken_without_raising(cell, rig_cls, vcell):
     """Fuzz the receive path: whatever arrives, read() returns, counts and never raises."""
-    from tests.drivers.conftest import Rig, virtual_cell
-
-    rig = Rig(virtual_cell(cell))
+    rig = rig_cls(vcell(cell))
     try:
         rig.boot()
         rig.enable()

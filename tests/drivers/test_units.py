@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import canopen
 import pytest
@@ -18,7 +19,9 @@ from drivers import cia402 as c4
 from drivers.busload import DRIVE_EDS, GUN_EDS, share_pairs
 from drivers.errors import emcy_text
 from drivers.scaling import Scaling
-from tests.drivers.conftest import CIA402_SLAVE, PRBT, virtual_cell
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "eds"
+CIA402_SLAVE, PRBT = DATA / "cia402_slave.eds", DATA / "prbt_0_1.dcf"
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -195,11 +198,11 @@ def test_emcy_text_names_code_class_and_register():
     )
 
 
-def test_open_bus_errors_name_the_bus(cell):
+def test_open_bus_errors_name_the_bus(cell, vcell):
     bad = dataclasses.replace(cell.bus, interface="no-such-interface")
     with pytest.raises(DriveFault, match=r"bus no-such-interface/can0: cannot open"):
         open_bus(bad)
-    v = virtual_cell(cell)
+    v = vcell(cell)
     bus = open_bus(v.bus, receive_own_messages=True)
     try:
         assert bus.channel_info.startswith("Virtual bus")
