@@ -40,6 +40,7 @@ SYNCHRONOUS = 1  # PDO transmission type: every SYNC
 EVENT_DRIVEN = 0xFF
 PDO_DISABLED = 0x80000000
 DUMMY_U32 = 0x00070020
+SDO_TIMEOUT_S = 1.0  # per attempt (canopen retries once); drives answer in ms, a loaded PC may take longer
 MAX_FRAMES_PER_READ = 1000  # a 1 Mbit/s bus carries under 100 frames per 4 ms: the bound only stops a flood
 MODES = {cia402.MODE_CSP: "csp", cia402.MODE_IP: "ip"}
 
@@ -354,6 +355,7 @@ class Drivers:
         if nid in network:
             del network[nid]
         node = canopen.RemoteNode(nid, od)
+        node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
         network.add_node(node)
         return node
 

@@ -51,9 +51,9 @@ def test_missing_nodes_are_named_after_the_timeout(make_rig):
     rig.sim.silence(4)
     rig.sim.silence(11)
     with pytest.raises(DriveFault) as exc:
-        rig.boot(timeout_s=0.3)
+        rig.boot(timeout_s=1.0)
     msg = str(exc.value)
-    assert "no boot-up within 0.3 s" in msg
+    assert "no boot-up within 1 s" in msg
     assert "node 4 (j4)" in msg and "node 11 (gun)" in msg and "node 5" not in msg
     assert all(d.nmt != NMT_OPERATIONAL for d in rig.sim.drives)
     with pytest.raises(DriveFault, match="before boot"):
@@ -89,7 +89,7 @@ def test_a_node_that_never_starts_is_named(make_rig):
     rig = make_rig()
     rig.sim.drive(9).on_nmt = lambda command: None  # ignores NMT start (and resets)
     with pytest.raises(DriveFault, match=r"no boot-up .* node 9 \(j9\)"):
-        rig.boot(timeout_s=0.3)
+        rig.boot(timeout_s=1.0)
 
 
 def _mixed(cell, bus_kind, virtual_cell):

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import struct
+import time
 
 import can
 import numpy as np
@@ -243,9 +245,9 @@ def test_quick_stop_one_axis_while_moving(rig):
 
 def test_real_time_mode_with_the_simulator_thread(cell, rig_cls, vcell):
     """The same master against the simulator's own thread on the monotonic clock (as ductpaint demo runs)."""
-    import time
-
-    rig = rig_cls(vcell(cell))
+    # a loaded machine stalls threads for tens of ms: a generous consumer timeout keeps this about function
+    slack = dataclasses.replace(cell, heartbeat=dataclasses.replace(cell.heartbeat, consumer_timeout_s=5.0))
+    rig = rig_cls(vcell(slack))
     try:
         rig.sim.start()
         rig.drv.boot()
@@ -254,12 +256,13 @@ def test_real_time_mode_with_the_simulator_thread(cell, rig_cls, vcell):
         t0 = time.monotonic()
         fb = None
         for k in range(150):
-            now = t0 + k * period
-            while time.monotonic() < now:
+            while time.monotonic() < t0 + k * period:
                 time.sleep(0.0005)
+            now = time.monotonic()
             fb = rig.drv.read(now)
             rig.drv.write(fb.positions, False, 0.0)
             rig.drv.sync(now)
-        assert fb.enabled and not fb.faulted, fb.events
+        assert fb.enabled and not fb.faulted, rig.drv.counters
+        assert all(not d.master_lost and d.state == "operation_enabled" for d in rig.sim.drives)
     finally:
         rig.close()
