@@ -26,14 +26,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cell import load_cell  # noqa: E402
-from plans.synthetic import synthetic_plan  # noqa: E402
-from streamer.clock import RealClock  # noqa: E402
-from streamer.job import Command, Inputs, Job, prepare_plan  # noqa: E402
-from streamer.rt import GcPaused, make_realtime, undo_realtime  # noqa: E402
-from streamer.runner import END_STATES, Streamer  # noqa: E402
-from streamer.script import ScriptFeed  # noqa: E402
-from streamer.sim_rig import boot_sim  # noqa: E402
+from cell import load_cell
+from plans.synthetic import synthetic_plan
+from streamer.clock import RealClock
+from streamer.job import Command, Inputs, Job, prepare_plan
+from streamer.rt import GcPaused, make_realtime, undo_realtime
+from streamer.runner import END_STATES, Streamer
+from streamer.script import ScriptFeed
+from streamer.sim_rig import boot_sim
 
 CELL = Path(__file__).resolve().parents[1] / "config" / "cell.yaml"
 
@@ -74,7 +74,11 @@ def _free_port() -> int:
 def loop_realtime(period_s: float, seconds: float) -> dict:
     import zenoh
 
-    cell = dataclasses.replace(load_cell(CELL), period_s=period_s)
+    cell = load_cell(CELL)
+    # a 1 ms cycle does not fit a 1 Mbit/s bus (the drivers refuse it); on the virtual bus the bench measures
+    # the loop anyway, with the bus-load budget lifted
+    bus = dataclasses.replace(cell.bus, load_budget=10.0) if period_s < 0.004 else cell.bus
+    cell = dataclasses.replace(cell, period_s=period_s, bus=bus)
     rig = boot_sim(cell, realtime=True)
     port = _free_port()
     try:

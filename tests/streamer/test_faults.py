@@ -4,7 +4,6 @@ quick-stopped, and the job stays in fault until reset. Driven through Zenoh agai
 from __future__ import annotations
 
 import can
-import pytest
 
 
 def _painting(live, short_plan) -> None:
@@ -108,10 +107,8 @@ def test_bus_error(live, short_plan):
     _fault_checks(live, "bus_error", None)
 
 
-@pytest.mark.parametrize("period_s", [0.002])
-def test_overrun_streak_is_a_fault(cell, short_plan, tmp_path, period_s):
-    """A cycle that cannot keep its deadlines (here: 3 ms of extra work in a 2 ms cycle) faults the job."""
-    import dataclasses
+def test_overrun_streak_is_a_fault(cell, short_plan, tmp_path):
+    """A cycle that cannot keep its deadlines (here: 6 ms of extra work in a 4 ms cycle) faults the job."""
     import time
 
     from streamer.job import prepare_plan
@@ -120,8 +117,7 @@ def test_overrun_streak_is_a_fault(cell, short_plan, tmp_path, period_s):
     from streamer.sim_rig import boot_sim
 
     _, plan = short_plan
-    fast = dataclasses.replace(cell, period_s=period_s)
-    rig = boot_sim(fast, realtime=True)
+    rig = boot_sim(cell, realtime=True)
     try:
         feed = ScriptFeed([], prepare_plan(plan, rig.cell))
         slow = {"on": False}
@@ -130,7 +126,7 @@ def test_overrun_streak_is_a_fault(cell, short_plan, tmp_path, period_s):
             if job.state == "running" and job.ts.state.s > 0.5:
                 slow["on"] = True
             if slow["on"]:
-                time.sleep(0.003)
+                time.sleep(0.006)
             return feed(job, t)
 
         st = Streamer(rig.cell, rig.drivers, realtime=True, zenoh=False, script=script, overrun_limit=5)
