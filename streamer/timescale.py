@@ -171,7 +171,9 @@ class TimeScale:
         self.goal: float | None = None  # goto target, None in rate mode
         self.end_s = bounds.duration_s
         self.clamped = 0  # steps where ṡ would have gone below zero in rate mode (see step)
-        self._u_hold = 0.0
+        self._latched: Bounds | None = None
+        self._latched_target = -1.0
+        self._latched_s = 0.0
 
     # --- requests ----------------------------------------------------------------------------------------
     def set_rate(self, rate: float) -> None:
@@ -194,26 +196,31 @@ class TimeScale:
         st = self.state
         inp, out = self._inp, self._out
         if self.goal is not None:
-            u = max(abs(st.sd), speed)
-            b = self.bounds.bounds(st.s, u)
+            b = self._latched
+            if b is None or self._latched_target != -2.0 or abs(st.s - self._latched_s) > 0.5 * LOOKAHEAD_S:
+                b = self.bounds.bounds(st.s, max(abs(st.sd), speed))  # latched, as for a transition below
+                self._latched, self._latched_target, self._latched_s = b, -2.0, st.s
             inp.control_interface = ControlInterface.Position
             inp.target_position = [self.goal]
             inp.target_velocity = [0.0]
             inp.max_velocity = [max(min(speed, b.speed_cap), 1e-3)]
         else:
-            # the bounds of a transition are those of its fastest rate, held until it ends: bounds that loosen
-            # as ṡ falls would let Ruckig brake later and later and overshoot below zero at the end
-            b_now = self.bounds.bounds(st.s, max(self._u_hold, st.sd))
-            want = min(self.target_rate,
-                       self.bounds.bounds(st.s, max(self._u_hold, st.sd, self.target_rate)).speed_cap)
-            if st.sdd < 0.0 and want > st.sd and st.sd - st.sdd * st.sdd / (2.0 * b_now.sddd_max) < 0.0:
-                # late in a stop: turning s̈ around at the jerk bound would take ṡ below zero (the path
-                # backwards), so the stop finishes with its own bounds and the new rate follows from rest
-                target, b = 0.0, b_now
-            else:
-                target = want
-                self._u_hold = max(self._u_hold, st.sd, target)
-                b = self.bounds.bounds(st.s, self._u_hold)
+            # A transition (start, pause, resume, speed change, stop) keeps the bounds it started with: they
+            # cover the path within LOOKAHEAD_S, more than it travels. Bounds that change under Ruckig mid-way
+            # (looser as ṡ falls, tighter as new blocks enter the window) make it brake late and end below zero.
+            want = min(self.target_rate, self.bounds.bounds(st.s, max(st.sd, self.target_rate)).speed_cap)
+            b = self._latched
+            target = want
+            if b is None or target != self._latched_target or abs(st.s - self._latched_s) > 0.5 * LOOKAHEAD_S:
+                b_new = self.bounds.bounds(st.s, max(st.sd, target))
+                if (b is not None and st.sdd < 0.0 and target > st.sd
+                        and st.sd - st.sdd * st.sdd / (2.0 * b_new.sddd_max) < 0.0):
+                    # late in a stop: turning s̈ around at the new jerk bound would take ṡ below zero (the
+                    # path backwards), so the stop finishes with its own bounds; the new rate follows from rest
+                    target = 0.0
+                else:
+                    b = b_new
+                    self._latched, self._latched_target, self._latched_s = b, target, st.s
             inp.control_interface = ControlInterface.Velocity
             inp.target_velocity = [target]
             inp.max_velocity = [SPEED_MAX * 2]
@@ -240,8 +247,6 @@ class TimeScale:
             s, sd, sdd = 0.0, 0.0, 0.0
         if abs(sd) < 1e-12 and abs(sdd) < 1e-9 and self.goal is None and self.target_rate == 0.0:
             sd, sdd = 0.0, 0.0
-        if self.goal is None and abs(sdd) < 1e-9 and abs(sd - min(self.target_rate, b.speed_cap)) < 1e-9:
-            self._u_hold = sd  # the transition has ended: the bounds may loosen from here
         self.state = Rate(s, sd, sdd, sddd)
         return self.state
 
@@ -250,7 +255,9 @@ class TimeScale:
         self.state = Rate(min(max(s, 0.0), self.end_s), 0.0, 0.0, 0.0)
         self.target_rate = 0.0
         self.goal = None
-        self._u_hold = 0.0
+        self._latched: Bounds | None = None
+        self._latched_target = -1.0
+        self._latched_s = 0.0
 
 
 def joint_motion(sample: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], r: Rate

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from plans.synthetic import synthetic_plan
@@ -65,7 +65,8 @@ def test_at_100_percent_the_setpoints_are_the_plan(cell):
         assert np.allclose(traj.position(r.s), traj.position(k * DT), atol=1e-12)
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
+          phases=(Phase.explicit, Phase.reuse, Phase.generate))  # no shrinking: each example takes 1 s
 @given(pause_at=st.floats(1.0, 12.0), hold=st.floats(0.0, 3.0), speed=st.floats(0.1, 1.2),
        speed_at=st.floats(0.5, 10.0), stop_at=st.floats(14.0, 20.0))
 def test_limits_hold_through_pause_resume_speed_and_stop(tight, pause_at, hold, speed, speed_at, stop_at):
