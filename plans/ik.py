@@ -1,0 +1,309 @@
+"""Inverse kinematics by gradient projection with the intertwining objective (paper eqs. 24–27, Steps 1–6).
+
+The task is 5-D: the nozzle position p (3) and the spray axis a (2: the rotation of a about the two
+directions across it). The pattern's orientation about the spray axis (the nozzle frame's x, the long axis of
+the elliptical pattern) is a secondary task below it, and the intertwining objective G (eq. 25) acts in what
+is left of the null space:
+
+    dq = J₁⁺ ξ₁ + P₂ (w ξ₂ − J₂ J₁⁺ ξ₁) − λ N₁₂ ∇H,     H = G + joint-limit and hose barriers
+
+where ξ₁ is the task error to the next path point (Step 1's velocity times Δt plus the error left over, so
+the tool never drifts: Step 5), J₁⁺ a damped pseudo-inverse (damping grows only as the smallest singular
+value falls below a threshold, so away from singular configurations it is the paper's J⁺ = Jᵀ(JJᵀ)⁻¹),
+P₂ the damped pseudo-inverse of J₂ N₁, N₁ and N₁₂ exact null-space projectors from the SVD. One such step
+per path point, then pure task corrections until |ξ| < ε (Step 5). Joints that would leave their limits are
+locked for the step and the step is solved again (clamping loop); barriers keep joints and the hose's total
+roll q6 + q8 + q10 away from their limits before that is needed.
+
+Null-space modes, for the paper's comparison: ``intertwining`` (eq. 27), ``posture`` (toward a fixed joint
+posture), ``none`` (plain pseudo-inverse, eq. 24 with E = 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from plans.errors import PlanError
+from plans.intertwining import Intertwining, Weights
+from plans.robot import ROLLS, Robot
+
+MODES = ("intertwining", "posture", "none")
+
+
+@dataclass(frozen=True)
+class IKSettings:
+    """Gains and tolerances of the IK (SI: m, rad)."""
+
+    lam: float = 0.15  # λ of eq. 27 [1/m]: step along −∇G per path point
+    weights: Weights = field(default_factory=Weights)  # k_x, k_y, k_z of eq. 25
+    mode: str = "intertwining"
+    eps_pos_m: float = 2e-6  # Step 5's ε on the nozzle position
+    eps_axis_rad: float = 2e-6  # … and on the spray axis
+    max_iter: int = 25
+    sigma_damp: float = 0.02  # damping starts when the smallest singular value falls below this
+    damping_max: float = 0.05  # μ at a singular configuration
+    roll_weight: float = 0.5  # share of the pattern-roll error corrected per path point (0: roll free)
+    roll_step_max_rad: float = math.radians(3.0)
+    null_step_max: float = 0.03  # cap on the null-space step per path point [rad | m]
+    limit_margin: float = 0.12  # barrier acts in the outer share of each joint's range
+    limit_gain: float = 2.0
+    posture: tuple[float, ...] | None = None  # for mode "posture": the fixed joint posture
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise PlanError(f"IK mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+
+
+@dataclass
+class Target:
+    """One path point: nozzle position [m], spray axis (unit), pattern long axis (unit, or None: free)."""
+
+    p: np.ndarray
+    a: np.ndarray
+    x: np.ndarray | None = None
+
+
+@dataclass
+class TrackResult:
+    q: np.ndarray  # (N, n)
+    pos_err_m: np.ndarray  # (N,) nozzle position error after convergence
+    axis_err_rad: np.ndarray  # (N,)
+    roll_dev_rad: np.ndarray  # (N,) pattern orientation about the axis, off its planned direction
+    iterations: np.ndarray  # (N,) IK steps per path point
+    G: np.ndarray  # (N,) eq. 25 at the solution
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.array([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
+
+
+def _perp_basis(a: np.ndarray) -> np.ndarray:
+    """Two unit vectors across ``a`` (rows)."""
+    h = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = _cross(a, h)
+    u /= np.linalg.norm(u)
+    return np.array([u, _cross(a, u)])
+
+
+def axis_error(a: np.ndarray, a_d: np.ndarray) -> np.ndarray:
+    """Rotation vector (world) that turns axis ``a`` onto ``a_d`` along the shortest arc [rad]."""
+    c = _cross(a, a_d)
+    s = np.linalg.norm(c)
+    ang = math.atan2(s, float(np.dot(a, a_d)))
+    if s < 1e-12:
+        if ang < 1.0:
+            return np.zeros(3)
+        return _perp_basis(a)[0] * math.pi
+    return c * (ang / s)
+
+
+def roll_error(a: np.ndarray, x: np.ndarray, x_d: np.ndarray) -> float:
+    """Angle [rad] about ``a`` from the pattern axis ``x`` to the planned one ``x_d`` (projected across a)."""
+    xd = x_d - np.dot(x_d, a) * a
+    n = np.linalg.norm(xd)
+    if n < 1e-9:
+        return 0.0
+    xd /= n
+    return math.atan2(float(np.dot(_cross(x, xd), a)), float(np.dot(x, xd)))
+
+
+class IKSolver:
+    """Tracks a nozzle path with the arm (Steps 1–6 of the paper, without the collision check)."""
+
+    def __init__(self, robot: Robot, intertwining: Intertwining, settings: IKSettings = IKSettings()) -> None:
+        self.robot = robot
+        self.G = intertwining
+        self.s = settings
+        self.n = robot.nq
+        self._mid = 0.5 * (robot.lower + robot.upper)
+        self._half = 0.5 * (robot.upper - robot.lower)
+        self.steps = 0  # IK steps done (each one Jacobian, one SVD)
+        self.last_G = float("nan")  # G (eq. 25) where the last null-space step started
+
+    def with_settings(self, **kw) -> IKSolver:
+        return IKSolver(self.robot, self.G, replace(self.s, **kw))
+
+    # --- pieces -----------------------------------------------------------------------------------------
+
+    def _task(self, target: Target) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float]:
+        """After robot.update(q, jacobians=True): J₁ (5 x n), ξ₁ (5), |e_p|, |e_a|, J₂ (1 x n), ξ₂."""
+        T = self.robot.data.oMf[self.robot.nozzle_id]
+        R = T.rotation
+        a, x = R[:, 2], R[:, 0]
+        J = self.robot.nozzle_jacobian()
+        B = _perp_basis(a)
+        ep = target.p - T.translation
+        ea = axis_error(a, target.a)
+        J1 = np.vstack([J[:3], B @ J[3:]])
+        xi1 = np.concatenate([ep, B @ ea])
+        J2 = (a @ J[3:])[None, :]
+        xi2 = roll_error(a, x, target.x) if target.x is not None else 0.0
+        return J1, xi1, np.linalg.norm(ep), float(np.linalg.norm(ea)), J2, xi2
+
+    def _pinv(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Damped pseudo-inverse (n x m) and the exact null-space basis complement (rows of Vᵀ in range)."""
+        U, S, Vt = np.linalg.svd(J, full_matrices=False)
+        smin = S[-1] if S.size else 0.0
+        mu2 = 0.0
+        if smin < self.s.sigma_damp:
+            mu2 = (1.0 - (smin / self.s.sigma_damp) ** 2) * self.s.damping_max**2
+        inv = S / (S * S + mu2)
+        rank = Vt[S > 1e-9 * max(S[0], 1e-12)] if S.size else Vt[:0]
+        return (Vt.T * inv) @ U.T, rank
+
+    def _barrier_gradient(self, q: np.ndarray) -> np.ndarray:
+        """Gradient of the joint-limit and hose barriers (zero inside the inner share of each range)."""
+        m = self.s.limit_margin
+        g = np.zeros(self.n)
+        u = (q - self._mid) / self._half  # −1 .. 1
+        over = np.abs(u) - (1.0 - m)
+        act = over > 0
+        g[act] = self.s.limit_gain * 2.0 * over[act] / m**2 * np.sign(u[act]) / self._half[act]
+        lim = self.robot.hose_limit_rad
+        tw = self.robot.hose_twist(q) / lim
+        over = abs(tw) - (1.0 - m)
+        if over > 0:
+            gt = self.s.limit_gain * 2.0 * over / m**2 * math.copysign(1.0, tw) / lim
+            for i in ROLLS:
+                g[i] += gt
+        return g
+
+    def _objective_gradient(self, q: np.ndarray) -> np.ndarray:
+        mode = self.s.mode
+        if mode == "intertwining":
+            self.last_G, grad = self.G.value_and_gradient(None)
+        elif mode == "posture":
+            ref = self._mid if self.s.posture is None else np.asarray(self.s.posture)
+            grad = (q - ref) / np.maximum(self._half, 1e-9) ** 2 * 0.1
+        else:
+            return np.zeros(self.n)
+        return grad
+
+    # --- one step, one sample, a path -------------------------------------------------------------------
+
+    def step(self, q: np.ndarray, target: Target, null: bool = True) -> tuple[np.ndarray, float, float]:
+        """One step of eq. 27 from ``q`` toward ``target``: the new q and the errors before the step."""
+        self.steps += 1
+        r = self.robot
+        r.update(q, jacobians=True)
+        J1, xi1, ep, ea, J2, xi2 = self._task(target)
+        hgrad = None
+        if null:
+            hgrad = self._barrier_gradient(q)
+            if self.s.mode != "none":
+                hgrad = hgrad + self._objective_gradient(q)
+        free = np.ones(self.n, dtype=bool)
+        hose = False
+        for _ in range(5):  # clamping loop: lock joints that would leave their limits
+            Jc, xc = J1, xi1
+            if hose:  # hold the hose's total roll on its limit, as a task above the others
+                tw = r.hose_twist(q)
+                row = np.zeros(self.n)
+                row[list(ROLLS)] = 1.0
+                Jc = np.vstack([J1, row])
+                xc = np.concatenate([xi1, [math.copysign(r.hose_limit_rad, tw) - tw]])
+            dq = self._solve(Jc * free, xc, J2 * free, xi2, hgrad, free)
+            qn = q + dq
+            out = ((qn < r.lower) | (qn > r.upper)) & free
+            over = abs(r.hose_twist(qn)) > r.hose_limit_rad
+            if not out.any() and not (over and not hose):
+                break
+            free &= ~out
+            hose = hose or over
+        qn = np.clip(q + dq, r.lower, r.upper)
+        return qn, ep, ea
+
+    def _solve(self, J1, xi1, J2, xi2, hgrad, free) -> np.ndarray:
+        J1p, rows1 = self._pinv(J1)
+        dq = J1p @ xi1
+        if hgrad is None:
+            return dq
+        N1 = np.eye(self.n) - rows1.T @ rows1
+        Nf = N1 * free[None, :] * free[:, None]
+        w = self.s.roll_weight
+        if w > 0.0 and xi2 != 0.0:
+            J2N = J2 @ Nf
+            want = float(np.clip(w * xi2, -self.s.roll_step_max_rad, self.s.roll_step_max_rad))
+            P2, _ = self._pinv(J2N)
+            dq = dq + P2 @ (np.array([want]) - J2 @ dq)
+            stacked = np.vstack([J1, J2])
+        else:
+            stacked = J1
+        _, rows = self._pinv(stacked)
+        N = (np.eye(self.n) - rows.T @ rows) * free[None, :] * free[:, None]
+        dn = -self.s.lam * (N @ hgrad)
+        peak = np.max(np.abs(dn))
+        if peak > self.s.null_step_max:
+            dn *= self.s.null_step_max / peak
+        return dq + dn
+
+    def solve(self, q: np.ndarray, target: Target, null: bool = True) -> tuple[np.ndarray, float, float, int]:
+        """Steps 3–5 for one path point: one step with the null-space term, then corrections to ε."""
+        q, _, _ = self.step(q, target, null=null)
+        for it in range(1, self.s.max_iter + 1):
+            self.robot.update(q, jacobians=False)
+            ep, ea = self._errors(target)
+            if ep < self.s.eps_pos_m and ea < self.s.eps_axis_rad:
+                return q, ep, ea, it
+            q, _, _ = self.step(q, target, null=False)
+        self.robot.update(q)
+        ep, ea = self._errors(target)
+        return q, ep, ea, self.s.max_iter + 1
+
+    def _errors(self, target: Target) -> tuple[float, float]:
+        T = self.robot.data.oMf[self.robot.nozzle_id]
+        ep = float(np.linalg.norm(target.p - T.translation))
+        ea = math.acos(float(np.clip(np.dot(T.rotation[:, 2], target.a), -1.0, 1.0)))
+        return ep, ea
+
+    def relax(self, q: np.ndarray, target: Target, iters: int = 60, tol: float = 1e-5) -> np.ndarray:
+        """Hold ``target`` and let the null-space term settle the posture (keeps the arm centred)."""
+        prev = None
+        for _ in range(iters):
+            q, _, _, _ = self.solve(q, target)
+            g = self.G.value(q) if self.s.mode == "intertwining" else 0.0
+            if prev is not None and abs(prev - g) < tol * max(prev, 1e-9):
+                break
+            prev = g
+        return q
+
+    def reach(self, q: np.ndarray, target: Target, steps: int = 40) -> np.ndarray:
+        """Move from ``q`` to ``target`` through interpolated poses (a seed for a path's first point)."""
+        self.robot.update(q)
+        T = self.robot.data.oMf[self.robot.nozzle_id]
+        p0, a0 = T.translation.copy(), T.rotation[:, 2].copy()
+        rv = axis_error(a0, target.a)
+        ang = float(np.linalg.norm(rv))
+        for k in range(1, steps + 1):
+            u = k / steps
+            if ang > 1e-12:
+                axis = rv / ang
+                a = (a0 * math.cos(u * ang) + _cross(axis, a0) * math.sin(u * ang)
+                     + axis * np.dot(axis, a0) * (1 - math.cos(u * ang)))
+            else:
+                a = target.a
+            q, _, _, _ = self.solve(q, Target(p0 + u * (target.p - p0), a, target.x))
+        return q
+
+    def track(self, q0: np.ndarray, P: np.ndarray, A: np.ndarray, X: np.ndarray | None = None) -> TrackResult:
+        """Steps 1–5 along the path points (P, A, X) starting from the configuration ``q0``."""
+        N = len(P)
+        Q = np.empty((N, self.n))
+        ep = np.empty(N)
+        ea = np.empty(N)
+        roll = np.zeros(N)
+        its = np.empty(N, dtype=np.int64)
+        Gv = np.empty(N)
+        q = np.asarray(q0, float).copy()
+        for i in range(N):
+            tgt = Target(P[i], A[i], None if X is None else X[i])
+            q, ep[i], ea[i], its[i] = self.solve(q, tgt)
+            Q[i] = q
+            if X is not None:
+                R = self.robot.data.oMf[self.robot.nozzle_id].rotation
+                roll[i] = roll_error(R[:, 2], R[:, 0], X[i])
+            Gv[i] = self.last_G  # at the start of this point's step: G moves little within one
+        return TrackResult(Q, ep, ea, roll, its, Gv)

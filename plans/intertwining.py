@@ -1,0 +1,153 @@
+"""The intertwining objective G (paper eq. 25) and its exact gradient over the joints.
+
+G(q) = Σ_i w_i [k_x (d_i·t_i)² + k_y (d_i·n_i)² + k_z (d_i·b_i)²],  d_i = p_i(q) − c_i
+
+p_i are the link key points (ends and middle of every link, ``Robot.keypoint_ids``), c_i the centre of the
+duct cross-section that holds p_i (``duct.locate`` then ``duct.centre``) and (t, n, b) the station frame
+there. The paper writes k_x, k_y, k_z along the base axes, whose x runs along its duct; we take them along
+the station frame, which is the same thing where the duct is straight and follows the duct where it bends.
+Because p_i lies in the normal plane of its station, d_i·t_i = 0 and k_x has no effect (as in the paper,
+where the key point and its section centre share the x coordinate).
+
+Gradient [m]: ∇G = Σ_i 2 w_i J_iᵀ K_i d_i, with J_i the 3 x n point Jacobian from pinocchio and
+K_i = k_x t tᵀ + k_y n nᵀ + k_z b bᵀ. The station's motion with p_i drops out exactly: d(s)/dp only
+multiplies d_i·t_i = 0 and the derivative of c_i along s, which is t_i. With k_y ≠ k_z the rotation of
+(n, b) about t along s adds a term proportional to the centreline's torsion; it vanishes for a planar
+centreline (the reference S-duct) and whenever k_y = k_z (the default).
+
+Key points outside the duct's length (the boom behind the inlet) are pulled toward the extension of the
+centreline along the end tangent, which the boom lies on at the inlet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from plans.robot import Robot
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Weights of eq. 25: along the centreline (k_x) and across it (k_y along n, k_z along b)."""
+
+    k_x: float = 1.0
+    k_y: float = 1.0
+    k_z: float = 1.0
+
+
+class Centreline:
+    """Section centres and station frames of a duct, tabulated once, extended straight beyond both ends.
+
+    ``duct`` is a :class:`plans.duct.Duct` (or anything with ``length_m``, ``frame(s)``, ``centre(s)`` and
+    ``locate(points)``). The IK asks for the stations of some thirty key points at every step, so the duct's
+    centres and frames are sampled every ``step_m`` and the stations found from the plane condition
+    (p − c(s))·t(s) = 0 on that table, vectorised: the root nearest the point, linearly interpolated, then
+    one Newton step on the interpolated frame. :meth:`check` compares it with ``duct.locate``.
+    """
+
+    def __init__(self, duct, step_m: float = 0.005) -> None:
+        self.duct = duct
+        self.length_m = float(duct.length_m)
+        k = max(2, int(math.ceil(self.length_m / step_m)) + 1)
+        self._s = np.linspace(0.0, self.length_m, k)
+        fr = [duct.frame(float(s)) for s in self._s]
+        self._c = np.array([np.asarray(duct.centre(float(s)), float) for s in self._s])
+        self._t = np.array([f[1] for f in fr], float)
+        self._n = np.array([f[2] for f in fr], float)
+        self._b = np.array([f[3] for f in fr], float)
+        self._coarse = max(1, int(round(0.05 / (self._s[1] - self._s[0]))))  # bracketing table: every 5 cm
+        if (len(self._s) - 1) % self._coarse:
+            self._coarse = 1
+
+    def check(self, points: np.ndarray) -> float:
+        """Largest difference [m] between this table's stations and ``duct.locate`` for points inside."""
+        points = np.atleast_2d(points)
+        return float(np.max(np.abs(self.locate(points) - np.asarray(self.duct.locate(points), float))))
+
+    def locate(self, points: np.ndarray) -> np.ndarray:
+        """Station s [m] of each point (k, 3); beyond the ends, the signed distance along the end axis."""
+        points = np.atleast_2d(np.asarray(points, float))
+        c, t, sc = self._c[:: self._coarse], self._t[:: self._coarse], self._s[:: self._coarse]
+        rel = points[:, None, :] - c[None, :, :]  # (k, m, 3)
+        g = np.einsum("kmj,mj->km", rel, t)  # plane condition at every coarse station
+        dist2 = np.einsum("kmj,kmj->km", rel, rel)
+        rows = np.arange(len(points))
+        cost = np.where((g[:, :-1] >= 0.0) & (g[:, 1:] < 0.0), dist2[:, :-1], np.inf)
+        j = np.argmin(cost, axis=1)
+        found = np.isfinite(cost[rows, j])
+        g0, g1 = g[rows, j], g[rows, j + 1]
+        u = g0 / np.where(found, g0 - g1, 1.0)
+        s = np.where(found, sc[j] + u * (sc[j + 1] - sc[j]),
+                     np.where(g[:, 0] < 0.0, g[:, 0], self.length_m + g[:, -1]))
+        if found.any():  # Newton on the fine table: s += (p − c(s))·t(s)
+            for _ in range(2):
+                ci, ti, _, _ = self.frames(s[found])
+                s[found] = np.clip(s[found] + np.einsum("kj,kj->k", points[found] - ci, ti), 0.0, self.length_m)
+        return s
+
+    def frames(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Centre, tangent, normal, binormal (each (k, 3)) at stations ``s`` (extended beyond the ends)."""
+        s = np.atleast_1d(np.asarray(s, float))
+        sc = np.clip(s, 0.0, self.length_m)
+        h = self._s[1] - self._s[0]
+        j = np.clip((sc / h).astype(np.int64), 0, len(self._s) - 2)
+        u = ((sc - self._s[j]) / h)[:, None]
+
+        def lerp(a: np.ndarray) -> np.ndarray:
+            return a[j] * (1.0 - u) + a[j + 1] * u
+
+        t = lerp(self._t)
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        n = lerp(self._n)
+        n -= np.einsum("kj,kj->k", n, t)[:, None] * t
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        b = np.column_stack([t[:, 1] * n[:, 2] - t[:, 2] * n[:, 1], t[:, 2] * n[:, 0] - t[:, 0] * n[:, 2],
+                             t[:, 0] * n[:, 1] - t[:, 1] * n[:, 0]])
+        c = lerp(self._c) + (s - sc)[:, None] * t  # straight beyond the ends
+        return c, t, n, b
+
+
+class Intertwining:
+    """G (eq. 25) and ∇G for one robot in one duct."""
+
+    def __init__(self, robot: Robot, centreline: Centreline, weights: Weights = Weights(),
+                 point_weights: np.ndarray | None = None) -> None:
+        self.robot = robot
+        self.centreline = centreline
+        self.weights = weights
+        k = len(robot.keypoint_ids)
+        self.point_weights = np.ones(k) if point_weights is None else np.asarray(point_weights, float)
+        if self.point_weights.shape != (k,):
+            raise ValueError(f"point_weights: expected {k} values, got {self.point_weights.shape}")
+
+    def offsets(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """d_i = p_i − c_i (k, 3) and the weight matrices K_i (k, 3, 3) of eq. 25 for key points p_i."""
+        s = self.centreline.locate(points)
+        c, t, n, b = self.centreline.frames(s)
+        w = self.weights
+        K = (w.k_x * t[:, :, None] * t[:, None, :] + w.k_y * n[:, :, None] * n[:, None, :]
+             + w.k_z * b[:, :, None] * b[:, None, :])
+        K *= self.point_weights[:, None, None]
+        return points - c, K
+
+    def value(self, q: np.ndarray) -> float:
+        """G(q) [m²]."""
+        d, K = self.offsets(self.robot.keypoints(q))
+        return float(np.einsum("ki,kij,kj->", d, K, d))
+
+    def value_and_gradient(self, q: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+        """G [m²] and ∇G [m] at ``q`` (None: at the robot's last ``update(q, jacobians=True)``)."""
+        if q is not None:
+            self.robot.update(q, jacobians=True)
+        d, K = self.offsets(self.robot.keypoints())
+        Kd = np.einsum("kij,kj->ki", K, d)
+        J = self.robot.keypoint_jacobians()
+        return float(np.einsum("ki,ki->", d, Kd)), 2.0 * np.einsum("kin,ki->n", J, Kd)
+
+    def distances(self, q: np.ndarray) -> np.ndarray:
+        """Distance [m] of every key point from the centre of its cross-section."""
+        d, _ = self.offsets(self.robot.keypoints(q))
+        return np.linalg.norm(d, axis=1)
