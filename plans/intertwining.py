@@ -43,12 +43,13 @@ class Centreline:
 
     ``duct`` is a :class:`plans.duct.Duct` (or anything with ``length_m``, ``frame(s)``, ``centre(s)`` and
     ``locate(points)``). The IK asks for the stations of some thirty key points at every step, so the duct's
-    centres and frames are sampled every ``step_m`` and the stations found from the plane condition
-    (p − c(s))·t(s) = 0 on that table, vectorised: the root nearest the point, linearly interpolated, then
-    one Newton step on the interpolated frame. :meth:`check` compares it with ``duct.locate``.
+    centres and frames are sampled every ``step_m`` and each point's station found from the plane condition
+    g(s) = (p − c(s))·t(s) = 0 on that table, vectorised: among the sign changes of g the one nearest the
+    point, linearly interpolated (error O(step² · curvature), below 0.1 mm at the default 1 cm).
+    :meth:`check` compares it with ``duct.locate``.
     """
 
-    def __init__(self, duct, step_m: float = 0.005) -> None:
+    def __init__(self, duct, step_m: float = 0.01) -> None:
         self.duct = duct
         self.length_m = float(duct.length_m)
         k = max(2, int(math.ceil(self.length_m / step_m)) + 1)
@@ -58,35 +59,53 @@ class Centreline:
         self._t = np.array([f[1] for f in fr], float)
         self._n = np.array([f[2] for f in fr], float)
         self._b = np.array([f[3] for f in fr], float)
-        self._coarse = max(1, int(round(0.05 / (self._s[1] - self._s[0]))))  # bracketing table: every 5 cm
-        if (len(self._s) - 1) % self._coarse:
-            self._coarse = 1
+        self._ct = np.einsum("mj,mj->m", self._c, self._t)
 
     def check(self, points: np.ndarray) -> float:
         """Largest difference [m] between this table's stations and ``duct.locate`` for points inside."""
         points = np.atleast_2d(points)
         return float(np.max(np.abs(self.locate(points) - np.asarray(self.duct.locate(points), float))))
 
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Station s (k,) of each point (k, 3) and the centre, tangent, normal, binormal there (k, 3) each.
+
+        Beyond the ends s is the signed distance along the end axis and the frame continues straight.
+        """
+        points = np.atleast_2d(np.asarray(points, float))
+        k = len(points)
+        g = points @ self._t.T - self._ct  # (k, m) plane condition at every station
+        cross = (g[:, :-1] >= 0.0) & (g[:, 1:] < 0.0)
+        rows = np.arange(k)
+        if cross.any():
+            # nearest crossing: squared distance to the station's centre (|p|² dropped: same per row)
+            d2 = -2.0 * (points @ self._c[:-1].T) + np.einsum("mj,mj->m", self._c[:-1], self._c[:-1])
+            j = np.argmin(np.where(cross, d2, np.inf), axis=1)
+            found = cross[rows, j]
+        else:
+            j = np.zeros(k, dtype=np.int64)
+            found = np.zeros(k, dtype=bool)
+        g0, g1 = g[rows, j], g[rows, j + 1]
+        u = np.where(found, g0 / np.where(found, g0 - g1, 1.0), 0.0)
+        before = ~found & (g[:, 0] < 0.0)
+        after = ~found & ~before
+        jj = np.where(after, len(self._s) - 2, j)
+        u = np.where(after, 1.0, u)[:, None]
+        t = self._t[jj] * (1.0 - u) + self._t[jj + 1] * u
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        n = self._n[jj] * (1.0 - u) + self._n[jj + 1] * u
+        n -= np.einsum("kj,kj->k", n, t)[:, None] * t
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        b = np.column_stack([t[:, 1] * n[:, 2] - t[:, 2] * n[:, 1], t[:, 2] * n[:, 0] - t[:, 0] * n[:, 2],
+                             t[:, 0] * n[:, 1] - t[:, 1] * n[:, 0]])
+        c = self._c[jj] * (1.0 - u) + self._c[jj + 1] * u
+        s = self._s[jj] + u[:, 0] * (self._s[jj + 1] - self._s[jj])
+        ext = np.where(before, g[:, 0], np.where(after, g[:, -1], 0.0))  # beyond an end: along its axis
+        c = c + ext[:, None] * t
+        return s + ext, c, t, n, b
+
     def locate(self, points: np.ndarray) -> np.ndarray:
         """Station s [m] of each point (k, 3); beyond the ends, the signed distance along the end axis."""
-        points = np.atleast_2d(np.asarray(points, float))
-        c, t, sc = self._c[:: self._coarse], self._t[:: self._coarse], self._s[:: self._coarse]
-        rel = points[:, None, :] - c[None, :, :]  # (k, m, 3)
-        g = np.einsum("kmj,mj->km", rel, t)  # plane condition at every coarse station
-        dist2 = np.einsum("kmj,kmj->km", rel, rel)
-        rows = np.arange(len(points))
-        cost = np.where((g[:, :-1] >= 0.0) & (g[:, 1:] < 0.0), dist2[:, :-1], np.inf)
-        j = np.argmin(cost, axis=1)
-        found = np.isfinite(cost[rows, j])
-        g0, g1 = g[rows, j], g[rows, j + 1]
-        u = g0 / np.where(found, g0 - g1, 1.0)
-        s = np.where(found, sc[j] + u * (sc[j + 1] - sc[j]),
-                     np.where(g[:, 0] < 0.0, g[:, 0], self.length_m + g[:, -1]))
-        if found.any():  # Newton on the fine table: s += (p − c(s))·t(s)
-            for _ in range(2):
-                ci, ti, _, _ = self.frames(s[found])
-                s[found] = np.clip(s[found] + np.einsum("kj,kj->k", points[found] - ci, ti), 0.0, self.length_m)
-        return s
+        return self.project(points)[0]
 
     def frames(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Centre, tangent, normal, binormal (each (k, 3)) at stations ``s`` (extended beyond the ends)."""
@@ -95,18 +114,14 @@ class Centreline:
         h = self._s[1] - self._s[0]
         j = np.clip((sc / h).astype(np.int64), 0, len(self._s) - 2)
         u = ((sc - self._s[j]) / h)[:, None]
-
-        def lerp(a: np.ndarray) -> np.ndarray:
-            return a[j] * (1.0 - u) + a[j + 1] * u
-
-        t = lerp(self._t)
+        t = self._t[j] * (1.0 - u) + self._t[j + 1] * u
         t /= np.linalg.norm(t, axis=1, keepdims=True)
-        n = lerp(self._n)
+        n = self._n[j] * (1.0 - u) + self._n[j + 1] * u
         n -= np.einsum("kj,kj->k", n, t)[:, None] * t
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         b = np.column_stack([t[:, 1] * n[:, 2] - t[:, 2] * n[:, 1], t[:, 2] * n[:, 0] - t[:, 0] * n[:, 2],
                              t[:, 0] * n[:, 1] - t[:, 1] * n[:, 0]])
-        c = lerp(self._c) + (s - sc)[:, None] * t  # straight beyond the ends
+        c = self._c[j] * (1.0 - u) + self._c[j + 1] * u + (s - sc)[:, None] * t
         return c, t, n, b
 
 
@@ -125,8 +140,7 @@ class Intertwining:
 
     def offsets(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """d_i = p_i − c_i (k, 3) and the weight matrices K_i (k, 3, 3) of eq. 25 for key points p_i."""
-        s = self.centreline.locate(points)
-        c, t, n, b = self.centreline.frames(s)
+        _, c, t, n, b = self.centreline.project(points)
         w = self.weights
         K = (w.k_x * t[:, :, None] * t[:, None, :] + w.k_y * n[:, :, None] * n[:, None, :]
              + w.k_z * b[:, :, None] * b[:, None, :])

@@ -1,0 +1,223 @@
+"""Clearance between the arm and the duct wall: coal distances from the link capsules to the wall mesh.
+
+The wall mesh (``duct.mesh()``) is split into pieces along the duct (``piece_m`` of arc length each, about
+one ring pitch) and each capsule is only measured against the pieces its station range reaches, widened by
+``reach_m``. A mesh distance has no sign (a capsule that went through the wall looks clear), so every
+capsule's axis points are also checked to be inside the duct (``duct.inside``) wherever they lie within the
+duct's length; the open ends are free space.
+
+Per configuration only the capsules that can hold the minimum are measured: a cheap lower bound on each
+capsule's clearance (the inscribed radius of the nearest sections minus the axis points' distance from the
+centreline minus the capsule radius) orders them, and measuring stops once the next bound exceeds the least
+distance found. The result is the exact minimum over all capsules (as exact as the mesh), not an estimate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+
+from plans.errors import PlanError
+from plans.intertwining import Centreline
+from plans.robot import Robot
+
+DEFAULT_MINIMUM_M = 0.025  # the paper's cell measured 18 mm; we want more
+
+
+@dataclass
+class ClearanceResult:
+    """Per configuration: least wall distance [m] over all capsules, and the capsule that has it."""
+
+    min_m: np.ndarray  # (N,)
+    link: np.ndarray  # (N,) capsule index
+    outside: np.ndarray  # (N,) capsule index of a capsule outside the duct, −1 if none
+    queries: int  # coal distance queries made
+
+    def worst(self) -> int:
+        return int(np.argmin(self.min_m))
+
+
+class Clearance:
+    """Distances from the arm's capsules to the wall of one duct."""
+
+    def __init__(self, robot: Robot, duct, centreline: Centreline | None = None, ds_m: float = 0.02,
+                 around: int = 128, piece_m: float = 0.15, reach_m: float = 0.25) -> None:
+        self.robot = robot
+        self.duct = duct
+        self.centreline = centreline or Centreline(duct)
+        self.reach_m = reach_m
+        v, tri = duct.mesh(ds_m, around)
+        v = np.asarray(v, float)
+        tri = np.asarray(tri, np.int64)
+        s_tri = self.centreline.locate(v[tri].mean(axis=1))
+        L = float(duct.length_m)
+        n_pieces = max(1, math.ceil(L / piece_m))
+        edges = np.linspace(0.0, L, n_pieces + 1)
+        which = np.clip(np.searchsorted(edges, s_tri, side="right") - 1, 0, n_pieces - 1)
+        self.pieces: list[tuple[float, float, coal.BVHModelOBBRSS]] = []
+        for k in range(n_pieces):
+            sel = tri[which == k]
+            if not len(sel):
+                continue
+            used, inv = np.unique(sel, return_inverse=True)
+            bvh = coal.BVHModelOBBRSS()
+            bvh.beginModel(len(sel), len(used))
+            bvh.addVertices(np.ascontiguousarray(v[used]))
+            bvh.addTriangles(np.ascontiguousarray(inv.reshape(-1, 3), dtype=np.int64))
+            bvh.endModel()
+            # the piece's true station span: its triangles reach a little beyond their centroids
+            self.pieces.append((float(s_tri[which == k].min()) - ds_m, float(s_tri[which == k].max()) + ds_m,
+                                bvh))
+        self.triangles = len(tri)
+        # inscribed radius of the sections (lower bound of the wall distance from the centre), every 2 cm
+        self._rs = np.linspace(0.0, L, max(2, math.ceil(L / 0.02) + 1))
+        rmin = []
+        for s in self._rs:
+            sec = np.asarray(duct.section(float(s), 256), float)
+            c = np.asarray(duct.centre(float(s)), float)
+            rmin.append(np.linalg.norm(sec - c, axis=1).min())
+        rmin = np.asarray(rmin)
+        # each station's bound is the least over ±reach, so a capsule's nearest wall need not be in its plane
+        w = max(1, int(round(reach_m / 0.02)))
+        self._rmin = np.array([rmin[max(0, i - w): i + w + 1].min() for i in range(len(rmin))])
+        self._piece_lo = np.array([p[0] for p in self.pieces])
+        self._piece_hi = np.array([p[1] for p in self.pieces])
+        self._req = coal.DistanceRequest()
+        self._res = coal.DistanceResult()
+        self._caps = [coal.Capsule(c.radius, c.half_length) for c in robot.capsules]
+        self._radii = np.array([c.radius for c in robot.capsules])
+        self.queries = 0
+
+    def _bounds(self, pts: np.ndarray, s: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Lower bounds of each capsule's wall distance; +inf for capsules wholly outside the duct's length."""
+        rho = np.linalg.norm(pts - c, axis=1)
+        L = self.centreline.length_m
+        r = np.interp(np.clip(s, 0.0, L), self._rs, self._rmin)
+        b = (r - rho).reshape(-1, 3)
+        sr = s.reshape(-1, 3)
+        b = np.where((sr < -self.reach_m) | (sr > L + self.reach_m), np.inf, b)
+        return b.min(axis=1) - self._radii
+
+    def distance(self, index: int, pose, s_lo: float, s_hi: float) -> float:
+        """coal distance [m] of capsule ``index`` at ``pose`` (pinocchio SE3) to the wall near it.
+
+        First the pieces its station range [s_lo, s_hi] overlaps; then those within 1.25 times the distance
+        found (the nearest wall point is no farther along the duct than that, up to the bend's compression
+        of the stations on the inner wall), at most ``reach_m``.
+        """
+        lo, hi = self._piece_lo, self._piece_hi
+        tf = coal.Transform3s(pose.rotation, pose.translation)
+        done = np.zeros(len(self.pieces), dtype=bool)
+        best = math.inf
+        reach = 0.0
+        for _ in range(2):
+            sel = np.flatnonzero((hi >= s_lo - reach) & (lo <= s_hi + reach) & ~done)
+            for k in sel:
+                self._res.clear()
+                d = coal.distance(self._caps[index], tf, self.pieces[k][2], coal.Transform3s(), self._req,
+                                  self._res)
+                self.queries += 1
+                best = min(best, d)
+            done[sel] = True
+            reach = min(self.reach_m, 1.25 * best + 0.02) if math.isfinite(best) else self.reach_m
+        return best
+
+    def _measure(self, seg: np.ndarray, poses: list, all_links: bool, memory: dict | None = None
+                 ) -> tuple[float, int, np.ndarray, np.ndarray]:
+        """Least distance and its capsule, per-capsule distances, and the axis points (3 per capsule).
+
+        ``memory`` carries each capsule's last measured distance and axis from one configuration to the
+        next: a rigid segment's points move no more than its end points do, so the last distance minus that
+        motion is a second lower bound, and a capsule far from the wall is not measured again for a while.
+        """
+        pts = np.concatenate([seg, seg.mean(axis=1, keepdims=True)], axis=1).reshape(-1, 3)
+        s, c, _, _, _ = self.centreline.project(pts)
+        bounds = self._bounds(pts, s, c)
+        if memory is not None and "d" in memory:
+            moved = np.linalg.norm(seg - memory["seg"], axis=2).max(axis=1)
+            bounds = np.maximum(bounds, memory["d"] - moved)
+        sr = s.reshape(-1, 3)
+        dist = np.full(len(self._caps), math.inf)
+        best, who = math.inf, -1
+        for i in np.argsort(bounds):
+            if not all_links and bounds[i] >= best:
+                break
+            d = self.distance(int(i), poses[i], float(sr[i].min()) - self._radii[i],
+                              float(sr[i].max()) + self._radii[i])
+            dist[i] = d
+            if d < best:
+                best, who = d, int(i)
+        if memory is not None:
+            if "d" not in memory:
+                memory["d"], memory["seg"] = np.full(len(dist), -math.inf), seg.copy()
+            fresh = np.isfinite(dist)
+            memory["d"][fresh] = dist[fresh]
+            memory["seg"][fresh] = seg[fresh]
+        return best, who, dist, pts
+
+    def _outside(self, pts: np.ndarray) -> np.ndarray:
+        """Capsule index of the first axis point outside the duct per configuration (−1: all inside).
+
+        ``pts`` is (N, 3·m, 3); points before the inlet or past the outlet are in free space.
+        """
+        N = pts.shape[0]
+        flat = pts.reshape(-1, 3)
+        s = self.centreline.locate(flat)
+        within = (s >= 0.0) & (s <= self.centreline.length_m)
+        ok = np.ones(len(flat), dtype=bool)
+        if within.any():
+            ok[within] = np.asarray(self.duct.inside(flat[within]), bool)
+        bad = ~ok.reshape(N, -1)
+        first = np.argmax(bad, axis=1) // 3
+        return np.where(bad.any(axis=1), first, -1)
+
+    def configuration(self, q: np.ndarray, all_links: bool = False) -> tuple[float, int, int, np.ndarray]:
+        """Least clearance [m], its capsule, an outside capsule (−1 if none), per-capsule distances.
+
+        Per-capsule distances are exact for the measured capsules and ``inf`` for those skipped by the bound
+        (all are measured with ``all_links``). A capsule outside the duct counts as clearance 0.
+        """
+        r = self.robot
+        r.update(q)
+        best, who, dist, pts = self._measure(r.capsule_segments(), r.capsule_poses(), all_links)
+        outside = int(self._outside(pts[None])[0])
+        if outside >= 0:
+            best, who = 0.0, outside
+        return best, who, outside, dist
+
+    def check(self, Q: np.ndarray) -> ClearanceResult:
+        """Clearance of every configuration (rows of ``Q``); the inside check runs once over all of them."""
+        n = len(Q)
+        mins = np.empty(n)
+        link = np.empty(n, dtype=np.int64)
+        allpts = np.empty((n, 3 * len(self._caps), 3))
+        q0 = self.queries
+        r = self.robot
+        memory: dict = {}
+        for k in range(n):
+            r.update(Q[k])
+            mins[k], link[k], _, allpts[k] = self._measure(r.capsule_segments(), r.capsule_poses(), False,
+                                                           memory)
+        out = self._outside(allpts)
+        hit = out >= 0
+        mins[hit] = 0.0
+        link[hit] = out[hit]
+        return ClearanceResult(mins, link, out, self.queries - q0)
+
+    def require(self, result: ClearanceResult, t: np.ndarray, minimum_m: float, where: str) -> None:
+        """Raise :class:`PlanError` at the first configuration below ``minimum_m`` (or outside the duct)."""
+        bad = np.flatnonzero((result.min_m < minimum_m) | (result.outside >= 0))
+        if not bad.size:
+            return
+        k = int(bad[0])
+        name = self.robot.capsules[int(result.link[k])].name
+        if result.outside[k] >= 0:
+            name = self.robot.capsules[int(result.outside[k])].name
+            raise PlanError(f"{where}: at t = {t[k]:.3f} s link {name} is outside the duct (through the wall); "
+                            "the section is too narrow for the arm here")
+        raise PlanError(f"{where}: at t = {t[k]:.3f} s link {name} is {result.min_m[k] * 1000:.1f} mm from the "
+                        f"wall, below the minimum clearance of {minimum_m * 1000:.0f} mm; the section is too "
+                        "narrow for the arm here (or lower min_clearance_m)")
