@@ -149,7 +149,7 @@ def choose(d_target: float = 0.3, d_window: float = 0.02, lower_branch: bool = T
 
 
 def figure(path, grid=None, regions: list[Region] | None = None, chosen: tuple[float, float] | None = None):
-    """Figure 16: v over (d, c/(1 − d)) as a PNG at ``path`` (log colour scale, low-variance regions boxed)."""
+    """Figure 16: v over (d, c/(1 − d)) as a PNG at ``path`` (log colours, low-variance regions boxed)."""
     import matplotlib
 
     matplotlib.use("Agg")

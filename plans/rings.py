@@ -1,0 +1,211 @@
+"""Ring paths of the discontinuous peripheral method (paper 2.2.1) with interlacing (2.2.2).
+
+A ring is the closed curve where a plane cuts the duct wall; the spray centre goes once round it with the
+gun on, the gun pointing along the inward wall normal at the constant standoff. Two sets: pass A with
+rings a wall pitch P = W − D apart, pass B the same rings moved on by C = c·W. Rings alternate direction,
+so the gun's cumulative rotation about the duct axis stays within one turn (the hoses allow about 420°).
+
+Where the ring planes go (``method``):
+
+* ``normal``: planes normal to the centreline at s_k = k·P (pass B at C + k·P), the paper's choice. In a
+  bend the wall between two such planes is longer on the outer wall than on the inner, by the factor
+  1 − κ·v (κ the centreline curvature, v the wall point's offset along n): about ±8 % of the pitch in the
+  reference duct, enough to spoil the interlaced film (the optimum is sharp).
+* ``normal-speed``: the same planes, with the sweep speed varied around the ring in inverse proportion
+  to the local wall pitch (:mod:`plans.speeds`). Keeps the mean film but not the superposed profile's shape.
+* ``parallel`` (default): wall-pitch planes. Each plane is marched from the previous one by moving every
+  point of the previous ring the pitch along the wall, perpendicular to the ring, and fitting a plane to the
+  moved points (least squares). The wall pitch is then uniform all round the ring; in an S whose inlet and
+  outlet are parallel the planes come out parallel to one another across the bends, each ring a slightly
+  tilted closed curve. Pass B's ring k is ring A_k marched by C, so the interlacing offset is exact too.
+
+Rings are parametrised by the duct's section angle θ: ring k is s = σ_k(θ), found by Newton's method on
+(X(s, θ) − p_k) · m_k = 0 (p_k, m_k the plane's point and unit normal).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from plans.duct import TWO_PI, Duct
+from plans.errors import PlanError
+
+_MARCH_POINTS = 96  # ring points used to march a plane
+SEAM_THETA = 1.5 * math.pi  # rings start and end at the bottom of the section (θ = 270°)
+
+
+@dataclass(frozen=True)
+class RingPlane:
+    """A ring's plane: a point on it (on the centreline) [m] and its unit normal (pointing downstream)."""
+
+    point: np.ndarray
+    normal: np.ndarray
+    s_centre: float  # station of ``point`` on the centreline [m]
+
+
+def ring_stations(duct: Duct, plane: RingPlane, theta) -> np.ndarray:
+    """σ(θ): the station of the wall point at angle θ that lies on ``plane`` (Newton, vectorised)."""
+    theta = np.asarray(theta, float)
+    s = np.full(theta.shape, plane.s_centre)
+    for _ in range(30):
+        X = duct.wall_point(s, theta)
+        xs, _ = duct.wall_tangents(s, theta)
+        g = (X - plane.point) @ plane.normal
+        dg = xs @ plane.normal
+        step = g / np.where(np.abs(dg) > 0.1, dg, 0.1)
+        s = s - np.clip(step, -0.2, 0.2)
+        if np.max(np.abs(step)) < 1e-11:
+            break
+    return s
+
+
+def normal_plane(duct: Duct, s: float) -> RingPlane:
+    p, t, _, _ = duct.frame(float(s))
+    return RingPlane(p, t, float(s))
+
+
+def _ring_geometry(duct: Duct, plane: RingPlane, theta: np.ndarray):
+    """Wall points, inward normals and unit across-ring wall directions (downstream) at angles θ."""
+    s = ring_stations(duct, plane, theta)
+    X = duct.wall_point(s, theta)
+    N = duct.wall_normal(s, theta)
+    xs, xt = duct.wall_tangents(s, theta)
+    # ring tangent: dX/dθ along the ring = X_s σ' + X_θ, with σ' = −(X_θ·m)/(X_s·m) from the plane equation
+    ds_dth = -(xt @ plane.normal) / (xs @ plane.normal)
+    T = xs * ds_dth[:, None] + xt
+    T /= np.linalg.norm(T, axis=1, keepdims=True)
+    D = np.cross(T, N)
+    D *= np.sign(np.sum(D * xs, axis=1))[:, None]
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    return s, X, N, T, D
+
+
+def march(duct: Duct, plane: RingPlane, distance_m: float) -> RingPlane:
+    """The plane whose ring lies ``distance_m`` downstream of ``plane``'s ring, measured along the wall
+    perpendicular to the ring, everywhere round it (least-squares plane through the moved points)."""
+    theta = np.linspace(0.0, TWO_PI, _MARCH_POINTS, endpoint=False)
+    _, X, _, _, D = _ring_geometry(duct, plane, theta)
+    moved = X + distance_m * D
+    # back onto the wall (the step is a chord of a gently curved wall: radial projection in its section)
+    s, th, _ = duct.wall_coords(moved)
+    W = duct.wall_point(s, th)
+    # weight by the ring's arc length per sample so that tight corners do not dominate the fit
+    w = np.linalg.norm(np.roll(X, -1, axis=0) - np.roll(X, 1, axis=0), axis=1)
+    c = np.sum(W * w[:, None], axis=0) / w.sum()
+    _, _, vt = np.linalg.svd((W - c) * np.sqrt(w)[:, None], full_matrices=False)
+    m = vt[-1]
+    s_c = float(duct.locate(c))
+    _, t, _, _ = duct.frame(s_c)
+    if m @ t < 0:
+        m = -m
+    # the plane's point on the centreline: intersect the centreline with the plane (Newton on s)
+    for _ in range(20):
+        p, t, _, _ = duct.frame(s_c)
+        g = (p - c) @ m
+        step = g / max(t @ m, 0.2)
+        s_c -= step
+        if abs(step) < 1e-12:
+            break
+    p, _, _, _ = duct.frame(s_c)
+    return RingPlane(p, m, s_c)
+
+
+def ring_span(duct: Duct, plane: RingPlane, m: int = 180) -> tuple[float, float]:
+    """Least and greatest station of the ring's wall points [m]."""
+    s = ring_stations(duct, plane, np.linspace(0.0, TWO_PI, m, endpoint=False))
+    return float(s.min()), float(s.max())
+
+
+def ring_planes(duct: Duct, pitch_m: float, offset_m: float, method: str = "parallel",
+                start_m: float = 0.0) -> tuple[list[RingPlane], list[RingPlane]]:
+    """Planes of pass A (from ``start_m`` every ``pitch_m``) and pass B (each A plane moved ``offset_m``),
+    both in upstream-to-downstream order, every ring wholly inside the duct [0, L]."""
+    if pitch_m <= 0:
+        raise PlanError(f"ring pitch must be positive, got {pitch_m:g} m")
+    if not 0.0 <= offset_m < pitch_m + 1e-12:
+        raise PlanError(f"interlacing offset {offset_m:g} m must lie in [0, pitch {pitch_m:g} m)")
+    L = duct.length_m
+    a: list[RingPlane] = []
+    b: list[RingPlane] = []
+    if method in ("normal", "normal-speed"):
+        k = 0
+        while start_m + k * pitch_m <= L + 1e-9:
+            a.append(normal_plane(duct, start_m + k * pitch_m))
+            if start_m + k * pitch_m + offset_m <= L + 1e-9:
+                b.append(normal_plane(duct, start_m + k * pitch_m + offset_m))
+            k += 1
+        return a, b
+    if method != "parallel":
+        raise PlanError(f"unknown ring method {method!r} (parallel, normal, normal-speed)")
+    plane = normal_plane(duct, start_m)
+    for _ in range(10_000):
+        lo, hi = ring_span(duct, plane)
+        if hi > L + 1e-6 or lo < -1e-6:
+            break
+        a.append(plane)
+        if offset_m > 0:
+            pb = march(duct, plane, offset_m)
+            lo_b, hi_b = ring_span(duct, pb)
+            if hi_b <= L + 1e-6 and lo_b >= -1e-6:
+                b.append(pb)
+        else:
+            b.append(plane)
+        plane = march(duct, plane, pitch_m)
+    return a, b
+
+
+@dataclass(frozen=True)
+class RingPath:
+    """One ring as the spray centre paints it: M + 1 samples, the last back at the first (closed).
+
+    ``theta_unwrapped`` runs from SEAM_THETA to SEAM_THETA ± 2π in painting order; ``roll`` is the gun's
+    cumulative rotation about the duct axis, θ_unwrapped − SEAM_THETA − π ∈ [−π, π] [rad].
+    """
+
+    plane: RingPlane
+    direction: int  # +1: θ increasing (counter-clockwise looking downstream), −1: decreasing
+    s: np.ndarray  # (M+1,) station of each wall point [m]
+    theta_unwrapped: np.ndarray  # (M+1,) [rad]
+    wall: np.ndarray  # (M+1, 3) spray-centre points on the wall [m]
+    normal: np.ndarray  # (M+1, 3) inward wall normal (the nozzle sits at wall + standoff · normal)
+    tangent: np.ndarray  # (M+1, 3) unit direction of travel of the spray centre
+    across: np.ndarray  # (M+1, 3) unit wall direction across the ring, downstream (the pattern's long axis)
+    arc: np.ndarray  # (M+1,) arc length along the ring from the start [m]
+
+    @property
+    def roll(self) -> np.ndarray:
+        return self.theta_unwrapped - SEAM_THETA - math.pi
+
+    @property
+    def length_m(self) -> float:
+        return float(self.arc[-1])
+
+
+def ring_path(duct: Duct, plane: RingPlane, samples: int, direction: int) -> RingPath:
+    """The ring of ``plane`` sampled at ``samples`` equal arc-length steps from the seam, in ``direction``."""
+    dense = SEAM_THETA + np.linspace(0.0, TWO_PI, 4 * samples + 1)
+    _, X, _, _, _ = _ring_geometry(duct, plane, dense)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(X, axis=0), axis=1))])
+    want = np.linspace(0.0, arc[-1], samples + 1)
+    th = np.interp(want, arc, dense)
+    if direction < 0:
+        th = th[::-1]
+    s, X, N, T, D = _ring_geometry(duct, plane, th)
+    T = T * direction
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(X, axis=0), axis=1))])
+    return RingPath(plane, direction, s, th, X, N, T, D, arc)
+
+
+def wall_pitch_ratio(duct: Duct, path: RingPath, pitch_m: float, next_plane: RingPlane | None) -> np.ndarray:
+    """Local wall pitch / nominal pitch at each sample of ``path``: the across-ring wall distance to the
+    next ring's plane (measured by marching its wall points along ``across`` onto that plane)."""
+    if next_plane is None:
+        return np.ones(path.s.shape)
+    # distance along the wall from each point to the next plane, to first order: the plane gap along
+    # ``across`` (the wall bends little over one pitch)
+    gap = (next_plane.point - path.wall) @ next_plane.normal
+    rate = path.across @ next_plane.normal
+    return (gap / np.where(np.abs(rate) > 0.2, rate, 0.2)) / pitch_m

@@ -1,0 +1,403 @@
+"""The task plan: what the spray gun does, sample by sample (Planner II's input).
+
+:func:`plan_tasks` chains entry, the rings of pass A (upstream to downstream), pass B (back upstream),
+the gun-off transitions between them, and the exit. Every sample carries the nozzle position, the spray
+axis (unit, from the nozzle to the wall), the pattern's long axis (unit, across the stroke), the spray
+centre on the wall and its planned speed, the gun state and flux, and the gun's cumulative rotation about
+the duct axis. Segments tile the time line and share their boundary samples (a ring's last sample is the
+next transition's first). Times are nominal: rings at their planned sweep speeds, gun-off moves at the
+process's transition speed, starting and stopping at rest; Planner II re-times the gun-off moves for the
+arm, and must bring the spray centre up to the ring's speed before the gun-on event.
+
+Saved as a folder (:func:`save_tasks`): ``tasks.yaml`` (human-readable manifest: what made it, process,
+interlacing, segments, gun events, totals, with the sha256 of the arrays) and ``tasks.npz``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import io
+import math
+import zipfile
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from plans import interlacing
+from plans.duct import Duct
+from plans.errors import PlanError
+from plans.planfile import _atomic_write, _plain
+from plans.process import Process
+from plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
+from plans.speeds import ring_speeds
+
+FORMAT = "ductpaint-tasks"
+VERSION = 1
+MANIFEST = "tasks.yaml"
+ARRAYS = "tasks.npz"
+OFF_MOVE_STEP_M = 0.005  # sample spacing of gun-off moves
+ARRAY_NAMES = ("t", "nozzle", "axis", "pattern", "spot", "spot_speed", "gun_on", "flux", "ring", "segment",
+               "roll", "s")
+
+
+@dataclass(frozen=True)
+class TaskSegment:
+    kind: str  # entry | ring | transition | exit
+    i_start: int  # first sample (shared with the previous segment)
+    i_end: int  # last sample (shared with the next segment)
+    t_start: float
+    t_end: float
+    pass_: str | None = None  # "A" | "B" for rings
+    ring: int | None = None  # painting order, 0-based
+    direction: int | None = None  # +1 counter-clockwise looking downstream, −1 clockwise
+    speed_m_s: float | None = None  # mean planned spray-centre speed on a ring
+    plane_point: tuple[float, float, float] | None = None
+    plane_normal: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class GunEvent:
+    t: float
+    on: bool
+    flux_l_min: float
+    ring: int
+
+
+@dataclass
+class TaskPlan:
+    """Per-sample arrays (N samples) plus segments, gun events and figures. SI units.
+
+    t (N,) s · nozzle (N, 3) m · axis (N, 3) unit spray axis, nozzle → wall · pattern (N, 3) unit long axis
+    of the spray pattern (across the stroke, along the duct) · spot (N, 3) m spray centre on the wall (on
+    gun-off moves: nozzle + standoff · axis) · spot_speed (N,) m/s planned spray-centre speed (0 off
+    rings) · gun_on (N,) bool · flux (N,) L/min · ring (N,) painting index or −1 · segment (N,) index into
+    ``segments`` (a shared boundary sample belongs to the later segment) · roll (N,) rad cumulative gun
+    rotation about the duct axis (0 = pointing up, rings sweep −π → π or back) · s (N,) m station of spot.
+    """
+
+    t: np.ndarray
+    nozzle: np.ndarray
+    axis: np.ndarray
+    pattern: np.ndarray
+    spot: np.ndarray
+    spot_speed: np.ndarray
+    gun_on: np.ndarray
+    flux: np.ndarray
+    ring: np.ndarray
+    segment: np.ndarray
+    roll: np.ndarray
+    s: np.ndarray
+    segments: tuple[TaskSegment, ...]
+    gun_events: tuple[GunEvent, ...]
+    process: Process
+    duct_name: str
+    c: float  # interlacing distance / W
+    d: float  # overlap / W
+    pitch_m: float
+    offset_m: float
+    warnings: tuple[str, ...] = ()
+    figures: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def rings(self) -> tuple[TaskSegment, ...]:
+        return tuple(s for s in self.segments if s.kind == "ring")
+
+    def gun_on_s(self) -> float:
+        return float(sum(s.t_end - s.t_start for s in self.rings))
+
+    def paint_l(self) -> float:
+        return float(sum((s.t_end - s.t_start) * self.process.flux_l_min / 60.0 for s in self.rings))
+
+    def design_thickness_m(self) -> float:
+        """Dry film both passes leave on a plane: 2 Q ζ η0 / (V0 P) [m]."""
+        p = self.process
+        return 2.0 * p.flux_m3_s * p.solids_fraction * float(p.eta(0.0)) / (p.base_speed_m_s * self.pitch_m)
+
+    def ring_samples(self, ring: int) -> slice:
+        seg = next(s for s in self.rings if s.ring == ring)
+        return slice(seg.i_start, seg.i_end + 1)
+
+    def resample(self, step_s: float) -> dict[str, np.ndarray]:
+        """The arrays at a uniform time step (linear; unit vectors renormalised; flags held)."""
+        tt = np.arange(0.0, self.duration_s + 1e-12, step_s)
+        out: dict[str, np.ndarray] = {"t": tt}
+        for name in ("nozzle", "axis", "pattern", "spot"):
+            a = getattr(self, name)
+            v = np.stack([np.interp(tt, self.t, a[:, k]) for k in range(3)], axis=1)
+            if name in ("axis", "pattern"):
+                v /= np.linalg.norm(v, axis=1, keepdims=True)
+            out[name] = v
+        for name in ("spot_speed", "flux", "roll", "s"):
+            out[name] = np.interp(tt, self.t, getattr(self, name))
+        idx = np.clip(np.searchsorted(self.t, tt, side="right") - 1, 0, self.t.size - 1)
+        for name in ("gun_on", "ring", "segment"):
+            out[name] = getattr(self, name)[idx]
+        return out
+
+
+def interlacing_choice(process: Process) -> tuple[float, float]:
+    """(c, d) of the process: as set, or chosen by the interlacing search near d = 0.3; c = 0 if disabled."""
+    if process.overlap_d is None:
+        c, d = interlacing.choose()
+    else:
+        c, d = process.interlacing_c, process.overlap_d
+    return (c if process.interlacing else 0.0), d
+
+
+class _Builder:
+    def __init__(self) -> None:
+        self.cols: dict[str, list[np.ndarray]] = {k: [] for k in ARRAY_NAMES}
+        self.n = 0
+        self.t_end = 0.0
+
+    def add(self, skip_first: bool, **arrays: np.ndarray) -> None:
+        k0 = 1 if skip_first else 0
+        m = arrays["t"].shape[0] - k0
+        for name in ARRAY_NAMES:
+            self.cols[name].append(np.asarray(arrays[name])[k0:])
+        self.n += m
+        self.t_end = float(arrays["t"][-1])
+
+    def last(self, name: str) -> np.ndarray:
+        return self.cols[name][-1][-1]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.concatenate(v) for k, v in self.cols.items()}
+
+
+def _off_move(b: _Builder, path_pts: np.ndarray, axis0, axis1, pattern0, pattern1, speed: float,
+              standoff: float, roll: float, seg: int, duct: Duct) -> None:
+    """Append a gun-off move through ``path_pts`` (K, 3) from the current last sample (shared)."""
+    seglen = np.linalg.norm(np.diff(path_pts, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seglen)])
+    n = max(2, math.ceil(arc[-1] / OFF_MOVE_STEP_M) + 1)
+    want = np.linspace(0.0, arc[-1], n)
+    noz = np.stack([np.interp(want, arc, path_pts[:, k]) for k in range(3)], axis=1)
+    u = (want / arc[-1])[:, None] if arc[-1] > 0 else np.zeros((n, 1))
+    ax = (1 - u) * axis0 + u * axis1
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    pa = (1 - u) * pattern0 + u * pattern1
+    pa /= np.linalg.norm(pa, axis=1, keepdims=True)
+    t = b.t_end + want / speed
+    spot = noz + standoff * ax
+    b.add(True, t=t, nozzle=noz, axis=ax, pattern=pa, spot=spot, spot_speed=np.zeros(n),
+          gun_on=np.zeros(n, bool), flux=np.zeros(n), ring=np.full(n, -1), segment=np.full(n, seg),
+          roll=np.full(n, roll), s=duct.locate(spot))
+
+
+def plan_tasks(duct: Duct, process: Process,
+               progress: Callable[[int, int, str], None] | None = None) -> TaskPlan:
+    """Rings, speeds, transitions, gun events for ``duct`` with ``process``. ``progress(done, total, what)``
+    is called as rings are made. Raises :class:`PlanError` (sections too small, hose limit too tight)."""
+    duct.check_standoff(process.standoff_m, str(duct.source or duct.name))
+    if process.hose_limit_rad < 2 * math.pi - 1e-9:
+        raise PlanError(f"hose limit {math.degrees(process.hose_limit_rad):.0f}° is less than one turn: "
+                        "a closed ring cannot be painted")
+    c, d = interlacing_choice(process)
+    W = process.width_m
+    pitch, offset = W * (1.0 - d), W * c
+    planes_a, planes_b = ring_planes(duct, pitch, offset, process.ring_method)
+    if not planes_a:
+        raise PlanError(f"{duct.name}: no ring fits in the duct (length {duct.length_m:.3f} m)")
+    order: list[tuple[str, int, RingPlane, RingPlane | None]] = []
+    for k, pl in enumerate(planes_a):
+        order.append(("A", k, pl, planes_a[k + 1] if k + 1 < len(planes_a) else None))
+    for k in range(len(planes_b) - 1, -1, -1):
+        order.append(("B", k, planes_b[k], planes_b[k + 1] if k + 1 < len(planes_b) else None))
+    total = len(order)
+    M = process.samples_per_ring
+    standoff = process.standoff_m
+    b = _Builder()
+    segments: list[TaskSegment] = []
+    events: list[GunEvent] = []
+    warnings: list[str] = []
+    paths: list[tuple[RingPath, np.ndarray]] = []
+    for i, (pass_, k, plane, nxt) in enumerate(order):
+        direction = 1 if i % 2 == 0 else -1
+        path = ring_path(duct, plane, M, direction)
+        ratio = None
+        if process.ring_method == "normal-speed":
+            ratio = wall_pitch_ratio(duct, path, pitch, nxt)
+            if nxt is None and k > 0:  # the last ring of a pass: use the gap to the one before
+                prev = planes_a[k - 1] if pass_ == "A" else planes_b[k - 1]
+                ratio = wall_pitch_ratio(duct, ring_path(duct, prev, M, direction), pitch, plane)
+        sp = ring_speeds(duct, path, process, i, ratio)
+        if sp.warning:
+            warnings.append(sp.warning)
+        paths.append((path, sp.speed_m_s))
+        if progress:
+            progress(i + 1, total, f"ring {i} (pass {pass_})")
+    # entry: along the centreline from outside the inlet to the first ring's station, then out to the nozzle
+    first_path = paths[0][0]
+    nozzle0 = first_path.wall[0] + standoff * first_path.normal[0]
+    axis0, pat0 = -first_path.normal[0], first_path.across[0]
+    s_in = np.linspace(-process.entry_m, first_path.plane.s_centre, 50)
+    entry_pts = np.concatenate([duct.centre(s_in), nozzle0[None, :]])
+    spot0 = entry_pts[:1] + standoff * axis0
+    b.add(False, t=np.zeros(1), nozzle=entry_pts[:1], axis=axis0[None], pattern=pat0[None], spot=spot0,
+          spot_speed=np.zeros(1), gun_on=np.zeros(1, bool), flux=np.zeros(1), ring=np.full(1, -1),
+          segment=np.zeros(1, int), roll=np.full(1, first_path.roll[0]), s=duct.locate(spot0))
+    _off_move(b, entry_pts, axis0, axis0, pat0, pat0, process.transition_speed_m_s, standoff,
+              float(first_path.roll[0]), 0, duct)
+    segments.append(TaskSegment("entry", 0, b.n - 1, 0.0, b.t_end))
+    for i, ((pass_, _k, plane, _), (path, v)) in enumerate(zip(order, paths, strict=True)):
+        noz = path.wall + standoff * path.normal
+        if i > 0:
+            i0 = b.n - 1
+            prev_axis, prev_pat = b.last("axis"), b.last("pattern")
+            _off_move(b, np.stack([b.last("nozzle"), noz[0]]), prev_axis, -path.normal[0], prev_pat,
+                      path.across[0], process.transition_speed_m_s, standoff, float(path.roll[0]),
+                      len(segments), duct)
+            segments.append(TaskSegment("transition", i0, b.n - 1, 0.0, 0.0))
+        i0 = b.n - 1
+        t_start = b.t_end
+        dt = np.diff(path.arc) / (0.5 * (v[1:] + v[:-1]))
+        t = t_start + np.concatenate([[0.0], np.cumsum(dt)])
+        m = t.size
+        seg = len(segments)
+        b.add(True, t=t, nozzle=noz, axis=-path.normal, pattern=path.across, spot=path.wall,
+              spot_speed=v, gun_on=np.ones(m, bool), flux=np.full(m, process.flux_l_min),
+              ring=np.full(m, i), segment=np.full(m, seg), roll=path.roll, s=path.s)
+        segments.append(TaskSegment("ring", i0, b.n - 1, t_start, b.t_end, pass_, i, path.direction,
+                                    float(path.length_m / (t[-1] - t[0])), tuple(map(float, plane.point)),
+                                    tuple(map(float, plane.normal))))
+        events.append(GunEvent(t_start, True, process.flux_l_min, i))
+        events.append(GunEvent(b.t_end, False, 0.0, i))
+    # exit: in to the centre of the last ring's station, then back out along the centreline
+    last_path = paths[-1][0]
+    s_out = np.linspace(last_path.plane.s_centre, -process.entry_m, 50)
+    exit_pts = np.concatenate([b.last("nozzle")[None, :], duct.centre(s_out)])
+    i0 = b.n - 1
+    _off_move(b, exit_pts, b.last("axis"), b.last("axis"), b.last("pattern"), b.last("pattern"),
+              process.transition_speed_m_s, standoff, float(last_path.roll[-1]), len(segments), duct)
+    segments.append(TaskSegment("exit", i0, b.n - 1, 0.0, 0.0))
+    arr = b.arrays()
+    # segment times from their boundary samples
+    fixed = []
+    for sgm in segments:
+        fixed.append(TaskSegment(**{**asdict(sgm), "t_start": float(arr["t"][sgm.i_start]),
+                                    "t_end": float(arr["t"][sgm.i_end])}))
+    roll = arr["roll"]
+    if roll.max() - roll.min() > process.hose_limit_rad + 1e-9:
+        raise PlanError(f"the gun would turn {math.degrees(roll.max() - roll.min()):.0f}° about the duct "
+                        f"axis, beyond the hose limit {math.degrees(process.hose_limit_rad):.0f}°")
+    plan = TaskPlan(**arr, segments=tuple(fixed), gun_events=tuple(events), process=process,
+                    duct_name=duct.name, c=c, d=d, pitch_m=pitch, offset_m=offset, warnings=tuple(warnings))
+    plan.figures.update(summary(plan))
+    return plan
+
+
+def summary(plan: TaskPlan) -> dict[str, Any]:
+    rings = plan.rings
+    return {
+        "rings": len(rings),
+        "rings_pass_a": sum(1 for r in rings if r.pass_ == "A"),
+        "rings_pass_b": sum(1 for r in rings if r.pass_ == "B"),
+        "samples": int(plan.t.size),
+        "duration_s": round(plan.duration_s, 3),
+        "gun_on_s": round(plan.gun_on_s(), 3),
+        "paint_l": round(plan.paint_l(), 4),
+        "design_film_um": round(plan.design_thickness_m() * 1e6, 2),
+        "pitch_m": round(plan.pitch_m, 5),
+        "offset_m": round(plan.offset_m, 5),
+        "c": round(plan.c, 5),
+        "d": round(plan.d, 5),
+        "v": round(interlacing.variance(plan.c, plan.d), 7),
+        "ring_method": plan.process.ring_method,
+        "speed_min_m_s": round(float(plan.spot_speed[plan.gun_on].min()), 5),
+        "speed_max_m_s": round(float(plan.spot_speed[plan.gun_on].max()), 5),
+        "roll_min_deg": round(math.degrees(float(plan.roll.min())), 2),
+        "roll_max_deg": round(math.degrees(float(plan.roll.max())), 2),
+        "clamped_rings": len(plan.warnings),
+    }
+
+
+# --- saving and loading -------------------------------------------------------------------------------------
+
+
+def save_tasks(plan: TaskPlan, folder: str | Path, made_by: dict[str, Any] | None = None) -> Path:
+    """Write ``tasks.yaml`` + ``tasks.npz`` into ``folder`` (created), atomically, checksummed."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, **{k: getattr(plan, k) for k in ARRAY_NAMES})
+    data = buf.getvalue()
+    proc = {k: v for k, v in asdict(plan.process).items() if k != "source"}
+    manifest = {
+        "format": FORMAT,
+        "version": VERSION,
+        "duct": plan.duct_name,
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "made_by": made_by or {},
+        "interlacing": {"c": plan.c, "d": plan.d, "pitch_m": plan.pitch_m, "offset_m": plan.offset_m},
+        "process": proc,
+        "arrays": {"file": ARRAYS, "sha256": hashlib.sha256(data).hexdigest(), "samples": int(plan.t.size)},
+        "segments": [{k: v for k, v in asdict(s).items() if v is not None} for s in plan.segments],
+        "gun_events": [asdict(e) for e in plan.gun_events],
+        "warnings": list(plan.warnings),
+        "figures": plan.figures,
+    }
+    for s in manifest["segments"]:
+        if "pass_" in s:
+            s["pass"] = s.pop("pass_")
+    _atomic_write(folder / ARRAYS, data)
+    _atomic_write(folder / MANIFEST, yaml.safe_dump(_plain(manifest), sort_keys=False, width=110).encode())
+    return folder
+
+
+def load_tasks(folder: str | Path) -> TaskPlan:
+    """Read a task plan saved by :func:`save_tasks`; checks format, version, checksum and shapes."""
+    folder = Path(folder)
+    mpath = folder / MANIFEST
+    try:
+        m = yaml.safe_load(mpath.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise PlanError(f"{mpath}: cannot read: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise PlanError(f"{mpath}: not valid YAML ({exc})") from None
+    if not isinstance(m, dict) or m.get("format") != FORMAT:
+        raise PlanError(f"{mpath}: not a task plan (format {FORMAT!r} expected)")
+    if m.get("version") != VERSION:
+        raise PlanError(f"{mpath}: version {m.get('version')!r} is not supported (this reads {VERSION})")
+    apath = folder / ARRAYS
+    try:
+        data = apath.read_bytes()
+    except OSError as exc:
+        raise PlanError(f"{apath}: cannot read: {exc.strerror or exc}") from None
+    sha = hashlib.sha256(data).hexdigest()
+    if sha != m["arrays"]["sha256"]:
+        raise PlanError(f"{apath}: checksum mismatch (manifest {m['arrays']['sha256'][:12]}…, file "
+                        f"{sha[:12]}…): the arrays were changed or truncated; plan again")
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            arrays = {k: np.asarray(z[k]) for k in ARRAY_NAMES}
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile) as exc:
+        raise PlanError(f"{apath}: cannot read the arrays ({exc})") from None
+    n = arrays["t"].shape[0]
+    for k, a in arrays.items():
+        if a.shape[0] != n:
+            raise PlanError(f"{apath}: array {k} has {a.shape[0]} samples, t has {n}")
+    proc = Process(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in m["process"].items()})
+    segs = []
+    for s in m["segments"]:
+        s = dict(s)
+        if "pass" in s:
+            s["pass_"] = s.pop("pass")
+        for key in ("plane_point", "plane_normal"):
+            if key in s:
+                s[key] = tuple(s[key])
+        segs.append(TaskSegment(**s))
+    events = tuple(GunEvent(**e) for e in m["gun_events"])
+    il = m["interlacing"]
+    return TaskPlan(**arrays, segments=tuple(segs), gun_events=events, process=proc, duct_name=m["duct"],
+                    c=il["c"], d=il["d"], pitch_m=il["pitch_m"], offset_m=il["offset_m"],
+                    warnings=tuple(m.get("warnings", [])), figures=m.get("figures", {}))
