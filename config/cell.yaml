@@ -23,7 +23,7 @@ joints:
     sign: 1
     offset_counts: 0
     position_min: 0.0
-    position_max: 1.1
+    position_max: 1.25
     velocity_max: 0.30
     acceleration_max: 1.0
     jerk_max: 8.0
@@ -35,7 +35,7 @@ joints:
     sign: 1
     offset_counts: 0
     position_min: 0.0
-    position_max: 1.1
+    position_max: 1.25
     velocity_max: 0.30
     acceleration_max: 1.0
     jerk_max: 8.0
@@ -47,7 +47,7 @@ joints:
     sign: 1
     offset_counts: 0
     position_min: 0.0
-    position_max: 1.1
+    position_max: 1.25
     velocity_max: 0.30
     acceleration_max: 1.0
     jerk_max: 8.0

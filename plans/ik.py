@@ -37,19 +37,22 @@ MODES = ("intertwining", "posture", "none")
 class IKSettings:
     """Gains and tolerances of the IK (SI: m, rad)."""
 
-    lam: float = 0.15  # λ of eq. 27 [1/m]: step along −∇G per path point
+    lam: float = 0.3  # λ of eq. 27: share of the (Gauss-Newton) step toward the null-space optimum per point
+    null_damping: float = 0.1  # added to the null-space Hessian [m²/rad²]
     weights: Weights = field(default_factory=Weights)  # k_x, k_y, k_z of eq. 25
     mode: str = "intertwining"
-    eps_pos_m: float = 2e-6  # Step 5's ε on the nozzle position
-    eps_axis_rad: float = 2e-6  # … and on the spray axis
+    eps_pos_m: float = 1e-5  # Step 5's ε on the nozzle position
+    eps_axis_rad: float = 1e-5  # … and on the spray axis
     max_iter: int = 25
     sigma_damp: float = 0.02  # damping starts when the smallest singular value falls below this
     damping_max: float = 0.05  # μ at a singular configuration
     roll_weight: float = 0.5  # share of the pattern-roll error corrected per path point (0: roll free)
     roll_step_max_rad: float = math.radians(3.0)
     null_step_max: float = 0.03  # cap on the null-space step per path point [rad | m]
-    limit_margin: float = 0.12  # barrier acts in the outer share of each joint's range
-    limit_gain: float = 2.0
+    limit_margin: float = 0.25  # barrier acts in the outer share of each joint's range
+    limit_gain: float = 10.0  # κ of the barriers [m²/rad⁴]
+    hose_margin_rad: float = math.radians(10.0)  # the hose barrier acts within this of the hose limit
+    centring: float = 0.1  # c: weak pull of every joint to mid-range [m²]
     posture: tuple[float, ...] | None = None  # for mode "posture": the fixed joint posture
 
     def __post_init__(self) -> None:
@@ -154,47 +157,64 @@ class IKSolver:
         rank = Vt[S > 1e-9 * max(S[0], 1e-12)] if S.size else Vt[:0]
         return (Vt.T * inv) @ U.T, rank
 
-    def _barrier_gradient(self, q: np.ndarray) -> np.ndarray:
-        """Gradient of the joint-limit and hose barriers (zero inside the inner share of each range)."""
-        m = self.s.limit_margin
-        g = np.zeros(self.n)
-        u = (q - self._mid) / self._half  # −1 .. 1
-        over = np.abs(u) - (1.0 - m)
-        act = over > 0
-        g[act] = self.s.limit_gain * 2.0 * over[act] / m**2 * np.sign(u[act]) / self._half[act]
-        lim = self.robot.hose_limit_rad
-        tw = self.robot.hose_twist(q) / lim
-        over = abs(tw) - (1.0 - m)
-        if over > 0:
-            gt = self.s.limit_gain * 2.0 * over / m**2 * math.copysign(1.0, tw) / lim
-            for i in ROLLS:
-                g[i] += gt
-        return g
+    def _barrier(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient and (diagonal) Hessian of the joint-limit and hose barriers.
 
-    def _objective_gradient(self, q: np.ndarray) -> np.ndarray:
+        H_lim = c/2 Σ_j ((q_j − mid_j)/half_j)² + κ/4 Σ_j max(0, |q_j − mid_j| − (1 − margin)·half_j)⁴ (and the same on the hose's total roll):
+        zero in the inner share of each range and stiffening beyond it; quartic so that its Hessian, which
+        shapes the null-space step, grows from zero smoothly (a sharper onset puts kinks in the joint path
+        that the jerk limits then see).
+        """
+        k = self.s.limit_gain
+        u = (q - self._mid) / self._half
+        g0 = self.s.centring * u / self._half  # weak pull to mid-range: shares motions G is blind to
+        H0 = np.diag(self.s.centring / self._half**2)
+        over = np.maximum(np.abs(q - self._mid) - (1.0 - self.s.limit_margin) * self._half, 0.0)
+        g = g0 + k * over**3 * np.sign(q - self._mid)
+        H = H0 + np.diag(3.0 * k * over**2)
+        lim = self.robot.hose_limit_rad
+        tw = self.robot.hose_twist(q)
+        over = abs(tw) - (lim - self.s.hose_margin_rad)
+        if over > 0.0:
+            rolls = list(ROLLS)
+            g[rolls] += k * over**3 * math.copysign(1.0, tw)
+            H[np.ix_(rolls, rolls)] += 3.0 * k * over**2
+        return g, H
+
+    def _objective(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient and Gauss-Newton Hessian of the null-space objective of the mode (without barriers)."""
         mode = self.s.mode
         if mode == "intertwining":
-            self.last_G, grad = self.G.value_and_gradient(None)
-        elif mode == "posture":
+            pts = self.robot.keypoints()
+            d, K = self.G.offsets(pts)
+            Kd = np.einsum("kij,kj->ki", K, d)
+            J = self.robot.keypoint_jacobians(pts)
+            self.last_G = float(np.einsum("ki,ki->", d, Kd))
+            grad = 2.0 * np.einsum("kin,ki->n", J, Kd)  # ∇G, eq. 25
+            KJ = np.matmul(K, J)
+            H = 2.0 * J.reshape(-1, self.n).T @ KJ.reshape(-1, self.n)  # Gauss-Newton Hessian of G
+            return grad, H
+        if mode == "posture":
             ref = self._mid if self.s.posture is None else np.asarray(self.s.posture)
-            grad = (q - ref) / np.maximum(self._half, 1e-9) ** 2 * 0.1
-        else:
-            return np.zeros(self.n)
-        return grad
+            w = 1.0 / np.maximum(self._half, 1e-9) ** 2
+            return w * (q - ref), np.diag(w)
+        return np.zeros(self.n), np.zeros((self.n, self.n))
 
     # --- one step, one sample, a path -------------------------------------------------------------------
 
     def step(self, q: np.ndarray, target: Target, null: bool = True) -> tuple[np.ndarray, float, float]:
-        """One step of eq. 27 from ``q`` toward ``target``: the new q and the errors before the step."""
+        """One step of eq. 24/27 from ``q`` toward ``target``: the new q and the errors before the step."""
         self.steps += 1
         r = self.robot
         r.update(q, jacobians=True)
         J1, xi1, ep, ea, J2, xi2 = self._task(target)
-        hgrad = None
+        obj = None
         if null:
-            hgrad = self._barrier_gradient(q)
+            g, H = self._barrier(q)
             if self.s.mode != "none":
-                hgrad = hgrad + self._objective_gradient(q)
+                go, Ho = self._objective(q)
+                g, H = g + go, H + Ho
+            obj = (g, H)
         free = np.ones(self.n, dtype=bool)
         hose = False
         for _ in range(5):  # clamping loop: lock joints that would leave their limits
@@ -205,7 +225,7 @@ class IKSolver:
                 row[list(ROLLS)] = 1.0
                 Jc = np.vstack([J1, row])
                 xc = np.concatenate([xi1, [math.copysign(r.hose_limit_rad, tw) - tw]])
-            dq = self._solve(Jc * free, xc, J2 * free, xi2, hgrad, free)
+            dq = self._solve(Jc * free, xc, J2 * free, xi2, obj, free)
             qn = q + dq
             out = ((qn < r.lower) | (qn > r.upper)) & free
             over = abs(r.hose_twist(qn)) > r.hose_limit_rad
@@ -216,29 +236,48 @@ class IKSolver:
         qn = np.clip(q + dq, r.lower, r.upper)
         return qn, ep, ea
 
-    def _solve(self, J1, xi1, J2, xi2, hgrad, free) -> np.ndarray:
-        J1p, rows1 = self._pinv(J1)
-        dq = J1p @ xi1
-        if hgrad is None:
-            return dq
-        N1 = np.eye(self.n) - rows1.T @ rows1
-        Nf = N1 * free[None, :] * free[:, None]
+    def _solve(self, J1, xi1, J2, xi2, obj, free) -> np.ndarray:
+        if obj is None:
+            J1p, _ = self._pinv(J1)
+            return J1p @ xi1
+        idx = np.flatnonzero(free)
+        U, S, Vt = np.linalg.svd(J1[:, idx], full_matrices=True)
+        m = len(S)
+        smin = S[-1] if m else 0.0
+        mu2 = 0.0
+        if smin < self.s.sigma_damp:
+            mu2 = (1.0 - (smin / self.s.sigma_damp) ** 2) * self.s.damping_max**2
+        dq = np.zeros(self.n)
+        dq[idx] = Vt[:m].T @ ((S / (S * S + mu2)) * (U.T @ xi1))
+        rank = int(np.sum(S > 1e-9 * max(S[0] if m else 0.0, 1e-12)))
+        Z = np.zeros((self.n, len(idx) - rank))
+        Z[idx] = Vt[rank:].T  # null space of the 5-D task
         w = self.s.roll_weight
-        if w > 0.0 and xi2 != 0.0:
-            J2N = J2 @ Nf
+        if w > 0.0 and xi2 != 0.0 and Z.shape[1]:  # the pattern roll, in the null space of the 5-D task
+            r = (J2 @ Z)[0]
+            rn = float(np.dot(r, r))
             want = float(np.clip(w * xi2, -self.s.roll_step_max_rad, self.s.roll_step_max_rad))
-            P2, _ = self._pinv(J2N)
-            dq = dq + P2 @ (np.array([want]) - J2 @ dq)
-            stacked = np.vstack([J1, J2])
-        else:
-            stacked = J1
-        _, rows = self._pinv(stacked)
-        N = (np.eye(self.n) - rows.T @ rows) * free[None, :] * free[:, None]
-        dn = -self.s.lam * (N @ hgrad)
+            # damped 1-D pseudo-inverse: gives the roll up smoothly where the null space cannot turn it
+            dq = dq + Z @ (r * ((want - float(J2[0] @ dq)) / (rn + self.s.damping_max**2)))
+            if rn > 1e-12 and Z.shape[1] > 1:  # what is left: the null space of the roll row too
+                e = r / math.sqrt(rn)
+                h = e.copy()
+                h[0] += math.copysign(1.0, e[0])
+                h /= np.linalg.norm(h)
+                Z = (Z - 2.0 * np.outer(Z @ h, h))[:, 1:]  # Householder: columns 2.. span r⊥
+        # E of eq. 24: a step down H = G + barriers within what the tasks leave free. The paper's
+        # −λ(I − J⁺J)∇G is this with the identity for ZᵀHZ; the Gauss-Newton metric makes λ a share of the
+        # way to the null-space optimum per path point, stable for any λ ≤ 1 and equally fast in every
+        # direction.
+        g, H = obj
+        if Z.shape[1] == 0:
+            return dq
+        Hz = Z.T @ H @ Z
+        Hz[np.diag_indices_from(Hz)] += self.s.null_damping
+        dn = -self.s.lam * (Z @ np.linalg.solve(Hz, Z.T @ (g + H @ dq)))
         peak = np.max(np.abs(dn))
-        if peak > self.s.null_step_max:
-            dn *= self.s.null_step_max / peak
-        return dq + dn
+        # smooth saturation: a hard cap would switch on and off and put kinks in the joint path
+        return dq + dn / math.sqrt(1.0 + (peak / self.s.null_step_max) ** 2)
 
     def solve(self, q: np.ndarray, target: Target, null: bool = True) -> tuple[np.ndarray, float, float, int]:
         """Steps 3–5 for one path point: one step with the null-space term, then corrections to ε."""
@@ -288,8 +327,13 @@ class IKSolver:
             q, _, _, _ = self.solve(q, Target(p0 + u * (target.p - p0), a, target.x))
         return q
 
-    def track(self, q0: np.ndarray, P: np.ndarray, A: np.ndarray, X: np.ndarray | None = None) -> TrackResult:
-        """Steps 1–5 along the path points (P, A, X) starting from the configuration ``q0``."""
+    def track(self, q0: np.ndarray, P: np.ndarray, A: np.ndarray, X: np.ndarray | None = None,
+              hold_first: bool = False) -> TrackResult:
+        """Steps 1–5 along the path points (P, A, X) starting from the configuration ``q0``.
+
+        With ``hold_first`` the first point is where ``q0`` already is (the end of the previous stretch):
+        it keeps ``q0`` so that consecutive stretches share their boundary configuration.
+        """
         N = len(P)
         Q = np.empty((N, self.n))
         ep = np.empty(N)
@@ -300,7 +344,12 @@ class IKSolver:
         q = np.asarray(q0, float).copy()
         for i in range(N):
             tgt = Target(P[i], A[i], None if X is None else X[i])
-            q, ep[i], ea[i], its[i] = self.solve(q, tgt)
+            if i == 0 and hold_first:
+                self.robot.update(q)
+                ep[i], ea[i] = self._errors(tgt)
+                its[i] = 0
+            else:
+                q, ep[i], ea[i], its[i] = self.solve(q, tgt)
             Q[i] = q
             if X is not None:
                 R = self.robot.data.oMf[self.robot.nozzle_id].rotation

@@ -45,11 +45,11 @@ class Centreline:
     ``locate(points)``). The IK asks for the stations of some thirty key points at every step, so the duct's
     centres and frames are sampled every ``step_m`` and each point's station found from the plane condition
     g(s) = (p − c(s))·t(s) = 0 on that table, vectorised: among the sign changes of g the one nearest the
-    point, linearly interpolated (error O(step² · curvature), below 0.1 mm at the default 1 cm).
+    point, linearly interpolated (error O(step² · curvature), about 0.1 mm at the default 2 cm).
     :meth:`check` compares it with ``duct.locate``.
     """
 
-    def __init__(self, duct, step_m: float = 0.01) -> None:
+    def __init__(self, duct, step_m: float = 0.02) -> None:
         self.duct = duct
         self.length_m = float(duct.length_m)
         k = max(2, int(math.ceil(self.length_m / step_m)) + 1)

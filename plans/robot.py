@@ -27,7 +27,8 @@ JOINTS = tuple(f"j{i}" for i in range(1, 11))
 ROLLS = (5, 7, 9)  # indices of j6, j8, j10 in q: the hose twists with their sum
 HOSE_LIMIT_DEG = 420.0  # total span of the gun's rotation the paint and air hoses allow (paper 2.2.1)
 _GEOM_NAMES = {"gun_0": "gun_body", "gun_1": "gun_head"}  # pinocchio numbers a link's collisions
-BOOM_BEHIND_INLET_M = 1.4  # the boom's base sits this far behind the inlet, on the inlet axis
+BOOM_BEHIND_INLET_M = 1.9  # boom base behind the inlet, on its axis: the retracted, straight arm has the
+# nozzle 0.5 m before the inlet, where the task plan's entry starts
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,9 @@ class Robot:
         self.data = model.createData()
         self.nozzle_id = model.getFrameId(NOZZLE_FRAME)
         self.keypoint_ids = [model.getFrameId(n) for n in self.keypoint_names]
+        # which joints move each key point (the chain is serial: joints 1..j carry joint j)
+        self._kp_support = np.array([[1.0 if v <= self.capsules[ci].joint else 0.0
+                                      for v in range(1, model.nv + 1)] for ci in self.keypoint_link])
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.velocity_max = model.velocityLimit.copy()
@@ -123,10 +127,21 @@ class Robot:
             self.update(q)
         return np.array([self.data.oMf[i].translation for i in self.keypoint_ids])
 
-    def keypoint_jacobians(self) -> np.ndarray:
-        """(k, 3, n) translational Jacobians of the key points, after ``update(q, jacobians=True)``."""
-        return np.array([pin.getFrameJacobian(self.model, self.data, i, pin.LOCAL_WORLD_ALIGNED)[:3]
-                         for i in self.keypoint_ids])
+    def keypoint_jacobians(self, points: np.ndarray | None = None) -> np.ndarray:
+        """(k, 3, n) translational Jacobians of the key points, after ``update(q, jacobians=True)``.
+
+        From pinocchio's world-frame joint Jacobians (``data.J``, spatial velocities at the world origin):
+        a point p on joint j moves with v = v_O + ω × p over the joints that carry j; the same as
+        ``getFrameJacobian(..., LOCAL_WORLD_ALIGNED)`` per frame (tested), in one vectorised step.
+        """
+        pts = self.keypoints() if points is None else points
+        J = self.data.J
+        Jv, Jw = J[:3], J[3:]
+        # ω × p for every column: −p × ω
+        cross = np.stack([pts[:, 1, None] * Jw[2] - pts[:, 2, None] * Jw[1],
+                          pts[:, 2, None] * Jw[0] - pts[:, 0, None] * Jw[2],
+                          pts[:, 0, None] * Jw[1] - pts[:, 1, None] * Jw[0]], axis=1)  # p × ω (k, 3, n)
+        return (Jv[None] - cross) * self._kp_support[:, None, :]
 
     def capsule_poses(self) -> list[pin.SE3]:
         """Each capsule's frame in the duct frame (z along its axis), after :meth:`update`."""

@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!-- ductpaint: the 10-DOF duct-painting arm (paper section 4, Figure 19).
-     Joints 1-3: a telescoping boom along the duct axis (x of base_link), three stages of 1.1 m stroke;
-     each stage frame sits at the stage tip and its tube trails 1.15 m behind it.
+     Joints 1-3: a telescoping boom along the duct axis (x of base_link), three stages of 1.25 m stroke;
+     each stage frame sits at the stage tip and its tube trails 1.3 m behind it.
      Joints 4, 5, 7, 9 bend (axes across the arm), 6, 8, 10 roll about the arm (x), 10 carries the gun.
      Link lengths 0.40, 0.35, 0.05, 0.30, 0.05, 0.15 m; gun 0.10 m along the roll axis then 0.12 m across
      to the nozzle. Frame "nozzle": z = spray axis, x = long axis of the elliptical spray pattern.
@@ -15,33 +15,33 @@
     <child link="stage1"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="0.0" upper="1.1" velocity="0.3" effort="2000"/>
+    <limit lower="0.0" upper="1.25" velocity="0.3" effort="2000"/>
   </joint>
   <link name="stage1">
-    <visual name="stage1"><origin xyz="-0.575 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.06" length="1.15"/></geometry></visual>
-    <collision name="stage1"><origin xyz="-0.575 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.06" length="1.15"/></geometry></collision>
+    <visual name="stage1"><origin xyz="-0.65 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.06" length="1.3"/></geometry></visual>
+    <collision name="stage1"><origin xyz="-0.65 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.06" length="1.3"/></geometry></collision>
   </link>
   <joint name="j2" type="prismatic">
     <parent link="stage1"/>
     <child link="stage2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="0.0" upper="1.1" velocity="0.3" effort="2000"/>
+    <limit lower="0.0" upper="1.25" velocity="0.3" effort="2000"/>
   </joint>
   <link name="stage2">
-    <visual name="stage2"><origin xyz="-0.575 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.052" length="1.15"/></geometry></visual>
-    <collision name="stage2"><origin xyz="-0.575 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.052" length="1.15"/></geometry></collision>
+    <visual name="stage2"><origin xyz="-0.65 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.052" length="1.3"/></geometry></visual>
+    <collision name="stage2"><origin xyz="-0.65 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.052" length="1.3"/></geometry></collision>
   </link>
   <joint name="j3" type="prismatic">
     <parent link="stage2"/>
     <child link="stage3"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="0.0" upper="1.1" velocity="0.3" effort="2000"/>
+    <limit lower="0.0" upper="1.25" velocity="0.3" effort="2000"/>
   </joint>
   <link name="stage3">
-    <visual name="stage3"><origin xyz="-0.575 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.045" length="1.15"/></geometry></visual>
-    <collision name="stage3"><origin xyz="-0.575 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.045" length="1.15"/></geometry></collision>
+    <visual name="stage3"><origin xyz="-0.65 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.045" length="1.3"/></geometry></visual>
+    <collision name="stage3"><origin xyz="-0.65 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.045" length="1.3"/></geometry></collision>
   </link>
   <joint name="j4" type="revolute"><!-- bend, +/-100 deg -->
     <parent link="stage3"/>

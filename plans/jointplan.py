@@ -1,0 +1,534 @@
+"""Planner II: the task plan → joint knots → the plan file (paper section 3, Steps 1–7).
+
+:func:`plan_joints` runs the IK along every task sample (rings at their samples, gun-off moves along their
+paths), checks clearance per ring block and re-tunes when a block collides (Step 6), times everything
+(:mod:`plans.timing`: rings at their planned speeds, the rest time-scaled to the joint limits), fits one C2
+cubic spline through the knots (Step 7), checks joint and hose limits and the cell's velocity, acceleration
+and jerk limits on that spline, and returns a :class:`plans.planfile.Plan` with segments, gun events and
+figures (clearance, IK and FK errors).
+
+Around each ring the gun runs up to the ring's speed along the ring's own curve before the gun-on event and
+runs out after the gun-off event (``runup_deg`` of the ring each, gun off), so the spray centre paints the
+whole ring at its planned speed; the hose then sweeps 360° + 2 · ``runup_deg``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cell import CellConfig
+from plans.clearance import DEFAULT_MINIMUM_M, Clearance
+from plans.errors import PlanError
+from plans.ik import IKSettings, IKSolver, Target
+from plans.intertwining import Centreline, Intertwining
+from plans.planfile import GunEvent, JointSpec, Plan, Segment
+from plans.robot import BOOM_BEHIND_INLET_M, HOSE_LIMIT_DEG, JOINTS, ROLLS, Robot, load_robot
+from plans.timing import (c2_spline, path_spline, rest_to_rest_duration, runup_distance, runup_inverse, septic,
+                          septic_inverse)
+
+OFF_STEP_M = 0.005  # nozzle path step of gun-off moves built here
+Progress = Callable[[int, int, str], None]
+
+
+@dataclass(frozen=True)
+class JointPlanSettings:
+    ik: IKSettings = field(default_factory=IKSettings)
+    min_clearance_m: float = DEFAULT_MINIMUM_M
+    runup_deg: float = 10.0  # run-up and run-out along each ring, gun off
+    off_dt_s: float = 0.02  # knot spacing of time-scaled (gun-off) moves
+    relax_steps: int = 40  # null-space steps at each ring's start, holding the pose (arm centred)
+    retries: int = 2  # Step 6: re-tune and solve a colliding ring block again this many times
+    time_margin: float = 1.03  # gun-off moves this much slower than the limits allow
+    behind_m: float = BOOM_BEHIND_INLET_M
+    check_clearance: bool = True
+
+
+@dataclass
+class _Path:
+    """Targets of one stretch: nozzle P, axis A, pattern X (N, 3) each."""
+
+    P: np.ndarray
+    A: np.ndarray
+    X: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.P)
+
+    def target(self, i: int) -> Target:
+        return Target(self.P[i], self.A[i], self.X[i])
+
+
+@dataclass
+class _Block:
+    kind: str  # "off" (time-scaled, rest to rest) | "runup" | "ring" | "runout"
+    path: _Path
+    ring: int | None = None
+    pass_: str | None = None
+    label: str = ""  # entry | transition | exit (for off moves)
+    t_rel: np.ndarray | None = None  # ring: task times from the ring's start
+    spot: np.ndarray | None = None  # run-up/out and ring: spray centre points (speed law)
+    speed: float = 0.0  # run-up: speed reached; run-out: speed left
+    Q: np.ndarray | None = None  # IK solution (N, n)
+    stats: dict = field(default_factory=dict)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _line(p0, p1, a0, a1, x0, x1, step: float = OFF_STEP_M) -> _Path:
+    n = max(2, math.ceil(np.linalg.norm(p1 - p0) / step) + 1)
+    u = np.linspace(0.0, 1.0, n)[:, None]
+    return _Path(p0 + u * (p1 - p0), _unit((1 - u) * a0 + u * a1), _unit((1 - u) * x0 + u * x1))
+
+
+def _concat(*paths: _Path) -> _Path:
+    """Join paths that share their boundary samples."""
+    parts = [paths[0]] + [_Path(p.P[1:], p.A[1:], p.X[1:]) for p in paths[1:]]
+    return _Path(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("P", "A", "X")))
+
+
+def _robot_for(duct, cell: CellConfig, hose_limit_deg: float, behind_m: float) -> Robot:
+    robot = load_robot(duct, behind_m=behind_m, hose_limit_deg=hose_limit_deg)
+    if cell.joint_names != JOINTS:
+        raise PlanError(f"cell {cell.name!r} has joints {', '.join(cell.joint_names)}; the arm "
+                        f"({robot.urdf.name}) has {', '.join(JOINTS)}")
+    for i, j in enumerate(cell.joints):
+        kind = "prismatic" if i < 3 else "revolute"
+        if j.kind != kind:
+            raise PlanError(f"cell {cell.name!r}: joint {j.name} is {j.kind}, the arm's is {kind}")
+        # plan within both the arm's and the cell's range
+        robot.lower[i] = max(robot.lower[i], j.position_min)
+        robot.upper[i] = min(robot.upper[i], j.position_max)
+        if robot.lower[i] >= robot.upper[i]:
+            raise PlanError(f"cell {cell.name!r}: joint {j.name} range [{j.position_min:g}, {j.position_max:g}]"
+                            " does not overlap the arm's")
+    return robot
+
+
+def _blocks(tp, runup_deg: float) -> list[_Block]:
+    """Entry, then per ring run-up, ring, run-out and the move to the next ring, then exit."""
+    rings = tp.rings
+    if not rings:
+        raise PlanError("the task plan has no rings")
+    out: list[_Block] = []
+    prev_end: tuple | None = None
+    for r, seg in enumerate(rings):
+        sl = slice(seg.i_start, seg.i_end + 1)
+        P, A, X, S = tp.nozzle[sl], tp.axis[sl], tp.pattern[sl], tp.spot[sl]
+        roll = tp.roll[sl]
+        m = int(np.searchsorted(np.abs(roll - roll[0]), math.radians(runup_deg))) + 1
+        m = min(max(m, 3), len(P) // 4)
+        # the ring is closed (last sample = first): its last stretch leads into its start
+        up = _Block("runup", _Path(P[-m:].copy(), A[-m:].copy(), X[-m:].copy()), seg.ring, seg.pass_,
+                    spot=S[-m:].copy(), speed=float(tp.spot_speed[sl][1]))  # [0] is the shared sample
+        down = _Block("runout", _Path(P[: m].copy(), A[: m].copy(), X[: m].copy()), seg.ring, seg.pass_,
+                      spot=S[: m].copy(), speed=float(tp.spot_speed[sl][-1]))
+        ring = _Block("ring", _Path(P.copy(), A.copy(), X.copy()), seg.ring, seg.pass_,
+                      t_rel=tp.t[sl] - tp.t[sl][0], spot=S.copy())
+        start = (up.path.P[0], up.path.A[0], up.path.X[0])
+        if prev_end is None:
+            e = next(s for s in tp.segments if s.kind == "entry")
+            es = slice(e.i_start, e.i_end)  # without its last sample (the ring's start)
+            entry = _Path(tp.nozzle[es].copy(), tp.axis[es].copy(), tp.pattern[es].copy())
+            leg = _line(entry.P[-1], start[0], entry.A[-1], start[1], entry.X[-1], start[2])
+            out.append(_Block("off", _concat(entry, leg), ring=seg.ring, label="entry"))
+        else:
+            out.append(_Block("off", _line(prev_end[0], start[0], prev_end[1], start[1], prev_end[2], start[2]),
+                              ring=seg.ring, label="transition"))
+        out += [up, ring, down]
+        prev_end = (down.path.P[-1], down.path.A[-1], down.path.X[-1])
+    x = next(s for s in tp.segments if s.kind == "exit")
+    xs = slice(x.i_start + 1, x.i_end + 1)
+    ex = _Path(tp.nozzle[xs].copy(), tp.axis[xs].copy(), tp.pattern[xs].copy())
+    leg = _line(prev_end[0], ex.P[0], prev_end[1], ex.A[0], prev_end[2], ex.X[0])
+    out.append(_Block("off", _concat(leg, ex), label="exit"))
+    return out
+
+
+def _seed(robot: Robot, roll0: float) -> np.ndarray:
+    """Boom retracted, arm straight, the three rolls sharing the gun's starting rotation.
+
+    The task plan's roll turns from the section's b toward n, about −t: the arm's rolls turn about +x (the
+    boom, along t), so the hose twist starts at −roll0.
+    """
+    q = np.zeros(robot.nq)
+    q[list(ROLLS)] = -roll0 / 3.0
+    return np.clip(q, robot.lower, robot.upper)
+
+
+class _Planner:
+    def __init__(self, tp, duct, cell: CellConfig, hose_limit_deg: float, settings: JointPlanSettings,
+                 progress: Progress | None) -> None:
+        self.tp, self.duct, self.cell, self.s = tp, duct, cell, settings
+        self.progress = progress
+        self.robot = _robot_for(duct, cell, hose_limit_deg, settings.behind_m)
+        self.centreline = Centreline(duct)
+        self.G = Intertwining(self.robot, self.centreline, settings.ik.weights)
+        self.ik = IKSolver(self.robot, self.G, settings.ik)
+        self.clearance = Clearance(self.robot, duct, self.centreline) if settings.check_clearance else None
+        self.vmax = np.array([j.velocity_max for j in cell.joints])
+        self.amax = np.array([j.acceleration_max for j in cell.joints])
+        self.jmax = np.array([j.jerk_max for j in cell.joints])
+        self.timers = {"ik_s": 0.0, "clearance_s": 0.0, "timing_s": 0.0}
+        self.retunes: list[str] = []
+
+    # --- IK (Steps 1–6) ---------------------------------------------------------------------------------
+
+    def _track(self, ik: IKSolver, q: np.ndarray, b: _Block, hold_first: bool = True) -> np.ndarray:
+        res = ik.track(q, b.path.P, b.path.A, b.path.X, hold_first=hold_first)
+        b.Q = res.q
+        b.stats = {"pos_err_m": float(res.pos_err_m.max()), "axis_err_rad": float(res.axis_err_rad.max()),
+                   "roll_dev_rad": float(np.abs(res.roll_dev_rad).max()),
+                   "iterations": float(res.iterations.mean()), "G_max": float(np.nanmax(res.G))
+                   if np.isfinite(res.G).any() else float("nan")}
+        return res.q[-1]
+
+    def _clear(self, Q: np.ndarray):
+        t0 = time.perf_counter()
+        res = self.clearance.check(Q)
+        self.timers["clearance_s"] += time.perf_counter() - t0
+        return res
+
+    def solve(self) -> list[_Block]:
+        blocks = _blocks(self.tp, self.s.runup_deg)
+        n_rings = len(self.tp.rings)
+        t0 = time.perf_counter()
+        q = _seed(self.robot, float(self.tp.roll[0]))
+        first = blocks[0].path.target(0)
+        q = self.ik.reach(q, first)
+        q = self.ik.relax(q, first, iters=self.s.relax_steps)
+        i = 0
+        while i < len(blocks):
+            b = blocks[i]
+            if b.kind == "off":
+                q = self._track(self.ik, q, b, hold_first=i > 0)
+                # hold the next ring's start and let the arm settle toward the centre (gun off, at rest)
+                if b.label != "exit":
+                    tgt = b.path.target(len(b.path) - 1)
+                    extra = [q]
+                    for _ in range(self.s.relax_steps):
+                        q, _, _, _ = self.ik.solve(q, tgt)
+                        extra.append(q)
+                    b.Q = np.concatenate([b.Q, np.array(extra[1:])])
+                    b.path = _Path(*(np.concatenate([v, np.repeat(v[-1:], len(extra) - 1, 0)])
+                                     for v in (b.path.P, b.path.A, b.path.X)))
+                if self.clearance is not None:
+                    self._check_block(b, self._clear(b.Q), b.label)
+                i += 1
+                continue
+            # a ring block: run-up, ring, run-out, re-tuned and solved again while it collides (Step 6)
+            group = blocks[i:i + 3]
+            q_start = q
+            ik = self.ik
+            for attempt in range(self.s.retries + 1):
+                q = q_start
+                for g in group:
+                    q = self._track(ik, q, g)
+                bad = None
+                if self.clearance is not None:
+                    for g in group:
+                        res = self._clear(g.Q)
+                        g.stats["clearance"] = res
+                        if bad is None and (res.min_m.min() < self.s.min_clearance_m or (res.outside >= 0).any()):
+                            bad = (g, res)
+                if bad is None:
+                    break
+                if attempt == self.s.retries:
+                    g, res = bad
+                    self._check_block(g, res, f"ring {g.ring} (pass {g.pass_}, {g.kind})")
+                # re-tune: stronger pull to the centreline, then let the pattern roll go
+                st = ik.s
+                ik = ik.with_settings(lam=st.lam * 2.0, roll_weight=st.roll_weight * 0.5 if attempt else 0.0)
+                self.retunes.append(f"ring {group[1].ring}: clearance {bad[1].min_m.min() * 1000:.1f} mm, "
+                                    f"solved again with lambda {ik.s.lam:g}, roll weight {ik.s.roll_weight:g}")
+            if self.progress:
+                self.progress(group[1].ring + 1, n_rings, f"ring {group[1].ring} (pass {group[1].pass_})")
+            i += 3
+        self.timers["ik_s"] = time.perf_counter() - t0 - self.timers["clearance_s"]
+        return blocks
+
+    def _check_block(self, b: _Block, res, where: str) -> None:
+        b.stats["clearance"] = res
+        bad = np.flatnonzero((res.min_m < self.s.min_clearance_m) | (res.outside >= 0))
+        if bad.size:
+            k = int(bad[0])
+            ci = int(res.outside[k]) if res.outside[k] >= 0 else int(res.link[k])
+            link = self.robot.capsules[ci].name
+            p = b.path.P[min(k, len(b.path) - 1)]
+            what = ("is outside the duct (through the wall)" if res.outside[k] >= 0
+                    else f"is {res.min_m[k] * 1000:.1f} mm from the wall")
+            raise PlanError(f"{where}: at sample {k} of {len(b.path)} (nozzle at {p[0]:.3f}, {p[1]:.3f}, "
+                            f"{p[2]:.3f} m) link {link} {what}, below the minimum clearance "
+                            f"{self.s.min_clearance_m * 1000:.0f} mm: the section is too narrow for the arm "
+                            "there (or lower the minimum clearance)")
+
+    # --- timing and the spline (Step 7) -----------------------------------------------------------------
+
+    def _off_knots(self, b: _Block, slow: float) -> tuple[np.ndarray, np.ndarray]:
+        """Knot times (from 0) and joint positions of a gun-off move: rest to rest on each of its legs.
+
+        The nozzle path of a gun-off move has corners (the entry runs along the centreline, then out to the
+        wall) and ends with the arm settling at a fixed nozzle pose: the joint path is smooth only between
+        those, so the move stops at each break and every leg is timed on its own.
+        """
+        P = b.path.P
+        dP = np.diff(P, axis=0)
+        ln = np.linalg.norm(dP, axis=1)
+        moving = ln > 1e-9
+        breaks = {0, len(P) - 1}
+        for k in range(1, len(dP)):
+            if moving[k] != moving[k - 1]:
+                breaks.add(k)
+            elif moving[k] and np.dot(dP[k], dP[k - 1]) < math.cos(math.radians(20.0)) * ln[k] * ln[k - 1]:
+                breaks.add(k)
+        idx = sorted(breaks)
+        tt_all, qq_all = [np.zeros(1)], [b.Q[:1]]
+        t0 = 0.0
+        for a, z in zip(idx[:-1], idx[1:], strict=True):
+            tt, qq = self._leg_knots(b, b.Q[a:z + 1], slow)
+            tt_all.append(t0 + tt[1:])
+            qq_all.append(qq[1:])
+            t0 += float(tt[-1])
+        return np.concatenate(tt_all), np.concatenate(qq_all)
+
+    def _leg_knots(self, b: _Block, Q: np.ndarray, slow: float) -> tuple[np.ndarray, np.ndarray]:
+        """Knot times (from 0) and joint positions of a rest-to-rest move along the joint path Q."""
+        step = (np.abs(np.diff(Q, axis=0)) / self.vmax).max(axis=1)  # [s] at full speed
+        keep = np.concatenate([[True], step > 1e-4])  # samples that barely move make the spline ring
+        keep[-1] = True
+        Q = Q[keep]
+        step = (np.abs(np.diff(Q, axis=0)) / self.vmax).max(axis=1)
+        d = np.concatenate([[0.0], np.cumsum(step + 1e-9)])
+        if d[-1] < 1e-6:  # nothing moves
+            return np.array([0.0, self.s.off_dt_s]), Q[[0, -1]]
+        u = d / d[-1]
+        qu = path_spline(u, Q)
+        T, _, _ = rest_to_rest_duration(qu, self.vmax, self.amax, self.jmax)
+        T = max(T * self.s.time_margin * slow, 2 * self.s.off_dt_s)
+        if T > 600.0:
+            where = "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
+            raise PlanError(f"{where}: the gun-off move would take {T:.0f} s within the "
+                            "joint limits; its joint path is not smooth (check the duct and the arm)")
+        n = max(3, math.ceil(T / self.s.off_dt_s) + 1)
+        tt = np.linspace(0.0, T, n)
+        return tt, qu(septic(tt / T)[0])
+
+    def _speed_knots(self, b: _Block, start_at_rest: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Run-up (rest → V) or run-out (V → rest) along the ring's curve, knots every ``off_dt_s``."""
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(b.spot, axis=0), axis=1))])
+        L = arc[-1]
+        V = b.speed
+        if not V > 1e-3:
+            raise PlanError(f"ring {b.ring}: the task plan gives it no sweep speed ({V:g} m/s)")
+        T = 2.0 * L / V
+        n = max(3, math.ceil(T / self.s.off_dt_s) + 1)
+        tt = np.linspace(0.0, T, n)
+        share = runup_distance(tt / T) if start_at_rest else 1.0 - runup_distance(1.0 - tt / T)
+        qu = path_spline(arc / L, b.Q)
+        return tt, qu(share)
+
+    def time(self) -> tuple[np.ndarray, np.ndarray, list[tuple[str, float, float, _Block]]]:
+        t_parts, q_parts, spans = [], [], []
+        t0 = 0.0
+        for b in self.blocks:
+            if b.kind == "off":
+                tt, qq = self._off_knots(b, b.stats.get("slow", 1.0))
+            elif b.kind == "runup":
+                tt, qq = self._speed_knots(b, True)
+            elif b.kind == "runout":
+                tt, qq = self._speed_knots(b, False)
+            else:
+                tt, qq = b.t_rel, b.Q
+            skip = 1 if t_parts else 0
+            t_parts.append(t0 + tt[skip:])
+            q_parts.append(qq[skip:])
+            spans.append((b.kind, t0, t0 + float(tt[-1]), b))
+            t0 += float(tt[-1])
+        return np.concatenate(t_parts), np.concatenate(q_parts), spans
+
+
+def _peaks_in(traj, spans, vmax, amax, jmax):
+    """Per span: the worst ratio of |velocity|, |acceleration|, |jerk| to its limit, its joint and kind."""
+    out = []
+    t = traj.t
+    k = np.arange(len(t) - 1)
+    c1, c2, c3 = traj._c1, traj._c2, traj._c3
+    h = np.diff(t)[:, None]
+    # on each knot interval: v is quadratic, a linear, j constant; check ends and the vertex of v
+    v_end = np.maximum(np.abs(c1), np.abs(c1 + 2 * c2 * h + 3 * c3 * h * h))
+    xv = np.clip(np.where(c3 != 0, -c2 / np.where(c3 != 0, 3 * c3, 1.0), 0.0), 0.0, h)
+    v_mid = np.abs(c1 + 2 * c2 * xv + 3 * c3 * xv * xv)
+    v = np.maximum(v_end, v_mid) / vmax
+    a = np.maximum(np.abs(2 * c2), np.abs(2 * c2 + 6 * c3 * h)) / amax
+    j = np.abs(6 * c3) / jmax
+    mid = 0.5 * (t[:-1] + t[1:])
+    for kind, a0, a1, b in spans:
+        sel = k[(mid >= a0) & (mid <= a1)]
+        if not sel.size:
+            out.append((kind, a0, a1, b, 0.0, 0, "velocity", a0))
+            continue
+        best = (0.0, 0, "velocity", a0)
+        for name, arr in (("velocity", v), ("acceleration", a), ("jerk", j)):
+            sub = arr[sel]
+            idx = np.unravel_index(int(np.argmax(sub)), sub.shape)
+            if sub[idx] > best[0]:
+                best = (float(sub[idx]), int(idx[1]), name, float(mid[sel[idx[0]]]))
+        out.append((kind, a0, a1, b, *best))
+    return out
+
+
+def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progress | None = None,
+                settings: JointPlanSettings | None = None, name: str | None = None) -> Plan:
+    """Joint knots for ``task_plan`` (a :class:`plans.tasks.TaskPlan`) in ``duct`` on ``cell``'s arm.
+
+    ``process`` (a :class:`plans.process.Process`, default the task plan's) gives the hose limit.
+    ``progress(done, total, what)`` is called per ring. Raises :class:`PlanError` naming the ring, time or
+    sample and the joint or link when a ring is unreachable, collides, or cannot keep its planned speed.
+    """
+    settings = settings or JointPlanSettings()
+    process = process if process is not None else task_plan.process
+    hose_deg = math.degrees(getattr(process, "hose_limit_rad", math.radians(HOSE_LIMIT_DEG)))
+    t_start = time.perf_counter()
+    pl = _Planner(task_plan, duct, cell, hose_deg, settings, progress)
+    pl.blocks = pl.solve()
+    robot = pl.robot
+    # accuracy at the task samples (rings: the knots themselves)
+    worst = {"pos_err_m": 0.0, "axis_err_rad": 0.0, "roll_dev_rad": 0.0}
+    for b in pl.blocks:
+        if b.kind == "ring":
+            for k in worst:
+                worst[k] = max(worst[k], b.stats[k])
+    tol_p, tol_a = 5e-4, math.radians(0.5)
+    for b in pl.blocks:
+        if b.stats.get("pos_err_m", 0.0) > tol_p or b.stats.get("axis_err_rad", 0.0) > tol_a:
+            where = (f"ring {b.ring} ({b.kind})" if b.kind != "off" else
+                     "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}")
+            raise PlanError(f"{where}: the arm cannot reach the nozzle pose (position error "
+                            f"{b.stats['pos_err_m'] * 1000:.2f} mm, spray axis "
+                            f"{math.degrees(b.stats['axis_err_rad']):.2f}°): out of reach or at a joint limit")
+    # timing: gun-off moves slowed until every limit holds on the final spline
+    t0 = time.perf_counter()
+    for _ in range(6):
+        t, Q, spans = pl.time()
+        _, qd = c2_spline(t, Q)
+        plan_traj = Plan("tmp", JointSpec.from_cell(cell), t, Q, qd).trajectory()
+        peaks = _peaks_in(plan_traj, spans, pl.vmax, pl.amax, pl.jmax)
+        again = False
+        for kind, a0, a1, b, ratio, joint, limit, at in peaks:
+            if ratio <= 1.0 + 1e-6:
+                continue
+            if kind == "off":
+                p = {"velocity": 1.0, "acceleration": 0.5, "jerk": 1.0 / 3.0}[limit]
+                b.stats["slow"] = b.stats.get("slow", 1.0) * ratio**p * 1.01
+                again = True
+            else:
+                what = "ring" if kind == "ring" else f"the {kind} of ring"
+                raise PlanError(f"{what} {b.ring} (pass {b.pass_}) cannot be painted at its planned speed: "
+                                f"joint {JOINTS[joint]} would need {ratio:.2f} times its {limit} limit at "
+                                f"t = {at:.2f} s; lower the sweep speed or raise the joint's limit in the cell")
+        if not again:
+            break
+    else:
+        raise PlanError("timing did not settle within the joint limits (gun-off moves)")
+    pl.timers["timing_s"] = time.perf_counter() - t0
+    problems = robot.limit_problems(Q, t)
+    if problems:
+        raise PlanError("the joint plan leaves the arm's limits: " + "; ".join(problems[:3]))
+    # segments and gun events
+    segments: list[Segment] = []
+    events: list[GunEvent] = []
+    flux = {e.ring: e.flux_l_min for e in task_plan.gun_events if e.on}
+    cur_kind, cur_t0 = "entry", 0.0
+    clear_by_seg: list[float] = []
+    seg_clear = math.inf
+    for kind, a0, a1, b in spans:
+        res = b.stats.get("clearance")
+        cmin = float(res.min_m.min()) if res is not None else math.nan
+        if kind == "ring":
+            segments.append(Segment(cur_kind, cur_t0, a0))
+            clear_by_seg.append(seg_clear)
+            length = float(np.sum(np.linalg.norm(np.diff(b.spot, axis=0), axis=1)))
+            segments.append(Segment("ring", a0, a1, b.pass_, b.ring, length / (a1 - a0)))
+            clear_by_seg.append(cmin)
+            events += [GunEvent(a0, True, flux.get(b.ring, process.flux_l_min), b.ring),
+                       GunEvent(a1, False, 0.0, b.ring)]
+            cur_kind, cur_t0, seg_clear = "transition", a1, math.inf
+        else:
+            seg_clear = min(seg_clear, cmin) if math.isfinite(cmin) else seg_clear
+            if kind == "off" and b.label == "exit":
+                cur_kind = "exit"
+    segments.append(Segment(cur_kind, cur_t0, float(t[-1])))
+    clear_by_seg.append(seg_clear)
+    # FK check of the final plan at every ring sample, and between knots
+    fk = _fk_figures(robot, pl.blocks, spans, plan_traj)
+    clear_all = [c for c in clear_by_seg if math.isfinite(c)]
+    twist = robot.hose_twist(Q)
+    figures = {
+        "joint_planner": "plans.jointplan (gradient projection with the intertwining objective, eqs. 25-27)",
+        "ik_mode": settings.ik.mode,
+        "lambda": settings.ik.lam,
+        "k_x_y_z": [settings.ik.weights.k_x, settings.ik.weights.k_y, settings.ik.weights.k_z],
+        "knots": int(len(t)),
+        "duration_s": round(float(t[-1]), 3),
+        "min_clearance_m": round(min(clear_all), 5) if clear_all else None,
+        "min_clearance_required_m": settings.min_clearance_m,
+        "segment_min_clearance_m": [round(c, 5) if math.isfinite(c) else None for c in clear_by_seg],
+        "ik_pos_err_max_m": worst["pos_err_m"],
+        "ik_axis_err_max_deg": math.degrees(worst["axis_err_rad"]),
+        "pattern_roll_dev_max_deg": round(math.degrees(worst["roll_dev_rad"]), 3),
+        **fk,
+        "hose_twist_deg": [round(math.degrees(float(twist.min())), 2), round(math.degrees(float(twist.max())), 2)],
+        "hose_limit_deg": hose_deg,
+        "ik_steps": pl.ik.steps,
+        "clearance_queries": pl.clearance.queries if pl.clearance else 0,
+        "retunes": pl.retunes,
+        "time_ik_s": round(pl.timers["ik_s"], 3),
+        "time_clearance_s": round(pl.timers["clearance_s"], 3),
+        "time_timing_s": round(pl.timers["timing_s"], 3),
+        "time_total_s": round(time.perf_counter() - t_start, 3),
+    }
+    return Plan(
+        name=name or f"{getattr(task_plan, 'duct_name', 'duct')}-joint-plan",
+        joints=JointSpec.from_cell(cell),
+        t=t, q=Q, qd=qd,
+        segments=tuple(segments),
+        gun_events=tuple(events),
+        made_by={"planner": "plans.jointplan", "robot": robot.urdf.name,
+                 "settings": {"lambda": settings.ik.lam, "mode": settings.ik.mode,
+                              "min_clearance_m": settings.min_clearance_m, "runup_deg": settings.runup_deg,
+                              "boom_behind_inlet_m": settings.behind_m}},
+        figures=figures,
+    )
+
+
+def _fk_figures(robot: Robot, blocks: list[_Block], spans, traj) -> dict:
+    """Nozzle position and spray-axis error of the final spline against the task, at ring samples and midway."""
+    ep_k = ea_k = ep_m = ea_m = 0.0
+    for (kind, a0, _a1, b) in spans:
+        if kind != "ring":
+            continue
+        tk = a0 + b.t_rel
+        for i in range(len(tk)):
+            q = traj.position(float(tk[i]))
+            T = robot.nozzle(q)
+            ep_k = max(ep_k, float(np.linalg.norm(T.translation - b.path.P[i])))
+            ea_k = max(ea_k, math.acos(min(1.0, float(np.dot(T.rotation[:, 2], b.path.A[i])))))
+        # midway between knots against the task path's midpoints (chord middle, renormalised axis)
+        for i in range(0, len(tk) - 1, 4):
+            q = traj.position(0.5 * float(tk[i] + tk[i + 1]))
+            T = robot.nozzle(q)
+            pm = 0.5 * (b.path.P[i] + b.path.P[i + 1])
+            am = _unit(b.path.A[i] + b.path.A[i + 1])
+            ep_m = max(ep_m, float(np.linalg.norm(T.translation - pm)))
+            ea_m = max(ea_m, math.acos(min(1.0, float(np.dot(T.rotation[:, 2], am)))))
+    return {"fk_pos_err_max_m": ep_k, "fk_axis_err_max_deg": math.degrees(ea_k),
+            "fk_mid_pos_err_max_m": ep_m, "fk_mid_axis_err_max_deg": math.degrees(ea_m)}
+
+
+__all__ = ["JointPlanSettings", "plan_joints"]
