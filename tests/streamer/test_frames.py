@@ -105,8 +105,13 @@ def _path_parameter(traj, q, dur, scale):
     qg = traj.sample_many(grid)[0] / scale
     s_out = np.empty(len(q))
     err = np.empty(len(q))
+    m = 0
     for i, x in enumerate(q / scale):
-        m = int(np.argmin(np.abs(qg - x).max(axis=1)))
+        lo_i, hi_i = max(m - 100, 0), min(m + 101, len(grid))  # the path moves < 0.1 s of plan per cycle
+        d = np.abs(qg[lo_i:hi_i] - x).max(axis=1)
+        m = lo_i + int(np.argmin(d))
+        if d.min() > 2.0:  # not near the last match (a jump would fail the test anyway): search everything
+            m = int(np.argmin(np.abs(qg - x).max(axis=1)))
         lo, hi = grid[max(m - 1, 0)], grid[min(m + 1, len(grid) - 1)]
         for _ in range(3):
             ss = np.linspace(lo, hi, 21)
@@ -157,6 +162,7 @@ def test_gun_switches_ahead_by_the_valve_delays(cell, short_plan, scripted):
     assert checked >= 3
 
 
+@pytest.mark.slow
 def test_same_inputs_same_frames(cell, short_plan, scripted, tmp_path):
     """Same plan, configuration and script in virtual time: a bit-identical stream of CAN frames."""
     _, plan = short_plan
@@ -170,3 +176,27 @@ def _first_difference(a, b):
         if x != y:
             return i, a[max(i - 3, 0):i + 3], b[max(i - 3, 0):i + 3]
     return None
+
+
+def test_nozzle_and_key_points_stay_on_the_path(cell, short_plan, scripted):
+    """Forward kinematics (plans.robot, pinocchio) of the decoded setpoints against the plan's own pose at the
+    nearest plan time: the nozzle within 0.5 mm and every link key point within 1 mm of the path, through
+    pause, resume, speed changes, stop and retract."""
+    from plans.robot import load_robot
+
+    _, plan = short_plan
+    _, dec, _ = scripted
+    robot = load_robot(None)
+    lsb = quantum(cell)
+    start = int(np.flatnonzero(np.abs(dec.q - plan.q[0]).max(axis=1) <= lsb.max())[0])
+    q = dec.q[start::5]  # every 5th cycle: 20 ms of the run
+    traj = plan.trajectory()
+    s, _ = _path_parameter(traj, q, plan.duration_s, lsb)
+    nozzle_err, key_err = 0.0, 0.0
+    for x, si in zip(q, s, strict=True):
+        ref = traj.position(si)
+        n_ref, k_ref = robot.nozzle(ref).translation.copy(), robot.keypoints(ref).copy()
+        n_act, k_act = robot.nozzle(x).translation, robot.keypoints(x)
+        nozzle_err = max(nozzle_err, float(np.linalg.norm(n_act - n_ref)))
+        key_err = max(key_err, float(np.linalg.norm(k_act - k_ref, axis=1).max()))
+    assert nozzle_err <= 0.5e-3 and key_err <= 1e-3, (nozzle_err, key_err)

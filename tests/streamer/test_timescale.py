@@ -65,6 +65,7 @@ def test_at_100_percent_the_setpoints_are_the_plan(cell):
         assert np.allclose(traj.position(r.s), traj.position(k * DT), atol=1e-12)
 
 
+@pytest.mark.slow
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
           phases=(Phase.explicit, Phase.reuse, Phase.generate))  # no shrinking: each example takes 1 s
 @given(pause_at=st.floats(1.0, 12.0), hold=st.floats(0.0, 3.0), speed=st.floats(0.1, 1.2),
