@@ -96,7 +96,7 @@ def loop_realtime(period_s: float, seconds: float) -> dict:
                                         lambda s: got.__setitem__("state", got["state"] + 1))
         time.sleep(0.3)
         limit = seconds
-        st.run(lambda job: st.cycle.k * period_s >= limit or job.state in ("fault",), max_job_s=limit + 1)
+        st.run(lambda job: st.cycle.k * period_s >= limit, max_job_s=limit + 1)  # the loop runs on in a fault
         summary = st.close()
         sub.undeclare()
         client.close()
@@ -106,8 +106,10 @@ def loop_realtime(period_s: float, seconds: float) -> dict:
     skip = int(0.5 / period_s)  # the boot-to-loop transition
     c = st.cycle.stats.compute_s[skip:n]
     w = st.cycle.stats.late_s[skip:n]
-    return {"period_ms": period_s * 1e3, "compute_ms": _pct(c), "lateness_ms": _pct(w),
+    u = st.cycle.stats.update_s[skip:n]
+    return {"period_ms": period_s * 1e3, "compute_ms": _pct(c), "update_ms": _pct(u), "lateness_ms": _pct(w),
             "overruns": st.cycle.stats.overruns, "state": summary["state"], "states_received": got["state"],
+            "faults": [f["text"] for f in summary["faults"]],
             "realtime": st.rt_report, "_late": w}
 
 
@@ -171,7 +173,8 @@ def main() -> int:
     for r in out["loops"]:
         print(f"cycle {r['period_ms']:g} ms: compute p50 {r['compute_ms']['p50']:.3f} p99 {r['compute_ms']['p99']:.3f} "
               f"max {r['compute_ms']['max']:.3f} ms (p99 = {r['compute_p99_share_of_period']:.0%} of the period), "
-              f"{r['overruns']} overruns in {r['compute_ms']['n']} cycles")
+              f"{r['overruns']} overruns in {r['compute_ms']['n']} cycles; of it job.update p50 "
+              f"{r['update_ms']['p50']:.3f} p99 {r['update_ms']['p99']:.3f} ms; end state {r['state']}")
         b = r["bare_timer_lateness_ms"]
         print(f"  wake-up lateness p50 {r['lateness_ms']['p50']:.3f} p99 {r['lateness_ms']['p99']:.3f} max "
               f"{r['lateness_ms']['max']:.3f} ms; bare timer p50 {b['p50']:.3f} p99 {b['p99']:.3f} max {b['max']:.3f}"

@@ -14,6 +14,7 @@ replies to the :class:`CommandPort`. A cycle that ends after the next deadline i
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,22 +40,25 @@ class CycleStats:
     worst_streak: int = 0
     compute_s: np.ndarray = field(default_factory=lambda: np.zeros(STATS_WINDOW))
     late_s: np.ndarray = field(default_factory=lambda: np.zeros(STATS_WINDOW))
+    update_s: np.ndarray = field(default_factory=lambda: np.zeros(STATS_WINDOW))  # job.update alone
 
-    def record(self, compute: float, late: float) -> None:
+    def record(self, compute: float, late: float, update: float) -> None:
         i = self.cycles % STATS_WINDOW
         self.compute_s[i] = compute
         self.late_s[i] = late
+        self.update_s[i] = update
         self.cycles += 1
 
     def figures(self) -> dict[str, Any]:
         n = min(self.cycles, STATS_WINDOW)
-        c, w = self.compute_s[:n], self.late_s[:n]
+        c, w, u = self.compute_s[:n], self.late_s[:n], self.update_s[:n]
         def pct(a: np.ndarray, p: float) -> float:
             return float(np.percentile(a, p) * 1e3) if n else 0.0
         return {"period_ms": self.period_s * 1e3, "cycles": self.cycles, "overruns": self.overruns,
                 "worst_overrun_streak": self.worst_streak,
                 "compute_ms": {"p50": pct(c, 50), "p99": pct(c, 99), "max": float(c.max() * 1e3) if n else 0.0},
-                "lateness_ms": {"p50": pct(w, 50), "p99": pct(w, 99), "max": float(w.max() * 1e3) if n else 0.0}}
+                "lateness_ms": {"p50": pct(w, 50), "p99": pct(w, 99), "max": float(w.max() * 1e3) if n else 0.0},
+                "update_ms": {"p50": pct(u, 50), "p99": pct(u, 99), "max": float(u.max() * 1e3) if n else 0.0}}
 
     def brief(self) -> dict[str, Any]:
         """Cheap figures for the 25 Hz snapshot (no percentiles)."""
@@ -116,7 +120,9 @@ class Cycle:
             inp.enabled = bool(fb.enabled)
             inp.faulted = bool(fb.faulted)
             inp.drive_events = fb.events
+        u0 = time.perf_counter()
         out = self.job.update(inp)
+        update = time.perf_counter() - u0
         self._bus_error = self._overrun_fault = None
         try:
             for req, joints in out.requests:
@@ -146,7 +152,7 @@ class Cycle:
         done = clock.now()
         if not clock.virtual:
             compute = done - woke
-            self.stats.record(compute, woke - deadline)
+            self.stats.record(compute, woke - deadline, update)
             if done > self.deadline(k + 1):
                 self.stats.overruns += 1
                 self.stats.streak += 1

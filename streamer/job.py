@@ -40,7 +40,7 @@ ENABLE_TIMEOUT_S = 5.0
 ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of q(s)
 LIMIT_TOLERANCE = 0.01
 # drive events that are reported, not faults (a garbage frame is counted and ignored by the drivers)
-INFO_EVENTS = ("bad_frame", "info", "warning")
+INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning")  # "heartbeat": a lost heartbeat is back
 # backward differences of the last four setpoints: velocity, acceleration and jerk (times dt, dt², dt³)
 _DIFF = np.array([[0.0, 0.0, -1.0, 1.0], [0.0, 1.0, -2.0, 1.0], [-1.0, 3.0, -3.0, 1.0]])
 
