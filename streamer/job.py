@@ -524,8 +524,8 @@ class Job:
             "ring": seg["ring"] if seg else None,
             "pass": seg["pass"] if seg else None,
             "speed_percent": round(self.speed * 100, 3),
-            "q_cmd": [round(float(x), 7) for x in self.q_cmd],
-            "q_act": [round(float(x), 7) for x in self.q_act] if self.q_act is not None else None,
+            "q_cmd": self.q_cmd.tolist(),  # full floats: rounding element by element costs the cycle time
+            "q_act": self.q_act.tolist() if self.q_act is not None else None,
             "following_error_max": {"value": float(fe_abs[k]) if fe_abs.size else 0.0, "joint": self.names[k],
                                     "job_max": self.fe_max_job},
             "gun": {"on": self._gun_on, "flux_l_min": round(self._flux, 6)},
