@@ -28,6 +28,7 @@ import zenoh
 from cell import CellConfig
 from plans.errors import PlanError
 from plans.planfile import load_plan
+from streamer.errors import StreamerError
 from streamer.job import VERBS, prepare_plan
 from streamer.mailbox import CommandPort
 
@@ -95,7 +96,14 @@ class ZenohIO:
         self.prefix = cell.zenoh.prefix.rstrip("/")
         self.port = port
         self.parser = CommandParser(cell)
-        self.session = zenoh.open(zenoh_config(cell, listen, connect))
+        endpoints = list(listen if listen is not None else cell.zenoh.listen)
+        try:
+            self.session = zenoh.open(zenoh_config(cell, listen, connect))
+        except zenoh.ZError as exc:
+            why = str(exc).split(" at /")[0]
+            raise StreamerError(f"cannot open the Zenoh session listening on {', '.join(endpoints) or '(none)'}: "
+                                f"{why}; is another streamer running? (choose another endpoint, e.g. --listen "
+                                f"tcp/127.0.0.1:7448)") from None
         s = self.session
         self._pub_state = s.declare_publisher(f"{self.prefix}/state", encoding=zenoh.Encoding.APPLICATION_JSON,
                                               congestion_control=zenoh.CongestionControl.DROP,

@@ -44,3 +44,21 @@ def test_demo_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and message in err[0], err
     assert not any(tmp_path.iterdir())  # nothing started, nothing written
+
+
+def test_demo_with_its_zenoh_endpoint_taken(tmp_path, capsys):
+    import json as _json
+
+    import zenoh
+
+    port = free_port()
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", _json.dumps([f"tcp/127.0.0.1:{port}"]))
+    other = zenoh.open(conf)
+    try:
+        rc = main(["demo", "--until", "1", "--run-dir", str(tmp_path), "--listen", f"tcp/127.0.0.1:{port}"])
+    finally:
+        other.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "cannot open the Zenoh session" in err[0] and str(port) in err[0]
