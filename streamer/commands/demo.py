@@ -105,7 +105,12 @@ def run(args: argparse.Namespace) -> int:
         wall0 = time.perf_counter()
         try:
             max_job_s = plan.duration_s * 12 + 60 + (steps[-1].t if steps else 0.0)
-            until = lambda job: feed.finished and job.state in END_STATES  # noqa: E731
+
+            def until(job) -> bool:  # done or fault end the demo; stopped waits for the script (a retract)
+                if job.state in ("done", "fault"):
+                    return feed.t_start is not None
+                return feed.finished and job.state in END_STATES
+
             _run_with_progress(streamer, plan, until, max_job_s, console)
         finally:
             wall = time.perf_counter() - wall0
@@ -116,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
     summary["job_s"] = streamer.cycle.k * cell.period_s
     summary["virtual_speed"] = (summary["job_s"] / wall) if (wall > 0 and not args.realtime) else None
     summary["gun_record"] = _gun_figures(rig.sim)
+    summary["script_steps_not_run"] = [f"{st.t:g} {st.verb}" for st in feed.pending]
     if args.can_log:
         Path(args.can_log).write_bytes(record.can_log.read_bytes())
         summary["can_log"] = str(args.can_log)
@@ -188,6 +194,8 @@ def _print(s: dict[str, Any], console) -> None:
             f"{c['compute_ms']['max']:.3f} ms" if c["compute_ms"]["max"] else "")),
         ("run record", s.get("run_dir", "")),
     ]
+    if s.get("script_steps_not_run"):
+        rows.append(("script", "not run (the job had ended): " + ", ".join(s["script_steps_not_run"])))
     if s.get("realtime"):
         rows.append(("real time", s["realtime"]))
     for k, v in rows:
