@@ -134,7 +134,7 @@ def test_only_drives_that_allow_dummy_mapping_share(cell):
 
 
 def test_check_prints_the_bus_load_and_refuses_a_config_above_the_budget(cell_yaml_text, tmp_path):
-    env = dict(os.environ, PYTHONPATH=ROOT)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")])))
     ok = subprocess.run(
         [sys.executable, "-m", "streamer", "check", "--cell", f"{ROOT}/config/cell.yaml"],
         capture_output=True,
