@@ -790,11 +790,18 @@ class Drivers:
             ax.sm.ask(cia402.QUICK_STOP)
 
     def fault_reset(self) -> None:
-        """Reset drive faults (controlword bit 7 edge) and clear the faults the master latched."""
+        """Reset drive faults (controlword bit 7 edge) and clear the faults the master latched. A cause that
+        persists (a node still silent, still not operational) is detected and reported again."""
         for ax in self._axes:
             ax.sm.ask(cia402.FAULT_RESET)
             ax.fe_reported = False
+            ax.missing_reported = False
         self._faults.clear()
+        self._hb_lost.clear()
+        self._send_fail_since = None
+        for nid, state in self._nmt.items():
+            if state != NMT_OPERATIONAL:  # booted or stopped: only a new boot() brings it back
+                self._faults.add(f"nmt {nid}")
 
     @property
     def positions(self) -> np.ndarray:

@@ -250,3 +250,24 @@ def test_a_flood_of_frames_does_not_hold_the_cycle(painting):
     assert any("more than 1000 frames since the last cycle" in e.text for e in fb.events)
     fb = rig.cycle(gun_on=True, flux=0.17)  # the rest is taken in the next cycle
     assert fb.counters["unknown_cob_id"] == 1500 and fb.enabled
+
+
+def test_fault_reset_does_not_hide_a_cause_that_persists(painting):
+    rig = painting
+    rig.sim.silence(3)
+    timeout_cycles = int(2 * rig.cell.heartbeat.consumer_timeout_s / rig.cell.period_s)
+    rig.until(lambda fb: fb.faulted, timeout_cycles, **_streamer(rig))
+    rig.events.clear()
+    rig.drv.fault_reset()
+    fb = rig.until(lambda fb: _of(rig, "heartbeat_lost", 3), 5, **_streamer(rig))
+    assert fb.faulted  # still silent: reported again at once
+    rig.sim.silence(3, False)
+    rig.until(lambda fb: any(e.kind == "heartbeat" and e.node == 3 for e in rig.events), timeout_cycles,
+              **_streamer(rig))
+    rig.drv.fault_reset()
+    fb = rig.run(5, **_streamer(rig))
+    assert not fb.faulted
+    rig.sim.reboot(7)
+    rig.until(lambda fb: _of(rig, "bootup", 7), 5, **_streamer(rig))
+    rig.drv.fault_reset()
+    assert rig.cycle(**_streamer(rig)).faulted  # a rebooted node needs a new boot
