@@ -49,7 +49,11 @@ class SimDrive(SimNode):
         self.frozen: int | None = None  # reported position while feedback is frozen
         self._reset_application()
 
+    def settings_changed(self) -> None:
+        self._settings = None  # (0x6065 window, 0x607D limits), read again at the next SYNC
+
     def _reset_application(self) -> None:
+        self._settings = None
         self.state = cia402.SWITCH_ON_DISABLED
         self.pos = float(getattr(self, "pos", self.initial_counts))
         self.vel = 0.0
@@ -210,13 +214,15 @@ class SimDrive(SimNode):
             return
         if self.mode == cia402.MODE_IP and not self.ip_active:
             return
-        window = self._value(0x6065, 0, 0xFFFFFFFF) if self.has(0x6065) else 0xFFFFFFFF
+        if self._settings is None:
+            window = self._value(0x6065, 0, 0xFFFFFFFF) if self.has(0x6065) else 0xFFFFFFFF
+            self._settings = (window, self._limits())
+        window, (lo, hi) = self._settings
         if window != 0xFFFFFFFF and abs(self.demand - self.pos) > window:
             self.following_error = True
             self.fault(EMCY_FOLLOWING_ERROR, 0x21)
             return
         target = self.target
-        lo, hi = self._limits()
         self.limit_active = not lo <= target <= hi
         self.demand = min(max(target, lo), hi)
 

@@ -35,8 +35,13 @@ class _Tx:
         self._node.send(can_id, bytes(data))
 
 
+# struct codes of the CANopen basic types a PDO can carry (CiA 301 data type index -> code)
+_STRUCT = {0x01: "B", 0x02: "b", 0x03: "h", 0x04: "i", 0x05: "B", 0x06: "H", 0x07: "I", 0x08: "f", 0x0F: "d",
+           0x15: "q", 0x1B: "Q"}
+
+
 class _Pdo:
-    __slots__ = ("cob_id", "entries", "size", "transmission", "valid")
+    __slots__ = ("cob_id", "entries", "fields", "getters", "size", "struct", "transmission", "valid")
 
     def __init__(
         self, cob_id: int, valid: bool, transmission: int, entries: list[tuple[int, int, int]]
@@ -46,6 +51,9 @@ class _Pdo:
         self.transmission = transmission
         self.entries = entries  # (index, subindex, bytes)
         self.size = sum(e[2] for e in entries)
+        self.struct: struct.Struct | None = None  # compiled by SimNode._compile for the common basic types
+        self.fields: list[tuple[int, int, int, int]] = []  # (index, sub, byte offset, size) of non-dummies
+        self.getters: list = []
 
 
 class SimNode:
@@ -100,6 +108,7 @@ class SimNode:
         for index in [i for i in self.local.data_store if 0x1000 <= i < 0x2000]:
             del self.local.data_store[index]
         self._pdo_dirty = True
+        self.settings_changed()
         self._latched.clear()
         self.nmt = NMT_PRE_OPERATIONAL
         self._hb_period = self._value(0x1017, 0, 0) / 1000.0
@@ -112,6 +121,9 @@ class SimNode:
 
     def _reset_application(self) -> None:
         """Subclasses reset their process state."""
+
+    def settings_changed(self) -> None:
+        """Subclasses drop what they cached from their object dictionary."""
 
     def rebase(self, now: float) -> None:
         """The clock changed (real time <-> lock-step): restart the timers at ``now``."""
@@ -137,6 +149,8 @@ class SimNode:
         if self.nmt != NMT_STOPPED and len(data) == 8:
             self.local.sdo.on_request(0x600 + self.id, bytearray(data), self.now)
             self.after_sdo_write()
+            self._pdo_dirty = True  # compiled getters and cached settings may be stale
+            self.settings_changed()
 
     def on_master_heartbeat(self, data: bytes) -> None:
         if self._consumer_s > 0:
@@ -315,10 +329,35 @@ class SimNode:
             for s in range(1, self._value(comm + 0x200, 0, 0) + 1):
                 e = self._value(comm + 0x200, s, 0)
                 entries.append((e >> 16, e >> 8 & 0xFF, (e & 0xFF) // 8))
-            out.append(_Pdo(cob & 0x7FF, not cob & 0x80000000, trans, entries))
+            pdo = _Pdo(cob & 0x7FF, not cob & 0x80000000, trans, entries)
+            self._compile(pdo)
+            out.append(pdo)
         return out
 
+    def _compile(self, pdo: _Pdo) -> None:
+        """A struct for the mapping and a getter per entry (live process values read directly)."""
+        fmt, pos = "<", 0
+        for index, sub, size in pdo.entries:
+            if index <= 7:
+                fmt += f"{size}x"
+            else:
+                var = self._var(index, sub)
+                code = _STRUCT.get(var.data_type) if var is not None else None
+                if code is None or struct.calcsize(code) != size:
+                    pdo.struct = None
+                    return
+                fmt += code
+                pdo.fields.append((index, sub, pos, size))
+                if self.read_live(index, sub) is not None:
+                    pdo.getters.append(lambda i=index, s=sub: self.read_live(i, s))
+                else:
+                    pdo.getters.append(lambda i=index, s=sub, v=var: v.decode_raw(self.local.get_data(i, s)))
+            pos += size
+        pdo.struct = struct.Struct(fmt)
+
     def _pack_pdo(self, pdo: _Pdo) -> bytes:
+        if pdo.struct is not None:
+            return pdo.struct.pack(*[g() for g in pdo.getters])
         out = bytearray()
         for index, sub, size in pdo.entries:
             if index <= 7:
@@ -328,6 +367,12 @@ class SimNode:
         return bytes(out)
 
     def _apply_pdo(self, pdo: _Pdo, data: bytes) -> None:
+        if pdo.struct is not None:
+            store = self.local.data_store
+            for (index, sub, pos, size), value in zip(pdo.fields, pdo.struct.unpack_from(data), strict=True):
+                store.setdefault(index, {})[sub] = data[pos:pos + size]
+                self.write_live(index, sub, value)
+            return
         pos = 0
         for index, sub, size in pdo.entries:
             chunk = data[pos : pos + size]
