@@ -208,3 +208,16 @@ def test_open_bus_errors_name_the_bus(cell, vcell):
         assert bus.channel_info.startswith("Virtual bus")
     finally:
         bus.shutdown()
+
+
+def test_the_simulator_runs_as_a_program(cell_yaml_text, tmp_path):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")])))
+    cfg = tmp_path / "cell.yaml"
+    cfg.write_text(cell_yaml_text.replace("interface: socketcan", "interface: virtual"))
+    r = subprocess.run([sys.executable, "-m", "drivers.sim", "--cell", str(cfg), "--seconds", "0.3"],
+                       capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("simulating 10 drives and gun node 11 on virtual/can0")
+    bad = subprocess.run([sys.executable, "-m", "drivers.sim", "--cell", str(tmp_path / "missing.yaml")],
+                         capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
+    assert bad.returncode == 2 and "missing.yaml: cannot read" in bad.stderr and bad.stdout == ""
