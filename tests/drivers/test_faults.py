@@ -193,11 +193,12 @@ def test_a_silent_gun_node_is_reported_and_closes_the_gun_itself(painting):
 
 def test_error_frames_and_failing_sends_are_bus_errors(painting, monkeypatch):
     rig = painting
-    rig.sim.bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True, data=bytes(8)))
-    fb = rig.cycle(gun_on=True, flux=0.17)
-    (e,) = [e for e in fb.events if e.kind == "bus_error"]
-    assert e.text.startswith("error frame 0x20000004") and fb.counters["bus_errors"] == 1
-    assert not fb.faulted
+    if rig.cell.bus.interface == "virtual":  # SocketCAN error frames come from the controller, not a socket
+        rig.sim.bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True, data=bytes(8)))
+        fb = rig.cycle(gun_on=True, flux=0.17)
+        (e,) = [e for e in fb.events if e.kind == "bus_error"]
+        assert e.text.startswith("error frame 0x20000004") and fb.counters["bus_errors"] == 1
+        assert not fb.faulted
 
     def refuse(msg, timeout=None):
         raise can.CanOperationError("Failed to transmit: No buffer space available")
@@ -244,6 +245,8 @@ def test_any_frame_is_taken_without_raising(cell, rig_cls, vcell):
 
 def test_a_flood_of_frames_does_not_hold_the_cycle(painting):
     rig = painting
+    if rig.cell.bus.interface != "virtual":
+        pytest.skip("a kernel socket buffer drops part of a 1500-frame burst; the count would not be exact")
     for _ in range(1500):
         rig.sim.send_raw(0x6A5, b"\x00")
     fb = rig.cycle(gun_on=True, flux=0.17)
