@@ -81,3 +81,25 @@ def abort_text(code: int) -> str:
     text = str(SdoAbortedError(code))
     _, _, desc = text.partition(", ")
     return desc or "unknown abort code"
+
+
+# SocketCAN error frames (linux/can/error.h): class bits of the identifier, controller detail in data[1]
+_ERR_CLASSES = ((0x001, "TX timeout"), (0x002, "lost arbitration"), (0x004, "controller problem"),
+                (0x008, "protocol violation"), (0x010, "transceiver problem"), (0x020, "no ACK on transmission"),
+                (0x040, "bus off"), (0x080, "bus error"), (0x100, "controller restarted"))
+_ERR_CONTROLLER = ((0x01, "RX buffer overflow"), (0x02, "TX buffer overflow"), (0x04, "RX error warning"),
+                   (0x08, "TX error warning"), (0x10, "RX error passive"), (0x20, "TX error passive"),
+                   (0x40, "back to error active"))
+ERR_BUS_OFF = 0x040
+
+
+def can_error_text(can_id: int, data: bytes) -> str:
+    """``bus off; controller problem (TX error passive)`` from a SocketCAN error frame."""
+    parts = []
+    for bit, name in _ERR_CLASSES:
+        if can_id & bit:
+            if bit == 0x004 and len(data) > 1:
+                detail = [n for b, n in _ERR_CONTROLLER if data[1] & b]
+                name += f" ({', '.join(detail)})" if detail else ""
+            parts.append(name)
+    return "; ".join(parts) or f"error frame 0x{can_id:08X}"

@@ -27,7 +27,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 from cell import CellConfig, JointConfig
 from drivers import cia402, gun
 from drivers.busload import DRIVE_EDS, GUN_EDS, bus_load, load_od, share_pairs
-from drivers.errors import DriveFault, abort_text, emcy_text
+from drivers.errors import ERR_BUS_OFF, DriveFault, abort_text, can_error_text, emcy_text
 from drivers.scaling import Scaling
 
 NMT_START, NMT_RESET_COMM = 0x01, 0x82
@@ -517,13 +517,11 @@ class Drivers:
             self._record(msg, True)
             if msg.is_error_frame:
                 self.counters["bus_errors"] += 1
-                self._event(
-                    0,
-                    None,
-                    "bus_error",
-                    f"error frame 0x{msg.arbitration_id:08X} data {bytes(msg.data).hex()}",
-                    now_s,
-                )
+                text = can_error_text(msg.arbitration_id, bytes(msg.data))
+                if msg.arbitration_id & ERR_BUS_OFF:
+                    self._faults.add("bus")  # the controller is off the bus: nothing goes out any more
+                self._event(0, None, "bus_error", f"{text} (error frame 0x{msg.arbitration_id:08X} data "
+                            f"{bytes(msg.data).hex()})", now_s)
                 continue
             h = None if msg.is_extended_id or msg.is_remote_frame else rx.get(msg.arbitration_id)
             if h is None:
@@ -793,7 +791,8 @@ class Drivers:
         """Reset drive faults (controlword bit 7 edge) and clear the faults the master latched. A cause that
         persists (a node still silent, still not operational) is detected and reported again."""
         for ax in self._axes:
-            ax.sm.ask(cia402.FAULT_RESET)
+            if ax.sm.state in (cia402.FAULT, cia402.FAULT_REACTION):  # axes without a fault keep going
+                ax.sm.ask(cia402.FAULT_RESET)
             ax.fe_reported = False
             ax.missing_reported = False
         self._faults.clear()

@@ -84,6 +84,7 @@ def test_a_drive_fault_gives_emcy_fault_and_a_reset_path(painting):
     rig.drv.fault_reset()
     fb = rig.until(lambda fb: fb.axis_states[4] == "switch_on_disabled", 10, **_streamer(rig))
     assert not fb.faulted
+    assert all(s == "operation_enabled" for i, s in enumerate(fb.axis_states) if i != 4)  # untouched
     assert "error reset or no error" in rig.events[-1].text  # the drive's EMCY 0x0000 after the reset
     fb = rig.enable()
     assert fb.enabled and not fb.faulted
@@ -194,11 +195,15 @@ def test_a_silent_gun_node_is_reported_and_closes_the_gun_itself(painting):
 def test_error_frames_and_failing_sends_are_bus_errors(painting, monkeypatch):
     rig = painting
     if rig.cell.bus.interface == "virtual":  # SocketCAN error frames come from the controller, not a socket
-        rig.sim.bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True, data=bytes(8)))
+        rig.sim.bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True, data=b"\x00\x04" + bytes(6)))
         fb = rig.cycle(gun_on=True, flux=0.17)
         (e,) = [e for e in fb.events if e.kind == "bus_error"]
-        assert e.text.startswith("error frame 0x20000004") and fb.counters["bus_errors"] == 1
-        assert not fb.faulted
+        assert e.text.startswith("controller problem (RX error warning") and fb.counters["bus_errors"] == 1
+        assert not fb.faulted  # a warning
+        rig.sim.bus.send(can.Message(arbitration_id=0x20000040, is_error_frame=True, data=bytes(8)))
+        fb = rig.cycle(gun_on=True, flux=0.17)
+        assert fb.events[0].text.startswith("bus off") and fb.faulted
+        rig.drv.fault_reset()
 
     def refuse(msg, timeout=None):
         raise can.CanOperationError("Failed to transmit: No buffer space available")
