@@ -16,7 +16,9 @@ counted as their average per cycle, rounded up.
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -123,11 +125,24 @@ def can_share(eds: Path | None, node_id: int) -> bool:
 
 
 def load_od(path: Path, node_id: int) -> canopen.ObjectDictionary:
+    """The object dictionary of a device file for ``node_id``, parsed by canopen.
+
+    Parsing takes tens of milliseconds, and a boot, a simulated cell and the bus-load model each need the
+    same files: parsed dictionaries are kept per (file, modification time, node id). Nothing in the drivers or
+    the simulator changes a dictionary (values live in the nodes and the SDO server's data store).
+    """
     try:
-        return canopen.import_od(str(path), node_id)
-    except (
-        Exception
-    ) as exc:  # the parser raises many kinds (OSError, configparser errors, ValueError, KeyError)
+        st = os.stat(path)
+    except OSError as exc:
+        raise DriveFault(f"node {node_id}: cannot read device file {path}: {exc.strerror or exc}") from None
+    return _load_od(str(Path(path).resolve()), st.st_mtime_ns, st.st_size, node_id)
+
+
+@functools.lru_cache(maxsize=256)
+def _load_od(path: str, mtime_ns: int, size: int, node_id: int) -> canopen.ObjectDictionary:
+    try:
+        return canopen.import_od(path, node_id)
+    except Exception as exc:  # the parser raises many kinds (configparser errors, ValueError, KeyError)
         raise DriveFault(f"node {node_id}: cannot read device file {path}: {exc}") from None
 
 

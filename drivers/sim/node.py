@@ -16,6 +16,8 @@ import canopen
 from canopen.objectdictionary import ODVariable
 from canopen.sdo.exceptions import SdoAbortedError
 
+from drivers.busload import load_od
+
 NMT_INITIALISING, NMT_STOPPED, NMT_OPERATIONAL, NMT_PRE_OPERATIONAL = 0x00, 0x04, 0x05, 0x7F
 ABORT_NOT_MAPPABLE = 0x06040041
 ABORT_PDO_TOO_LONG = 0x06040042
@@ -65,7 +67,7 @@ class SimNode:
         self.eds = eds
         self._send = send
         self.master_id = master_id
-        self.od = canopen.import_od(str(eds), node_id)
+        self.od = load_od(Path(eds), node_id)
         self.local = canopen.LocalNode(node_id, self.od)
         # NmtSlave would start a heartbeat thread on writes to 0x1017; the simulator makes its own heartbeats.
         self.local._write_callbacks.clear()
