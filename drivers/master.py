@@ -144,7 +144,10 @@ class Drivers:
         self._gun = cell.gun
         self._hb = cell.heartbeat
         self._log_lock = threading.Lock()
-        self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
+        try:
+            self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
+        except OSError as exc:
+            raise DriveFault(f"cannot write the CAN log {can_log}: {exc.strerror or exc}") from None
         self._events: list[DriveEvent] = []
         self.counters = {
             "frames_rx": 0,

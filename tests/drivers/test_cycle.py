@@ -266,3 +266,15 @@ def test_real_time_mode_with_the_simulator_thread(cell, rig_cls, vcell):
         assert all(not d.master_lost and d.state == "operation_enabled" for d in rig.sim.drives)
     finally:
         rig.close()
+
+
+def test_a_can_log_that_cannot_be_written_is_refused(cell, vcell, tmp_path):
+    from drivers import Drivers, open_bus
+
+    c = vcell(cell)
+    bus = open_bus(c.bus)
+    try:
+        with pytest.raises(DriveFault, match=r"cannot write the CAN log .*/nowhere/run.log: No such file"):
+            Drivers(c, bus, can_log=tmp_path / "nowhere" / "run.log")
+    finally:
+        bus.shutdown()
