@@ -202,6 +202,10 @@ def test_open_bus_errors_name_the_bus(cell, vcell):
     bad = dataclasses.replace(cell.bus, interface="no-such-interface")
     with pytest.raises(DriveFault, match=r"bus no-such-interface/can0: cannot open"):
         open_bus(bad)
+    missing = dataclasses.replace(cell.bus, channel="can-that-is-not-there")
+    with pytest.raises(DriveFault, match=r"bus socketcan/can-that-is-not-there: cannot open: .*is the interface "
+                                         r"up\? \(ip link set can-that-is-not-there up type can bitrate 1000000"):
+        open_bus(missing)
     v = vcell(cell)
     bus = open_bus(v.bus, receive_own_messages=True)
     try:
@@ -221,3 +225,19 @@ def test_the_simulator_runs_as_a_program(cell_yaml_text, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "drivers.sim", "--cell", str(tmp_path / "missing.yaml")],
                          capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
     assert bad.returncode == 2 and "missing.yaml: cannot read" in bad.stderr and bad.stdout == ""
+
+
+def test_the_shipped_device_files_are_what_the_generator_makes():
+    """drivers/eds/*.eds come from drivers/eds/generate.py; a hand edit of one without the other shows here."""
+    from drivers.eds.generate import drive_od, gun_od
+
+    for made, path in ((drive_od(), DRIVE_EDS), (gun_od(), GUN_EDS)):
+        shipped = canopen.import_od(str(path), 0x21)
+        assert sorted(i for i in made if i > 7) == sorted(i for i in shipped if i > 7)
+        for index in (i for i in made if i > 7):
+            a, b = made[index], shipped[index]
+            subs_a = [a] if isinstance(a, canopen.objectdictionary.ODVariable) else [a[k] for k in a]
+            subs_b = [b] if isinstance(b, canopen.objectdictionary.ODVariable) else [b[k] for k in b]
+            assert [(v.subindex, v.data_type, v.access_type, bool(v.pdo_mappable)) for v in subs_a] == \
+                   [(v.subindex, v.data_type, v.access_type, bool(v.pdo_mappable)) for v in subs_b], hex(index)
+        assert ("Dummy0007" in made) == ("Dummy0007" in shipped)
