@@ -278,3 +278,19 @@ def test_a_can_log_that_cannot_be_written_is_refused(cell, vcell, tmp_path):
             Drivers(c, bus, can_log=tmp_path / "nowhere" / "run.log")
     finally:
         bus.shutdown()
+
+
+def test_the_drive_holds_its_software_limit(rig):
+    """A drive whose own 0x607D is tighter than the cell's limits stops there and says so (statusword bit 11)."""
+    fb = rig.enable()
+    d = rig.sim.drive(1)
+    limit = round(d.pos) + 1000  # 1 mm above the start
+    d.local.set_data(0x607D, 2, limit.to_bytes(4, "little", signed=True))
+    d.settings_changed()
+    start = fb.positions.copy()
+    k0 = rig.k
+    fb = rig.run(150, positions=lambda t, fb: start + np.r_[0.002 * min(1.0, (rig.k - k0) / 100), np.zeros(9)])
+    assert d.pos == pytest.approx(limit, abs=2)
+    assert fb.positions[0] == pytest.approx(start[0] + 0.001, abs=2e-6)
+    sw = d.statusword
+    assert sw & 0x0800 and fb.axis_states[0] == "operation_enabled"
