@@ -1,8 +1,10 @@
 """Small generated plans (smooth joint sines with rings and gun events) for testing drivers and streamer.
 
-Each joint moves as q_i(t) = c_i + a_i (1 - cos(2π t / T_i)) / 2 ... shaped by a smooth ramp so that the plan
-starts and ends at rest. Amplitudes are chosen from the cell's limits so that velocity, acceleration and jerk
-stay below ``fraction`` of each limit. Rings are evenly spaced windows with the gun on.
+Each joint moves as q_i(t) = c_i + A_i w(t) sin(ω_i t), with w a C2 window (quintic smoothstep ramps of length
+r at both ends) so that the plan starts and ends at rest. With |w'| ≤ 15/(8r), |w''| ≤ 10√3/(3r²) and
+|w'''| ≤ 60/r³, the Leibniz rule bounds velocity, acceleration and jerk by A times a sum of those terms; A is
+chosen so each stays below ``fraction`` of its limit, whatever the duration. Rings are evenly spaced windows
+with the gun on.
 """
 
 from __future__ import annotations
@@ -45,8 +47,11 @@ def synthetic_plan(
     for i, j in enumerate(cell.joints):
         period = 6.0 + 1.7 * i
         w = 2 * np.pi / period
-        # |v| <= A w (plus the window's share), |a| <= A w^2, |j| <= A w^3: pick A from the tightest.
-        amp = fraction * min(j.velocity_max / w, j.acceleration_max / w**2, j.jerk_max / w**3)
+        w1, w2, w3 = 15 / (8 * ramp), 10 * np.sqrt(3) / (3 * ramp**2), 60 / ramp**3
+        v_per_amp = w + w1
+        a_per_amp = w**2 + 2 * w * w1 + w2
+        j_per_amp = w**3 + 3 * w**2 * w1 + 3 * w * w2 + w3
+        amp = fraction * min(j.velocity_max / v_per_amp, j.acceleration_max / a_per_amp, j.jerk_max / j_per_amp)
         amp = min(amp, 0.25 * (j.position_max - j.position_min))
         centre = 0.5 * (j.position_min + j.position_max)
         s, ds = np.sin(w * t), w * np.cos(w * t)

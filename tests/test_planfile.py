@@ -283,3 +283,12 @@ def test_truncated_files_raise_plan_error(tmp_path_factory, small_plan, cut):
         with pytest.raises(PlanError):
             load_plan(folder)
         (folder / name).write_bytes(data)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(duration=st.floats(2.0, 120.0), rings=st.integers(1, 6))
+def test_synthetic_plans_stay_within_the_cell_limits(cell, duration, rings):
+    plan = synthetic_plan(cell, duration_s=duration, rate_hz=100.0, rings=rings, fraction=0.9)
+    (v, _), (a, _), (j, _) = plan.trajectory().peaks()
+    for i, jc in enumerate(cell.joints):
+        assert v[i] <= jc.velocity_max and a[i] <= jc.acceleration_max and j[i] <= jc.jerk_max * 1.01
