@@ -27,7 +27,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 from cell import CellConfig, JointConfig
 from drivers import cia402, gun
 from drivers.busload import DRIVE_EDS, GUN_EDS, bus_load, load_od, share_pairs
-from drivers.errors import DriveFault, abort_text, emcy_text
+from drivers.errors import ERR_BUS_OFF, DriveFault, abort_text, can_error_text, emcy_text
 from drivers.scaling import Scaling
 
 NMT_START, NMT_RESET_COMM = 0x01, 0x82
@@ -144,7 +144,10 @@ class Drivers:
         self._gun = cell.gun
         self._hb = cell.heartbeat
         self._log_lock = threading.Lock()
-        self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
+        try:
+            self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
+        except OSError as exc:
+            raise DriveFault(f"cannot write the CAN log {can_log}: {exc.strerror or exc}") from None
         self._events: list[DriveEvent] = []
         self.counters = {
             "frames_rx": 0,
@@ -517,13 +520,11 @@ class Drivers:
             self._record(msg, True)
             if msg.is_error_frame:
                 self.counters["bus_errors"] += 1
-                self._event(
-                    0,
-                    None,
-                    "bus_error",
-                    f"error frame 0x{msg.arbitration_id:08X} data {bytes(msg.data).hex()}",
-                    now_s,
-                )
+                text = can_error_text(msg.arbitration_id, bytes(msg.data))
+                if msg.arbitration_id & ERR_BUS_OFF:
+                    self._faults.add("bus")  # the controller is off the bus: nothing goes out any more
+                self._event(0, None, "bus_error", f"{text} (error frame 0x{msg.arbitration_id:08X} data "
+                            f"{bytes(msg.data).hex()})", now_s)
                 continue
             h = None if msg.is_extended_id or msg.is_remote_frame else rx.get(msg.arbitration_id)
             if h is None:
@@ -790,11 +791,19 @@ class Drivers:
             ax.sm.ask(cia402.QUICK_STOP)
 
     def fault_reset(self) -> None:
-        """Reset drive faults (controlword bit 7 edge) and clear the faults the master latched."""
+        """Reset drive faults (controlword bit 7 edge) and clear the faults the master latched. A cause that
+        persists (a node still silent, still not operational) is detected and reported again."""
         for ax in self._axes:
-            ax.sm.ask(cia402.FAULT_RESET)
+            if ax.sm.state in (cia402.FAULT, cia402.FAULT_REACTION):  # axes without a fault keep going
+                ax.sm.ask(cia402.FAULT_RESET)
             ax.fe_reported = False
+            ax.missing_reported = False
         self._faults.clear()
+        self._hb_lost.clear()
+        self._send_fail_since = None
+        for nid, state in self._nmt.items():
+            if state != NMT_OPERATIONAL:  # booted or stopped: only a new boot() brings it back
+                self._faults.add(f"nmt {nid}")
 
     @property
     def positions(self) -> np.ndarray:

@@ -84,6 +84,7 @@ def test_a_drive_fault_gives_emcy_fault_and_a_reset_path(painting):
     rig.drv.fault_reset()
     fb = rig.until(lambda fb: fb.axis_states[4] == "switch_on_disabled", 10, **_streamer(rig))
     assert not fb.faulted
+    assert all(s == "operation_enabled" for i, s in enumerate(fb.axis_states) if i != 4)  # untouched
     assert "error reset or no error" in rig.events[-1].text  # the drive's EMCY 0x0000 after the reset
     fb = rig.enable()
     assert fb.enabled and not fb.faulted
@@ -193,11 +194,16 @@ def test_a_silent_gun_node_is_reported_and_closes_the_gun_itself(painting):
 
 def test_error_frames_and_failing_sends_are_bus_errors(painting, monkeypatch):
     rig = painting
-    rig.sim.bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True, data=bytes(8)))
-    fb = rig.cycle(gun_on=True, flux=0.17)
-    (e,) = [e for e in fb.events if e.kind == "bus_error"]
-    assert e.text.startswith("error frame 0x20000004") and fb.counters["bus_errors"] == 1
-    assert not fb.faulted
+    if rig.cell.bus.interface == "virtual":  # SocketCAN error frames come from the controller, not a socket
+        rig.sim.bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True, data=b"\x00\x04" + bytes(6)))
+        fb = rig.cycle(gun_on=True, flux=0.17)
+        (e,) = [e for e in fb.events if e.kind == "bus_error"]
+        assert e.text.startswith("controller problem (RX error warning") and fb.counters["bus_errors"] == 1
+        assert not fb.faulted  # a warning
+        rig.sim.bus.send(can.Message(arbitration_id=0x20000040, is_error_frame=True, data=bytes(8)))
+        fb = rig.cycle(gun_on=True, flux=0.17)
+        assert fb.events[0].text.startswith("bus off") and fb.faulted
+        rig.drv.fault_reset()
 
     def refuse(msg, timeout=None):
         raise can.CanOperationError("Failed to transmit: No buffer space available")
@@ -244,9 +250,32 @@ def test_any_frame_is_taken_without_raising(cell, rig_cls, vcell):
 
 def test_a_flood_of_frames_does_not_hold_the_cycle(painting):
     rig = painting
+    if rig.cell.bus.interface != "virtual":
+        pytest.skip("a kernel socket buffer drops part of a 1500-frame burst; the count would not be exact")
     for _ in range(1500):
         rig.sim.send_raw(0x6A5, b"\x00")
     fb = rig.cycle(gun_on=True, flux=0.17)
     assert any("more than 1000 frames since the last cycle" in e.text for e in fb.events)
     fb = rig.cycle(gun_on=True, flux=0.17)  # the rest is taken in the next cycle
     assert fb.counters["unknown_cob_id"] == 1500 and fb.enabled
+
+
+def test_fault_reset_does_not_hide_a_cause_that_persists(painting):
+    rig = painting
+    rig.sim.silence(3)
+    timeout_cycles = int(2 * rig.cell.heartbeat.consumer_timeout_s / rig.cell.period_s)
+    rig.until(lambda fb: fb.faulted, timeout_cycles, **_streamer(rig))
+    rig.events.clear()
+    rig.drv.fault_reset()
+    fb = rig.until(lambda fb: _of(rig, "heartbeat_lost", 3), 5, **_streamer(rig))
+    assert fb.faulted  # still silent: reported again at once
+    rig.sim.silence(3, False)
+    rig.until(lambda fb: any(e.kind == "heartbeat" and e.node == 3 for e in rig.events), timeout_cycles,
+              **_streamer(rig))
+    rig.drv.fault_reset()
+    fb = rig.run(5, **_streamer(rig))
+    assert not fb.faulted
+    rig.sim.reboot(7)
+    rig.until(lambda fb: _of(rig, "bootup", 7), 5, **_streamer(rig))
+    rig.drv.fault_reset()
+    assert rig.cycle(**_streamer(rig)).faulted  # a rebooted node needs a new boot

@@ -134,7 +134,7 @@ def test_only_drives_that_allow_dummy_mapping_share(cell):
 
 
 def test_check_prints_the_bus_load_and_refuses_a_config_above_the_budget(cell_yaml_text, tmp_path):
-    env = dict(os.environ, PYTHONPATH=ROOT)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")])))
     ok = subprocess.run(
         [sys.executable, "-m", "streamer", "check", "--cell", f"{ROOT}/config/cell.yaml"],
         capture_output=True,
@@ -202,9 +202,42 @@ def test_open_bus_errors_name_the_bus(cell, vcell):
     bad = dataclasses.replace(cell.bus, interface="no-such-interface")
     with pytest.raises(DriveFault, match=r"bus no-such-interface/can0: cannot open"):
         open_bus(bad)
+    missing = dataclasses.replace(cell.bus, channel="can-that-is-not-there")
+    with pytest.raises(DriveFault, match=r"bus socketcan/can-that-is-not-there: cannot open: .*is the interface "
+                                         r"up\? \(ip link set can-that-is-not-there up type can bitrate 1000000"):
+        open_bus(missing)
     v = vcell(cell)
     bus = open_bus(v.bus, receive_own_messages=True)
     try:
         assert bus.channel_info.startswith("Virtual bus")
     finally:
         bus.shutdown()
+
+
+def test_the_simulator_runs_as_a_program(cell_yaml_text, tmp_path):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")])))
+    cfg = tmp_path / "cell.yaml"
+    cfg.write_text(cell_yaml_text.replace("interface: socketcan", "interface: virtual"))
+    r = subprocess.run([sys.executable, "-m", "drivers.sim", "--cell", str(cfg), "--seconds", "0.3"],
+                       capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("simulating 10 drives and gun node 11 on virtual/can0")
+    bad = subprocess.run([sys.executable, "-m", "drivers.sim", "--cell", str(tmp_path / "missing.yaml")],
+                         capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
+    assert bad.returncode == 2 and "missing.yaml: cannot read" in bad.stderr and bad.stdout == ""
+
+
+def test_the_shipped_device_files_are_what_the_generator_makes():
+    """drivers/eds/*.eds come from drivers/eds/generate.py; a hand edit of one without the other shows here."""
+    from drivers.eds.generate import drive_od, gun_od
+
+    for made, path in ((drive_od(), DRIVE_EDS), (gun_od(), GUN_EDS)):
+        shipped = canopen.import_od(str(path), 0x21)
+        assert sorted(i for i in made if i > 7) == sorted(i for i in shipped if i > 7)
+        for index in (i for i in made if i > 7):
+            a, b = made[index], shipped[index]
+            subs_a = [a] if isinstance(a, canopen.objectdictionary.ODVariable) else [a[k] for k in a]
+            subs_b = [b] if isinstance(b, canopen.objectdictionary.ODVariable) else [b[k] for k in b]
+            assert [(v.subindex, v.data_type, v.access_type, bool(v.pdo_mappable)) for v in subs_a] == \
+                   [(v.subindex, v.data_type, v.access_type, bool(v.pdo_mappable)) for v in subs_b], hex(index)
+        assert ("Dummy0007" in made) == ("Dummy0007" in shipped)
