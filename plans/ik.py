@@ -37,12 +37,13 @@ MODES = ("intertwining", "posture", "none")
 class IKSettings:
     """Gains and tolerances of the IK (SI: m, rad)."""
 
-    lam: float = 0.3  # λ of eq. 27: share of the (Gauss-Newton) step toward the null-space optimum per point
+    lam: float = 0.5  # λ of eq. 27: share of the (Gauss-Newton) step toward the null-space optimum per point
+    newton: bool = False  # Gauss-Newton null-space step instead of eq. 27's gradient
     null_damping: float = 0.1  # added to the null-space Hessian [m²/rad²]
     weights: Weights = field(default_factory=Weights)  # k_x, k_y, k_z of eq. 25
     mode: str = "intertwining"
-    eps_pos_m: float = 1e-5  # Step 5's ε on the nozzle position
-    eps_axis_rad: float = 1e-5  # … and on the spray axis
+    eps_pos_m: float = 3e-5  # Step 5's ε on the nozzle position
+    eps_axis_rad: float = 3e-5  # … and on the spray axis
     max_iter: int = 25
     sigma_damp: float = 0.02  # damping starts when the smallest singular value falls below this
     damping_max: float = 0.05  # μ at a singular configuration
@@ -273,8 +274,13 @@ class IKSolver:
         if Z.shape[1] == 0:
             return dq
         Hz = Z.T @ H @ Z
-        Hz[np.diag_indices_from(Hz)] += self.s.null_damping
-        dn = -self.s.lam * (Z @ np.linalg.solve(Hz, Z.T @ (g + H @ dq)))
+        gz = Z.T @ (g + H @ dq)  # gradient at q + dq (to first order), in null-space coordinates
+        if self.s.newton:
+            Hz[np.diag_indices_from(Hz)] += self.s.null_damping
+            dn = -self.s.lam * (Z @ np.linalg.solve(Hz, gz))
+        else:  # eq. 27: −λ(I − J⁺J)∇H, λ = lam / (largest curvature of H there): a stable gradient step
+            top = float(np.linalg.eigvalsh(Hz)[-1]) + self.s.null_damping
+            dn = -(self.s.lam / top) * (Z @ gz)
         peak = np.max(np.abs(dn))
         # smooth saturation: a hard cap would switch on and off and put kinks in the joint path
         return dq + dn / math.sqrt(1.0 + (peak / self.s.null_step_max) ** 2)

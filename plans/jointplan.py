@@ -46,6 +46,11 @@ class JointPlanSettings:
     time_margin: float = 1.03  # gun-off moves this much slower than the limits allow
     behind_m: float = BOOM_BEHIND_INLET_M
     check_clearance: bool = True
+    # False: a ring that the joint limits cannot follow at its planned speed fails the plan (the issue's
+    # rule). True: such a ring is painted slower by one factor f over the whole ring, with its flux divided
+    # by f so the film stays the same (thickness ∝ flux / speed), refused if that leaves the gun's flux
+    # range.
+    slow_rings: bool = False
 
 
 @dataclass
@@ -177,6 +182,7 @@ class _Planner:
         self.jmax = np.array([j.jerk_max for j in cell.joints])
         self.timers = {"ik_s": 0.0, "clearance_s": 0.0, "timing_s": 0.0}
         self.retunes: list[str] = []
+        self.ring_slow: dict[int, float] = {}  # ring → time factor (settings.slow_rings)
 
     # --- IK (Steps 1–6) ---------------------------------------------------------------------------------
 
@@ -317,13 +323,13 @@ class _Planner:
                             "joint limits; its joint path is not smooth (check the duct and the arm)")
         n = max(3, math.ceil(T / self.s.off_dt_s) + 1)
         tt = np.linspace(0.0, T, n)
-        return tt, qu(septic(tt / T)[0])
+        return tt, np.clip(qu(septic(tt / T)[0]), self.robot.lower, self.robot.upper)
 
     def _speed_knots(self, b: _Block, start_at_rest: bool) -> tuple[np.ndarray, np.ndarray]:
         """Run-up (rest → V) or run-out (V → rest) along the ring's curve, knots every ``off_dt_s``."""
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(b.spot, axis=0), axis=1))])
         L = arc[-1]
-        V = b.speed
+        V = b.speed / self.ring_slow.get(b.ring, 1.0)
         if not V > 1e-3:
             raise PlanError(f"ring {b.ring}: the task plan gives it no sweep speed ({V:g} m/s)")
         T = 2.0 * L / V
@@ -331,7 +337,7 @@ class _Planner:
         tt = np.linspace(0.0, T, n)
         share = runup_distance(tt / T) if start_at_rest else 1.0 - runup_distance(1.0 - tt / T)
         qu = path_spline(arc / L, b.Q)
-        return tt, qu(share)
+        return tt, np.clip(qu(share), self.robot.lower, self.robot.upper)
 
     def time(self) -> tuple[np.ndarray, np.ndarray, list[tuple[str, float, float, _Block]]]:
         t_parts, q_parts, spans = [], [], []
@@ -344,7 +350,7 @@ class _Planner:
             elif b.kind == "runout":
                 tt, qq = self._speed_knots(b, False)
             else:
-                tt, qq = b.t_rel, b.Q
+                tt, qq = b.t_rel * self.ring_slow.get(b.ring, 1.0), b.Q
             skip = 1 if t_parts else 0
             t_parts.append(t0 + tt[skip:])
             q_parts.append(qq[skip:])
@@ -420,6 +426,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         plan_traj = Plan("tmp", JointSpec.from_cell(cell), t, Q, qd).trajectory()
         peaks = _peaks_in(plan_traj, spans, pl.vmax, pl.amax, pl.jmax)
         again = False
+        over: list[str] = []
         for kind, a0, a1, b, ratio, joint, limit, at in peaks:
             if ratio <= 1.0 + 1e-6:
                 continue
@@ -427,11 +434,20 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
                 p = {"velocity": 1.0, "acceleration": 0.5, "jerk": 1.0 / 3.0}[limit]
                 b.stats["slow"] = b.stats.get("slow", 1.0) * ratio**p * 1.01
                 again = True
+            elif settings.slow_rings:
+                p = {"velocity": 1.0, "acceleration": 0.5, "jerk": 1.0 / 3.0}[limit]
+                pl.ring_slow[b.ring] = pl.ring_slow.get(b.ring, 1.0) * ratio**p * 1.01
+                again = True
             else:
                 what = "ring" if kind == "ring" else f"the {kind} of ring"
-                raise PlanError(f"{what} {b.ring} (pass {b.pass_}) cannot be painted at its planned speed: "
-                                f"joint {JOINTS[joint]} would need {ratio:.2f} times its {limit} limit at "
-                                f"t = {at:.2f} s; lower the sweep speed or raise the joint's limit in the cell")
+                over.append(f"{what} {b.ring} (pass {b.pass_}): joint {JOINTS[joint]} would need {ratio:.2f} "
+                            f"times its {limit} limit at t = {at:.2f} s")
+        if over:
+            raise PlanError(f"{len(over)} ring(s) cannot be painted at their planned speed within the joint "
+                            f"limits: {'; '.join(over[:4])}{' …' if len(over) > 4 else ''}. Lower the sweep "
+                            "speed, smooth the wall where its curvature jumps (the spray axis must turn "
+                            "suddenly there), raise the joints' limits in the cell, or plan with slowed rings "
+                            "(flux scaled with the speed)")
         if not again:
             break
     else:
@@ -456,8 +472,16 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
             length = float(np.sum(np.linalg.norm(np.diff(b.spot, axis=0), axis=1)))
             segments.append(Segment("ring", a0, a1, b.pass_, b.ring, length / (a1 - a0)))
             clear_by_seg.append(cmin)
-            events += [GunEvent(a0, True, flux.get(b.ring, process.flux_l_min), b.ring),
-                       GunEvent(a1, False, 0.0, b.ring)]
+            f = pl.ring_slow.get(b.ring, 1.0)
+            fl = flux.get(b.ring, process.flux_l_min) / f
+            if f > 1.0:
+                if not cell.gun.flux_min_l_min <= fl <= cell.gun.flux_max_l_min:
+                    raise PlanError(f"ring {b.ring}: slowed {f:.2f} times for the joint limits, its flux "
+                                    f"{fl:.3f} L/min would leave the gun's range [{cell.gun.flux_min_l_min:g}, "
+                                    f"{cell.gun.flux_max_l_min:g}]")
+                # the process's minimum sweep speed guards against sagging; with the flux following the
+                # speed the wet film per stroke is unchanged, so it does not apply to a slowed ring
+            events += [GunEvent(a0, True, fl, b.ring), GunEvent(a1, False, 0.0, b.ring)]
             cur_kind, cur_t0, seg_clear = "transition", a1, math.inf
         else:
             seg_clear = min(seg_clear, cmin) if math.isfinite(cmin) else seg_clear
@@ -466,7 +490,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
     segments.append(Segment(cur_kind, cur_t0, float(t[-1])))
     clear_by_seg.append(seg_clear)
     # FK check of the final plan at every ring sample, and between knots
-    fk = _fk_figures(robot, pl.blocks, spans, plan_traj)
+    fk = _fk_figures(robot, spans, plan_traj, pl.ring_slow)
     clear_all = [c for c in clear_by_seg if math.isfinite(c)]
     twist = robot.hose_twist(Q)
     figures = {
@@ -488,6 +512,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         "ik_steps": pl.ik.steps,
         "clearance_queries": pl.clearance.queries if pl.clearance else 0,
         "retunes": pl.retunes,
+        "slowed_rings": {int(k): round(v, 3) for k, v in sorted(pl.ring_slow.items())},
         "time_ik_s": round(pl.timers["ik_s"], 3),
         "time_clearance_s": round(pl.timers["clearance_s"], 3),
         "time_timing_s": round(pl.timers["timing_s"], 3),
@@ -507,13 +532,13 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
     )
 
 
-def _fk_figures(robot: Robot, blocks: list[_Block], spans, traj) -> dict:
+def _fk_figures(robot: Robot, spans, traj, slow: dict[int, float]) -> dict:
     """Nozzle position and spray-axis error of the final spline against the task, at ring samples and midway."""
     ep_k = ea_k = ep_m = ea_m = 0.0
     for (kind, a0, _a1, b) in spans:
         if kind != "ring":
             continue
-        tk = a0 + b.t_rel
+        tk = a0 + b.t_rel * slow.get(b.ring, 1.0)
         for i in range(len(tk)):
             q = traj.position(float(tk[i]))
             T = robot.nozzle(q)
