@@ -87,7 +87,7 @@ class Clearance:
         self._piece_hi = np.array([p[1] for p in self.pieces])
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
-        self._caps = [coal.Capsule(c.radius, c.half_length) for c in robot.capsules]
+        self._caps = [coal.Capsule(c.radius, 2.0 * c.half_length) for c in robot.capsules]  # (r, length)
         self._radii = np.array([c.radius for c in robot.capsules])
         self.queries = 0
 
@@ -120,7 +120,7 @@ class Clearance:
                 d = coal.distance(self._caps[index], tf, self.pieces[k][2], coal.Transform3s(), self._req,
                                   self._res)
                 self.queries += 1
-                best = min(best, d)
+                best = min(best, max(d, 0.0))  # coal gives penetration as a negative distance
             done[sel] = True
             reach = min(self.reach_m, 1.25 * best + 0.02) if math.isfinite(best) else self.reach_m
         return best

@@ -16,7 +16,8 @@ locked for the step and the step is solved again (clamping loop); barriers keep 
 roll q6 + q8 + q10 away from their limits before that is needed.
 
 Null-space modes, for the paper's comparison: ``intertwining`` (eq. 27), ``posture`` (toward a fixed joint
-posture), ``none`` (plain pseudo-inverse, eq. 24 with E = 0).
+posture, with the same barriers), ``none`` (plain pseudo-inverse, eq. 24 with E = 0: joint limits only by the
+clamping loop).
 """
 
 from __future__ import annotations
@@ -210,7 +211,7 @@ class IKSolver:
         r.update(q, jacobians=True)
         J1, xi1, ep, ea, J2, xi2 = self._task(target)
         obj = None
-        if null:
+        if null and self.s.mode != "none":  # "none": eq. 24 with E = 0, the plain (damped) pseudo-inverse
             g, H = self._barrier(q)
             if self.s.mode != "none":
                 go, Ho = self._objective(q)
@@ -249,7 +250,7 @@ class IKSolver:
         if smin < self.s.sigma_damp:
             mu2 = (1.0 - (smin / self.s.sigma_damp) ** 2) * self.s.damping_max**2
         dq = np.zeros(self.n)
-        dq[idx] = Vt[:m].T @ ((S / (S * S + mu2)) * (U.T @ xi1))
+        dq[idx] = Vt[:m].T @ ((S / (S * S + mu2)) * (U[:, :m].T @ xi1))
         rank = int(np.sum(S > 1e-9 * max(S[0] if m else 0.0, 1e-12)))
         Z = np.zeros((self.n, len(idx) - rank))
         Z[idx] = Vt[rank:].T  # null space of the 5-D task
