@@ -156,7 +156,7 @@ class IKSolver:
         if smin < self.s.sigma_damp:
             mu2 = (1.0 - (smin / self.s.sigma_damp) ** 2) * self.s.damping_max**2
         inv = S / (S * S + mu2)
-        rank = Vt[S > 1e-9 * max(S[0], 1e-12)] if S.size else Vt[:0]
+        rank = Vt[1e-9 * max(S[0], 1e-12) < S] if S.size else Vt[:0]
         return (Vt.T * inv) @ U.T, rank
 
     def _barrier(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -251,7 +251,7 @@ class IKSolver:
             mu2 = (1.0 - (smin / self.s.sigma_damp) ** 2) * self.s.damping_max**2
         dq = np.zeros(self.n)
         dq[idx] = Vt[:m].T @ ((S / (S * S + mu2)) * (U[:, :m].T @ xi1))
-        rank = int(np.sum(S > 1e-9 * max(S[0] if m else 0.0, 1e-12)))
+        rank = int(np.sum(1e-9 * max(S[0] if m else 0.0, 1e-12) < S))
         Z = np.zeros((self.n, len(idx) - rank))
         Z[idx] = Vt[rank:].T  # null space of the 5-D task
         w = self.s.roll_weight

@@ -28,8 +28,13 @@ from plans.ik import IKSettings, IKSolver, Target
 from plans.intertwining import Centreline, Intertwining
 from plans.planfile import GunEvent, JointSpec, Plan, Segment
 from plans.robot import BOOM_BEHIND_INLET_M, HOSE_LIMIT_DEG, JOINTS, ROLLS, Robot, load_robot
-from plans.timing import (c2_spline, path_spline, rest_to_rest_duration, runup_distance, runup_inverse, septic,
-                          septic_inverse)
+from plans.timing import (
+    c2_spline,
+    path_spline,
+    rest_to_rest_duration,
+    runup_distance,
+    septic,
+)
 
 OFF_STEP_M = 0.005  # nozzle path step of gun-off moves built here
 Progress = Callable[[int, int, str], None]
@@ -225,7 +230,8 @@ class _Planner:
                     b.path = _Path(*(np.concatenate([v, np.repeat(v[-1:], len(extra) - 1, 0)])
                                      for v in (b.path.P, b.path.A, b.path.X)))
                 if self.clearance is not None:
-                    self._check_block(b, self._clear(b.Q), b.label)
+                    where = "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
+                    self._check_block(b, self._clear(b.Q), where)
                 i += 1
                 continue
             # a ring block: run-up, ring, run-out, re-tuned and solved again while it collides (Step 6)
@@ -289,9 +295,7 @@ class _Planner:
         moving = ln > 1e-9
         breaks = {0, len(P) - 1}
         for k in range(1, len(dP)):
-            if moving[k] != moving[k - 1]:
-                breaks.add(k)
-            elif moving[k] and np.dot(dP[k], dP[k - 1]) < math.cos(math.radians(20.0)) * ln[k] * ln[k - 1]:
+            if moving[k] != moving[k - 1] or (moving[k] and np.dot(dP[k], dP[k - 1]) < math.cos(math.radians(20.0)) * ln[k] * ln[k - 1]):
                 breaks.add(k)
         idx = sorted(breaks)
         tt_all, qq_all = [np.zeros(1)], [b.Q[:1]]
@@ -498,7 +502,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         "ik_mode": settings.ik.mode,
         "lambda": settings.ik.lam,
         "k_x_y_z": [settings.ik.weights.k_x, settings.ik.weights.k_y, settings.ik.weights.k_z],
-        "knots": int(len(t)),
+        "knots": len(t),
         "duration_s": round(float(t[-1]), 3),
         "min_clearance_m": round(min(clear_all), 5) if clear_all else None,
         "min_clearance_required_m": settings.min_clearance_m,

@@ -76,7 +76,7 @@ class CircleDuct:
         for i, (p, si) in enumerate(zip(points, s, strict=True)):
             c, t, _, _ = self.frame(si)
             d = p - c
-            ok_axial = 0.0 <= np.dot(p - self.centre(0.0), self.frame(0.0)[1]) and \
+            ok_axial = np.dot(p - self.centre(0.0), self.frame(0.0)[1]) >= 0.0 and \
                 np.dot(p - self.centre(self.length_m), self.frame(self.length_m)[1]) <= 0.0
             out[i] = ok_axial and np.linalg.norm(d - np.dot(d, t) * t) < float(self.radius(si))
         return out

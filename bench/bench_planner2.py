@@ -1,0 +1,134 @@
+"""Planner II figures on the reference duct: planning time, IK and clearance rates, FK of the final plan
+against the task plan, minimum clearance, and the paper's claim (with vs without the intertwining term).
+
+    python bench/bench_planner2.py [--json] [--quick]
+
+The whole-plan time is wall-clock on this machine (shared cores: compare with the baseline printed in the
+same run, the task planner's time). ``--quick`` runs the comparison on fewer rings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from cell import load_cell  # noqa: E402
+from plans.duct import load_duct  # noqa: E402
+from plans.errors import PlanError  # noqa: E402
+from plans.ik import IKSettings  # noqa: E402
+from plans.jointplan import JointPlanSettings, _Planner, plan_joints  # noqa: E402
+from plans.planfile import load_plan, save_plan  # noqa: E402
+from plans.process import load_process  # noqa: E402
+from plans.tasks import plan_tasks  # noqa: E402
+
+
+def _compare(tp, duct, cell, rings: int) -> dict:
+    """The first ``rings`` ring blocks chained, per null-space mode: clearance and key-point distances."""
+    out = {}
+    for mode in ("intertwining", "posture", "none"):
+        st = JointPlanSettings(ik=IKSettings(mode=mode), check_clearance=False)
+        pl = _Planner(tp, duct, cell, math.degrees(tp.process.hose_limit_rad), st, None)
+        from plans.clearance import Clearance
+        from plans.jointplan import _blocks, _seed
+
+        blocks = _blocks(tp, st.runup_deg)
+        keep = []
+        n_ring = 0
+        for b in blocks:
+            keep.append(b)
+            if b.kind == "runout":
+                n_ring += 1
+                if n_ring >= rings:
+                    break
+        q = _seed(pl.robot, float(tp.roll[0]))
+        first = keep[0].path.target(0)
+        q = pl.ik.reach(q, first)
+        q = pl.ik.relax(q, first, iters=st.relax_steps)
+        t0 = time.perf_counter()
+        failed = None
+        for i, b in enumerate(keep):
+            q = pl._track(pl.ik, q, b, hold_first=i > 0)
+            if b.stats["pos_err_m"] > 5e-4 or b.stats["axis_err_rad"] > math.radians(0.5):
+                failed = f"ring {b.ring} ({b.kind}): IK error {b.stats['pos_err_m'] * 1000:.1f} mm"
+                break
+        dt = time.perf_counter() - t0
+        cl = Clearance(pl.robot, duct, pl.centreline)
+        per_ring, dist_sum, collided = [], [], 0
+        for b in keep:
+            if b.kind != "ring" or b.Q is None:
+                continue
+            res = cl.check(b.Q)
+            per_ring.append(float(res.min_m.min()))
+            collided += int(res.min_m.min() < 0.025)
+            dist_sum.append(np.mean([pl.G.distances(qq).sum() for qq in b.Q[::10]]))
+        out[mode] = {
+            "rings": len(per_ring),
+            "min_clearance_m": round(min(per_ring), 4) if per_ring else None,
+            "rings_below_25mm": collided,
+            "keypoint_distance_sum_m": round(float(np.mean(dist_sum)), 3) if dist_sum else None,
+            "ik_s": round(dt, 2),
+            "failed": failed,
+        }
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="compare on 6 rings instead of pass A (19)")
+    args = ap.parse_args(argv)
+    duct = load_duct(ROOT / "config" / "duct-s.yaml")
+    process = load_process(ROOT / "config" / "process.yaml")
+    cell = load_cell(ROOT / "config" / "cell.yaml")
+    t0 = time.perf_counter()
+    tp = plan_tasks(duct, process)
+    t_tasks = time.perf_counter() - t0
+    fig: dict = {"task_plan_s": round(t_tasks, 2), "task_samples": int(tp.t.size), "rings": len(tp.rings)}
+    t0 = time.perf_counter()
+    try:
+        plan_joints(tp, duct, cell, process)
+        fig["strict_plan"] = "ok"
+    except PlanError as exc:
+        fig["strict_plan"] = f"refused: {exc}"[:400]
+    fig["strict_plan_s"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    plan = plan_joints(tp, duct, cell, process, settings=JointPlanSettings(slow_rings=True))
+    fig["joint_plan_s"] = round(time.perf_counter() - t0, 2)
+    fig["whole_plan_s"] = round(fig["joint_plan_s"] + t_tasks, 2)
+    f = plan.figures
+    fig["ik_steps_per_s"] = round(f["ik_steps"] / max(f["time_ik_s"], 1e-9))
+    fig["clearance_queries_per_s"] = round(f["clearance_queries"] / max(f["time_clearance_s"], 1e-9))
+    for k in ("knots", "duration_s", "min_clearance_m", "fk_pos_err_max_m", "fk_axis_err_max_deg",
+              "fk_mid_pos_err_max_m", "fk_mid_axis_err_max_deg", "pattern_roll_dev_max_deg", "hose_twist_deg",
+              "slowed_rings", "time_ik_s", "time_clearance_s", "time_timing_s"):
+        fig[k] = f[k]
+    out = Path("/tmp/ductpaint-bench-planner2-plan")
+    save_plan(plan, out)
+    load_plan(out, cell)
+    fig["plan_loads_against_cell"] = True
+    fig["targets"] = {
+        "whole_plan_under_30_s": fig["whole_plan_s"] < 30.0,
+        "fk_nozzle_le_0.5_mm": f["fk_pos_err_max_m"] <= 5e-4,
+        "fk_axis_le_0.5_deg": f["fk_axis_err_max_deg"] <= 0.5,
+        "min_clearance_ge_25_mm": f["min_clearance_m"] >= 0.025,
+    }
+    fig["with_vs_without_intertwining"] = _compare(tp, duct, cell, 6 if args.quick else 19)
+    if args.json:
+        print(json.dumps(fig))
+    else:
+        for k, v in fig.items():
+            print(f"{k:32s} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,93 @@
+"""Planner II end to end on ducts of known geometry: the plan loads against the cell, reproduces the task,
+keeps the arm centred and inside its limits, and refuses a ring it cannot paint."""
+
+import math
+
+import numpy as np
+import pytest
+from _p2_ducts import straight_tube, task_plan, waisted_tube
+
+from cell import load_cell
+from plans.errors import PlanError
+from plans.intertwining import Centreline, Intertwining
+from plans.jointplan import plan_joints
+from plans.planfile import load_plan, save_plan
+from plans.robot import load_robot
+
+CELL = load_cell("config/cell.yaml")
+
+
+@pytest.fixture(scope="module")
+def tube_plan():
+    duct = straight_tube()
+    tp = task_plan(duct, stations=(0.6, 0.8), samples=100)
+    return duct, tp, plan_joints(tp, duct, CELL)
+
+
+def test_plan_loads_against_the_cell_and_reproduces_the_task(tube_plan, tmp_path):
+    duct, tp, plan = tube_plan
+    save_plan(plan, tmp_path / "p")
+    loaded = load_plan(tmp_path / "p", CELL)  # refuses > 1 % over any limit
+    assert loaded.figures["fk_pos_err_max_m"] <= 5e-4
+    assert loaded.figures["fk_axis_err_max_deg"] <= 0.5
+    assert loaded.figures["min_clearance_m"] >= 0.025
+    assert [s.kind for s in plan.segments] == ["entry", "ring", "transition", "ring", "exit"]
+    assert len(plan.segments) == len(plan.figures["segment_min_clearance_m"])
+    # gun on once per ring, at the ring's planned speed
+    assert [(e.on, e.ring) for e in plan.gun_events] == [(True, 0), (False, 0), (True, 1), (False, 1)]
+    for seg in plan.rings:
+        assert seg.nozzle_speed_m_s == pytest.approx(0.125, rel=0.01)
+    # at every ring sample of the task plan, the spline's nozzle is where the task wants it
+    robot = load_robot(duct)
+    traj = plan.trajectory()
+    for seg, tseg in zip(plan.rings, tp.rings, strict=True):
+        idx = np.arange(tseg.i_start, tseg.i_end + 1)
+        for i in idx[::7]:
+            T = robot.nozzle(traj.position(seg.t_start + tp.t[i] - tp.t[tseg.i_start]))
+            assert np.linalg.norm(T.translation - tp.nozzle[i]) < 5e-4
+            assert math.degrees(math.acos(min(1.0, T.rotation[:, 2] @ tp.axis[i]))) < 0.5
+
+
+def test_straight_duct_plans_with_every_key_point_near_the_centreline(tube_plan):
+    duct, _, plan = tube_plan
+    robot = load_robot(duct)
+    G = Intertwining(robot, Centreline(duct))
+    gun = [i for i, n in enumerate(robot.keypoint_names) if "gun" in n]
+    arm = [i for i in range(len(robot.keypoint_names)) if i not in gun]
+    worst = max(G.distances(q)[arm].max() for q in plan.q[::5])
+    # the gun's head reaches 0.24 m out to the nozzle by construction; the rest stays near the axis
+    assert worst < 0.13
+
+
+def test_joint_and_hose_limits_hold_over_the_plan(tube_plan):
+    duct, _, plan = tube_plan
+    robot = load_robot(duct)
+    ts = np.linspace(0.0, plan.duration_s, 20000)
+    q = np.array([plan.trajectory().position(t) for t in ts])
+    span = robot.upper - robot.lower
+    assert np.all(q >= robot.lower - 1e-6 * span) and np.all(q <= robot.upper + 1e-6 * span)
+    assert np.all(np.abs(robot.hose_twist(q)) <= robot.hose_limit_rad)
+    vmax, amax, jmax = plan.trajectory().peaks()
+    for i, j in enumerate(CELL.joints):
+        assert vmax[0][i] <= j.velocity_max * 1.01
+        assert amax[0][i] <= j.acceleration_max * 1.01
+        assert jmax[0][i] <= j.jerk_max * 1.01
+
+
+def test_too_narrow_a_section_fails_naming_the_ring():
+    duct = waisted_tube(waist_s=0.8, waist_r=0.19, waist_len=0.25)
+    tp = task_plan(duct, stations=(0.5, 0.8), samples=80, standoff=0.12)
+    with pytest.raises(PlanError, match=r"ring 1\b.*link \w+ (is [0-9.]+ mm from the wall|is outside the duct)"):
+        plan_joints(tp, duct, CELL)
+
+
+def test_a_cell_with_other_joints_is_refused():
+    import dataclasses
+
+    duct = straight_tube()
+    tp = task_plan(duct, stations=(0.6,), samples=40)
+    joints = list(CELL.joints)
+    joints[3] = dataclasses.replace(joints[3], kind="prismatic")
+    cell = dataclasses.replace(CELL, joints=tuple(joints))
+    with pytest.raises(PlanError, match="joint j4 is prismatic"):
+        plan_joints(tp, duct, cell)
