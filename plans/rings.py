@@ -13,11 +13,14 @@ Where the ring planes go (``method``):
   reference duct, enough to spoil the interlaced film (the optimum is sharp).
 * ``normal-speed``: the same planes, with the sweep speed varied around the ring in inverse proportion
   to the local wall pitch (:mod:`plans.speeds`). Keeps the mean film but not the superposed profile's shape.
-* ``parallel`` (default): wall-pitch planes. Each plane is marched from the previous one by moving every
+* ``parallel``: wall-pitch planes. Each plane is marched from the previous one by moving every
   point of the previous ring the pitch along the wall, perpendicular to the ring, and fitting a plane to the
   moved points (least squares). The wall pitch is then uniform all round the ring; in an S whose inlet and
   outlet are parallel the planes come out parallel to one another across the bends, each ring a slightly
   tilted closed curve. Pass B's ring k is ring A_k marched by C, so the interlacing offset is exact too.
+* ``parallel-speed`` (default): the wall-pitch planes, plus the sweep speed following what is left of the
+  local wall pitch (a plane cannot follow the morphing section exactly: about ±2 % remain in the
+  reference duct, where the section's top and bottom converge faster than its sides).
 
 Rings are parametrised by the duct's section angle θ: ring k is s = σ_k(θ), found by Newton's method on
 (X(s, θ) − p_k) · m_k = 0 (p_k, m_k the plane's point and unit normal).
@@ -138,8 +141,8 @@ def ring_planes(duct: Duct, pitch_m: float, offset_m: float, method: str = "para
                 b.append(normal_plane(duct, start_m + k * pitch_m + offset_m))
             k += 1
         return a, b
-    if method != "parallel":
-        raise PlanError(f"unknown ring method {method!r} (parallel, normal, normal-speed)")
+    if method not in ("parallel", "parallel-speed"):
+        raise PlanError(f"unknown ring method {method!r} (parallel, parallel-speed, normal, normal-speed)")
     plane = normal_plane(duct, start_m)
     for _ in range(10_000):
         lo, hi = ring_span(duct, plane)
@@ -199,13 +202,17 @@ def ring_path(duct: Duct, plane: RingPlane, samples: int, direction: int) -> Rin
     return RingPath(plane, direction, s, th, X, N, T, D, arc)
 
 
-def wall_pitch_ratio(duct: Duct, path: RingPath, pitch_m: float, next_plane: RingPlane | None) -> np.ndarray:
-    """Local wall pitch / nominal pitch at each sample of ``path``: the across-ring wall distance to the
-    next ring's plane (measured by marching its wall points along ``across`` onto that plane)."""
-    if next_plane is None:
+def wall_pitch_ratio(path: RingPath, pitch_m: float, prev_plane: RingPlane | None,
+                     next_plane: RingPlane | None) -> np.ndarray:
+    """Local wall pitch / nominal pitch at each sample of ``path``: the mean of the wall distances, along
+    ``across``, to the neighbouring rings' planes (either may be None at the ends of a pass)."""
+    gaps = []
+    for plane in (prev_plane, next_plane):
+        if plane is None:
+            continue
+        gap = (plane.point - path.wall) @ plane.normal
+        rate = path.across @ plane.normal
+        gaps.append(np.abs(gap / np.where(np.abs(rate) > 0.2, rate, 0.2)))
+    if not gaps:
         return np.ones(path.s.shape)
-    # distance along the wall from each point to the next plane, to first order: the plane gap along
-    # ``across`` (the wall bends little over one pitch)
-    gap = (next_plane.point - path.wall) @ next_plane.normal
-    rate = path.across @ next_plane.normal
-    return (gap / np.where(np.abs(rate) > 0.2, rate, 0.2)) / pitch_m
+    return np.mean(gaps, axis=0) / pitch_m

@@ -41,6 +41,8 @@ VERSION = 1
 MANIFEST = "tasks.yaml"
 ARRAYS = "tasks.npz"
 OFF_MOVE_STEP_M = 0.005  # sample spacing of gun-off moves
+SPEED_COMPENSATED = ("normal-speed", "parallel-speed")  # sweep speed also follows the local wall pitch
+MIN_OFF_MOVE_S = 0.5  # a gun-off move takes at least this long (pass B repainting pass A's last ring)
 ARRAY_NAMES = ("t", "nozzle", "axis", "pattern", "spot", "spot_speed", "gun_on", "flux", "ring", "segment",
                "roll", "s")
 
@@ -187,7 +189,7 @@ def _off_move(b: _Builder, path_pts: np.ndarray, axis0, axis1, pattern0, pattern
     ax /= np.linalg.norm(ax, axis=1, keepdims=True)
     pa = (1 - u) * pattern0 + u * pattern1
     pa /= np.linalg.norm(pa, axis=1, keepdims=True)
-    t = b.t_end + want / speed
+    t = b.t_end + want * (max(arc[-1] / speed, MIN_OFF_MOVE_S) / max(arc[-1], 1e-12))
     spot = noz + standoff * ax
     b.add(True, t=t, nozzle=noz, axis=ax, pattern=pa, spot=spot, spot_speed=np.zeros(n),
           gun_on=np.zeros(n, bool), flux=np.zeros(n), ring=np.full(n, -1), segment=np.full(n, seg),
@@ -208,11 +210,12 @@ def plan_tasks(duct: Duct, process: Process,
     planes_a, planes_b = ring_planes(duct, pitch, offset, process.ring_method)
     if not planes_a:
         raise PlanError(f"{duct.name}: no ring fits in the duct (length {duct.length_m:.3f} m)")
-    order: list[tuple[str, int, RingPlane, RingPlane | None]] = []
-    for k, pl in enumerate(planes_a):
-        order.append(("A", k, pl, planes_a[k + 1] if k + 1 < len(planes_a) else None))
-    for k in range(len(planes_b) - 1, -1, -1):
-        order.append(("B", k, planes_b[k], planes_b[k + 1] if k + 1 < len(planes_b) else None))
+    order: list[tuple[str, int, RingPlane, RingPlane | None, RingPlane | None]] = []
+    for name, planes, ks in (("A", planes_a, range(len(planes_a))),
+                             ("B", planes_b, range(len(planes_b) - 1, -1, -1))):
+        for k in ks:
+            order.append((name, k, planes[k], planes[k - 1] if k > 0 else None,
+                          planes[k + 1] if k + 1 < len(planes) else None))
     total = len(order)
     M = process.samples_per_ring
     standoff = process.standoff_m
@@ -221,15 +224,12 @@ def plan_tasks(duct: Duct, process: Process,
     events: list[GunEvent] = []
     warnings: list[str] = []
     paths: list[tuple[RingPath, np.ndarray]] = []
-    for i, (pass_, k, plane, nxt) in enumerate(order):
+    for i, (pass_, _k, plane, prv, nxt) in enumerate(order):
         direction = 1 if i % 2 == 0 else -1
         path = ring_path(duct, plane, M, direction)
         ratio = None
-        if process.ring_method == "normal-speed":
-            ratio = wall_pitch_ratio(duct, path, pitch, nxt)
-            if nxt is None and k > 0:  # the last ring of a pass: use the gap to the one before
-                prev = planes_a[k - 1] if pass_ == "A" else planes_b[k - 1]
-                ratio = wall_pitch_ratio(duct, ring_path(duct, prev, M, direction), pitch, plane)
+        if process.ring_method in SPEED_COMPENSATED:
+            ratio = wall_pitch_ratio(path, pitch, prv, nxt)
         sp = ring_speeds(duct, path, process, i, ratio)
         if sp.warning:
             warnings.append(sp.warning)
@@ -249,7 +249,7 @@ def plan_tasks(duct: Duct, process: Process,
     _off_move(b, entry_pts, axis0, axis0, pat0, pat0, process.transition_speed_m_s, standoff,
               float(first_path.roll[0]), 0, duct)
     segments.append(TaskSegment("entry", 0, b.n - 1, 0.0, b.t_end))
-    for i, ((pass_, _k, plane, _), (path, v)) in enumerate(zip(order, paths, strict=True)):
+    for i, ((pass_, _k, plane, _, _), (path, v)) in enumerate(zip(order, paths, strict=True)):
         noz = path.wall + standoff * path.normal
         if i > 0:
             i0 = b.n - 1
@@ -281,6 +281,18 @@ def plan_tasks(duct: Duct, process: Process,
               process.transition_speed_m_s, standoff, float(last_path.roll[-1]), len(segments), duct)
     segments.append(TaskSegment("exit", i0, b.n - 1, 0.0, 0.0))
     arr = b.arrays()
+    # discrete fields hold from a sample to the next (a shared boundary sample starts the later segment):
+    # the gun goes on at a ring's first sample and off at its last
+    for k, sgm in enumerate(segments):
+        stop = sgm.i_end if k + 1 < len(segments) else sgm.i_end + 1
+        sl = slice(sgm.i_start, stop)
+        arr["segment"][sl] = k
+        is_ring = sgm.kind == "ring"
+        arr["gun_on"][sl] = is_ring
+        arr["flux"][sl] = process.flux_l_min if is_ring else 0.0
+        arr["ring"][sl] = sgm.ring if is_ring else -1
+    for i, sgm in enumerate(s for s in segments if s.kind == "ring"):
+        arr["spot_speed"][sgm.i_start] = paths[i][1][0]
     # segment times from their boundary samples
     fixed = []
     for sgm in segments:
