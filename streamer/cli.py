@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from cell import ConfigError
 from plans.errors import PlanError
 
-COMMANDS = ("check",)  # the order of the help text
+COMMANDS = ("check", "plan", "interlacing")  # the order of the help text
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
