@@ -146,7 +146,12 @@ class Duct:
         x_len = self._a + self._lb + self._c
         self._x_tab = np.linspace(0.0, x_len, _N_X)
         g = np.sqrt(1.0 + self._dz(self._x_tab)[1] ** 2)
-        self._s_tab = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(self._x_tab))])
+        # Simpson on each interval (midpoint from the analytic slope): s(x) to ~1e-15 m
+        xm = 0.5 * (self._x_tab[1:] + self._x_tab[:-1])
+        gm = np.sqrt(1.0 + self._dz(xm)[1] ** 2)
+        steps = (g[1:] + 4.0 * gm + g[:-1]) / 6.0 * np.diff(self._x_tab)
+        self._s_tab = np.concatenate([[0.0], np.cumsum(steps)])
+        self._dxds = 1.0 / g
         self.length_m = float(self._s_tab[-1])
         self._theta_tab = np.linspace(0.0, TWO_PI, _N_THETA, endpoint=False)
         rq = outlet.radial(self._theta_tab)
@@ -164,11 +169,22 @@ class Duct:
         s, d1, d2 = _smooth((np.asarray(x, float) - self._a) / self._lb)
         return self._h * s, self._h * d1 / self._lb, self._h * d2 / self._lb**2
 
+    def _x_of_s(self, s: np.ndarray) -> np.ndarray:
+        """x(s) by cubic Hermite interpolation of the arc-length table (dx/ds = 1/√(1 + z'²) at the knots)."""
+        k = np.clip(np.searchsorted(self._s_tab, s) - 1, 0, self._s_tab.size - 2)
+        s0, s1 = self._s_tab[k], self._s_tab[k + 1]
+        h = s1 - s0
+        u = (s - s0) / h
+        h00, h10 = (1 + 2 * u) * (1 - u) ** 2, u * (1 - u) ** 2
+        h01, h11 = u * u * (3 - 2 * u), u * u * (u - 1)
+        return (h00 * self._x_tab[k] + h10 * h * self._dxds[k] + h01 * self._x_tab[k + 1]
+                + h11 * h * self._dxds[k + 1])
+
     def _centreline(self, s) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """p, t, n (…, 3) and the signed curvature κ (…) at s; beyond the ends along the end tangents."""
         s = np.asarray(s, float)
         sc = np.clip(s, 0.0, self.length_m)
-        x = np.interp(sc, self._s_tab, self._x_tab)
+        x = self._x_of_s(sc)
         z, z1, z2 = self._dz(x)
         g = np.sqrt(1.0 + z1 * z1)
         zero = np.zeros_like(x)

@@ -70,7 +70,8 @@ def variance(c: float, d: float) -> float:
 def variance_map(c_frac, d, samples: int = 1200) -> np.ndarray:
     """v on a grid: ``c_frac`` (m,) of c/(1 − d) in [0, 1], ``d`` (n,) → (n, m), midpoint rule.
 
-    The film has kinks only, so the midpoint rule's error is O(samples⁻²) (about 1e-7 relative at 1024).
+    The film has kinks only, so the midpoint rule's error is O(samples⁻²): about 1e-7 absolute at 1200 samples
+    (1e-4 relative at the optimum), far below the ±0.02-in-d sharpness of the regions.
     Where every c/(1 − d) is a whole number of samples, set B is set A rolled by that many samples and
     v(m) = 2 R(0) + 2 R(m) with R the circular autocovariance of one set's film (one FFT per d).
     """
