@@ -189,7 +189,9 @@ def _off_move(b: _Builder, path_pts: np.ndarray, axis0, axis1, pattern0, pattern
     ax /= np.linalg.norm(ax, axis=1, keepdims=True)
     pa = (1 - u) * pattern0 + u * pattern1
     pa /= np.linalg.norm(pa, axis=1, keepdims=True)
-    t = b.t_end + want * (max(arc[-1] / speed, MIN_OFF_MOVE_S) / max(arc[-1], 1e-12))
+    duration = max(arc[-1] / speed, MIN_OFF_MOVE_S)
+    frac = want / arc[-1] if arc[-1] > 1e-9 else np.linspace(0.0, 1.0, n)  # a pause in place
+    t = b.t_end + frac * duration
     spot = noz + standoff * ax
     b.add(True, t=t, nozzle=noz, axis=ax, pattern=pa, spot=spot, spot_speed=np.zeros(n),
           gun_on=np.zeros(n, bool), flux=np.zeros(n), ring=np.full(n, -1), segment=np.full(n, seg),

@@ -1,0 +1,107 @@
+"""Ring paths: count and spacing on a straight duct, direction and hose limit, the gun on the wall normal."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from plans.duct import load_duct
+from plans.errors import PlanError
+from plans.process import Process
+from plans.rings import ring_path, ring_planes, ring_span, wall_pitch_ratio
+from plans.tasks import plan_tasks
+from tests.plans.p1_ducts import DUCT_YAML, straight
+
+
+@pytest.fixture(scope="module")
+def duct():
+    return load_duct(DUCT_YAML)
+
+
+@pytest.fixture(scope="module")
+def plan(duct):
+    return plan_tasks(duct, Process())
+
+
+@pytest.mark.parametrize("method", ["normal", "parallel"])
+def test_ring_count_and_spacing_on_a_straight_duct(method):
+    d = straight(0.4, 2.0)
+    pitch, offset = 0.16, 0.04
+    a, b = ring_planes(d, pitch, offset, method)
+    assert len(a) == math.floor(2.0 / pitch) + 1  # from the inlet edge to the last that fits
+    s_a = np.array([p.s_centre for p in a])
+    np.testing.assert_allclose(np.diff(s_a), pitch, atol=1e-9)
+    np.testing.assert_allclose([p.s_centre for p in b], s_a[: len(b)] + offset, atol=1e-9)
+    for p in a + b:
+        np.testing.assert_allclose(p.normal, [1, 0, 0], atol=1e-9)  # normal planes on a straight duct
+        lo, hi = ring_span(d, p)
+        assert hi - lo < 1e-9
+
+
+def test_parallel_planes_keep_the_wall_pitch_in_the_bends(duct):
+    pitch = 0.231 * 0.7
+    spreads = {}
+    for method in ("normal", "parallel"):
+        a, _ = ring_planes(duct, pitch, 0.04, method)
+        worst = 0.0
+        for k in range(len(a) - 1):
+            r = wall_pitch_ratio(ring_path(duct, a[k], 200, 1), pitch, None, a[k + 1])
+            worst = max(worst, float(np.max(np.abs(r - 1))))
+        spreads[method] = worst
+    assert spreads["normal"] > 0.08  # rings normal to the centreline: about ±8 % or more in the bends
+    assert spreads["parallel"] < 0.03
+    a, _ = ring_planes(duct, pitch, 0.04, "parallel")
+    angles = [math.degrees(math.atan2(p.normal[2], p.normal[0])) for p in a]
+    assert max(abs(x) for x in angles) < 3.0  # planes stay (nearly) parallel to the inlet across the S
+
+
+def test_bad_ring_parameters():
+    d = straight()
+    with pytest.raises(PlanError, match="pitch"):
+        ring_planes(d, 0.0, 0.0)
+    with pytest.raises(PlanError, match="offset"):
+        ring_planes(d, 0.1, 0.2)
+    with pytest.raises(PlanError, match="unknown ring method"):
+        ring_planes(d, 0.1, 0.02, "spiral")
+
+
+def test_rings_alternate_and_the_hose_stays_within_its_limit(plan):
+    rings = plan.rings
+    assert [r.direction for r in rings] == [1 if i % 2 == 0 else -1 for i in range(len(rings))]
+    assert [r.pass_ for r in rings] == ["A"] * plan.figures["rings_pass_a"] + ["B"] * plan.figures["rings_pass_b"]
+    roll = plan.roll
+    assert roll.max() - roll.min() <= plan.process.hose_limit_rad
+    assert np.max(np.abs(roll)) <= math.pi + 1e-9
+    assert np.max(np.abs(np.diff(roll))) < math.radians(2.0)  # continuous: no unwinding jumps
+    for r in rings:
+        sweep = plan.roll[r.i_end] - plan.roll[r.i_start]
+        assert sweep == pytest.approx(2 * math.pi * r.direction)  # one full turn, once
+
+
+def test_a_hose_limit_below_one_turn_is_refused():
+    with pytest.raises(PlanError, match="hose limit 300° is less than one turn"):
+        plan_tasks(straight(), Process(hose_limit_rad=math.radians(300.0)))
+
+
+def test_gun_axis_is_the_inward_wall_normal_at_the_standoff(plan, duct):
+    on = plan.gun_on | np.isin(np.arange(plan.t.size), [r.i_end for r in plan.rings])
+    spot, noz, axis = plan.spot[on], plan.nozzle[on], plan.axis[on]
+    s, th, rho = duct.wall_coords(spot)
+    np.testing.assert_allclose(rho, duct.radius(s, th)[0], atol=1e-7)  # the spray centre is on the wall
+    np.testing.assert_allclose(np.linalg.norm(noz - spot, axis=1), plan.process.standoff_m, atol=1e-9)
+    np.testing.assert_allclose(axis, -duct.wall_normal(s, th), atol=1e-6)
+    np.testing.assert_allclose(noz, spot + plan.process.standoff_m * duct.wall_normal(s, th), atol=1e-6)
+    assert duct.inside(noz, margin_m=0.05).all()
+    # the pattern's long axis lies in the wall, across the stroke
+    np.testing.assert_allclose(np.sum(plan.pattern[on] * axis, axis=1), 0.0, atol=1e-6)
+
+
+def test_ring_samples_are_dense_and_evenly_spaced(plan):
+    for r in plan.rings:
+        n = r.i_end - r.i_start
+        assert n == plan.process.samples_per_ring
+        step = np.linalg.norm(np.diff(plan.spot[r.i_start:r.i_end + 1], axis=0), axis=1)
+        assert step.max() / step.min() < 1.02
+        np.testing.assert_allclose(plan.spot[r.i_start], plan.spot[r.i_end], atol=1e-9)  # closed

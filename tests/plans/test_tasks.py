@@ -1,0 +1,79 @@
+"""The task plan as Planner II and the files see it: structure, timing, saving and loading."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plans.errors import PlanError
+from plans.process import Process
+from plans.tasks import ARRAYS, MANIFEST, load_tasks, plan_tasks, save_tasks
+from tests.plans.p1_ducts import straight
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_tasks(straight(0.4, 1.0), Process(samples_per_ring=120))
+
+
+def test_segments_tile_the_time_line(plan):
+    segs = plan.segments
+    assert segs[0].kind == "entry" and segs[-1].kind == "exit"
+    assert [s.kind for s in segs[1:-1]] == ["ring", "transition"] * (len(plan.rings) - 1) + ["ring"]
+    assert segs[0].t_start == 0.0 and segs[-1].t_end == plan.duration_s
+    for a, b in zip(segs, segs[1:], strict=False):
+        assert a.i_end == b.i_start and a.t_end == b.t_start
+    assert np.all(np.diff(plan.t) > 0)
+    for k, s in enumerate(segs):
+        assert np.all(plan.segment[s.i_start:s.i_end] == k)
+        assert np.all(plan.gun_on[s.i_start:s.i_end] == (s.kind == "ring"))
+
+
+def test_entry_and_exit_run_along_the_centreline(plan):
+    e, x = plan.segments[0], plan.segments[-1]
+    assert plan.nozzle[0] == pytest.approx([-plan.process.entry_m, 0, 0])
+    assert plan.nozzle[-1] == pytest.approx([-plan.process.entry_m, 0, 0])
+    entry = plan.nozzle[e.i_start:e.i_end]
+    along = entry[entry[:, 0] < plan.rings[0].plane_point[0] - 1e-9]
+    assert len(along) > 50
+    np.testing.assert_allclose(along[:, 1:], 0.0, atol=1e-12)  # on the axis until the first ring's station
+    assert not plan.gun_on[e.i_start:e.i_end].any() and not plan.gun_on[x.i_start:].any()
+
+
+def test_ring_speeds_and_resampling(plan):
+    r = plan.rings[0]
+    sl = slice(r.i_start, r.i_end + 1)
+    dt = np.diff(plan.t[sl])
+    ds = np.linalg.norm(np.diff(plan.spot[sl], axis=0), axis=1)
+    np.testing.assert_allclose(ds / dt, plan.spot_speed[sl][1:], rtol=1e-6)
+    res = plan.resample(0.01)
+    assert res["t"][1] - res["t"][0] == pytest.approx(0.01)
+    np.testing.assert_allclose(np.linalg.norm(res["axis"], axis=1), 1.0)
+    assert res["gun_on"].sum() * 0.01 == pytest.approx(plan.gun_on_s(), rel=0.01)
+
+
+def test_save_and_load_round_trip(plan, tmp_path):
+    folder = save_tasks(plan, tmp_path / "t", {"tool": "test"})
+    back = load_tasks(folder)
+    for k in ("t", "nozzle", "axis", "pattern", "spot", "gun_on", "ring", "roll"):
+        np.testing.assert_array_equal(getattr(back, k), getattr(plan, k))
+    assert back.segments == plan.segments and back.gun_events == plan.gun_events
+    assert back.process == plan.process and back.figures == plan.figures
+    assert "sha256" in (folder / MANIFEST).read_text()
+
+
+def test_tampered_arrays_are_refused(plan, tmp_path):
+    folder = save_tasks(plan, tmp_path / "t")
+    data = bytearray((folder / ARRAYS).read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (folder / ARRAYS).write_bytes(bytes(data))
+    with pytest.raises(PlanError, match="checksum mismatch"):
+        load_tasks(folder)
+
+
+def test_not_a_task_folder(tmp_path):
+    with pytest.raises(PlanError, match="cannot read"):
+        load_tasks(tmp_path)
+    (tmp_path / MANIFEST).write_text("format: something-else\n")
+    with pytest.raises(PlanError, match="not a task plan"):
+        load_tasks(tmp_path)
