@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -21,7 +23,7 @@ def test_segments_tile_the_time_line(plan):
     assert segs[0].kind == "entry" and segs[-1].kind == "exit"
     assert [s.kind for s in segs[1:-1]] == ["ring", "transition"] * (len(plan.rings) - 1) + ["ring"]
     assert segs[0].t_start == 0.0 and segs[-1].t_end == plan.duration_s
-    for a, b in zip(segs, segs[1:], strict=False):
+    for a, b in itertools.pairwise(segs):
         assert a.i_end == b.i_start and a.t_end == b.t_start
     assert np.all(np.diff(plan.t) > 0)
     for k, s in enumerate(segs):
