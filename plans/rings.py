@@ -1,29 +1,37 @@
 """Ring paths of the discontinuous peripheral method (paper 2.2.1) with interlacing (2.2.2).
 
-A ring is the closed curve where a plane cuts the duct wall; the spray centre goes once round it with the
-gun on, the gun pointing along the inward wall normal at the constant standoff. Two sets: pass A with
-rings a wall pitch P = W − D apart, pass B the same rings moved on by C = c·W. Rings alternate direction,
-so the gun's cumulative rotation about the duct axis stays within one turn (the hoses allow about 420°).
+A ring is a closed curve round the duct wall; the spray centre goes once round it with the gun on, the gun
+pointing along the inward wall normal at the constant standoff. Two sets: pass A with rings a wall pitch
+P = W − D apart, pass B the same rings moved on by C = c·W. Rings alternate direction, so the gun's
+cumulative rotation about the duct axis stays within one turn (the hoses allow about 420°).
 
-Where the ring planes go (``method``):
+Where the rings go (``method``):
 
-* ``normal``: planes normal to the centreline at s_k = k·P (pass B at C + k·P), the paper's choice. In a
-  bend the wall between two such planes is longer on the outer wall than on the inner, by the factor
-  1 − κ·v (κ the centreline curvature, v the wall point's offset along n): about ±8 % of the pitch in the
-  reference duct, enough to spoil the interlaced film (the optimum is sharp).
-* ``normal-speed``: the same planes, with the sweep speed varied around the ring in inverse proportion
-  to the local wall pitch (:mod:`plans.speeds`). Keeps the mean film but not the superposed profile's shape.
-* ``parallel``: wall-pitch planes. Each plane is marched from the previous one by moving every
-  point of the previous ring the pitch along the wall, perpendicular to the ring, and fitting a plane to the
-  moved points (least squares). The wall pitch is then uniform all round the ring; in an S whose inlet and
-  outlet are parallel the planes come out parallel to one another across the bends, each ring a slightly
-  tilted closed curve. Pass B's ring k is ring A_k marched by C, so the interlacing offset is exact too.
-* ``parallel-speed`` (default): the wall-pitch planes, plus the sweep speed following what is left of the
-  local wall pitch (a plane cannot follow the morphing section exactly: about ±2 % remain in the
-  reference duct, where the section's top and bottom converge faster than its sides).
+* ``normal``: the wall's intersections with planes normal to the centreline at s_k = k·P (pass B at
+  C + k·P), the paper's rings. In a bend the wall between two such planes is longer on the outer wall than
+  on the inner, by the factor 1 − κ·v (κ the centreline curvature, v the wall point's offset along n):
+  about ±8 % of the pitch in the reference duct, enough to spoil the interlaced film (the optimum is sharp).
+* ``normal-speed``: the same rings, with the sweep speed varied around the ring in inverse proportion to
+  the local wall pitch (:func:`wall_pitch_ratio`). Restores the mean film but not the superposed profile's
+  shape, which depends on the local overlap d.
+* ``parallel``: wall-pitch planes. Each plane is marched from the previous one by moving every point of
+  the previous ring the pitch along the wall, perpendicular to the ring, and fitting a plane to the moved
+  points (least squares). In an S whose inlet and outlet are parallel the planes come out (nearly) parallel
+  to one another across the bends, each ring a slightly tilted closed planar curve. A plane cannot follow a
+  morphing section exactly: about ±2 % of pitch remain in the reference duct.
+* ``parallel-speed``: the wall-pitch planes, with the sweep speed following that residual pitch.
+* ``offset``: wall-offset rings, the exact answer to "keep the wall pitch uniform": ring k+1 is the
+  parallel curve on the wall at distance P from ring k (every point moved P across the ring, in two half
+  steps), no longer planar. Parallel curves focus where a ring is concave ahead (they would grow cusps after
+  many steps), so each ring keeps only the first 16 Fourier modes of σ(θ): the wall pitch stays uniform to
+  about ±0.1 %, ±1 % on the last rings.
+* ``offset-speed`` (default): wall-offset rings with the sweep speed following their residual pitch.
 
-Rings are parametrised by the duct's section angle θ: ring k is s = σ_k(θ), found by Newton's method on
-(X(s, θ) − p_k) · m_k = 0 (p_k, m_k the plane's point and unit normal).
+Pass B's ring k is always ring A_k moved by C the same way, so the interlacing offset is exact too.
+
+Rings are parametrised by the duct's section angle θ: ring k is s = σ_k(θ), for a plane found by Newton's
+method on (X(s, θ) − p_k) · m_k = 0 (p_k, m_k the plane's point and unit normal), for an offset ring
+interpolated in its table.
 """
 
 from __future__ import annotations
@@ -42,16 +50,38 @@ SEAM_THETA = 1.5 * math.pi  # rings start and end at the bottom of the section (
 
 @dataclass(frozen=True)
 class RingPlane:
-    """A ring's plane: a point on it (on the centreline) [m] and its unit normal (pointing downstream)."""
+    """Where a ring lies. A plane: a point on it (on the centreline) [m] and its unit normal (downstream).
+    A wall-offset ring (``table`` set) is not planar: σ(θ_k) at θ_k = 2πk/K, interpolated periodically;
+    ``point`` and ``normal`` are then its least-squares plane (for reports and for the entry and exit)."""
 
     point: np.ndarray
     normal: np.ndarray
     s_centre: float  # station of ``point`` on the centreline [m]
+    table: np.ndarray | None = None  # (K,) σ at θ_k, for rings that are not planar
+
+
+def _table_eval(table: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """σ(θ) and dσ/dθ from a periodic table (periodic cubic Hermite with central-difference slopes)."""
+    K = table.size
+    h = TWO_PI / K
+    slope = (np.roll(table, -1) - np.roll(table, 1)) / (2 * h)
+    x = np.mod(theta, TWO_PI) / h
+    k = np.minimum(x.astype(int), K - 1)
+    u = x - k
+    k1 = (k + 1) % K
+    p0, p1, m0, m1 = table[k], table[k1], slope[k] * h, slope[k1] * h
+    s = ((2 * u**3 - 3 * u**2 + 1) * p0 + (u**3 - 2 * u**2 + u) * m0 + (-2 * u**3 + 3 * u**2) * p1
+         + (u**3 - u**2) * m1)
+    ds = ((6 * u**2 - 6 * u) * p0 + (3 * u**2 - 4 * u + 1) * m0 + (-6 * u**2 + 6 * u) * p1
+          + (3 * u**2 - 2 * u) * m1) / h
+    return s, ds
 
 
 def ring_stations(duct: Duct, plane: RingPlane, theta) -> np.ndarray:
-    """σ(θ): the station of the wall point at angle θ that lies on ``plane`` (Newton, vectorised)."""
+    """σ(θ): the station of the wall point at angle θ on the ring (a plane: Newton, vectorised)."""
     theta = np.asarray(theta, float)
+    if plane.table is not None:
+        return _table_eval(plane.table, theta)[0]
     s = np.full(theta.shape, plane.s_centre)
     for _ in range(30):
         X = duct.wall_point(s, theta)
@@ -77,7 +107,10 @@ def _ring_geometry(duct: Duct, plane: RingPlane, theta: np.ndarray):
     N = duct.wall_normal(s, theta)
     xs, xt = duct.wall_tangents(s, theta)
     # ring tangent: dX/dθ along the ring = X_s σ' + X_θ, with σ' = −(X_θ·m)/(X_s·m) from the plane equation
-    ds_dth = -(xt @ plane.normal) / (xs @ plane.normal)
+    if plane.table is not None:
+        ds_dth = _table_eval(plane.table, theta)[1]
+    else:
+        ds_dth = -(xt @ plane.normal) / (xs @ plane.normal)
     T = xs * ds_dth[:, None] + xt
     T /= np.linalg.norm(T, axis=1, keepdims=True)
     D = np.cross(T, N)
@@ -116,6 +149,47 @@ def march(duct: Duct, plane: RingPlane, distance_m: float) -> RingPlane:
     return RingPlane(p, m, s_c)
 
 
+_OFFSET_POINTS = 720  # table size of wall-offset rings
+_OFFSET_MODES = 16  # Fourier modes of σ(θ) kept for a wall-offset ring
+
+
+def march_offset(duct: Duct, ring: RingPlane, distance_m: float) -> RingPlane:
+    """The wall-offset ring ``distance_m`` downstream of ``ring``: every point moved that far along the wall,
+    perpendicular to the ring (the parallel curve on the wall), tabulated as σ(θ)."""
+    theta = np.linspace(0.0, TWO_PI, _OFFSET_POINTS, endpoint=False)
+    X = None
+    W = None
+    for half in (0.5, 0.5):  # two half steps, the direction re-taken on the wall half way
+        if W is None:
+            _, X, _, _, D = _ring_geometry(duct, ring, theta)
+            start = X
+        else:
+            s_mid, th_mid, _ = duct.wall_coords(W)
+            N = duct.wall_normal(s_mid, th_mid)
+            T = np.roll(W, -1, axis=0) - np.roll(W, 1, axis=0)
+            D = np.cross(T, N)
+            xs, _ = duct.wall_tangents(s_mid, th_mid)
+            D *= np.sign(np.sum(D * xs, axis=1))[:, None]
+            D /= np.linalg.norm(D, axis=1, keepdims=True)
+            start = W
+        moved = start + half * distance_m * D
+        s, th, _ = duct.wall_coords(moved)
+        W = duct.wall_point(s, th)
+    s, th, _ = duct.wall_coords(W)
+    order = np.argsort(th)
+    th_s, s_s = th[order], s[order]
+    table = np.interp(theta, np.concatenate([th_s - TWO_PI, th_s, th_s + TWO_PI]), np.tile(s_s, 3))
+    # parallel curves amplify short wiggles step after step: keep the ring's smooth shape only
+    spec = np.fft.rfft(table)
+    spec[_OFFSET_MODES + 1:] = 0.0
+    table = np.fft.irfft(spec, n=_OFFSET_POINTS)
+    c = W.mean(axis=0)
+    _, _, vt = np.linalg.svd(W - c, full_matrices=False)
+    m = vt[-1] if vt[-1] @ duct.frame(float(duct.locate(c)))[1] > 0 else -vt[-1]
+    s_c = float(duct.locate(c))
+    return RingPlane(duct.centre(s_c), m, s_c, table)
+
+
 def ring_span(duct: Duct, plane: RingPlane, m: int = 180) -> tuple[float, float]:
     """Least and greatest station of the ring's wall points [m]."""
     s = ring_stations(duct, plane, np.linspace(0.0, TWO_PI, m, endpoint=False))
@@ -141,8 +215,10 @@ def ring_planes(duct: Duct, pitch_m: float, offset_m: float, method: str = "para
                 b.append(normal_plane(duct, start_m + k * pitch_m + offset_m))
             k += 1
         return a, b
-    if method not in ("parallel", "parallel-speed"):
-        raise PlanError(f"unknown ring method {method!r} (parallel, parallel-speed, normal, normal-speed)")
+    if method not in ("parallel", "parallel-speed", "offset", "offset-speed"):
+        raise PlanError(f"unknown ring method {method!r} (offset, offset-speed, parallel, parallel-speed, "
+                        "normal, normal-speed)")
+    step = march_offset if method.startswith("offset") else march
     plane = normal_plane(duct, start_m)
     for _ in range(10_000):
         lo, hi = ring_span(duct, plane)
@@ -150,13 +226,13 @@ def ring_planes(duct: Duct, pitch_m: float, offset_m: float, method: str = "para
             break
         a.append(plane)
         if offset_m > 0:
-            pb = march(duct, plane, offset_m)
+            pb = step(duct, plane, offset_m)
             lo_b, hi_b = ring_span(duct, pb)
             if hi_b <= L + 1e-6 and lo_b >= -1e-6:
                 b.append(pb)
         else:
             b.append(plane)
-        plane = march(duct, plane, pitch_m)
+        plane = step(duct, plane, pitch_m)
     return a, b
 
 
@@ -202,17 +278,25 @@ def ring_path(duct: Duct, plane: RingPlane, samples: int, direction: int) -> Rin
     return RingPath(plane, direction, s, th, X, N, T, D, arc)
 
 
-def wall_pitch_ratio(path: RingPath, pitch_m: float, prev_plane: RingPlane | None,
-                     next_plane: RingPlane | None) -> np.ndarray:
-    """Local wall pitch / nominal pitch at each sample of ``path``: the mean of the wall distances, along
-    ``across``, to the neighbouring rings' planes (either may be None at the ends of a pass)."""
+def wall_pitch_ratio(duct: Duct, path: RingPath, pitch_m: float, prev_ring: RingPlane | None,
+                     next_ring: RingPlane | None) -> np.ndarray:
+    """Local wall pitch / nominal pitch at each sample of ``path``: the mean of the wall distances to the
+    neighbouring rings (either may be None at the ends of a pass), measured across the ring.
+
+    At the sample's angle θ the neighbour lies at σ'(θ); the wall length between them along the s-line is
+    |X_s| · (σ' − σ) (|X_s| at the middle station), and across the ring it is that times cos ψ, ψ the angle
+    between the s-line and the ring's across direction.
+    """
     gaps = []
-    for plane in (prev_plane, next_plane):
-        if plane is None:
+    for ring in (prev_ring, next_ring):
+        if ring is None:
             continue
-        gap = (plane.point - path.wall) @ plane.normal
-        rate = path.across @ plane.normal
-        gaps.append(np.abs(gap / np.where(np.abs(rate) > 0.2, rate, 0.2)))
+        s_n = ring_stations(duct, ring, path.theta_unwrapped)
+        mid = 0.5 * (s_n + path.s)
+        xs, _ = duct.wall_tangents(mid, path.theta_unwrapped)
+        g = np.linalg.norm(xs, axis=1)
+        cos_psi = np.abs(np.sum(xs * path.across, axis=1)) / g
+        gaps.append(np.abs(s_n - path.s) * g * cos_psi)
     if not gaps:
         return np.ones(path.s.shape)
     return np.mean(gaps, axis=0) / pitch_m

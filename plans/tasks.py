@@ -41,7 +41,7 @@ VERSION = 1
 MANIFEST = "tasks.yaml"
 ARRAYS = "tasks.npz"
 OFF_MOVE_STEP_M = 0.005  # sample spacing of gun-off moves
-SPEED_COMPENSATED = ("normal-speed", "parallel-speed")  # sweep speed also follows the local wall pitch
+SPEED_COMPENSATED = ("normal-speed", "parallel-speed", "offset-speed")  # sweep speed also follows the local wall pitch
 MIN_OFF_MOVE_S = 0.5  # a gun-off move takes at least this long (pass B repainting pass A's last ring)
 ARRAY_NAMES = ("t", "nozzle", "axis", "pattern", "spot", "spot_speed", "gun_on", "flux", "ring", "segment",
                "roll", "s")
@@ -231,7 +231,7 @@ def plan_tasks(duct: Duct, process: Process,
         path = ring_path(duct, plane, M, direction)
         ratio = None
         if process.ring_method in SPEED_COMPENSATED:
-            ratio = wall_pitch_ratio(path, pitch, prv, nxt)
+            ratio = wall_pitch_ratio(duct, path, pitch, prv, nxt)
         sp = ring_speeds(duct, path, process, i, ratio)
         if sp.warning:
             warnings.append(sp.warning)

@@ -59,7 +59,7 @@ def test_explicit_interlacing_and_table(tmp_path):
     ({"interlacing": {"overlap_d": 0.3, "interlacing_c": 0.8}}, r"interlacing.interlacing_c: must be at most"),
     ({"interlacing": {"overlap_d": 0.6, "interlacing_c": 0.1}}, r"interlacing.overlap_d: must be <= 0.5"),
     ({"interlacing": {"enabled": "yes"}}, r"interlacing.enabled: expected true or false"),
-    ({"rings": {"method": "spiral"}}, r"rings.method: must be one of parallel, parallel-speed"),
+    ({"rings": {"method": "spiral"}}, r"rings.method: must be one of offset, offset-speed"),
     ({"rings": {"hose_limit_deg": 300}}, r"rings.hose_limit_deg: must be >= 360"),
     ({"rings": {"samples_per_ring": 10}}, r"rings.samples_per_ring: expected an integer in \[36, 20000\]"),
     ({"rings": {"samples_per_ring": 400.5}}, r"rings.samples_per_ring"),

@@ -40,21 +40,38 @@ def test_ring_count_and_spacing_on_a_straight_duct(method):
         assert hi - lo < 1e-9
 
 
-def test_parallel_planes_keep_the_wall_pitch_in_the_bends(duct):
-    pitch = 0.231 * 0.7
-    spreads = {}
-    for method in ("normal", "parallel"):
-        a, _ = ring_planes(duct, pitch, 0.04, method)
-        worst = 0.0
+def test_wall_pitch_in_the_bends_by_method(duct):
+    pitch, offset = 0.231 * 0.7, 0.04
+    spreads, offsets = {}, {}
+    for method in ("normal", "parallel", "offset"):
+        a, b = ring_planes(duct, pitch, offset, method)
+        worst = worst_b = 0.0
         for k in range(len(a) - 1):
-            r = wall_pitch_ratio(ring_path(duct, a[k], 200, 1), pitch, None, a[k + 1])
+            path = ring_path(duct, a[k], 200, 1)
+            r = wall_pitch_ratio(duct, path, pitch, None, a[k + 1])
             worst = max(worst, float(np.max(np.abs(r - 1))))
-        spreads[method] = worst
+            if k < len(b):
+                rb = wall_pitch_ratio(duct, path, offset, None, b[k])
+                worst_b = max(worst_b, float(np.max(np.abs(rb - 1))))
+        spreads[method], offsets[method] = worst, worst_b
     assert spreads["normal"] > 0.08  # rings normal to the centreline: about ±8 % or more in the bends
     assert spreads["parallel"] < 0.03
-    a, _ = ring_planes(duct, pitch, 0.04, "parallel")
+    assert spreads["offset"] < 0.025  # ±0.1 % in the S, up to ±2 % on the last rings (the ring is smoothed)
+    assert offsets["parallel"] < 0.03 and offsets["offset"] < 0.01  # pass B sits C on from pass A
+    a, _ = ring_planes(duct, pitch, offset, "parallel")
     angles = [math.degrees(math.atan2(p.normal[2], p.normal[0])) for p in a]
     assert max(abs(x) for x in angles) < 3.0  # planes stay (nearly) parallel to the inlet across the S
+
+
+def test_wall_offset_rings_are_closed_smooth_curves(duct):
+    a, _ = ring_planes(duct, 0.16, 0.04, "offset")
+    assert a[0].table is None  # the first ring is the inlet's normal plane
+    for ring in a[1:]:
+        assert ring.table is not None and 0.0 <= ring.table.min() and ring.table.max() <= duct.length_m
+        path = ring_path(duct, ring, 400, 1)
+        np.testing.assert_allclose(path.wall[0], path.wall[-1], atol=1e-9)
+        turn = np.degrees(np.arccos(np.clip(np.sum(path.tangent[1:] * path.tangent[:-1], axis=1), -1, 1)))
+        assert turn.max() < 3.0  # no kinks: at most 3° between samples 6 mm apart
 
 
 def test_bad_ring_parameters():
