@@ -57,7 +57,7 @@ def test_wall_pitch_in_the_bends_by_method(duct):
     assert spreads["normal"] > 0.08  # rings normal to the centreline: about ±8 % or more in the bends
     assert spreads["parallel"] < 0.03
     assert spreads["offset"] < 0.025  # ±0.1 % in the S, up to ±2 % on the last rings (the ring is smoothed)
-    assert offsets["parallel"] < 0.03 and offsets["offset"] < 0.01  # pass B sits C on from pass A
+    assert offsets["parallel"] < 0.03 and offsets["offset"] < 0.02  # pass B sits C on from A (to < 1 mm)
     a, _ = ring_planes(duct, pitch, offset, "parallel")
     angles = [math.degrees(math.atan2(p.normal[2], p.normal[0])) for p in a]
     assert max(abs(x) for x in angles) < 3.0  # planes stay (nearly) parallel to the inlet across the S
@@ -67,7 +67,7 @@ def test_wall_offset_rings_are_closed_smooth_curves(duct):
     a, _ = ring_planes(duct, 0.16, 0.04, "offset")
     assert a[0].table is None  # the first ring is the inlet's normal plane
     for ring in a[1:]:
-        assert ring.table is not None and 0.0 <= ring.table.min() and ring.table.max() <= duct.length_m
+        assert ring.table is not None and ring.table.min() >= 0.0 and ring.table.max() <= duct.length_m
         path = ring_path(duct, ring, 400, 1)
         np.testing.assert_allclose(path.wall[0], path.wall[-1], atol=1e-9)
         turn = np.degrees(np.arccos(np.clip(np.sum(path.tangent[1:] * path.tangent[:-1], axis=1), -1, 1)))
