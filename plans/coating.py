@@ -340,6 +340,12 @@ def simulate(duct: Duct, record: SprayRecord, process: Process, design_m: float,
     return c
 
 
+def design_thickness_m(process: Process, pitch_m: float, passes: int = 2) -> float:
+    """The design dry film of ``passes`` sets of rings at wall pitch ``pitch_m`` on a plane:
+    passes · Q ζ η0 / (V0 P) [m] (what 1.0 means in the statistics)."""
+    return process.design_film_m(pitch_m, passes)
+
+
 def simulate_tasks(duct: Duct, plan, grid: WallGrid | None = None) -> Coating:
     """The film a :class:`plans.tasks.TaskPlan` would leave as planned."""
     return simulate(duct, SprayRecord.from_tasks(plan), plan.process, plan.design_thickness_m(), grid)

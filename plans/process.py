@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from plans._reader import Reader, read_yaml
+from plans.errors import PlanError
 
 RING_METHODS = ("offset", "offset-speed", "parallel", "parallel-speed", "normal", "normal-speed")
 
@@ -65,6 +66,12 @@ class Process:
     def beta(self, curvature_per_m) -> np.ndarray:
         """β = η(κ) / η(0): the speed ratio of paper eq. 20 against a plane."""
         return self.eta(curvature_per_m) / float(self.eta(0.0))
+
+    def design_film_m(self, pitch_m: float, passes: int = 2) -> float:
+        """Dry film of ``passes`` sets of rings at wall pitch ``pitch_m`` on a plane: passes · Q ζ η0 / (V0 P)
+        [m] (eq. 17 per set; the 1.0 of the coating statistics)."""
+        return passes * self.flux_m3_s * self.solids_fraction * float(self.eta(0.0)) / (
+            self.base_speed_m_s * pitch_m)
 
     def with_(self, **kw) -> Process:
         return replace(self, **kw)
@@ -147,6 +154,15 @@ def parse_process(data: Any, file: str = "<process>") -> Process:
     kw["edge_band_m"] = c.num("edge_band_m", d.edge_band_m, lo=0.0, hi=1.0)
     kw["tolerance"] = c.num("tolerance", d.tolerance, lo=0.0, lo_open=True, hi=1.0)
     return Process(**kw)
+
+
+def check_against_cell(process: Process, cell) -> None:
+    """Refuse a process the cell's gun cannot run: its flux outside the gun node's range."""
+    lo, hi = cell.gun.flux_min_l_min, cell.gun.flux_max_l_min
+    if not lo <= process.flux_l_min <= hi:
+        where = f"{process.source}: " if process.source else "process defaults: "
+        raise PlanError(f"{where}spray.flux_l_min: {process.flux_l_min:g} L/min is outside the gun's range "
+                        f"[{lo:g}, {hi:g}] L/min in the cell {cell.name!r}")
 
 
 def load_process(path: str | Path | None = None) -> Process:

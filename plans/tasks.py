@@ -121,8 +121,7 @@ class TaskPlan:
 
     def design_thickness_m(self) -> float:
         """Dry film both passes leave on a plane: 2 Q ζ η0 / (V0 P) [m]."""
-        p = self.process
-        return 2.0 * p.flux_m3_s * p.solids_fraction * float(p.eta(0.0)) / (p.base_speed_m_s * self.pitch_m)
+        return self.process.design_film_m(self.pitch_m)
 
     def ring_samples(self, ring: int) -> slice:
         seg = next(s for s in self.rings if s.ring == ring)

@@ -22,7 +22,7 @@ from pathlib import Path
 from cell import load_cell
 from plans import coating, interlacing
 from plans.duct import load_duct
-from plans.process import load_process
+from plans.process import check_against_cell, load_process
 from plans.tasks import plan_tasks, save_tasks
 from streamer.cli import UsageError, emit_json
 
@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"plan: {out} exists and is not a folder")
     cell = load_cell(args.cell)
     process = load_process(args.process)
+    check_against_cell(process, cell)
     duct = load_duct(args.duct, standoff_m=process.standoff_m)
     show = not args.json and sys.stderr.isatty()
     t0 = time.perf_counter()

@@ -75,3 +75,12 @@ def test_interlacing_regions_and_point(tmp_path):
 def test_interlacing_bad_arguments(args, match):
     r = ductpaint("interlacing", *args)
     assert r.returncode == 2 and match in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_flux_the_gun_cannot_give_is_refused(tmp_path):
+    proc = tmp_path / "p.yaml"
+    proc.write_text("spray:\n  flux_l_min: 4.5\n")
+    r = ductpaint("plan", "--duct", str(DUCT_YAML), "--cell", str(CELL_YAML), "-o", str(tmp_path / "o"),
+                  "--tasks-only", "--process", str(proc))
+    assert r.returncode == 2 and "spray.flux_l_min: 4.5 L/min is outside the gun's range" in r.stderr
+    assert not (tmp_path / "o").exists()

@@ -134,3 +134,8 @@ def test_the_alternatives_are_worse(reference):
 def test_coating_map_is_written(reference, tmp_path):
     p = coating.figure(reference["chosen"], tmp_path / "coat.png", "test")
     assert p.stat().st_size > 10_000
+
+
+def test_design_thickness_matches_the_task_plan(cylinder):
+    _, plan, _ = cylinder
+    assert coating.design_thickness_m(plan.process, plan.pitch_m) == pytest.approx(plan.design_thickness_m())
