@@ -263,6 +263,16 @@ class Duct:
         r, r1, r2, _ = self.radius(s, theta)
         return (r * r + 2 * r1 * r1 - r * r2) / (r * r + r1 * r1) ** 1.5
 
+    def wall_normal_at(self, points) -> np.ndarray:
+        """Inward unit wall normal at the wall points nearest (radially, in their section) to ``points``."""
+        s, theta, _ = self.wall_coords(points)
+        return self.wall_normal(s, theta)
+
+    def wall_curvature_at(self, points) -> np.ndarray:
+        """Peripheral wall curvature [1/m] at the wall points nearest (radially) to ``points``."""
+        s, theta, _ = self.wall_coords(points)
+        return self.wall_curvature(s, theta)
+
     def section(self, s: float, m: int = 256) -> np.ndarray:
         """m wall points of the cross-section at s, at θ_k = 2πk/m (m, 3)."""
         return self.wall_point(np.full(m, float(s)), np.linspace(0.0, TWO_PI, m, endpoint=False))

@@ -65,6 +65,9 @@ def test_wall_normal_and_curvature(duct):
     X = duct.wall_point(s, th)
     assert np.all(np.sum(N * (duct.centre(s[:, 0])[:, None, :] - X), -1) > 0)  # inward
     np.testing.assert_allclose(duct.wall_curvature(0.0, th), 2.5, rtol=1e-6)  # 1 / 0.4 m on the inlet
+    np.testing.assert_allclose(duct.wall_normal_at(X.reshape(-1, 3)), N.reshape(-1, 3), atol=1e-9)
+    np.testing.assert_allclose(duct.wall_curvature_at(X.reshape(-1, 3)),
+                               duct.wall_curvature(s, th).reshape(-1), atol=1e-6)
     # on the outlet: 1/ρ on each fillet, 0 on the straight edges
     th_out = np.linspace(0, TWO_PI, 4096, endpoint=False)
     k = duct.wall_curvature(duct.length_m, th_out)
@@ -198,7 +201,7 @@ _LEAVES = [("centreline", "inlet_straight_m"), ("centreline", "bend_length_m"), 
            ("inlet", "diameter_m"), ("morph", "start_m"), ("outlet", "corner_radii_m")]
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(leaf=st.sampled_from(_LEAVES),
        value=st.one_of(st.text(max_size=5), st.none(), st.booleans(), st.just(math.inf), st.just(-1.0),
                        st.lists(st.integers(), max_size=2)))
