@@ -139,8 +139,12 @@ class _Bar:
         return update
 
     def step(self, label: str) -> None:
-        if self.progress is not None:
-            self.progress.add_task(label, total=1, completed=0)
+        """A stage without its own count: shown until the next stage starts."""
+        if self.progress is None:
+            return
+        if self.current is not None:
+            self.progress.update(self.current, completed=1)
+        self.current = self.progress.add_task(label, total=1, completed=0)
 
 
 def _print(r: dict) -> None:
