@@ -27,8 +27,10 @@ r_q(θ) with a C2 weight w(s) (the same quintic S over the morph interval):
 
 The outlet is a convex quadrangle given by its four corner points (u along b, v along n, the centreline at
 (0, 0)) with a fillet of its own radius at each corner; r_q(θ) is the exact distance from the centre to its
-boundary along the ray θ. A radial blend of two star-shaped curves is star-shaped, so no section between
-them can self-intersect.
+boundary along the ray θ, smoothed with a Gaussian of σ = 2 cm of wall so that the curvature is continuous
+where a fillet meets an edge (a real duct's is; the wall moves by less than a millimetre, and the gun's axis
+then turns without jumps in angular rate). A radial blend of two star-shaped curves is star-shaped, so no
+section between them can self-intersect.
 
 Wall curvature (peripheral, in the section plane; positive where the wall is concave seen from inside, i.e.
 the section convex): κ_w = (r² + 2 r_θ² − r r_θθ) / (r² + r_θ²)^{3/2} [1/m]. Wall normal: the unit vector
@@ -58,6 +60,7 @@ STANDOFF_CURVATURE_LIMIT = 0.95  # κ_w · standoff must stay below this (the no
 STANDOFF_CLEARANCE_M = 0.05  # the nozzle keeps this much room between itself and the centreline
 FOLD_MARGIN = 0.05  # 1 − κ v must stay above this
 _N_THETA = 4096  # samples of the outlet's radial function
+BLEND_M = 0.02  # fillet-to-edge blending (σ of a Gaussian along the outlet's wall)
 _N_X = 20001  # samples of the arc-length table
 TWO_PI = 2.0 * math.pi
 
@@ -157,10 +160,14 @@ class Duct:
         rq = outlet.radial(self._theta_tab)
         if not np.all(np.isfinite(rq)):
             raise PlanError("outlet section does not enclose the centreline")
-        h = TWO_PI / _N_THETA
-        self._rq = rq
-        self._rq1 = (np.roll(rq, -1) - np.roll(rq, 1)) / (2 * h)
-        self._rq2 = (np.roll(rq, -1) - 2 * rq + np.roll(rq, 1)) / (h * h)
+        # blend the fillets into the edges (Gaussian over about ±BLEND_M of wall): the curvature becomes
+        # continuous, so the gun's axis turns without jumps in angular rate; the wall moves by < 1 mm
+        k = np.fft.rfftfreq(_N_THETA, d=1.0 / _N_THETA)
+        sigma = BLEND_M / float(np.mean(rq))
+        spec = np.fft.rfft(rq) * np.exp(-0.5 * (k * sigma) ** 2)
+        self._rq = np.fft.irfft(spec, n=_N_THETA)
+        self._rq1 = np.fft.irfft(spec * (1j * k), n=_N_THETA)
+        self._rq2 = np.fft.irfft(spec * (-(k**2)), n=_N_THETA)
         self._b = np.array([0.0, -1.0, 0.0])
 
     # --- centreline -------------------------------------------------------------------------------------

@@ -68,13 +68,14 @@ def test_wall_normal_and_curvature(duct):
     np.testing.assert_allclose(duct.wall_normal_at(X.reshape(-1, 3)), N.reshape(-1, 3), atol=1e-9)
     np.testing.assert_allclose(duct.wall_curvature_at(X.reshape(-1, 3)),
                                duct.wall_curvature(s, th).reshape(-1), atol=1e-6)
-    # on the outlet: 1/ρ on each fillet, 0 on the straight edges
+    # on the outlet: 1/ρ on each fillet, (nearly) 0 on the straight edges
     th_out = np.linspace(0, TWO_PI, 4096, endpoint=False)
     k = duct.wall_curvature(duct.length_m, th_out)
     radii = duct.outlet.radii
     for r in radii:
         assert np.any(np.abs(k - 1 / r) < 0.02)
-    assert np.sum(np.abs(k) < 1e-3) > 300
+    assert np.sum(np.abs(k) < 0.02) > 300  # the edges: curvature radius beyond 50 m (< 0.1 mm of sag)
+    assert np.max(np.abs(np.diff(k))) < 0.1  # fillets blend into the edges: no jumps in curvature
 
 
 def test_locate_and_inside(duct):
