@@ -15,6 +15,7 @@ outlet:
   # left-top, left-bottom; each with its own fillet radius (must exceed the gun standoff / 0.95)
   corners_m: [[0.385, -0.295], [0.365, 0.310], [-0.375, 0.300], [-0.370, -0.300]]
   corner_radii_m: [0.19, 0.22, 0.20, 0.24]
+  blend_m: 0.02            # fillets blend into the edges over about this much wall (curvature continuous)
 morph:                     # where the section changes from the circle to the quadrangle (arc length)
   start_m: 0.30
   end_m: 2.70

@@ -27,10 +27,10 @@ r_q(θ) with a C2 weight w(s) (the same quintic S over the morph interval):
 
 The outlet is a convex quadrangle given by its four corner points (u along b, v along n, the centreline at
 (0, 0)) with a fillet of its own radius at each corner; r_q(θ) is the exact distance from the centre to its
-boundary along the ray θ, smoothed with a Gaussian of σ = 2 cm of wall so that the curvature is continuous
-where a fillet meets an edge (a real duct's is; the wall moves by less than a millimetre, and the gun's axis
-then turns without jumps in angular rate). A radial blend of two star-shaped curves is star-shaped, so no
-section between them can self-intersect.
+boundary along the ray θ, smoothed with a Gaussian of σ = ``blend_m`` (default 2 cm) of wall so that the
+curvature is continuous where a fillet meets an edge (a real duct's is; at 2 cm the wall moves by less than a
+millimetre, and the gun's axis then turns without jumps in angular rate). A radial blend of two star-shaped
+curves is star-shaped, so no section between them can self-intersect.
 
 Wall curvature (peripheral, in the section plane; positive where the wall is concave seen from inside, i.e.
 the section convex): κ_w = (r² + 2 r_θ² − r r_θθ) / (r² + r_θ²)^{3/2} [1/m]. Wall normal: the unit vector
@@ -60,7 +60,7 @@ STANDOFF_CURVATURE_LIMIT = 0.95  # κ_w · standoff must stay below this (the no
 STANDOFF_CLEARANCE_M = 0.05  # the nozzle keeps this much room between itself and the centreline
 FOLD_MARGIN = 0.05  # 1 − κ v must stay above this
 _N_THETA = 4096  # samples of the outlet's radial function
-BLEND_M = 0.02  # fillet-to-edge blending (σ of a Gaussian along the outlet's wall)
+BLEND_M = 0.02  # default fillet-to-edge blending (σ of a Gaussian along the outlet's wall) [m]
 _N_X = 20001  # samples of the arc-length table
 TWO_PI = 2.0 * math.pi
 
@@ -139,7 +139,7 @@ class Duct:
 
     def __init__(self, name: str, inlet_straight_m: float, bend_length_m: float, outlet_straight_m: float,
                  offset_m: float, inlet_diameter_m: float, outlet: Outlet, morph_start_m: float,
-                 morph_end_m: float, source: Path | None = None) -> None:
+                 morph_end_m: float, source: Path | None = None, blend_m: float = BLEND_M) -> None:
         self.name = name
         self.source = source
         self._a, self._lb, self._c, self._h = inlet_straight_m, bend_length_m, outlet_straight_m, offset_m
@@ -160,10 +160,11 @@ class Duct:
         rq = outlet.radial(self._theta_tab)
         if not np.all(np.isfinite(rq)):
             raise PlanError("outlet section does not enclose the centreline")
-        # blend the fillets into the edges (Gaussian over about ±BLEND_M of wall): the curvature becomes
-        # continuous, so the gun's axis turns without jumps in angular rate; the wall moves by < 1 mm
+        # blend the fillets into the edges (Gaussian of σ = blend_m of wall): the curvature becomes
+        # continuous, so the gun's axis turns without jumps in angular rate (0.02 m: the wall moves < 1 mm)
         k = np.fft.rfftfreq(_N_THETA, d=1.0 / _N_THETA)
-        sigma = BLEND_M / float(np.mean(rq))
+        self.blend_m = blend_m
+        sigma = blend_m / float(np.mean(rq))
         spec = np.fft.rfft(rq) * np.exp(-0.5 * (k * sigma) ** 2)
         self._rq = np.fft.irfft(spec, n=_N_THETA)
         self._rq1 = np.fft.irfft(spec * (1j * k), n=_N_THETA)
@@ -389,7 +390,7 @@ _CENTRELINE = {"inlet_straight_m", "bend_length_m", "outlet_straight_m", "offset
 
 
 def _outlet(r: Reader) -> Outlet:
-    r.mapping({"corners_m", "corner_radii_m"}, {"corners_m", "corner_radii_m"})
+    r.mapping({"corners_m", "corner_radii_m", "blend_m"}, {"corners_m", "corner_radii_m"})
     cr = r.sub("corners_m")
     if not isinstance(cr.data, list) or len(cr.data) != 4:
         got = f"{len(cr.data)} points" if isinstance(cr.data, list) else kind_of(cr.data)
@@ -438,19 +439,20 @@ def parse_duct(data, file: str = "<duct>", standoff_m: float = DEFAULT_STANDOFF_
     inlet.mapping({"diameter_m"}, {"diameter_m"})
     dia = inlet.num("diameter_m", lo=0.0, lo_open=True)
     outlet = _outlet(r.sub("outlet"))
+    blend = r.sub("outlet").num("blend_m", BLEND_M, lo=0.005, hi=0.1)
     x_len = a + lb + co
     m = r.sub_or_empty("morph")
     m.mapping({"start_m", "end_m"}, set())
     start = m.num("start_m", 0.0, lo=0.0)
     end = m.num("end_m", x_len, lo=0.0)
     try:
-        duct = Duct(name, a, lb, co, h, dia, outlet, 0.0, 1.0)
+        duct = Duct(name, a, lb, co, h, dia, outlet, 0.0, 1.0, blend_m=blend)
     except PlanError as exc:
         raise r.fail(str(exc), "outlet") from None
     if not start < end <= duct.length_m + 1e-9:
         raise m.fail(f"need 0 <= start_m < end_m <= the centreline length {duct.length_m:.3f} m, got "
                      f"[{start:g}, {end:g}]", "end_m")
-    duct = Duct(name, a, lb, co, h, dia, outlet, start, end)
+    duct = Duct(name, a, lb, co, h, dia, outlet, start, end, blend_m=blend)
     duct._check_fold(file)
     duct.check_standoff(standoff_m, file)
     return duct

@@ -157,6 +157,7 @@ _DELETE = object()
     (("outlet", "corner_radii_m"), [0.35, 0.35, 0.2, 0.2], r"outlet.corner_radii_m: the fillets of corners"),
     (("outlet", "corner_radii_m"), [0.19, 0.22, 0.2], r"expected 4 numbers"),
     (("morph", "end_m"), 9.0, r"morph.end_m: need 0 <= start_m < end_m"),
+    (("outlet", "blend_m"), 0.5, r"outlet.blend_m: must be <= 0.1"),
 ])
 def test_bad_duct_files_are_refused(path, value, match):
     _refused(_with(path, value), match)
