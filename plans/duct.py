@@ -27,8 +27,10 @@ r_q(θ) with a C2 weight w(s) (the same quintic S over the morph interval):
 
 The outlet is a convex quadrangle given by its four corner points (u along b, v along n, the centreline at
 (0, 0)) with a fillet of its own radius at each corner; r_q(θ) is the exact distance from the centre to its
-boundary along the ray θ. A radial blend of two star-shaped curves is star-shaped, so no section between
-them can self-intersect.
+boundary along the ray θ, smoothed with a Gaussian of σ = ``blend_m`` (default 2 cm) of wall so that the
+curvature is continuous where a fillet meets an edge (a real duct's is; at 2 cm the wall moves by less than a
+millimetre, and the gun's axis then turns without jumps in angular rate). A radial blend of two star-shaped
+curves is star-shaped, so no section between them can self-intersect.
 
 Wall curvature (peripheral, in the section plane; positive where the wall is concave seen from inside, i.e.
 the section convex): κ_w = (r² + 2 r_θ² − r r_θθ) / (r² + r_θ²)^{3/2} [1/m]. Wall normal: the unit vector
@@ -58,6 +60,7 @@ STANDOFF_CURVATURE_LIMIT = 0.95  # κ_w · standoff must stay below this (the no
 STANDOFF_CLEARANCE_M = 0.05  # the nozzle keeps this much room between itself and the centreline
 FOLD_MARGIN = 0.05  # 1 − κ v must stay above this
 _N_THETA = 4096  # samples of the outlet's radial function
+BLEND_M = 0.02  # default fillet-to-edge blending (σ of a Gaussian along the outlet's wall) [m]
 _N_X = 20001  # samples of the arc-length table
 TWO_PI = 2.0 * math.pi
 
@@ -136,7 +139,7 @@ class Duct:
 
     def __init__(self, name: str, inlet_straight_m: float, bend_length_m: float, outlet_straight_m: float,
                  offset_m: float, inlet_diameter_m: float, outlet: Outlet, morph_start_m: float,
-                 morph_end_m: float, source: Path | None = None) -> None:
+                 morph_end_m: float, source: Path | None = None, blend_m: float = BLEND_M) -> None:
         self.name = name
         self.source = source
         self._a, self._lb, self._c, self._h = inlet_straight_m, bend_length_m, outlet_straight_m, offset_m
@@ -146,16 +149,26 @@ class Duct:
         x_len = self._a + self._lb + self._c
         self._x_tab = np.linspace(0.0, x_len, _N_X)
         g = np.sqrt(1.0 + self._dz(self._x_tab)[1] ** 2)
-        self._s_tab = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(self._x_tab))])
+        # Simpson on each interval (midpoint from the analytic slope): s(x) to ~1e-15 m
+        xm = 0.5 * (self._x_tab[1:] + self._x_tab[:-1])
+        gm = np.sqrt(1.0 + self._dz(xm)[1] ** 2)
+        steps = (g[1:] + 4.0 * gm + g[:-1]) / 6.0 * np.diff(self._x_tab)
+        self._s_tab = np.concatenate([[0.0], np.cumsum(steps)])
+        self._dxds = 1.0 / g
         self.length_m = float(self._s_tab[-1])
         self._theta_tab = np.linspace(0.0, TWO_PI, _N_THETA, endpoint=False)
         rq = outlet.radial(self._theta_tab)
         if not np.all(np.isfinite(rq)):
             raise PlanError("outlet section does not enclose the centreline")
-        h = TWO_PI / _N_THETA
-        self._rq = rq
-        self._rq1 = (np.roll(rq, -1) - np.roll(rq, 1)) / (2 * h)
-        self._rq2 = (np.roll(rq, -1) - 2 * rq + np.roll(rq, 1)) / (h * h)
+        # blend the fillets into the edges (Gaussian of σ = blend_m of wall): the curvature becomes
+        # continuous, so the gun's axis turns without jumps in angular rate (0.02 m: the wall moves < 1 mm)
+        k = np.fft.rfftfreq(_N_THETA, d=1.0 / _N_THETA)
+        self.blend_m = blend_m
+        sigma = blend_m / float(np.mean(rq))
+        spec = np.fft.rfft(rq) * np.exp(-0.5 * (k * sigma) ** 2)
+        self._rq = np.fft.irfft(spec, n=_N_THETA)
+        self._rq1 = np.fft.irfft(spec * (1j * k), n=_N_THETA)
+        self._rq2 = np.fft.irfft(spec * (-(k**2)), n=_N_THETA)
         self._b = np.array([0.0, -1.0, 0.0])
 
     # --- centreline -------------------------------------------------------------------------------------
@@ -164,11 +177,22 @@ class Duct:
         s, d1, d2 = _smooth((np.asarray(x, float) - self._a) / self._lb)
         return self._h * s, self._h * d1 / self._lb, self._h * d2 / self._lb**2
 
+    def _x_of_s(self, s: np.ndarray) -> np.ndarray:
+        """x(s) by cubic Hermite interpolation of the arc-length table (dx/ds = 1/√(1 + z'²) at the knots)."""
+        k = np.clip(np.searchsorted(self._s_tab, s) - 1, 0, self._s_tab.size - 2)
+        s0, s1 = self._s_tab[k], self._s_tab[k + 1]
+        h = s1 - s0
+        u = (s - s0) / h
+        h00, h10 = (1 + 2 * u) * (1 - u) ** 2, u * (1 - u) ** 2
+        h01, h11 = u * u * (3 - 2 * u), u * u * (u - 1)
+        return (h00 * self._x_tab[k] + h10 * h * self._dxds[k] + h01 * self._x_tab[k + 1]
+                + h11 * h * self._dxds[k + 1])
+
     def _centreline(self, s) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """p, t, n (…, 3) and the signed curvature κ (…) at s; beyond the ends along the end tangents."""
         s = np.asarray(s, float)
         sc = np.clip(s, 0.0, self.length_m)
-        x = np.interp(sc, self._s_tab, self._x_tab)
+        x = self._x_of_s(sc)
         z, z1, z2 = self._dz(x)
         g = np.sqrt(1.0 + z1 * z1)
         zero = np.zeros_like(x)
@@ -246,6 +270,16 @@ class Duct:
         """
         r, r1, r2, _ = self.radius(s, theta)
         return (r * r + 2 * r1 * r1 - r * r2) / (r * r + r1 * r1) ** 1.5
+
+    def wall_normal_at(self, points) -> np.ndarray:
+        """Inward unit wall normal at the wall points nearest (radially, in their section) to ``points``."""
+        s, theta, _ = self.wall_coords(points)
+        return self.wall_normal(s, theta)
+
+    def wall_curvature_at(self, points) -> np.ndarray:
+        """Peripheral wall curvature [1/m] at the wall points nearest (radially) to ``points``."""
+        s, theta, _ = self.wall_coords(points)
+        return self.wall_curvature(s, theta)
 
     def section(self, s: float, m: int = 256) -> np.ndarray:
         """m wall points of the cross-section at s, at θ_k = 2πk/m (m, 3)."""
@@ -356,7 +390,7 @@ _CENTRELINE = {"inlet_straight_m", "bend_length_m", "outlet_straight_m", "offset
 
 
 def _outlet(r: Reader) -> Outlet:
-    r.mapping({"corners_m", "corner_radii_m"}, {"corners_m", "corner_radii_m"})
+    r.mapping({"corners_m", "corner_radii_m", "blend_m"}, {"corners_m", "corner_radii_m"})
     cr = r.sub("corners_m")
     if not isinstance(cr.data, list) or len(cr.data) != 4:
         got = f"{len(cr.data)} points" if isinstance(cr.data, list) else kind_of(cr.data)
@@ -405,19 +439,20 @@ def parse_duct(data, file: str = "<duct>", standoff_m: float = DEFAULT_STANDOFF_
     inlet.mapping({"diameter_m"}, {"diameter_m"})
     dia = inlet.num("diameter_m", lo=0.0, lo_open=True)
     outlet = _outlet(r.sub("outlet"))
+    blend = r.sub("outlet").num("blend_m", BLEND_M, lo=0.005, hi=0.1)
     x_len = a + lb + co
     m = r.sub_or_empty("morph")
     m.mapping({"start_m", "end_m"}, set())
     start = m.num("start_m", 0.0, lo=0.0)
     end = m.num("end_m", x_len, lo=0.0)
     try:
-        duct = Duct(name, a, lb, co, h, dia, outlet, 0.0, 1.0)
+        duct = Duct(name, a, lb, co, h, dia, outlet, 0.0, 1.0, blend_m=blend)
     except PlanError as exc:
         raise r.fail(str(exc), "outlet") from None
     if not start < end <= duct.length_m + 1e-9:
         raise m.fail(f"need 0 <= start_m < end_m <= the centreline length {duct.length_m:.3f} m, got "
                      f"[{start:g}, {end:g}]", "end_m")
-    duct = Duct(name, a, lb, co, h, dia, outlet, start, end)
+    duct = Duct(name, a, lb, co, h, dia, outlet, start, end, blend_m=blend)
     duct._check_fold(file)
     duct.check_standoff(standoff_m, file)
     return duct

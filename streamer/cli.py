@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from cell import ConfigError
 from plans.errors import PlanError
 
-COMMANDS = ("check",)  # the order of the help text
+COMMANDS = ("check", "plan", "interlacing")  # the order of the help text
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
@@ -30,7 +30,8 @@ USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, PlanError, UsageErr
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse prints usage + exits 2; keep it to one clear line
-        raise UsageError(f"{self.prog.removeprefix("ductpaint").strip() or "usage"}: {message}")
+        where = self.prog.removeprefix("ductpaint").strip()
+        raise UsageError(f"{where}: {message}" if where else message)
 
 
 def build_parser() -> argparse.ArgumentParser:
