@@ -16,7 +16,8 @@ locked for the step and the step is solved again (clamping loop); barriers keep 
 roll q6 + q8 + q10 away from their limits before that is needed.
 
 Null-space modes, for the paper's comparison: ``intertwining`` (eq. 27), ``posture`` (toward a fixed joint
-posture), ``none`` (plain pseudo-inverse, eq. 24 with E = 0).
+posture, with the same barriers), ``none`` (plain pseudo-inverse, eq. 24 with E = 0: joint limits only by the
+clamping loop).
 """
 
 from __future__ import annotations
@@ -37,12 +38,13 @@ MODES = ("intertwining", "posture", "none")
 class IKSettings:
     """Gains and tolerances of the IK (SI: m, rad)."""
 
-    lam: float = 0.3  # λ of eq. 27: share of the (Gauss-Newton) step toward the null-space optimum per point
+    lam: float = 0.5  # λ of eq. 27: share of the (Gauss-Newton) step toward the null-space optimum per point
+    newton: bool = False  # Gauss-Newton null-space step instead of eq. 27's gradient
     null_damping: float = 0.1  # added to the null-space Hessian [m²/rad²]
     weights: Weights = field(default_factory=Weights)  # k_x, k_y, k_z of eq. 25
     mode: str = "intertwining"
-    eps_pos_m: float = 1e-5  # Step 5's ε on the nozzle position
-    eps_axis_rad: float = 1e-5  # … and on the spray axis
+    eps_pos_m: float = 3e-5  # Step 5's ε on the nozzle position
+    eps_axis_rad: float = 3e-5  # … and on the spray axis
     max_iter: int = 25
     sigma_damp: float = 0.02  # damping starts when the smallest singular value falls below this
     damping_max: float = 0.05  # μ at a singular configuration
@@ -154,7 +156,7 @@ class IKSolver:
         if smin < self.s.sigma_damp:
             mu2 = (1.0 - (smin / self.s.sigma_damp) ** 2) * self.s.damping_max**2
         inv = S / (S * S + mu2)
-        rank = Vt[S > 1e-9 * max(S[0], 1e-12)] if S.size else Vt[:0]
+        rank = Vt[1e-9 * max(S[0], 1e-12) < S] if S.size else Vt[:0]
         return (Vt.T * inv) @ U.T, rank
 
     def _barrier(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -209,7 +211,7 @@ class IKSolver:
         r.update(q, jacobians=True)
         J1, xi1, ep, ea, J2, xi2 = self._task(target)
         obj = None
-        if null:
+        if null and self.s.mode != "none":  # "none": eq. 24 with E = 0, the plain (damped) pseudo-inverse
             g, H = self._barrier(q)
             if self.s.mode != "none":
                 go, Ho = self._objective(q)
@@ -248,8 +250,8 @@ class IKSolver:
         if smin < self.s.sigma_damp:
             mu2 = (1.0 - (smin / self.s.sigma_damp) ** 2) * self.s.damping_max**2
         dq = np.zeros(self.n)
-        dq[idx] = Vt[:m].T @ ((S / (S * S + mu2)) * (U.T @ xi1))
-        rank = int(np.sum(S > 1e-9 * max(S[0] if m else 0.0, 1e-12)))
+        dq[idx] = Vt[:m].T @ ((S / (S * S + mu2)) * (U[:, :m].T @ xi1))
+        rank = int(np.sum(1e-9 * max(S[0] if m else 0.0, 1e-12) < S))
         Z = np.zeros((self.n, len(idx) - rank))
         Z[idx] = Vt[rank:].T  # null space of the 5-D task
         w = self.s.roll_weight
@@ -273,8 +275,13 @@ class IKSolver:
         if Z.shape[1] == 0:
             return dq
         Hz = Z.T @ H @ Z
-        Hz[np.diag_indices_from(Hz)] += self.s.null_damping
-        dn = -self.s.lam * (Z @ np.linalg.solve(Hz, Z.T @ (g + H @ dq)))
+        gz = Z.T @ (g + H @ dq)  # gradient at q + dq (to first order), in null-space coordinates
+        if self.s.newton:
+            Hz[np.diag_indices_from(Hz)] += self.s.null_damping
+            dn = -self.s.lam * (Z @ np.linalg.solve(Hz, gz))
+        else:  # eq. 27: −λ(I − J⁺J)∇H, λ = lam / (largest curvature of H there): a stable gradient step
+            top = float(np.linalg.eigvalsh(Hz)[-1]) + self.s.null_damping
+            dn = -(self.s.lam / top) * (Z @ gz)
         peak = np.max(np.abs(dn))
         # smooth saturation: a hard cap would switch on and off and put kinks in the joint path
         return dq + dn / math.sqrt(1.0 + (peak / self.s.null_step_max) ** 2)
