@@ -335,7 +335,7 @@ class Job:
         for ev in inp.drive_events:
             kind = str(getattr(ev, "kind", "fault"))
             if kind in INFO_EVENTS:
-                self._event("drive", kind=kind, text=str(getattr(ev, "text", "")),
+                self._event("drive", event=kind, text=str(getattr(ev, "text", "")),
                             joint=getattr(ev, "joint", None), node=getattr(ev, "node", None))
                 continue
             self._fault(kind, str(getattr(ev, "text", kind)), getattr(ev, "joint", None),

@@ -211,3 +211,13 @@ def test_any_command_sequence_keeps_the_machine_consistent(cell, plan, verbs, ga
         if h.job.state not in ("running", "pausing", "resuming", "stopping"):
             assert not out.gun_on
         assert (out.positions >= lo - 1e-12).all() and (out.positions <= hi + 1e-12).all()
+
+
+def test_reported_drive_events_that_are_not_faults(cell, plan):
+    """A garbage frame the drivers counted, a heartbeat that came back: reported, the job runs on."""
+    h = Harness(cell, plan)
+    to_state(h, "running")
+    out = h.step(events=[Ev(0, None, "bad_frame", "unknown COB-ID 0x555"), Ev(4, "j4", "heartbeat", "heartbeat back")])
+    assert h.job.state == "running" and not h.job.faults
+    drive = [e for e in out.events if e["kind"] == "drive"]
+    assert [e["event"] for e in drive] == ["bad_frame", "heartbeat"] and drive[1]["joint"] == "j4"
