@@ -132,6 +132,7 @@ class Job:
         self.q_act: np.ndarray | None = None
         self.fe = np.zeros(n)
         self.fe_max_job = 0.0
+        self.fe_max_joint: str | None = None
         self.in_path = False  # the arm is on the plan's path (somewhere in the duct)
         self.t = 0.0
         self.faults: list[dict[str, Any]] = []
@@ -162,7 +163,9 @@ class Job:
         if inp.following_error is not None:
             self.fe = np.asarray(inp.following_error, dtype=float)
             if self.state not in ("idle", "enabling"):
-                self.fe_max_job = max(self.fe_max_job, float(np.max(np.abs(self.fe))))
+                k = int(np.argmax(np.abs(self.fe)))
+                if abs(self.fe[k]) > self.fe_max_job:
+                    self.fe_max_job, self.fe_max_joint = float(abs(self.fe[k])), self.names[k]
         self._check_faults(inp)
         replies = [self._command(c) for c in inp.commands]
         self._advance(inp)
@@ -545,6 +548,7 @@ class Job:
             "gun_on_s": self.gun_on_s,
             "paint_l": self.paint_l,
             "following_error_max": self.fe_max_job,
+            "following_error_max_joint": self.fe_max_joint,
             "limit_violations": self.limit_violations,
             "peak_over_limit": {"velocity": float(self.peak_ratio[0]), "acceleration": float(self.peak_ratio[1]),
                                 "jerk": float(self.peak_ratio[2])},

@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"demo: --listen {ep}: the demo listens on loopback only (tcp/127.0.0.1:PORT)")
     cell = load_cell(args.cell or default_cell())
     steps = load_script(args.script) if args.script else []
-    root = Path(args.run_dir) if args.run_dir else cell.run_dir
+    root = (Path(args.run_dir) if args.run_dir else cell.run_dir).resolve()
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -118,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         rig.close()
     summary["wall_s"] = wall
+    summary["_prismatic"] = [j.name for j in cell.joints if j.kind == "prismatic"]
     summary["job_s"] = streamer.cycle.k * cell.period_s
     summary["virtual_speed"] = (summary["job_s"] / wall) if (wall > 0 and not args.realtime) else None
     summary["gun_record"] = _gun_figures(rig.sim)
@@ -127,10 +128,11 @@ def run(args: argparse.Namespace) -> int:
         summary["can_log"] = str(args.can_log)
     ok = summary["state"] in ("done", "stopped") and not summary["faults"]
     summary["ok"] = ok
+    prismatic = summary.pop("_prismatic")
     if args.json:
         emit_json(_plain(summary))
     else:
-        _print(summary, console)
+        _print({**summary, "_prismatic": prismatic}, console)
     return 0 if ok else 1
 
 
@@ -168,6 +170,14 @@ def _gun_figures(sim) -> dict[str, Any]:
     return {"switches": len(recs), "on": sum(1 for r in recs if r.on)}
 
 
+def _fe_text(s: dict[str, Any]) -> str:
+    joint = s.get("following_error_max_joint")
+    if not joint:
+        return "0"
+    unit = "mm" if joint in s.get("_prismatic", ()) else "mrad"
+    return f"{s['following_error_max'] * 1000:.3f} {unit} ({joint})"
+
+
 def _plain(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
 
@@ -186,7 +196,7 @@ def _print(s: dict[str, Any], console) -> None:
          + (f" ({s['rings_incomplete']} incomplete)" if s["rings_incomplete"] else "")),
         ("gun on", f"{s['gun_on_s']:.2f} s"),
         ("paint used", f"{s['paint_l'] * 1000:.1f} mL"),
-        ("largest following error", f"{s['following_error_max'] * 1000:.3f} mm|mrad"),
+        ("largest following error", _fe_text(s)),
         ("limit violations", f"{s['limit_violations']} (peak v {s['peak_over_limit']['velocity']:.0%}, "
          f"a {s['peak_over_limit']['acceleration']:.0%}, j {s['peak_over_limit']['jerk']:.0%} of the limits)"),
         ("cycle", f"{c['cycles']} cycles of {c['period_ms']:g} ms, {c['overruns']} overruns"
