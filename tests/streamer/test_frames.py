@@ -18,11 +18,19 @@ from tests.streamer.conftest import decode_log, quantum
 SCRIPT = "5.2 pause\n6.4 resume\n8.5 speed 50\n11 speed 120\n13.5 stop\n14.5 retract\n"
 
 
+def start_away(cell, plan):
+    """Where the arm is before the job: away from the plan's start, so the approach is a real free move."""
+    off = np.array([0.05 if j.kind == "prismatic" else 0.2 for j in cell.joints]) * np.array([1, -1] * 5)
+    lo = np.array([j.position_min for j in cell.joints])
+    hi = np.array([j.position_max for j in cell.joints])
+    return np.clip(plan.q[0] + off, lo, hi)
+
+
 def run_scripted(cell, plan, tmp_path, script=SCRIPT, inject=None, until=None):
     """A scripted job in lock-step. Every frame after the boot is also taken off the bus by a listener of our
     own (a third virtual-bus node) and written with python-can's candump writer: that log is what we decode."""
     record = RunRecord(tmp_path / "runs", plan.name, {"plan": plan.name})
-    rig = boot_sim(cell, can_log=record.can_log)
+    rig = boot_sim(cell, can_log=record.can_log, initial_positions=start_away(cell, plan))
     tap = can.Bus(interface="virtual", channel=rig.cell.bus.channel)
     tapped: list[can.Message] = []
     try:
@@ -57,6 +65,20 @@ def run_scripted(cell, plan, tmp_path, script=SCRIPT, inject=None, until=None):
 def scripted(cell, short_plan, tmp_path_factory):
     _, plan = short_plan
     return run_scripted(cell, plan, tmp_path_factory.mktemp("scripted"))
+
+
+def test_the_approach_is_one_time_synchronised_move(cell, short_plan, scripted):
+    """From where the arm stood to the plan's start, every joint starts and ends its move together."""
+    _, plan = short_plan
+    _, dec, _ = scripted
+    lsb = quantum(cell)
+    q = dec.q[dec.enabled]
+    arrive = int(np.flatnonzero((np.abs(q - plan.q[0]) / lsb).max(axis=1) <= 0.5 + 1e-6)[0])
+    moving = np.abs(np.diff(q[: arrive + 1], axis=0)) > lsb  # (cycles, joints): the setpoint changed
+    assert arrive > 50 and np.abs(q[0] - plan.q[0]).min() > 0.04  # a real move
+    first = moving.argmax(axis=0)
+    last = moving.shape[0] - 1 - moving[::-1].argmax(axis=0)
+    assert first.max() - first.min() <= 2 and last.max() - last.min() <= 2, (first, last)
 
 
 def _limits(cell):
@@ -129,7 +151,7 @@ def test_setpoints_stay_on_the_planned_path(cell, short_plan, scripted):
     _, dec, _ = scripted
     q0 = plan.q[0]
     lsb = quantum(cell)
-    on_path_from = int(np.flatnonzero(np.abs(dec.q - q0).max(axis=1) <= lsb.max())[0])
+    on_path_from = int(np.flatnonzero((np.abs(dec.q - q0) / lsb).max(axis=1) <= 0.5 + 1e-6)[0])
     q = dec.q[on_path_from:]
     s, err = _path_parameter(plan.trajectory(), q, plan.duration_s, lsb)
     assert (err <= 0.75).all(), err.max()  # rounding to counts: 0.5, plus the search's resolution
@@ -138,7 +160,7 @@ def test_setpoints_stay_on_the_planned_path(cell, short_plan, scripted):
 
 def test_gun_switches_ahead_by_the_valve_delays(cell, short_plan, scripted):
     """The simulated gun records when each valve change happened; the path position then (from the
-    decoded setpoints) is within one cycle of path of the planned event, wherever the gun ran uninterrupted."""
+    decoded setpoints) is within one cycle of path of the planned event, at any steady speed."""
     _, plan = short_plan
     summary, dec, _ = scripted
     dt = cell.period_s
@@ -155,8 +177,11 @@ def test_gun_switches_ahead_by_the_valve_delays(cell, short_plan, scripted):
             continue
         s_valve = s[k0] + (k - k0) * (s[k0 + 1] - s[k0])
         rate = abs(s[k0 + 1] - s[k0]) / dt
+        kc = int(round((rec.time_s - t0) / dt))  # the SYNC that carried the command
+        rate_cmd = abs(s[kc + 1] - s[kc]) / dt
+        steady = rate > 0.2 and abs(rate - rate_cmd) <= 0.01 * rate  # same speed over the valve delay
         nearest = min(planned, key=lambda p: abs(p[0] - s_valve) if p[1] == rec.on else np.inf)
-        if rate > 0.99 and abs(nearest[0] - s_valve) < 0.5:  # at full speed: a planned switch
+        if steady and abs(nearest[0] - s_valve) < 0.5:  # a planned switch at a steady speed
             assert abs(nearest[0] - s_valve) <= rate * dt + 1e-6, (rec, s_valve, nearest)
             checked += 1
     assert checked >= 3
@@ -188,7 +213,7 @@ def test_nozzle_and_key_points_stay_on_the_path(cell, short_plan, scripted):
     _, dec, _ = scripted
     robot = load_robot(None)
     lsb = quantum(cell)
-    start = int(np.flatnonzero(np.abs(dec.q - plan.q[0]).max(axis=1) <= lsb.max())[0])
+    start = int(np.flatnonzero((np.abs(dec.q - plan.q[0]) / lsb).max(axis=1) <= 0.5 + 1e-6)[0])
     q = dec.q[start::5]  # every 5th cycle: 20 ms of the run
     traj = plan.trajectory()
     s, _ = _path_parameter(traj, q, plan.duration_s, lsb)
