@@ -177,7 +177,7 @@ def test_gun_switches_ahead_by_the_valve_delays(cell, short_plan, scripted):
             continue
         s_valve = s[k0] + (k - k0) * (s[k0 + 1] - s[k0])
         rate = abs(s[k0 + 1] - s[k0]) / dt
-        kc = int(round((rec.time_s - t0) / dt))  # the SYNC that carried the command
+        kc = round((rec.time_s - t0) / dt)  # the SYNC that carried the command
         rate_cmd = abs(s[kc + 1] - s[kc]) / dt
         steady = rate > 0.2 and abs(rate - rate_cmd) <= 0.01 * rate  # same speed over the valve delay
         nearest = min(planned, key=lambda p: abs(p[0] - s_valve) if p[1] == rec.on else np.inf)
