@@ -11,6 +11,8 @@ speed:
   min_m_s: 0.05             # slower and the paint sags
   max_m_s: 0.20             # faster and the gun vibrates
   transition_m_s: 0.10      # nozzle speed on the gun-off moves (entry, transitions, exit)
+  axis_rate_max_rad_s: null # a number: slow a whole ring, flux with it (same film), where the spray axis
+                            # would turn faster than this at a tight corner; null: never
 transfer_efficiency:        # η against the peripheral wall curvature (1/m, concave > 0); linear in between.
   curvature_per_m: [0.0, 2.5, 5.0, 10.0]   # PLACEHOLDER: replace by the cell's measured table
   efficiency: [0.60, 0.62, 0.645, 0.68]

@@ -62,3 +62,23 @@ def ring_speeds(duct: Duct, path: RingPath, process: Process, ring: int,
     dt = np.diff(path.arc) / (0.5 * (v[1:] + v[:-1]))
     t = np.concatenate([[0.0], np.cumsum(dt)])
     return RingSpeeds(v, beta, kappa, t, int(bad.sum()), warning)
+
+
+def axis_rate_factor(path: RingPath, speed_m_s: np.ndarray, process: Process, ring: int
+                     ) -> tuple[float, str | None]:
+    """The factor k ≤ 1 by which a whole ring is slowed (its flux too, so the film Q/V is unchanged) to keep
+    the spray axis's turning rate V · |dN/dℓ| within ``process.axis_rate_max_rad_s`` (tight corners make the
+    gun turn fast while the spray centre hardly slows). None of the limit: 1. Never below V_min."""
+    limit = process.axis_rate_max_rad_s
+    if limit is None:
+        return 1.0, None
+    turn = np.linalg.norm(np.diff(path.normal, axis=0), axis=1) / np.maximum(np.diff(path.arc), 1e-12)
+    rate = float(np.max(0.5 * (speed_m_s[1:] + speed_m_s[:-1]) * turn))
+    if rate <= limit:
+        return 1.0, None
+    k = limit / rate
+    floor = process.speed_min_m_s / float(speed_m_s.min())
+    if k < floor:
+        return floor, (f"ring {ring}: slowed only to V_min ({process.speed_min_m_s:g} m/s): the spray axis still "
+                       f"turns at {rate * floor:.3f} rad/s, above axis_rate_max_rad_s = {limit:g}")
+    return k, None

@@ -34,7 +34,7 @@ from plans.errors import PlanError
 from plans.planfile import _atomic_write, _plain
 from plans.process import Process
 from plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
-from plans.speeds import ring_speeds
+from plans.speeds import axis_rate_factor, ring_speeds
 
 FORMAT = "ductpaint-tasks"
 VERSION = 1
@@ -117,7 +117,8 @@ class TaskPlan:
         return float(sum(s.t_end - s.t_start for s in self.rings))
 
     def paint_l(self) -> float:
-        return float(sum((s.t_end - s.t_start) * self.process.flux_l_min / 60.0 for s in self.rings))
+        return float(sum((off.t - on.t) * on.flux_l_min / 60.0
+                         for on, off in zip(self.gun_events[::2], self.gun_events[1::2], strict=True)))
 
     def design_thickness_m(self) -> float:
         """Dry film both passes leave on a plane: 2 Q ζ η0 / (V0 P) [m]."""
@@ -224,7 +225,7 @@ def plan_tasks(duct: Duct, process: Process,
     segments: list[TaskSegment] = []
     events: list[GunEvent] = []
     warnings: list[str] = []
-    paths: list[tuple[RingPath, np.ndarray]] = []
+    paths: list[tuple[RingPath, np.ndarray, float]] = []
     for i, (pass_, _k, plane, prv, nxt) in enumerate(order):
         direction = 1 if i % 2 == 0 else -1
         path = ring_path(duct, plane, M, direction)
@@ -234,7 +235,10 @@ def plan_tasks(duct: Duct, process: Process,
         sp = ring_speeds(duct, path, process, i, ratio)
         if sp.warning:
             warnings.append(sp.warning)
-        paths.append((path, sp.speed_m_s))
+        k_slow, warn = axis_rate_factor(path, sp.speed_m_s, process, i)
+        if warn:
+            warnings.append(warn)
+        paths.append((path, sp.speed_m_s * k_slow, process.flux_l_min * k_slow))
         if progress:
             progress(i + 1, total, f"ring {i} (pass {pass_})")
     # entry: along the centreline from outside the inlet to the first ring's station, then out to the nozzle
@@ -250,7 +254,7 @@ def plan_tasks(duct: Duct, process: Process,
     _off_move(b, entry_pts, axis0, axis0, pat0, pat0, process.transition_speed_m_s, standoff,
               float(first_path.roll[0]), 0, duct)
     segments.append(TaskSegment("entry", 0, b.n - 1, 0.0, b.t_end))
-    for i, ((pass_, _k, plane, _, _), (path, v)) in enumerate(zip(order, paths, strict=True)):
+    for i, ((pass_, _k, plane, _, _), (path, v, flux)) in enumerate(zip(order, paths, strict=True)):
         noz = path.wall + standoff * path.normal
         if i > 0:
             i0 = b.n - 1
@@ -266,12 +270,12 @@ def plan_tasks(duct: Duct, process: Process,
         m = t.size
         seg = len(segments)
         b.add(True, t=t, nozzle=noz, axis=-path.normal, pattern=path.across, spot=path.wall,
-              spot_speed=v, gun_on=np.ones(m, bool), flux=np.full(m, process.flux_l_min),
+              spot_speed=v, gun_on=np.ones(m, bool), flux=np.full(m, flux),
               ring=np.full(m, i), segment=np.full(m, seg), roll=path.roll, s=path.s)
         segments.append(TaskSegment("ring", i0, b.n - 1, t_start, b.t_end, pass_, i, path.direction,
                                     float(path.length_m / (t[-1] - t[0])), tuple(map(float, plane.point)),
                                     tuple(map(float, plane.normal))))
-        events.append(GunEvent(t_start, True, process.flux_l_min, i))
+        events.append(GunEvent(t_start, True, flux, i))
         events.append(GunEvent(b.t_end, False, 0.0, i))
     # exit: in to the centre of the last ring's station, then back out along the centreline
     last_path = paths[-1][0]
@@ -290,7 +294,7 @@ def plan_tasks(duct: Duct, process: Process,
         arr["segment"][sl] = k
         is_ring = sgm.kind == "ring"
         arr["gun_on"][sl] = is_ring
-        arr["flux"][sl] = process.flux_l_min if is_ring else 0.0
+        arr["flux"][sl] = paths[sgm.ring][2] if is_ring else 0.0
         arr["ring"][sl] = sgm.ring if is_ring else -1
     for i, sgm in enumerate(s for s in segments if s.kind == "ring"):
         arr["spot_speed"][sgm.i_start] = paths[i][1][0]
@@ -307,6 +311,16 @@ def plan_tasks(duct: Duct, process: Process,
                     duct_name=duct.name, c=c, d=d, pitch_m=pitch, offset_m=offset, warnings=tuple(warnings))
     plan.figures.update(summary(plan))
     return plan
+
+
+def check_flux(plan: TaskPlan, cell) -> None:
+    """Refuse rings whose flux (slowed rings run at less) the cell's gun cannot give."""
+    lo, hi = cell.gun.flux_min_l_min, cell.gun.flux_max_l_min
+    bad = [e for e in plan.gun_events if e.on and not lo <= e.flux_l_min <= hi]
+    if bad:
+        e = bad[0]
+        raise PlanError(f"ring {e.ring}: flux {e.flux_l_min:.4g} L/min is outside the gun's range [{lo:g}, "
+                        f"{hi:g}] L/min ({len(bad)} ring(s)); raise speed.axis_rate_max_rad_s or the flux")
 
 
 def summary(plan: TaskPlan) -> dict[str, Any]:

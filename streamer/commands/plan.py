@@ -23,7 +23,7 @@ from cell import load_cell
 from plans import coating, interlacing
 from plans.duct import load_duct
 from plans.process import check_against_cell, load_process
-from plans.tasks import plan_tasks, save_tasks
+from plans.tasks import check_flux, plan_tasks, save_tasks
 from streamer.cli import UsageError, emit_json
 
 
@@ -67,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     with _Bar(show) as bar:
         tasks = plan_tasks(duct, process, progress=bar.task("task plan"))
+        check_flux(tasks, cell)
         t_tasks = time.perf_counter() - t0
         bar.step("coating simulation")
         coat = coating.simulate_tasks(duct, tasks)

@@ -40,6 +40,8 @@ def test_explicit_interlacing_and_table(tmp_path):
     p = load_process(f)
     assert (p.overlap_d, p.interlacing_c, p.ring_method) == (0.185, 0.4075, "normal")
     assert p.beta(5.0) == pytest.approx(1.1)
+    assert p.axis_rate_max_rad_s is None
+    assert parse_process({"speed": {"axis_rate_max_rad_s": 0.5}}).axis_rate_max_rad_s == 0.5
 
 
 @pytest.mark.parametrize(("doc", "match"), [
@@ -64,6 +66,8 @@ def test_explicit_interlacing_and_table(tmp_path):
     ({"rings": {"samples_per_ring": 10}}, r"rings.samples_per_ring: expected an integer in \[36, 20000\]"),
     ({"rings": {"samples_per_ring": 400.5}}, r"rings.samples_per_ring"),
     ({"coating": {"grid_m": 0.1}}, r"coating.grid_m: must be <= 0.02"),
+    ({"speed": {"axis_rate_max_rad_s": 0}}, r"speed.axis_rate_max_rad_s: must be > 0"),
+    ({"speed": {"axis_rate_max_rad_s": "fast"}}, r"speed.axis_rate_max_rad_s: expected a number"),
     ([1, 2], r"p.yaml: \(top level\): expected a mapping"),
 ])
 def test_bad_process_files_are_refused(doc, match):

@@ -5,11 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cell import load_cell
+from plans import coating
+from plans.duct import load_duct
+from plans.errors import PlanError
 from plans.process import Process
 from plans.rings import normal_plane, ring_path
 from plans.speeds import ring_speeds
-from plans.tasks import plan_tasks
-from tests.plans.p1_ducts import straight
+from plans.tasks import check_flux, plan_tasks
+from tests.plans.p1_ducts import DUCT_YAML, ROOT, straight
 
 
 @pytest.mark.parametrize(("radius", "kappa"), [(0.4, 2.5), (0.3, 1 / 0.3), (0.25, 4.0)])
@@ -57,3 +61,29 @@ def test_totals_of_gun_on_time_and_paint():
     for r, (on, off) in zip(plan.rings, zip(ev[::2], ev[1::2], strict=True), strict=True):
         assert (on.t, off.t) == (r.t_start, r.t_end)
         assert on.ring == off.ring == r.ring
+
+
+def test_rings_slow_with_their_flux_where_the_axis_would_turn_too_fast():
+    duct = load_duct(DUCT_YAML)
+    free = plan_tasks(duct, Process())
+    slowed = plan_tasks(duct, Process(axis_rate_max_rad_s=0.4))
+    on_free = {e.ring: e.flux_l_min for e in free.gun_events if e.on}
+    on_slow = {e.ring: e.flux_l_min for e in slowed.gun_events if e.on}
+    assert on_slow[0] == on_free[0] == 0.17  # circular inlet: the axis turns at V/R = 0.32 rad/s
+    last_a = slowed.figures["rings_pass_a"] - 1
+    assert on_slow[last_a] < 0.17 * 0.6  # tight outlet fillets
+    for r in slowed.rings:
+        sl = slowed.ring_samples(r.ring)
+        turn = np.linalg.norm(np.diff(slowed.axis[sl], axis=0), axis=1) / np.diff(slowed.t[sl])
+        assert turn.max() <= 0.4 * 1.02
+        k = on_slow[r.ring] / 0.17  # speed and flux scale together
+        np.testing.assert_allclose(slowed.spot_speed[sl], k * free.spot_speed[free.ring_samples(r.ring)], rtol=1e-9)
+    grid = coating.WallGrid.for_duct(duct, 0.004)
+    a, b = coating.simulate_tasks(duct, free, grid), coating.simulate_tasks(duct, slowed, grid)
+    np.testing.assert_allclose(b.film, a.film, rtol=1e-6, atol=1e-6)  # the same film, painted slower
+    assert slowed.paint_l() == pytest.approx(free.paint_l(), rel=1e-3)
+    assert slowed.gun_on_s() > free.gun_on_s()
+    cell = load_cell(ROOT / "config" / "cell.yaml")
+    check_flux(slowed, cell)
+    with pytest.raises(PlanError, match=r"ring \d+: flux .* outside the gun's range"):
+        check_flux(plan_tasks(duct, Process(axis_rate_max_rad_s=0.1, speed_min_m_s=0.01)), cell)
