@@ -6,10 +6,10 @@ Targets (issue 5): task planning of the reference duct under 10 s; coating simul
 on a 2 mm grid under 5 s; the simulated film of both passes within 6 % (largest deviation from the mean).
 Timings are medians over N runs with the spread, and their ratio to a fixed numpy workload timed in the
 same run (the machine's speed at the moment). The film is reported side by side for the ring methods:
-normal planes without compensation, normal planes with speed compensation, wall-pitch planes (with and
-without residual speed compensation), wall-offset rings, the chosen method (wall-offset rings + residual
-speed compensation) and the chosen method without interlacing; plus a straight cylinder (the ideal flat
-case of the interlacing model).
+normal planes without compensation, normal planes with speed compensation, wall-pitch planes, the chosen
+method (wall-pitch planes + residual speed compensation), the chosen method without interlacing, and
+wall-offset rings with and without speed compensation; plus a straight cylinder (the ideal flat case of the
+interlacing model).
 """
 
 from __future__ import annotations
@@ -36,10 +36,10 @@ CASES = {
     "normal rings, no compensation": {"ring_method": "normal"},
     "normal rings, speed-compensated": {"ring_method": "normal-speed"},
     "wall-pitch planes": {"ring_method": "parallel"},
-    "wall-pitch planes + speed": {"ring_method": "parallel-speed"},
+    "chosen: wall-pitch planes + speed": {"ring_method": "parallel-speed"},
+    "chosen, without interlacing": {"ring_method": "parallel-speed", "interlacing": False},
     "wall-offset rings": {"ring_method": "offset"},
-    "chosen: wall-offset rings + speed": {"ring_method": "offset-speed"},
-    "chosen, without interlacing": {"ring_method": "offset-speed", "interlacing": False},
+    "wall-offset rings + speed": {"ring_method": "offset-speed"},
 }
 
 

@@ -21,7 +21,7 @@ interlacing:
   overlap_d: auto           # D / W; auto: the least-variance pair near d = 0.3 (paper 2.2.4)
   interlacing_c: auto       # C / W; auto with overlap_d
 rings:
-  method: offset-speed      # offset-speed (default) | offset | parallel-speed | parallel | normal | normal-speed
+  method: parallel-speed    # parallel-speed (default) | parallel | offset-speed | offset | normal | normal-speed
   hose_limit_deg: 420       # the hoses allow this much cumulative gun rotation about the duct axis
   samples_per_ring: 400     # task samples per ring (Planner II's IK wants about 400)
   entry_m: 0.5              # entry and exit run this far outside the duct along the centreline

@@ -46,7 +46,7 @@ class Process:
     overlap_d: float | None = None  # D / W; None: chosen by the interlacing search near 0.3
     interlacing_c: float | None = None  # C / W; None: chosen with d
     interlacing: bool = True  # false: pass B repaints pass A's rings (c = 0)
-    ring_method: str = "offset-speed"  # see plans.rings: offset-speed | offset | parallel-speed | parallel | ...
+    ring_method: str = "parallel-speed"  # see plans.rings: parallel-speed | parallel | offset(-speed) | normal(-speed)
     hose_limit_rad: float = math.radians(420.0)
     samples_per_ring: int = 400
     transition_speed_m_s: float = 0.10  # nozzle speed on gun-off moves (entry, transitions, exit)

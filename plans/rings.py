@@ -19,13 +19,15 @@ Where the rings go (``method``):
   points (least squares). In an S whose inlet and outlet are parallel the planes come out (nearly) parallel
   to one another across the bends, each ring a slightly tilted closed planar curve. A plane cannot follow a
   morphing section exactly: about ±2 % of pitch remain in the reference duct.
-* ``parallel-speed``: the wall-pitch planes, with the sweep speed following that residual pitch.
+* ``parallel-speed`` (default): the wall-pitch planes, with the sweep speed following that residual pitch.
+  Planar rings, smooth for the arm (geodesic curvature in the wall below 1 /m).
 * ``offset``: wall-offset rings, the exact answer to "keep the wall pitch uniform": ring k+1 is the
   parallel curve on the wall at distance P from ring k (every point moved P across the ring, in two half
   steps), no longer planar. Parallel curves focus where a ring is concave ahead (they would grow cusps after
   many steps), so each ring keeps only the first 16 Fourier modes of σ(θ): the wall pitch stays uniform to
-  about ±0.1 %, ±1 % on the last rings.
-* ``offset-speed`` (default): wall-offset rings with the sweep speed following their residual pitch.
+  about ±0.1 %, ±1 % on the last rings. The price: where the parallel curves focus (the bottom of the
+  second bend here) the rings grow pointed, up to 9 /m of geodesic curvature, hard on the arm.
+* ``offset-speed``: wall-offset rings with the sweep speed following their residual pitch.
 
 Pass B's ring k is always ring A_k moved by C the same way, so the interlacing offset is exact too.
 

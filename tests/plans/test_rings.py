@@ -122,3 +122,16 @@ def test_ring_samples_are_dense_and_evenly_spaced(plan):
         step = np.linalg.norm(np.diff(plan.spot[r.i_start:r.i_end + 1], axis=0), axis=1)
         assert step.max() / step.min() < 1.02
         np.testing.assert_allclose(plan.spot[r.i_start], plan.spot[r.i_end], atol=1e-9)  # closed
+
+
+def test_default_rings_are_smooth_in_the_wall(plan):
+    assert plan.process.ring_method == "parallel-speed"
+    for r in plan.rings:
+        sl = plan.ring_samples(r.ring)
+        T = np.diff(plan.spot[sl], axis=0)
+        step = np.linalg.norm(T, axis=1)
+        T /= step[:, None]
+        dT = np.diff(T, axis=0)
+        A = plan.axis[sl][1:-1]
+        geodesic = np.linalg.norm(dT - np.sum(dT * A, axis=1)[:, None] * A, axis=1) / step[1:]
+        assert geodesic.max() < 2.0  # [1/m]: the ring bends gently within the wall, seam included
