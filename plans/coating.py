@@ -193,9 +193,12 @@ def deposit(grid: WallGrid, strokes: list[Stroke]) -> np.ndarray:
         a2 = 1.0 - 4.0 * x * x / (W * W)[:, None]
         inside = ok & (a2 > 0.0)
         a2 = np.where(inside, a2, 0.0)
-        hc = np.sqrt(a2) * (0.5 * L)[:, None] + 1e-12
-        cover = semicircle_cdf(y[:, None] / hc) - semicircle_cdf((y[:, None] - y_end) / hc)
-        val = (mass * 1.5 / W)[:, None] * a2 * cover
+        val = (mass * 1.5 / W)[:, None] * a2
+        ends = (y < 0.5 * L) | (y > y_end - 0.5 * L)  # only there has a point seen part of the footprint
+        if ends.any():
+            hc = np.sqrt(a2[ends]) * (0.5 * L[ends])[:, None] + 1e-12
+            ye = y[ends][:, None]
+            val[ends] *= semicircle_cdf(ye / hc) - semicircle_cdf((ye - y_end) / hc)
         flat = rows_c * nt + gc[:, None]
         idx_all.append(flat[inside])
         val_all.append(val[inside])
