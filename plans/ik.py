@@ -48,7 +48,7 @@ class IKSettings:
     max_iter: int = 25
     sigma_damp: float = 0.02  # damping starts when the smallest singular value falls below this
     damping_max: float = 0.05  # μ at a singular configuration
-    roll_weight: float = 0.5  # share of the pattern-roll error corrected per path point (0: roll free)
+    roll_weight: float = 0.0  # share of the pattern-roll error corrected per path point (0: roll free)
     roll_step_max_rad: float = math.radians(3.0)
     null_step_max: float = 0.03  # cap on the null-space step per path point [rad | m]
     limit_margin: float = 0.25  # barrier acts in the outer share of each joint's range
