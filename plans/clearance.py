@@ -15,6 +15,7 @@ distance found. The result is the exact minimum over all capsules (as exact as t
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import coal
@@ -35,6 +36,7 @@ class ClearanceResult:
     link: np.ndarray  # (N,) capsule index
     outside: np.ndarray  # (N,) capsule index of a capsule outside the duct, −1 if none
     queries: int  # coal distance queries made
+    elapsed_s: float = 0.0  # time the check took
 
     def worst(self) -> int:
         return int(np.argmin(self.min_m))
@@ -191,6 +193,7 @@ class Clearance:
     def check(self, Q: np.ndarray) -> ClearanceResult:
         """Clearance of every configuration (rows of ``Q``); the inside check runs once over all of them."""
         n = len(Q)
+        t0 = time.perf_counter()
         mins = np.empty(n)
         link = np.empty(n, dtype=np.int64)
         allpts = np.empty((n, 3 * len(self._caps), 3))
@@ -205,7 +208,7 @@ class Clearance:
         hit = out >= 0
         mins[hit] = 0.0
         link[hit] = out[hit]
-        return ClearanceResult(mins, link, out, self.queries - q0)
+        return ClearanceResult(mins, link, out, self.queries - q0, time.perf_counter() - t0)
 
     def require(self, result: ClearanceResult, t: np.ndarray, minimum_m: float, where: str) -> None:
         """Raise :class:`PlanError` at the first configuration below ``minimum_m`` (or outside the duct)."""

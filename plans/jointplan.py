@@ -14,7 +14,11 @@ whole ring at its planned speed; the hose then sweeps 360° + 2 · ``runup_deg``
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
+import multiprocessing
+import pickle
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -51,6 +55,7 @@ class JointPlanSettings:
     time_margin: float = 1.03  # gun-off moves this much slower than the limits allow
     behind_m: float = BOOM_BEHIND_INLET_M
     check_clearance: bool = True
+    workers: int = 1  # processes checking clearance while the IK goes on (0: in this process)
     # False: a ring that the joint limits cannot follow at its planned speed fails the plan (the issue's
     # rule). True: such a ring is painted slower by one factor f over the whole ring, with its flux divided
     # by f so the film stays the same (thickness ∝ flux / speed), refused if that leaves the gun's flux
@@ -161,6 +166,18 @@ def _blocks(tp, runup_deg: float) -> list[_Block]:
     return out
 
 
+_WORKER: dict = {}
+
+
+def _worker_init(duct, behind_m: float, hose_half_rad: float) -> None:
+    robot = load_robot(duct, behind_m=behind_m, hose_limit_deg=math.degrees(2.0 * hose_half_rad))
+    _WORKER["clearance"] = Clearance(robot, duct)
+
+
+def _worker_check(Q: np.ndarray):
+    return _WORKER["clearance"].check(Q)
+
+
 def _seed(robot: Robot, roll0: float) -> np.ndarray:
     """Boom retracted, arm straight, the three rolls sharing the gun's starting rotation.
 
@@ -187,12 +204,18 @@ class _Planner:
         self.jmax = np.array([j.jerk_max for j in cell.joints])
         self.timers = {"ik_s": 0.0, "clearance_s": 0.0, "timing_s": 0.0}
         self.retunes: list[str] = []
+        self.ik_steps = 0
+        self._steps_seen: dict[int, int] = {}
         self.ring_slow: dict[int, float] = {}  # ring → time factor (settings.slow_rings)
 
     # --- IK (Steps 1–6) ---------------------------------------------------------------------------------
 
     def _track(self, ik: IKSolver, q: np.ndarray, b: _Block, hold_first: bool = True) -> np.ndarray:
+        t0 = time.perf_counter()
         res = ik.track(q, b.path.P, b.path.A, b.path.X, hold_first=hold_first)
+        self.timers["ik_s"] += time.perf_counter() - t0
+        self.ik_steps += ik.steps - self._steps_seen.get(id(ik), 0)
+        self._steps_seen[id(ik)] = ik.steps
         b.Q = res.q
         b.stats = {"pos_err_m": float(res.pos_err_m.max()), "axis_err_rad": float(res.axis_err_rad.max()),
                    "roll_dev_rad": float(np.abs(res.roll_dev_rad).max()),
@@ -206,7 +229,33 @@ class _Planner:
         self.timers["clearance_s"] += time.perf_counter() - t0
         return res
 
+    def _group(self, ik: IKSolver, q: np.ndarray, group: list[_Block]) -> np.ndarray:
+        for g in group:
+            q = self._track(ik, q, g)
+        return q
+
+    def _bad(self, group: list[_Block], results) -> tuple | None:
+        for g, res in zip(group, results, strict=True):
+            g.stats["clearance"] = res
+            if res.min_m.min() < self.s.min_clearance_m or (res.outside >= 0).any():
+                return g, res
+        return None
+
+    def _retune(self, ik: IKSolver, group: list[_Block], bad, attempt: int) -> IKSolver:
+        """Step 6 → Step 2: a stronger pull to the centreline (λ doubled), and the pattern roll let go."""
+        if attempt >= self.s.retries:
+            g, res = bad
+            self._check_block(g, res, f"ring {g.ring} (pass {g.pass_}, {g.kind})")
+        st = ik.s
+        ik = ik.with_settings(lam=min(1.0, st.lam * 2.0), roll_weight=0.0)
+        self.retunes.append(f"ring {group[1].ring}: clearance {bad[1].min_m.min() * 1000:.1f} mm, solved again "
+                            f"with lambda {ik.s.lam:g}, roll weight {ik.s.roll_weight:g}")
+        return ik
+
     def solve(self) -> list[_Block]:
+        """Steps 1–6 along all blocks. Clearance (Step 6) of a ring block runs in a worker process while the
+        IK goes on with the next one; a block that collides is re-tuned and solved again, and what was
+        solved after it is solved again from there."""
         blocks = _blocks(self.tp, self.s.runup_deg)
         n_rings = len(self.tp.rings)
         t0 = time.perf_counter()
@@ -214,56 +263,114 @@ class _Planner:
         first = blocks[0].path.target(0)
         q = self.ik.reach(q, first)
         q = self.ik.relax(q, first, iters=self.s.relax_steps)
+        check = self._checker()
+        off_checks: dict[int, object] = {}
+        pending = None  # (index, q at its start, attempt, ik, futures) of the last ring block
         i = 0
+        ik = self.ik
         while i < len(blocks):
             b = blocks[i]
             if b.kind == "off":
                 q = self._track(self.ik, q, b, hold_first=i > 0)
-                # hold the next ring's start and let the arm settle toward the centre (gun off, at rest)
-                if b.label != "exit":
+                if b.label != "exit":  # hold the next ring's start: the arm settles toward the centre
                     tgt = b.path.target(len(b.path) - 1)
                     extra = [q]
                     for _ in range(self.s.relax_steps):
                         q, _, _, _ = self.ik.solve(q, tgt)
                         extra.append(q)
                     b.Q = np.concatenate([b.Q, np.array(extra[1:])])
-                    b.path = _Path(*(np.concatenate([v, np.repeat(v[-1:], len(extra) - 1, 0)])
+                    n_extra = len(extra) - 1
+                    b.path = _Path(*(np.concatenate([v[: len(b.Q) - n_extra], np.repeat(v[-1:], n_extra, 0)])
                                      for v in (b.path.P, b.path.A, b.path.X)))
-                if self.clearance is not None:
-                    where = "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
-                    self._check_block(b, self._clear(b.Q), where)
+                if check is not None:
+                    off_checks[i] = check(b.Q)
                 i += 1
                 continue
-            # a ring block: run-up, ring, run-out, re-tuned and solved again while it collides (Step 6)
             group = blocks[i:i + 3]
             q_start = q
-            ik = self.ik
-            for attempt in range(self.s.retries + 1):
-                q = q_start
-                for g in group:
-                    q = self._track(ik, q, g)
-                bad = None
-                if self.clearance is not None:
-                    for g in group:
-                        res = self._clear(g.Q)
-                        g.stats["clearance"] = res
-                        if bad is None and (res.min_m.min() < self.s.min_clearance_m or (res.outside >= 0).any()):
-                            bad = (g, res)
-                if bad is None:
-                    break
-                if attempt == self.s.retries:
-                    g, res = bad
-                    self._check_block(g, res, f"ring {g.ring} (pass {g.pass_}, {g.kind})")
-                # re-tune: stronger pull to the centreline, then let the pattern roll go
-                st = ik.s
-                ik = ik.with_settings(lam=st.lam * 2.0, roll_weight=st.roll_weight * 0.5 if attempt else 0.0)
-                self.retunes.append(f"ring {group[1].ring}: clearance {bad[1].min_m.min() * 1000:.1f} mm, "
-                                    f"solved again with lambda {ik.s.lam:g}, roll weight {ik.s.roll_weight:g}")
-            if self.progress:
-                self.progress(group[1].ring + 1, n_rings, f"ring {group[1].ring} (pass {group[1].pass_})")
+            q = self._group(ik, q, group)
+            futs = [check(g.Q) for g in group] if check is not None else None
+            if pending is not None:
+                pi, pq, pat, pik, pf = pending
+                pgroup = blocks[pi:pi + 3]
+                bad = self._bad(pgroup, [f.result() for f in pf])
+                if bad is not None:  # redo that ring block (re-tuned), then everything after it
+                    attempt, rik = pat, pik
+                    while bad is not None:
+                        rik = self._retune(rik, pgroup, bad, attempt)
+                        attempt += 1
+                        q = self._group(rik, pq, pgroup)
+                        bad = self._bad(pgroup, [check(g.Q).result() for g in pgroup])
+                    pending = None
+                    i = pi + 3
+                    continue
+                if self.progress:
+                    self.progress(pgroup[1].ring + 1, n_rings, f"ring {pgroup[1].ring} (pass {pgroup[1].pass_})")
+            pending = (i, q_start, 0, ik, futs)
             i += 3
-        self.timers["ik_s"] = time.perf_counter() - t0 - self.timers["clearance_s"]
+        if pending is not None:
+            pi, pq, pat, pik, pf = pending
+            pgroup = blocks[pi:pi + 3]
+            bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
+            if bad is not None:  # the last ring block: redo it and the exit
+                attempt, rik = pat, pik
+                while bad is not None:
+                    rik = self._retune(rik, pgroup, bad, attempt)
+                    attempt += 1
+                    q = self._group(rik, pq, pgroup)
+                    bad = self._bad(pgroup, [check(g.Q).result() for g in pgroup])
+                ex = blocks[pi + 3]
+                q = self._track(self.ik, q, ex)
+                off_checks[pi + 3] = check(ex.Q)
+            if self.progress:
+                self.progress(pgroup[1].ring + 1, n_rings, f"ring {pgroup[1].ring} (pass {pgroup[1].pass_})")
+        for k in sorted(off_checks):
+            b = blocks[k]
+            where = "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
+            self._check_block(b, off_checks[k].result(), where)
+        self._close()
+        self.timers["solve_s"] = time.perf_counter() - t0
         return blocks
+
+    # --- clearance in a worker process ------------------------------------------------------------------
+
+    def _checker(self):
+        """A function Q → future of its ClearanceResult: in a worker process when the duct can be sent to one
+        (``workers`` ≥ 1), else here."""
+        self._pool = None
+        self._pool_used = False
+        if self.clearance is None:
+            return None
+        if self.s.workers > 0:
+            try:
+                pickle.dumps(self.duct)
+            except (pickle.PicklingError, TypeError, AttributeError):
+                pass
+            else:
+                # fork: the worker starts with the duct and modules already in memory (Linux, the cell PC)
+                ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+                self._pool = concurrent.futures.ProcessPoolExecutor(
+                    self.s.workers, mp_context=ctx, initializer=_worker_init,
+                    initargs=(self.duct, self.s.behind_m, self.robot.hose_limit_rad))
+
+                self._pool_used = True
+
+                def remote(Q: np.ndarray):
+                    return self._pool.submit(_worker_check, Q)
+
+                return remote
+
+        def local(Q: np.ndarray):
+            f = concurrent.futures.Future()
+            f.set_result(self._clear(Q))
+            return f
+
+        return local
+
+    def _close(self) -> None:
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
     def _check_block(self, b: _Block, res, where: str) -> None:
         b.stats["clearance"] = res
@@ -513,12 +620,18 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         **fk,
         "hose_twist_deg": [round(math.degrees(float(twist.min())), 2), round(math.degrees(float(twist.max())), 2)],
         "hose_limit_deg": hose_deg,
-        "ik_steps": pl.ik.steps,
-        "clearance_queries": pl.clearance.queries if pl.clearance else 0,
+        "ik_steps": pl.ik_steps,
+        "clearance_queries": sum(int(b.stats["clearance"].queries) for b in pl.blocks
+                                 if b.stats.get("clearance") is not None),
+        "clearance_configurations": sum(len(b.stats["clearance"].min_m) for b in pl.blocks
+                                        if b.stats.get("clearance") is not None),
         "retunes": pl.retunes,
         "slowed_rings": {int(k): round(v, 3) for k, v in sorted(pl.ring_slow.items())},
         "time_ik_s": round(pl.timers["ik_s"], 3),
-        "time_clearance_s": round(pl.timers["clearance_s"], 3),
+        "time_clearance_s": round(sum(float(b.stats["clearance"].elapsed_s) for b in pl.blocks
+                                      if b.stats.get("clearance") is not None), 3),
+        "time_solve_s": round(pl.timers["solve_s"], 3),
+        "clearance_workers": settings.workers if pl._pool_used else 0,
         "time_timing_s": round(pl.timers["timing_s"], 3),
         "time_total_s": round(time.perf_counter() - t_start, 3),
     }
