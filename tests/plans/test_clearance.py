@@ -4,10 +4,10 @@ import math
 
 import numpy as np
 import pytest
-from _p2_ducts import straight_tube
 
 from plans.clearance import Clearance
 from plans.robot import load_robot
+from tests.plans._p2_ducts import straight_tube
 
 
 @pytest.fixture(scope="module")

@@ -4,11 +4,11 @@ import math
 
 import numpy as np
 import pytest
-from _p2_ducts import s_duct, straight_tube
 
 from plans.ik import IKSettings, IKSolver, Target
 from plans.intertwining import Centreline, Intertwining, Weights
 from plans.robot import load_robot
+from tests.plans._p2_ducts import s_duct, straight_tube
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def test_ik_tracks_a_ring_and_keeps_the_arm_on_the_centreline_of_a_straight_tube
     duct = straight_tube()
     robot = load_robot(duct)
     G = Intertwining(robot, Centreline(duct))
-    ik = IKSolver(robot, G)
+    ik = IKSolver(robot, G, IKSettings(roll_weight=0.5))  # hold the pattern's roll as a secondary task
     P, A, X = _ring(duct, 1.0)
     q = np.zeros(10)
     q[:3] = 0.3
