@@ -83,7 +83,7 @@ class Clearance:
             rmin.append(np.linalg.norm(sec - c, axis=1).min())
         rmin = np.asarray(rmin)
         # each station's bound is the least over ±reach, so a capsule's nearest wall need not be in its plane
-        w = max(1, int(round(reach_m / 0.02)))
+        w = max(1, round(reach_m / 0.02))
         self._rmin = np.array([rmin[max(0, i - w): i + w + 1].min() for i in range(len(rmin))])
         self._piece_lo = np.array([p[0] for p in self.pieces])
         self._piece_hi = np.array([p[1] for p in self.pieces])

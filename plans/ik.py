@@ -162,7 +162,8 @@ class IKSolver:
     def _barrier(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gradient and (diagonal) Hessian of the joint-limit and hose barriers.
 
-        H_lim = c/2 Σ_j ((q_j − mid_j)/half_j)² + κ/4 Σ_j max(0, |q_j − mid_j| − (1 − margin)·half_j)⁴ (and the same on the hose's total roll):
+        H_lim = c/2 Σ_j ((q_j − mid_j)/half_j)² + κ/4 Σ_j max(0, |q_j − mid_j| − (1 − margin)·half_j)⁴
+        (and the same on the hose's total roll):
         zero in the inner share of each range and stiffening beyond it; quartic so that its Hessian, which
         shapes the null-space step, grows from zero smoothly (a sharper onset puts kinks in the joint path
         that the jerk limits then see).

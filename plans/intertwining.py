@@ -52,7 +52,7 @@ class Centreline:
     def __init__(self, duct, step_m: float = 0.02) -> None:
         self.duct = duct
         self.length_m = float(duct.length_m)
-        k = max(2, int(math.ceil(self.length_m / step_m)) + 1)
+        k = max(2, math.ceil(self.length_m / step_m) + 1)
         self._s = np.linspace(0.0, self.length_m, k)
         fr = [duct.frame(float(s)) for s in self._s]
         self._c = np.array([np.asarray(duct.centre(float(s)), float) for s in self._s])

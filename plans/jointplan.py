@@ -15,6 +15,7 @@ whole ring at its planned speed; the hose then sweeps 360° + 2 · ``runup_deg``
 from __future__ import annotations
 
 import concurrent.futures
+import itertools
 import math
 import multiprocessing
 import pickle
@@ -133,7 +134,7 @@ def _blocks(tp, runup_deg: float) -> list[_Block]:
         raise PlanError("the task plan has no rings")
     out: list[_Block] = []
     prev_end: tuple | None = None
-    for r, seg in enumerate(rings):
+    for seg in rings:
         sl = slice(seg.i_start, seg.i_end + 1)
         P, A, X, S = tp.nozzle[sl], tp.axis[sl], tp.pattern[sl], tp.spot[sl]
         roll = tp.roll[sl]
@@ -402,12 +403,13 @@ class _Planner:
         moving = ln > 1e-9
         breaks = {0, len(P) - 1}
         for k in range(1, len(dP)):
-            if moving[k] != moving[k - 1] or (moving[k] and np.dot(dP[k], dP[k - 1]) < math.cos(math.radians(20.0)) * ln[k] * ln[k - 1]):
+            turn = moving[k] and np.dot(dP[k], dP[k - 1]) < math.cos(math.radians(20.0)) * ln[k] * ln[k - 1]
+            if moving[k] != moving[k - 1] or turn:
                 breaks.add(k)
         idx = sorted(breaks)
         tt_all, qq_all = [np.zeros(1)], [b.Q[:1]]
         t0 = 0.0
-        for a, z in zip(idx[:-1], idx[1:], strict=True):
+        for a, z in itertools.pairwise(idx):
             tt, qq = self._leg_knots(b, b.Q[a:z + 1], slow)
             tt_all.append(t0 + tt[1:])
             qq_all.append(qq[1:])
@@ -538,7 +540,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         peaks = _peaks_in(plan_traj, spans, pl.vmax, pl.amax, pl.jmax)
         again = False
         over: list[str] = []
-        for kind, a0, a1, b, ratio, joint, limit, at in peaks:
+        for kind, _a0, _a1, b, ratio, joint, limit, at in peaks:
             if ratio <= 1.0 + 1e-6:
                 continue
             if kind == "off":
@@ -585,11 +587,10 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
             clear_by_seg.append(cmin)
             f = pl.ring_slow.get(b.ring, 1.0)
             fl = flux.get(b.ring, process.flux_l_min) / f
-            if f > 1.0:
-                if not cell.gun.flux_min_l_min <= fl <= cell.gun.flux_max_l_min:
-                    raise PlanError(f"ring {b.ring}: slowed {f:.2f} times for the joint limits, its flux "
-                                    f"{fl:.3f} L/min would leave the gun's range [{cell.gun.flux_min_l_min:g}, "
-                                    f"{cell.gun.flux_max_l_min:g}]")
+            if f > 1.0 and not cell.gun.flux_min_l_min <= fl <= cell.gun.flux_max_l_min:
+                raise PlanError(f"ring {b.ring}: slowed {f:.2f} times for the joint limits, its flux "
+                                f"{fl:.3f} L/min would leave the gun's range [{cell.gun.flux_min_l_min:g}, "
+                                f"{cell.gun.flux_max_l_min:g}]")
                 # the process's minimum sweep speed guards against sagging; with the flux following the
                 # speed the wet film per stroke is unchanged, so it does not apply to a slowed ring
             events += [GunEvent(a0, True, fl, b.ring), GunEvent(a1, False, 0.0, b.ring)]

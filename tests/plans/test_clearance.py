@@ -34,7 +34,7 @@ def test_straight_arm_on_the_axis_has_the_clearance_of_its_gun_head(tube):
 
 
 def test_bounded_search_finds_the_same_minimum_as_measuring_everything(tube):
-    robot, cl = tube
+    _, cl = tube
     rng = np.random.default_rng(5)
     for _ in range(10):
         q = np.zeros(10)
@@ -61,7 +61,7 @@ def test_a_link_through_the_wall_is_caught_although_the_mesh_distance_looks_clea
 
 
 def test_boom_behind_the_inlet_is_in_free_space(tube):
-    robot, cl = tube
+    _, cl = tube
     q = np.zeros(10)  # retracted: the arm hangs out of the inlet, in front of the duct
     d, _, outside, _ = cl.configuration(q)
     assert outside == -1 and d > 0.1
