@@ -31,11 +31,20 @@ from plans.robot import Robot
 
 @dataclass(frozen=True)
 class Weights:
-    """Weights of eq. 25: along the centreline (k_x) and across it (k_y along n, k_z along b)."""
+    """Weights of eq. 25: along the centreline (k_x) and across it (k_y along n, k_z along b), and the
+    weight of the boom stages' key points relative to the arm's.
+
+    The boom can only slide along the inlet axis: in the S-bend its key points leave the centreline the
+    deeper it goes, so their pull can only retract the boom, which pushes the bending into the arm and the
+    arm toward the wall (measured on the reference duct, pass A: 41 mm least clearance at weight 1, 90 mm
+    at 0.3 and at 0, with the lowest sum of key-point distances at 0; at 0.3 one ring's wrist jerk went 18 %
+    over its limit). The default leaves them out of G; their distances are still reported.
+    """
 
     k_x: float = 1.0
     k_y: float = 1.0
     k_z: float = 1.0
+    boom: float = 0.0
 
 
 class Centreline:
@@ -134,7 +143,10 @@ class Intertwining:
         self.centreline = centreline
         self.weights = weights
         k = len(robot.keypoint_ids)
-        self.point_weights = np.ones(k) if point_weights is None else np.asarray(point_weights, float)
+        if point_weights is None:
+            boom = np.array([robot.capsules[ci].joint <= 3 for ci in robot.keypoint_link])
+            point_weights = np.where(boom, weights.boom, 1.0)
+        self.point_weights = np.asarray(point_weights, float)
         if self.point_weights.shape != (k,):
             raise ValueError(f"point_weights: expected {k} values, got {self.point_weights.shape}")
 

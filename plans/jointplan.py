@@ -294,7 +294,7 @@ class _Planner:
             if pending is not None:
                 pi, pq, pat, pik, pf = pending
                 pgroup = blocks[pi:pi + 3]
-                bad = self._bad(pgroup, [f.result() for f in pf])
+                bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
                 if bad is not None:  # redo that ring block (re-tuned), then everything after it
                     attempt, rik = pat, pik
                     while bad is not None:
@@ -429,7 +429,7 @@ class _Planner:
         u = d / d[-1]
         qu = path_spline(u, Q)
         T, _, _ = rest_to_rest_duration(qu, self.vmax, self.amax, self.jmax)
-        T = max(T * self.s.time_margin * slow, 2 * self.s.off_dt_s)
+        T = max(T * self.s.time_margin * slow, 10 * self.s.off_dt_s)  # short legs still get enough knots
         if T > 600.0:
             where = "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
             raise PlanError(f"{where}: the gun-off move would take {T:.0f} s within the "
@@ -533,7 +533,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
                             f"{math.degrees(b.stats['axis_err_rad']):.2f}°): out of reach or at a joint limit")
     # timing: gun-off moves slowed until every limit holds on the final spline
     t0 = time.perf_counter()
-    for _ in range(6):
+    for _ in range(12):
         t, Q, spans = pl.time()
         _, qd = c2_spline(t, Q)
         plan_traj = Plan("tmp", JointSpec.from_cell(cell), t, Q, qd).trajectory()
