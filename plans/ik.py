@@ -48,7 +48,7 @@ class IKSettings:
     max_iter: int = 25
     sigma_damp: float = 0.02  # damping starts when the smallest singular value falls below this
     damping_max: float = 0.05  # μ at a singular configuration
-    roll_weight: float = 0.5  # share of the pattern-roll error corrected per path point (0: roll free)
+    roll_weight: float = 0.0  # share of the pattern-roll error corrected per path point (0: roll free)
     roll_step_max_rad: float = math.radians(3.0)
     null_step_max: float = 0.03  # cap on the null-space step per path point [rad | m]
     limit_margin: float = 0.25  # barrier acts in the outer share of each joint's range
@@ -162,7 +162,8 @@ class IKSolver:
     def _barrier(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gradient and (diagonal) Hessian of the joint-limit and hose barriers.
 
-        H_lim = c/2 Σ_j ((q_j − mid_j)/half_j)² + κ/4 Σ_j max(0, |q_j − mid_j| − (1 − margin)·half_j)⁴ (and the same on the hose's total roll):
+        H_lim = c/2 Σ_j ((q_j − mid_j)/half_j)² + κ/4 Σ_j max(0, |q_j − mid_j| − (1 − margin)·half_j)⁴
+        (and the same on the hose's total roll):
         zero in the inner share of each range and stiffening beyond it; quartic so that its Hessian, which
         shapes the null-space step, grows from zero smoothly (a sharper onset puts kinks in the joint path
         that the jerk limits then see).

@@ -4,11 +4,11 @@ import math
 
 import numpy as np
 import pytest
-from _p2_ducts import s_duct, straight_tube
 
 from plans.ik import IKSettings, IKSolver, Target
 from plans.intertwining import Centreline, Intertwining, Weights
 from plans.robot import load_robot
+from tests.plans._p2_ducts import s_duct, straight_tube
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +54,7 @@ def test_null_space_motion_leaves_the_nozzle_pose_unchanged_to_first_order(bend)
     robot.update(q, jacobians=True)
     T = robot.nozzle().copy()
     J1, *_ = ik._task(Target(T.translation, T.rotation[:, 2]))
-    _, S, Vt = np.linalg.svd(J1)
+    _, _, Vt = np.linalg.svd(J1)
     Z = Vt[5:].T  # null space of the 5-D task (position + spray axis)
     v = Z @ np.random.default_rng(3).normal(size=5)
     v /= np.linalg.norm(v)
@@ -80,7 +80,7 @@ def test_ik_tracks_a_ring_and_keeps_the_arm_on_the_centreline_of_a_straight_tube
     duct = straight_tube()
     robot = load_robot(duct)
     G = Intertwining(robot, Centreline(duct))
-    ik = IKSolver(robot, G)
+    ik = IKSolver(robot, G, IKSettings(roll_weight=0.5))  # hold the pattern's roll as a secondary task
     P, A, X = _ring(duct, 1.0)
     q = np.zeros(10)
     q[:3] = 0.3
