@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 from plans.synthetic import synthetic_plan
@@ -70,8 +70,13 @@ def test_at_100_percent_the_setpoints_are_the_plan(cell):
           phases=(Phase.explicit, Phase.reuse, Phase.generate))  # no shrinking: each example takes 1 s
 @given(pause_at=st.floats(1.0, 12.0), hold=st.floats(0.0, 3.0), speed=st.floats(0.1, 1.2),
        speed_at=st.floats(0.5, 10.0), stop_at=st.floats(14.0, 20.0))
+# cases that once failed: a resume late in a stop, bounds loosening or tightening mid-stop
+@example(pause_at=3.375, hold=0.0, speed=1.0, speed_at=3.75, stop_at=14.0)
+@example(pause_at=1.5, hold=0.0, speed=1.0, speed_at=1.0, stop_at=14.0)
+@example(pause_at=1.5, hold=1.780139594698877, speed=1.1, speed_at=1.887427853640761, stop_at=19.734462141763853)
 def test_limits_hold_through_pause_resume_speed_and_stop(tight, pause_at, hold, speed, speed_at, stop_at):
     plan, lim = tight
+    stop_at = max(stop_at, pause_at + 1.5 + hold + 1.0)  # the stop comes after the resume
     events = [(speed_at, "rate", speed), (pause_at, "rate", 0.0), (pause_at + 1.5 + hold, "rate", speed),
               (stop_at, "rate", 0.0)]
     q, s, worst = _run(plan, lim, events, int(24.0 / DT))
