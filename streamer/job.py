@@ -32,9 +32,9 @@ from streamer.gun import GunTiming
 from streamer.timescale import SPEED_MAX, SPEED_MIN, PathBounds, TimeScale
 
 STATES = ("idle", "enabling", "ready", "approach", "running", "pausing", "paused", "resuming", "stopping",
-          "stopped", "retracting", "done", "fault")
+          "stopped", "retracting", "rewinding", "done", "fault")
 VERBS = ("enable", "disable", "load", "start", "pause", "resume", "stop", "retract", "speed", "reset", "status")
-PATH_STATES = ("running", "pausing", "resuming", "stopping", "retracting")
+PATH_STATES = ("running", "pausing", "resuming", "stopping", "retracting", "rewinding")
 GUN_STATES = ("running", "pausing", "resuming", "stopping")
 ENABLE_TIMEOUT_S = 5.0
 ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of q(s)
@@ -151,6 +151,36 @@ class Job:
         self.paint_l = 0.0
         self._events: list[dict[str, Any]] = []
         self._requests: list[tuple[str, tuple[str, ...] | None]] = []
+        self.interrupted: dict[str, Any] | None = None  # a job restored after a crash (see restore)
+        self._rewind_ring: int | None = None
+
+    def restore(self, prepared: PreparedPlan, s: float, rings_done: Sequence[dict[str, Any]],
+                info: dict[str, Any]) -> None:
+        """Take up a job interrupted by a crash, before the cycle starts (the service's resume hook).
+
+        The arm is on the plan's path near plan time ``s``; ``rings_done`` are the journal's finished rings,
+        which are never painted again. ``enable`` then brings the job to ``stopped`` (moving back onto the path
+        if an axis drifted), and ``resume`` rewinds along the path, gun closed, to before the first ring not
+        completed and paints on from there.
+        """
+        self.prepared = prepared
+        self.ts = TimeScale(prepared.bounds, self.period_s)
+        self.ts.reset(min(max(s, 0.0), self.ts.end_s))
+        self.in_path = True
+        self.rings_done = [dict(r) for r in rings_done]
+        self.interrupted = dict(info)
+        self._ring_idx = -1
+
+    def _resume_point(self) -> tuple[int | None, float]:
+        """The first ring not completed, and the plan time to start from: the start of the segment before it."""
+        assert self.prepared is not None
+        done = {r["ring"] for r in self.rings_done if r.get("complete")}
+        segs = self.prepared.plan.segments
+        for i, seg in enumerate(segs):
+            if seg.kind == "ring" and seg.ring not in done:
+                before = segs[i - 1] if i > 0 and segs[i - 1].kind != "ring" else seg
+                return seg.ring, before.t_start
+        return None, self.ts.end_s if self.ts else 0.0
 
     # --- the cycle's entry point ------------------------------------------------------------------------
     def update(self, inp: Inputs) -> Outputs:
@@ -230,6 +260,7 @@ class Job:
         self.prepared = prepared
         self.ts = TimeScale(prepared.bounds, self.period_s)
         self.in_path = False
+        self.interrupted = None
         self._event("plan", plan=prepared.plan.name, source=prepared.source, duration_s=prepared.plan.duration_s,
                     rings=len(prepared.plan.rings))
 
@@ -260,13 +291,21 @@ class Job:
         self._goto("pausing")
 
     def _cmd_resume(self, args: dict) -> None:
+        if self.state == "stopped" and self.interrupted is not None and self.in_path and self.ts is not None:
+            ring, s0 = self._resume_point()
+            self.rings_done = [r for r in self.rings_done if r.get("complete")]
+            self._rewind_ring = ring
+            self.ts.goto(s0)
+            self._event("rewind", ring=ring, to_plan_time=round(s0, 6))
+            self._goto("rewinding", f"back along the path to before ring {ring}, gun closed")
+            return
         self._need("paused", "pausing", verb="resume")
         assert self.ts is not None
         self.ts.set_rate(self.speed)
         self._goto("resuming")
 
     def _cmd_stop(self, args: dict) -> None:
-        self._need("approach", "running", "pausing", "paused", "resuming", "retracting", verb="stop")
+        self._need("approach", "running", "pausing", "paused", "resuming", "retracting", "rewinding", verb="stop")
         if self.state == "approach":
             self.free.start(self.free.q, self.free.v, self.free.a, None)
             self._after_approach = "ready"
@@ -424,8 +463,13 @@ class Job:
         elif st == "resuming" and abs(r.sd - min(self.speed, ts.bounds.bounds(r.s, self.speed).speed_cap)) < 1e-9 \
                 and abs(r.sdd) < 1e-9:
             self._goto("running")
+        elif st == "rewinding" and ts.at_rest and ts.goal is not None and abs(r.s - ts.goal) < 1e-9:
+            self.interrupted = None
+            ts.set_rate(self.speed)
+            self._goto("resuming", f"painting on from ring {self._rewind_ring}")
         elif st == "retracting" and ts.at_rest and ts.goal is not None and abs(r.s - ts.goal) < 1e-9:
             self.in_path = False
+            self.interrupted = None
             self._event("job", action="retracted", plan=self.prepared.plan.name)
             self._goto("done", "retracted to the duct entry")
 
@@ -529,6 +573,7 @@ class Job:
             "gun": {"on": self._gun_on, "flux_l_min": round(self._flux, 6)},
             "rings_done": len(self.rings_done),
             "faults": list(self.faults),
+            "interrupted": self.interrupted,
         }
 
     def summary(self) -> dict[str, Any]:

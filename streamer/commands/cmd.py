@@ -1,0 +1,148 @@
+"""``ductpaint cmd VERB [ARG] [--json]``: send one command to the cell service over Zenoh.
+
+Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset, status.
+
+Exit status: 0 done; 1 refused (by the job, with its reason; or the session was refused: wrong user or
+password); 2 bad input (unknown verb, missing or malformed argument, unreadable credentials); 3 no service
+(nothing listens, no ``…/alive`` token, or no reply in time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from cell import load_cell
+from streamer.cli import UsageError, emit_json
+from streamer.operator import (
+    EXIT_NO_SERVICE,
+    EXIT_OK,
+    EXIT_REFUSED,
+    NoService,
+    SessionRefused,
+    open_session,
+    read_credentials,
+    send_command,
+    service_alive,
+)
+
+VERBS = ("enable", "disable", "load", "start", "pause", "resume", "stop", "retract", "speed", "reset", "status")
+DEFAULT_CELL = "/etc/ductpaint/cell.yaml"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("cmd", help="send a command to the cell service (enable, load PLAN, start, ...)")
+    p.add_argument("verb", help=f"one of: {', '.join(VERBS)}")
+    p.add_argument("arg", nargs="?", help="load: plan folder; speed: percent (10-120)")
+    add_connection_args(p)
+    p.add_argument("--timeout", type=float, default=8.0, metavar="S", help="seconds to wait for the reply (8)")
+    p.add_argument("--json", action="store_true", help="print the reply as one JSON object")
+    p.set_defaults(func=run)
+
+
+def add_connection_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cell", default=DEFAULT_CELL,
+                   help=f"cell configuration: endpoints and key prefix ({DEFAULT_CELL})")
+    p.add_argument("--connect", metavar="ENDPOINT", action="append",
+                   help="service endpoint instead of the cell's zenoh.listen (repeatable)")
+    p.add_argument("--credentials", metavar="FILE",
+                   help="file with one line 'user:password' ($DUCTPAINT_CREDENTIALS, ~/.config/ductpaint/credentials)")
+
+
+def connection(args: argparse.Namespace) -> tuple[list[str], str]:
+    cell = load_cell(args.cell)
+    connect = list(args.connect or cell.zenoh.listen or cell.zenoh.connect)
+    if not connect:
+        raise UsageError(f"{args.cell}: zenoh.listen names no endpoint to connect to; use --connect ENDPOINT")
+    return connect, cell.zenoh.prefix.rstrip("/")
+
+
+def parse_args(verb: str, arg: str | None) -> dict[str, Any]:
+    """The JSON body of a verb, checked here so that bad input never reaches the service."""
+    if verb not in VERBS:
+        raise UsageError(f"cmd: unknown verb {verb!r}; verbs: {', '.join(VERBS)}")
+    if verb == "load":
+        if not arg:
+            raise UsageError("cmd load: needs a plan folder: ductpaint cmd load PLAN")
+        p = Path(arg).expanduser()
+        if not (p / "manifest.yaml").is_file():
+            raise UsageError(f"cmd load: {arg}: not a plan folder (no manifest.yaml)")
+        return {"plan": str(p.resolve())}
+    if verb == "speed":
+        if arg is None:
+            raise UsageError("cmd speed: needs a percentage: ductpaint cmd speed 80")
+        try:
+            pct = float(arg.rstrip("%"))
+        except ValueError:
+            raise UsageError(f"cmd speed: {arg!r} is not a number (a percentage from 10 to 120)") from None
+        if not math.isfinite(pct) or not 10.0 <= pct <= 120.0:
+            raise UsageError(f"cmd speed: {arg} is outside 10-120 %")
+        return {"percent": pct}
+    if arg is not None:
+        raise UsageError(f"cmd {verb}: takes no argument, got {arg!r}")
+    return {}
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.timeout > 0:
+        raise UsageError(f"cmd: --timeout {args.timeout:g}: must be a positive number of seconds")
+    body = parse_args(args.verb, args.arg)
+    connect, prefix = connection(args)
+    creds = read_credentials(args.credentials)
+    try:
+        session = open_session(connect, creds)
+    except SessionRefused as exc:
+        return _fail(args, EXIT_REFUSED, str(exc))
+    except NoService as exc:
+        return _fail(args, EXIT_NO_SERVICE, str(exc))
+    try:
+        if not service_alive(session, prefix):
+            return _fail(args, EXIT_NO_SERVICE, f"no ductpaint service for {prefix} at {', '.join(connect)} "
+                                                f"(no {prefix}/alive token)")
+        reply = send_command(session, prefix, args.verb, body, args.timeout)
+    except NoService as exc:
+        return _fail(args, EXIT_NO_SERVICE, str(exc))
+    finally:
+        session.close()
+    ok = bool(reply.get("ok"))
+    if args.json:
+        emit_json({**reply, "verb": args.verb})
+    elif ok:
+        _print_ok(args.verb, reply)
+    else:
+        print(f"ductpaint: {args.verb} refused: {reply.get('error')} (state {reply.get('state')})", file=sys.stderr)
+    return EXIT_OK if ok else EXIT_REFUSED
+
+
+def _fail(args: argparse.Namespace, code: int, message: str) -> int:
+    if args.json:
+        emit_json({"ok": False, "state": None, "error": message, "verb": args.verb, "exit": code})
+    print(f"ductpaint: {args.verb}: {message}", file=sys.stderr)
+    return code
+
+
+def _print_ok(verb: str, reply: dict[str, Any]) -> None:
+    if verb != "status":
+        print(f"{verb}: ok (state {reply.get('state')})")
+        return
+    s = reply.get("status") or {}
+    line = [f"state {s.get('state')}"]
+    if s.get("plan"):
+        prog = s.get("progress")
+        line.append(f"plan {s['plan']}" + (f" {prog * 100:.1f}%" if prog is not None else ""))
+    if s.get("ring") is not None:
+        line.append(f"ring {s['ring']}{s.get('pass') or ''}")
+    line.append(f"speed {s.get('speed_percent', 100):g}%")
+    gun = s.get("gun") or {}
+    line.append("gun on" if gun.get("on") else "gun off")
+    line.append(f"rings done {s.get('rings_done', 0)}")
+    print(", ".join(line))
+    it = s.get("interrupted")
+    if it:
+        print(f"interrupted job: plan {it.get('plan')} at plan time {it.get('plan_time_s')} s, rings done "
+              f"{it.get('rings_done')} ({it.get('run_dir')}): enable, then resume (or retract)")
+    for f in s.get("faults") or []:
+        print(f"fault: {f.get('text')}")

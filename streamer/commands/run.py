@@ -1,0 +1,52 @@
+"""``ductpaint run --cell CELL [--plan PLAN] [--sim]``: the cell service (what systemd starts).
+
+Runs until SIGTERM or SIGINT, then stops along the path, closes the gun and exits 0. ``--sim`` attaches the
+simulated drives and gun node in this process on a python-can virtual bus (tests, training); without it the
+service boots the drives on the bus of the cell configuration. Operators talk to it with ``ductpaint cmd``
+and watch it with ``ductpaint monitor``. See docs/service.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from cell import load_cell
+from streamer.cli import UsageError, emit_json
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="the cell service: streamer, Zenoh interface, run records (systemd unit)")
+    p.add_argument("--cell", required=True, help="cell configuration (YAML), e.g. /etc/ductpaint/cell.yaml")
+    p.add_argument("--plan", help="plan folder to load at start (ignored when an interrupted job is restored)")
+    p.add_argument("--sim", action="store_true", help="simulated drives and gun node in this process")
+    p.add_argument("--run-dir", metavar="DIR", help="folder for run records (default: the cell's run_dir)")
+    p.add_argument("--listen", metavar="ENDPOINT", action="append",
+                   help="Zenoh listen endpoint instead of the cell's (repeatable)")
+    p.add_argument("--json", action="store_true", help="print the last job's summary as one JSON object at exit")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from streamer.service import Service
+
+    cell = load_cell(args.cell)
+    if args.plan and not Path(args.plan).is_dir():
+        raise UsageError(f"run: --plan {args.plan}: no such plan folder")
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="ductpaint: %(name)s: %(message)s")
+    logging.getLogger("canopen").setLevel(logging.WARNING)  # every SDO of the boot at INFO
+    svc = Service(cell, sim=args.sim, plan=args.plan, run_dir=Path(args.run_dir) if args.run_dir else None,
+                  listen=args.listen)
+    svc.install_signals()
+    status = svc.run()
+    if args.json:
+        emit_json(_plain(svc.summary))
+    return status
+
+
+def _plain(obj):
+    import json
+
+    return json.loads(json.dumps(obj, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
