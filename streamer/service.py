@@ -20,6 +20,7 @@ finished rings over and names the folder it resumes.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import hashlib
 import json
@@ -47,6 +48,11 @@ TICK_S = 0.1
 # Overruns in a row that fault the job: the cycle's default on the bus; with --sim the simulated drives do not
 # care, and a shared test machine stalls for tens of milliseconds now and then (DESIGN.md §3).
 SIM_OVERRUN_LIMIT = 250
+# With --sim the simulated drives are a thread of this process: a stalled machine starves them too. Their
+# heartbeat consumers still stop the axes when the service dies, after this long at the least.
+SIM_HEARTBEAT_TIMEOUT_S = 1.0
+# ... and their feedback lags by the stall: their following-error windows are widened by this factor.
+SIM_FE_WINDOW_SCALE = 5.0
 STOP_TIMEOUT_S = 60.0  # longest wait for the arm to come to rest along the path on SIGTERM
 AT_REST_STATES = ("idle", "ready", "stopped", "done", "fault", "paused")
 MOVING_STATES = ("approach", "running", "pausing", "resuming", "stopping", "retracting", "rewinding", "enabling")
@@ -345,7 +351,15 @@ class Service:
             from streamer.sim_rig import boot_sim
 
             q0 = interrupted.q_act if interrupted is not None and interrupted.q_act else None
-            rig = boot_sim(self.cell, can_log=can_log, realtime=True, initial_positions=q0)
+            hb = self.cell.heartbeat
+            cell = dataclasses.replace(
+                self.cell,
+                heartbeat=dataclasses.replace(hb, consumer_timeout_s=max(hb.consumer_timeout_s,
+                                                                         SIM_HEARTBEAT_TIMEOUT_S)),
+                joints=tuple(dataclasses.replace(j, following_error_window=j.following_error_window
+                                                 * SIM_FE_WINDOW_SCALE) for j in self.cell.joints))
+            rig = boot_sim(cell, can_log=can_log, realtime=True, initial_positions=q0)
+            _raise_sim_thread(rig.sim)
             return rig, rig.drivers
         from drivers import Drivers, open_bus
 
@@ -393,6 +407,19 @@ class Service:
             log.error("the arm did not come to rest within %g s of %s: leaving", STOP_TIMEOUT_S,
                       self.stop_requested)
             self.exit_now = True
+
+
+def _raise_sim_thread(sim: Any, priority: int = 70) -> None:
+    """The simulated drives stand for hardware with its own loops: run their thread just below the cycle's
+    priority where that is allowed, so that a busy machine does not make them lag (following errors)."""
+    th = getattr(sim, "_thread", None)
+    if th is None or th.native_id is None:
+        return
+    try:
+        os.sched_setscheduler(th.native_id, os.SCHED_FIFO, os.sched_param(priority))
+        log.info("simulated drives: SCHED_FIFO %d", priority)
+    except (OSError, AttributeError) as exc:
+        log.info("simulated drives at normal priority (%s)", exc)
 
 
 def _nearest_on_path(prepared: Any, q: np.ndarray, s_hint: float, back_s: float = 1.0, ahead_s: float = 5.0

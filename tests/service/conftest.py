@@ -1,0 +1,36 @@
+"""Fixtures of the service tests (the harness is in harness.py)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from tests.service.harness import Cell, NotifySocket, ServiceProcess, Watcher
+
+
+@pytest.fixture
+def cell_dir(tmp_path):
+    return Cell(tmp_path)
+
+
+@pytest.fixture
+def start_service():
+    made: list[Any] = []
+
+    def start(cell: Cell, notify: NotifySocket | None = None, watch: bool = True):
+        svc = ServiceProcess(cell, notify)
+        made.append(svc)
+        w = None
+        if watch:
+            w = Watcher(cell)
+            made.append(w)
+            try:
+                w.wait(lambda w: w.states, 60, "the first state")
+            except AssertionError:
+                raise AssertionError(f"the service did not come up:\n{svc.output()[-3000:]}") from None
+        return svc, w
+
+    yield start
+    for m in reversed(made):
+        m.close()

@@ -1,0 +1,224 @@
+"""The cell service as a separate process (``ductpaint run --sim``), driven by ``ductpaint cmd`` processes and
+watched by a Zenoh subscriber in the test. Every subprocess has a timeout and is killed in teardown; every
+service listens on a free loopback port; credentials are generated per test in a temporary folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+PY = sys.executable
+CMD_TIMEOUT_S = 40.0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def env() -> dict[str, str]:
+    e = {k: v for k, v in os.environ.items() if k not in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")}
+    e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    return e
+
+
+class Cell:
+    """A cell folder: cell.yaml on a free port, the shipped Zenoh config with a generated dictionary, a plan."""
+
+    def __init__(self, folder: Path, plan_s: float = 9.0, rings: int = 3) -> None:
+        self.folder = folder
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        creds = folder / "credentials"
+        creds.mkdir(mode=0o700)
+        self.passwords = {"operator": secrets.token_hex(12), "monitor": secrets.token_hex(12)}
+        users = creds / "zenoh-users"
+        users.write_text("".join(f"{u}:{p}\n" for u, p in self.passwords.items()))
+        users.chmod(0o600)
+        self.cred = {}
+        for user, pw in [*self.passwords.items(), ("intruder", "guess")]:
+            f = creds / f"{user}.cred"
+            f.write_text(f"{user}:{pw}\n")
+            f.chmod(0o600)
+            self.cred[user] = f
+        wrong = creds / "wrong.cred"
+        wrong.write_text("operator:not-the-password\n")
+        wrong.chmod(0o600)
+        self.cred["wrong"] = wrong
+        shipped = (ROOT / "config" / "zenoh-cell.json5").read_text()
+        assert "/etc/ductpaint/credentials/zenoh-users" in shipped
+        (folder / "zenoh.json5").write_text(shipped.replace("/etc/ductpaint/credentials/zenoh-users", str(users)))
+        data = yaml.safe_load((ROOT / "config" / "cell.yaml").read_text())
+        data["zenoh"] = {"mode": "peer", "listen": [self.endpoint], "connect": [], "config_file": "zenoh.json5"}
+        data["run_dir"] = "runs"
+        self.cell_file = folder / "cell.yaml"
+        self.cell_file.write_text(yaml.safe_dump(data))
+        self.runs = folder / "runs"
+        from cell import load_cell
+        from plans.planfile import save_plan
+        from plans.synthetic import synthetic_plan
+
+        self.cell = load_cell(self.cell_file)
+        self.prefix = self.cell.zenoh.prefix
+        self.plan = folder / "plan"
+        save_plan(synthetic_plan(self.cell, duration_s=plan_s, rings=rings, name="short", fraction=0.12), self.plan)
+
+    def cmd(self, verb: str, arg: str | None = None, who: str | None = "operator", timeout: float = 8.0,
+            extra: tuple[str, ...] = ()) -> tuple[int, dict[str, Any], str]:
+        argv = [PY, "-m", "streamer", "cmd", verb, *([arg] if arg is not None else []), "--cell",
+                str(self.cell_file), "--json", "--timeout", str(timeout), *extra]
+        if who is not None:
+            argv += ["--credentials", str(self.cred[who])]
+        p = subprocess.run(argv, capture_output=True, text=True, timeout=CMD_TIMEOUT_S, env=env(), cwd=self.folder)
+        try:
+            obj = json.loads(p.stdout.strip().splitlines()[-1]) if p.stdout.strip() else {}
+        except json.JSONDecodeError:
+            obj = {"raw": p.stdout}
+        return p.returncode, obj, p.stderr
+
+
+class NotifySocket:
+    """A real datagram socket standing in for systemd's notification socket."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = str(path)
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(self.path)
+        self.sock.settimeout(0.1)
+        self.messages: list[str] = []
+        self._stop = threading.Event()
+        self._th = threading.Thread(target=self._loop, daemon=True)
+        self._th.start()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.messages.append(self.sock.recv(4096).decode())
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+
+    def fields(self, key: str) -> list[str]:
+        out = []
+        for m in list(self.messages):
+            for line in m.split("\n"):
+                if line.startswith(key + "="):
+                    out.append(line[len(key) + 1:])
+        return out
+
+    def close(self) -> None:
+        self._stop.set()
+        self._th.join(2.0)
+        self.sock.close()
+
+
+class ServiceProcess:
+    """``ductpaint run --cell CELL --sim`` in its own process group."""
+
+    def __init__(self, cell: Cell, notify: NotifySocket | None = None) -> None:
+        self.cell, self.notify = cell, notify
+        self.log = open(cell.folder / f"service-{time.monotonic_ns()}.log", "w")  # noqa: SIM115
+        e = env()
+        if notify is not None:
+            e["NOTIFY_SOCKET"] = notify.path
+            e["WATCHDOG_USEC"] = "1000000"
+        self.proc = subprocess.Popen([PY, "-m", "streamer", "run", "--cell", str(cell.cell_file), "--sim"],
+                                     stdout=self.log, stderr=subprocess.STDOUT, env=e, cwd=cell.folder,
+                                     start_new_session=True)
+
+    def kill(self, sig: int = signal.SIGKILL) -> None:
+        if self.proc.poll() is None:
+            os.kill(self.proc.pid, sig)
+
+    def wait(self, timeout: float) -> int:
+        return self.proc.wait(timeout=timeout)
+
+    def output(self) -> str:
+        self.log.flush()
+        return Path(self.log.name).read_text()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+        self.log.close()
+
+
+class Watcher:
+    """A Zenoh subscriber (monitor identity) on …/state, …/event and the …/alive token."""
+
+    def __init__(self, cell: Cell, who: str = "monitor") -> None:
+        import zenoh
+
+        from streamer.operator import Credentials, client_config
+
+        creds = Credentials(who, cell.passwords[who], cell.cred[who])
+        self.session = None
+        end = time.monotonic() + 60
+        while self.session is None:
+            try:
+                self.session = zenoh.open(client_config([cell.endpoint], creds, 1000))
+            except zenoh.ZError:
+                if time.monotonic() > end:
+                    raise
+                time.sleep(0.3)
+        self.states: list[dict[str, Any]] = []
+        self.events: list[dict[str, Any]] = []
+        self.alive: list[str] = []
+        self._lock = threading.RLock()  # predicates in wait() read .state under it
+        p = cell.prefix
+        self._subs = [
+            self.session.declare_subscriber(f"{p}/state", lambda s: self._add(self.states, s)),
+            self.session.declare_subscriber(f"{p}/event", lambda s: self._add(self.events, s)),
+            self.session.liveliness().declare_subscriber(f"{p}/alive", lambda s: self.alive.append(str(s.kind)),
+                                                         history=True),
+        ]
+
+    def _add(self, where: list, sample: Any) -> None:
+        with self._lock:
+            where.append(json.loads(sample.payload.to_bytes()))
+
+    @property
+    def state(self) -> dict[str, Any]:
+        with self._lock:
+            return self.states[-1] if self.states else {}
+
+    def wait(self, pred, timeout: float = 40.0, what: str = "") -> Any:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self._lock:
+                got = pred(self)
+            if got:
+                return got
+            time.sleep(0.05)
+        raise AssertionError(f"timed out after {timeout:g} s waiting for {what or pred}; "
+                             f"last state {self.state.get('state')!r}, faults {self.state.get('faults')}")
+
+    def wait_state(self, *states: str, timeout: float = 40.0) -> dict[str, Any]:
+        return self.wait(lambda w: w.states and w.states[-1].get("state") in states and w.states[-1],
+                         timeout, f"state {states}")
+
+    def events_of(self, kind: str) -> list[dict[str, Any]]:
+        with self._lock:
+            return [e for e in self.events if e.get("kind") == kind]
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self.session.close()
+
+

@@ -1,0 +1,176 @@
+"""One service process (``ductpaint run --sim``) runs several short jobs, driven by ``ductpaint cmd`` processes:
+a whole job end to end, pause and resume, stop and retract, and commands from identities that may not send
+them. The tests run in file order on the same service (booting it takes seconds)."""
+
+from __future__ import annotations
+
+import json
+import signal
+
+import pytest
+
+from tests.service.harness import Cell, NotifySocket, ServiceProcess, Watcher
+
+
+@pytest.fixture(scope="module")
+def svc(tmp_path_factory):
+    cell = Cell(tmp_path_factory.mktemp("cell"))
+    notify = NotifySocket(cell.folder / "notify")
+    proc = ServiceProcess(cell, notify)
+    try:
+        watch = Watcher(cell)
+        watch.wait(lambda w: w.states, 60, "the first state")
+    except BaseException:
+        proc.close()
+        notify.close()
+        raise
+    yield cell, proc, watch, notify
+    watch.close()
+    proc.close()
+    notify.close()
+
+
+def _ok(result):
+    rc, reply, err = result
+    assert rc == 0 and reply.get("ok"), (rc, reply, err)
+    return reply
+
+
+def _ready(cell: Cell, watch: Watcher) -> None:
+    if watch.state.get("state") == "idle":
+        _ok(cell.cmd("enable"))
+    watch.wait_state("ready", "done")
+
+
+def test_a_short_job_end_to_end(svc):
+    cell, proc, watch, notify = svc
+    status = _ok(cell.cmd("status"))
+    assert status["status"]["state"] == "idle" and status["status"]["interrupted"] is None
+    assert "READY=1" in "\n".join(notify.messages)  # after the drives booted
+    assert _ok(cell.cmd("load", str(cell.plan)))["state"] == "idle"
+    _ok(cell.cmd("enable"))
+    watch.wait_state("ready")
+    _ok(cell.cmd("start"))
+    watch.wait_state("running", timeout=20)
+    done = watch.wait_state("done", timeout=40)
+    assert done["rings_done"] == 3 and done["progress"] == 1.0 and not done["faults"]
+    rings = watch.events_of("ring_done")
+    assert [r["ring"] for r in rings] == [0, 1, 2] and all(r["complete"] for r in rings)
+    gun = watch.events_of("gun")
+    assert [g["on"] for g in gun] == [True, False] * 3  # once on and off per ring
+    # the job's run record: events, trace, journal with the three rings and an end record
+    from streamer.runrecord import read_journal
+
+    folder = watch.wait(lambda w: sorted(p for p in cell.runs.iterdir() if (p / "summary.json").exists()),
+                        10, "the run record")[-1]
+    journal = read_journal(folder / "journal.jsonl")
+    assert journal[0]["kind"] == "job" and journal[0]["plan"] == "short"
+    assert [r["ring"] for r in journal if r["kind"] == "ring"] == [0, 1, 2]
+    assert journal[-1]["kind"] == "end" and journal[-1]["state"] == "done"
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["rings_painted"] == 3 and summary["state"] == "done"
+    # systemd saw the job states and the watchdog while the cycle ran
+    watch.wait(lambda w: any(s.startswith("done") for s in notify.fields("STATUS")), 5, "STATUS=done")
+    assert any(s.startswith("running, plan short") for s in notify.fields("STATUS"))
+    assert notify.fields("WATCHDOG").count("1") >= 2
+
+
+def test_pause_and_resume_move_along_the_path(svc):
+    cell, proc, watch, notify = svc
+    _ready(cell, watch)
+    _ok(cell.cmd("start"))
+    watch.wait(lambda w: w.state.get("state") == "running" and (w.state.get("plan_time_s") or 0) > 3.0, 30,
+               "running past 3 s of plan time")
+    _ok(cell.cmd("pause"))
+    paused = watch.wait_state("paused", timeout=15)
+    assert not paused["gun"]["on"]
+    s_paused = paused["plan_time_s"]
+    watch.wait(lambda w: len([x for x in w.states if x.get("state") == "paused"]) > 10, 10, "a while paused")
+    assert watch.state["plan_time_s"] == s_paused  # the path stands still
+    rc, reply, _ = cell.cmd("start")
+    assert rc == 1 and not reply["ok"] and "not possible in state paused" in reply["error"]
+    mark = len(watch.states)
+    _ok(cell.cmd("resume"))
+    assert watch.wait_state("done", timeout=40)["rings_done"] == 3
+    after = [x["state"] for x in watch.states[mark:]]
+    assert "resuming" in after and "running" in after  # ramped back up along the path, then ran to the end
+
+
+def test_speed_override_and_bad_values(svc):
+    cell, proc, watch, notify = svc
+    rc, reply, err = cell.cmd("speed", "500")
+    assert rc == 2 and "outside 10-120" in err  # refused by the CLI: nothing sent
+    rc, reply, err = cell.cmd("speed", "fast")
+    assert rc == 2 and "not a number" in err
+    rc, reply, err = cell.cmd("load", str(cell.folder / "no-such-plan"))
+    assert rc == 2 and "not a plan folder" in err
+    _ok(cell.cmd("speed", "80"))
+    watch.wait(lambda w: w.state.get("speed_percent") == 80.0, 5, "speed 80 %")
+    _ok(cell.cmd("speed", "100"))
+
+
+def test_stop_and_retract(svc):
+    cell, proc, watch, notify = svc
+    _ready(cell, watch)
+    _ok(cell.cmd("start"))
+    watch.wait(lambda w: w.state.get("state") == "running" and w.state.get("segment") == "ring", 30, "a ring")
+    _ok(cell.cmd("stop"))
+    stopped = watch.wait_state("stopped", timeout=15)
+    assert not stopped["gun"]["on"] and stopped["plan_time_s"] > 0
+    rc, reply, _ = cell.cmd("resume")
+    assert rc == 1 and "not possible in state stopped" in reply["error"]
+    _ok(cell.cmd("retract"))
+    watch.wait_state("retracting", timeout=10)
+    done = watch.wait_state("done", timeout=30)
+    assert done["plan_time_s"] == 0.0 and not done["gun"]["on"]
+    assert watch.events_of("job")[-1]["action"] == "retracted"
+    assert watch.events_of("ring_incomplete")  # the ring the stop cut short is marked, never counted as painted
+
+
+def test_only_the_operator_may_send_commands(svc):
+    cell, proc, watch, notify = svc
+    _ready(cell, watch)
+    before = watch.state["state"]
+    n_states = len(watch.states)
+    starts = len([e for e in watch.events_of("command") if e.get("verb") == "start"])
+    # no credentials: the session is refused
+    rc, reply, err = cell.cmd("start", who=None)
+    assert rc == 1 and "refused the session" in err
+    # a wrong password, an unknown user: refused too
+    for who in ("wrong", "intruder"):
+        rc, reply, err = cell.cmd("start", who=who)
+        assert rc == 1 and "refused the session" in err, (who, err)
+    # the monitor identity connects, sees the service alive, but its command gets no reply
+    rc, reply, err = cell.cmd("start", who="monitor", timeout=1.5)
+    assert rc == 3 and "sent no reply" in err
+    rc, reply, err = cell.cmd("stop", who="monitor", timeout=1.5)
+    assert rc == 3
+    watch.wait(lambda w: len(w.states) > n_states + 10, 5, "more states")  # monitoring still works
+    assert watch.state["state"] == before  # nothing moved
+    assert len([e for e in watch.events_of("command") if e.get("verb") == "start"]) == starts  # never reached the job
+    # and the operator still can
+    assert _ok(cell.cmd("status"))["status"]["state"] == before
+
+
+def test_no_service_is_reported_distinctly(tmp_path):
+    cell = Cell(tmp_path)  # nothing listens on its port
+    rc, reply, err = cell.cmd("status")
+    assert rc == 3 and "no ductpaint service" in err and reply["exit"] == 3
+
+
+def test_sigterm_stops_along_the_path_and_exits_cleanly(svc):
+    cell, proc, watch, notify = svc
+    _ready(cell, watch)
+    _ok(cell.cmd("start"))
+    watch.wait(lambda w: w.state.get("state") == "running" and w.state.get("segment") == "ring", 30, "a ring")
+    proc.kill(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 0, proc.output()[-2000:]
+    states = [s["state"] for s in watch.states[-200:]]
+    assert "stopping" in states and states[-1] == "stopped"
+    assert not watch.states[-1]["gun"]["on"]
+    assert "STOPPING=1" in "\n".join(notify.messages)
+    # the job did not end: its record has no end record, so the next start offers to resume it
+    from streamer.service import find_interrupted
+
+    it = find_interrupted(cell.runs)
+    assert it is not None and it.header["plan"] == "short"

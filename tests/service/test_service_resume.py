@@ -1,0 +1,129 @@
+"""Resume after a crash: the service is killed with SIGKILL in the middle of a ring; after a restart ``status``
+reports the interrupted job, and ``resume`` rewinds along the path and paints on from the start of the
+interrupted ring; no ring completed before the crash is painted again. The journal survives being cut at
+any byte."""
+
+from __future__ import annotations
+
+import signal
+import tempfile
+from pathlib import Path
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from plans.planfile import load_plan
+from streamer.runrecord import Journal, read_journal
+from streamer.service import find_interrupted
+from tests.service.harness import Cell
+
+
+def _ok(result):
+    rc, reply, err = result
+    assert rc == 0 and reply.get("ok"), (rc, reply, err)
+    return reply
+
+
+def test_sigkill_mid_ring_then_resume_from_the_interrupted_ring(tmp_path, start_service):
+    cell = Cell(tmp_path)
+    svc, watch = start_service(cell)
+    _ok(cell.cmd("load", str(cell.plan)))
+    _ok(cell.cmd("enable"))
+    watch.wait_state("ready")
+    _ok(cell.cmd("start"))
+    # ring 0 painted, ring 1 under way: kill the service there
+    watch.wait(lambda w: any(e["ring"] == 1 for e in w.events_of("ring_start"))
+               and w.state.get("segment") == "ring" and w.state.get("ring") == 1, 40, "the middle of ring 1")
+    svc.kill(signal.SIGKILL)
+    assert svc.wait(timeout=10) == -signal.SIGKILL
+    painted_before = [e["ring"] for e in watch.events_of("ring_done") if e["complete"]]
+    assert painted_before == [0]
+    watch.wait(lambda w: "SampleKind.DELETE" in w.alive, 5, "the …/alive token to vanish")
+
+    it = find_interrupted(cell.runs)
+    assert it is not None and it.rings_done == [0] and it.plan_time_s is not None
+    assert it.header["plan_dir"] == str(cell.plan.resolve()) or it.header["plan_dir"] == str(cell.plan)
+
+    _svc2, watch2 = start_service(cell)
+    status = _ok(cell.cmd("status"))["status"]
+    assert status["state"] == "idle"
+    assert status["interrupted"]["rings_done"] == [0] and status["interrupted"]["plan"] == "short"
+    assert status["plan"] == "short" and status["rings_done"] == 1
+    rc, reply, _ = cell.cmd("start")  # not from the beginning: the job is restored, not ready
+    assert rc == 1 and not reply["ok"]
+    _ok(cell.cmd("enable"))
+    watch2.wait_state("stopped", timeout=30)  # on the path, where the crash left the arm
+    _ok(cell.cmd("resume"))
+    watch2.wait_state("rewinding", timeout=10)
+    done = watch2.wait_state("done", timeout=60)
+    assert not done["faults"], done["faults"]
+
+    rewind = watch2.events_of("rewind")
+    assert len(rewind) == 1 and rewind[0]["ring"] == 1
+    ring1 = next(s for s in load_plan(cell.plan).segments if s.ring == 1)
+    assert rewind[0]["to_plan_time"] < ring1.t_start  # from before the interrupted ring's start
+    started = [e["ring"] for e in watch2.events_of("ring_start")]
+    assert started == [1, 2]  # ring 0 is never painted again
+    assert [e["on"] for e in watch2.events_of("gun")] == [True, False, True, False]
+    assert [e["ring"] for e in watch2.events_of("ring_done") if e["complete"]] == [1, 2]
+    # the resumed job's record: rings carried over from the interrupted one, then the new ones, then the end
+    folders = sorted(p for p in cell.runs.iterdir() if (p / "journal.jsonl").exists())
+    journal = read_journal(folders[-1] / "journal.jsonl")
+    assert journal[0]["resumes"] == str(it.folder)
+    rings = [(r["ring"], bool(r.get("carried"))) for r in journal if r["kind"] == "ring"]
+    assert rings == [(0, True), (1, False), (2, False)]
+    assert journal[-1]["kind"] == "end" and journal[-1]["state"] == "done"
+    assert find_interrupted(cell.runs) is None
+
+
+RECORDS = [{"cell": "cell1", "plan": "short", "plan_dir": "/x/plan", "service": True},
+           {"kind": "plan", "rings": [0, 1, 2], "duration_s": 9.0},
+           *[{"kind": "ring", "ring": k, "pass": "AB"[k % 2], "complete": True, "t_start": 2.4 + 1.5 * k,
+              "t_end": 3.6 + 1.5 * k} for k in range(3)]]
+
+
+def _journal_bytes() -> bytes:
+    # what Journal writes (whole-file rewrite, fsync, rename), made once: the fsyncs would dominate the test
+    with tempfile.TemporaryDirectory() as d:
+        j = Journal(Path(d), RECORDS[0])
+        for r in RECORDS[1:]:
+            j.append(r)
+        return (Path(d) / "journal.jsonl").read_bytes()
+
+
+JOURNAL_BYTES = _journal_bytes()
+
+
+@settings(max_examples=200, deadline=None)
+@given(cut=st.integers(min_value=0, max_value=10_000), flip=st.booleans())
+def test_a_journal_cut_at_any_byte_gives_a_prefix_of_the_finished_rings(cut, flip):
+    with tempfile.TemporaryDirectory() as d:
+        _check_cut(Path(d), cut, flip)
+
+
+def _check_cut(root: Path, cut: int, flip: bool) -> None:
+    folder = root / "20260101T000000-short"
+    folder.mkdir()
+    data = JOURNAL_BYTES
+    cut %= len(data) + 1
+    damaged = bytearray(data[:cut])
+    if flip and damaged:  # a torn write: the last byte is garbage
+        damaged[-1] ^= 0x5A
+    (folder / "journal.jsonl").write_bytes(bytes(damaged))
+    records = read_journal(folder / "journal.jsonl")
+    full = read_journal_from(data)
+    assert records == full[:len(records)]  # never a record that was not written, never one out of order
+    it = find_interrupted(root)
+    if records:
+        assert it is not None and it.folder == folder
+        assert it.rings_done == [r["ring"] for r in records if r.get("kind") == "ring"]
+        assert it.rings_done == list(range(len(it.rings_done)))
+    else:
+        assert it is None  # no header: nothing to resume
+
+
+def read_journal_from(data: bytes):
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "j"
+        p.write_bytes(data)
+        return read_journal(p)
