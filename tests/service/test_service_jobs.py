@@ -43,7 +43,7 @@ def _ready(cell: Cell, watch: Watcher) -> None:
 
 
 def test_a_short_job_end_to_end(svc):
-    cell, proc, watch, notify = svc
+    cell, _proc, watch, notify = svc
     status = _ok(cell.cmd("status"))
     assert status["status"]["state"] == "idle" and status["status"]["interrupted"] is None
     assert "READY=1" in "\n".join(notify.messages)  # after the drives booted
@@ -76,7 +76,7 @@ def test_a_short_job_end_to_end(svc):
 
 
 def test_pause_and_resume_move_along_the_path(svc):
-    cell, proc, watch, notify = svc
+    cell, _proc, watch, _notify = svc
     _ready(cell, watch)
     _ok(cell.cmd("start"))
     watch.wait(lambda w: w.state.get("state") == "running" and (w.state.get("plan_time_s") or 0) > 3.0, 30,
@@ -97,12 +97,12 @@ def test_pause_and_resume_move_along_the_path(svc):
 
 
 def test_speed_override_and_bad_values(svc):
-    cell, proc, watch, notify = svc
-    rc, reply, err = cell.cmd("speed", "500")
+    cell, _proc, watch, _notify = svc
+    rc, _reply, err = cell.cmd("speed", "500")
     assert rc == 2 and "outside 10-120" in err  # refused by the CLI: nothing sent
-    rc, reply, err = cell.cmd("speed", "fast")
+    rc, _reply, err = cell.cmd("speed", "fast")
     assert rc == 2 and "not a number" in err
-    rc, reply, err = cell.cmd("load", str(cell.folder / "no-such-plan"))
+    rc, _reply, err = cell.cmd("load", str(cell.folder / "no-such-plan"))
     assert rc == 2 and "not a plan folder" in err
     _ok(cell.cmd("speed", "80"))
     watch.wait(lambda w: w.state.get("speed_percent") == 80.0, 5, "speed 80 %")
@@ -110,7 +110,7 @@ def test_speed_override_and_bad_values(svc):
 
 
 def test_stop_and_retract(svc):
-    cell, proc, watch, notify = svc
+    cell, _proc, watch, _notify = svc
     _ready(cell, watch)
     _ok(cell.cmd("start"))
     watch.wait(lambda w: w.state.get("state") == "running" and w.state.get("segment") == "ring", 30, "a ring")
@@ -128,22 +128,22 @@ def test_stop_and_retract(svc):
 
 
 def test_only_the_operator_may_send_commands(svc):
-    cell, proc, watch, notify = svc
+    cell, _proc, watch, _notify = svc
     _ready(cell, watch)
     before = watch.state["state"]
     n_states = len(watch.states)
     starts = len([e for e in watch.events_of("command") if e.get("verb") == "start"])
     # no credentials: the session is refused
-    rc, reply, err = cell.cmd("start", who=None)
+    rc, _reply, err = cell.cmd("start", who=None)
     assert rc == 1 and "refused the session" in err
     # a wrong password, an unknown user: refused too
     for who in ("wrong", "intruder"):
-        rc, reply, err = cell.cmd("start", who=who)
+        rc, _reply, err = cell.cmd("start", who=who)
         assert rc == 1 and "refused the session" in err, (who, err)
     # the monitor identity connects, sees the service alive, but its command gets no reply
-    rc, reply, err = cell.cmd("start", who="monitor", timeout=1.5)
+    rc, _reply, err = cell.cmd("start", who="monitor", timeout=1.5)
     assert rc == 3 and "sent no reply" in err
-    rc, reply, err = cell.cmd("stop", who="monitor", timeout=1.5)
+    rc, _reply, err = cell.cmd("stop", who="monitor", timeout=1.5)
     assert rc == 3
     watch.wait(lambda w: len(w.states) > n_states + 10, 5, "more states")  # monitoring still works
     assert watch.state["state"] == before  # nothing moved
