@@ -18,7 +18,7 @@ from drivers import DriveFault
 from plans.errors import PlanError
 from streamer.errors import StreamerError
 
-COMMANDS = ("check", "demo", "run", "cmd", "monitor")  # the order of the help text
+COMMANDS = ("check", "demo", "run", "cmd", "monitor", "report")  # the order of the help text
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 

@@ -78,6 +78,7 @@ def test_a_short_job_end_to_end(svc):
 def test_pause_and_resume_move_along_the_path(svc):
     cell, _proc, watch, _notify = svc
     _ready(cell, watch)
+    _ok(cell.cmd("speed", "40"))  # a slower job: a command process takes a second or two to start here
     _ok(cell.cmd("start"))
     watch.wait(lambda w: w.state.get("state") == "running" and (w.state.get("plan_time_s") or 0) > 3.0, 30,
                "running past 3 s of plan time")
@@ -94,6 +95,7 @@ def test_pause_and_resume_move_along_the_path(svc):
     assert watch.wait_state("done", timeout=40)["rings_done"] == 3
     after = [x["state"] for x in watch.states[mark:]]
     assert "resuming" in after and "running" in after  # ramped back up along the path, then ran to the end
+    _ok(cell.cmd("speed", "100"))
 
 
 def test_speed_override_and_bad_values(svc):
@@ -112,6 +114,7 @@ def test_speed_override_and_bad_values(svc):
 def test_stop_and_retract(svc):
     cell, _proc, watch, _notify = svc
     _ready(cell, watch)
+    _ok(cell.cmd("speed", "40"))
     _ok(cell.cmd("start"))
     watch.wait(lambda w: w.state.get("state") == "running" and w.state.get("segment") == "ring", 30, "a ring")
     _ok(cell.cmd("stop"))
@@ -125,6 +128,7 @@ def test_stop_and_retract(svc):
     assert done["plan_time_s"] == 0.0 and not done["gun"]["on"]
     assert watch.events_of("job")[-1]["action"] == "retracted"
     assert watch.events_of("ring_incomplete")  # the ring the stop cut short is marked, never counted as painted
+    _ok(cell.cmd("speed", "100"))
 
 
 def test_only_the_operator_may_send_commands(svc):

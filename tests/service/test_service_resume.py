@@ -5,7 +5,9 @@ any byte."""
 
 from __future__ import annotations
 
+import json
 import signal
+import subprocess
 import tempfile
 from pathlib import Path
 
@@ -15,7 +17,7 @@ from hypothesis import strategies as st
 from plans.planfile import load_plan
 from streamer.runrecord import Journal, read_journal
 from streamer.service import find_interrupted
-from tests.service.harness import Cell
+from tests.service.harness import PY, Cell, env
 
 
 def _ok(result):
@@ -74,6 +76,25 @@ def test_sigkill_mid_ring_then_resume_from_the_interrupted_ring(tmp_path, start_
     assert rings == [(0, True), (1, False), (2, False)]
     assert journal[-1]["kind"] == "end" and journal[-1]["state"] == "done"
     assert find_interrupted(cell.runs) is None
+
+    # the report of that run
+    p = subprocess.run([PY, "-m", "streamer", "report", str(folders[-1]), "--json"], capture_output=True,
+                       text=True, timeout=120, env=env())
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(p.stdout)
+    names = sorted(Path(f).name for f in rep["files"])
+    assert names == ["cycle_times.png", "following_error.png", "gun.png", "joints.png", "speed.png"]
+    for f in rep["files"]:
+        assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert rep["figures"]["rings_done"] == [1, 2]
+    assert rep["figures"]["gun_intervals"] == {"executed": 2, "planned": 3}
+    assert rep["figures"]["cycle_ms"]["compute"]["p50"] > 0
+
+
+def test_report_of_a_folder_that_is_no_run_record(tmp_path):
+    p = subprocess.run([PY, "-m", "streamer", "report", str(tmp_path)], capture_output=True, text=True,
+                       timeout=60, env=env())
+    assert p.returncode == 2 and "not a run folder (no state.jsonl)" in p.stderr and "Traceback" not in p.stderr
 
 
 RECORDS = [{"cell": "cell1", "plan": "short", "plan_dir": "/x/plan", "service": True},

@@ -1,0 +1,230 @@
+"""``ductpaint report RUN_DIR [--out DIR] [--json]``: figures of one job's run record, as PNG files.
+
+From the record's ``state.jsonl`` (the decimated state trace), ``events.jsonl``, ``cycles.npz`` and the plan
+named in its journal:
+
+- ``joints.png``: commanded against actual position of every joint over job time;
+- ``following_error.png``: commanded minus actual per joint, against its window;
+- ``speed.png``: the speed override and the path rate ṡ (plan seconds per second);
+- ``gun.png``: the gun's executed on-intervals against the plan's, in plan time;
+- ``cycle_times.png``: histogram of the cycle's compute time and wake-up lateness;
+- ``report.json``: the figures behind them (rings painted, gun on time, largest errors, cycle percentiles).
+
+The predicted coating from the executed motion (Planner I's simulation) needs the plan's task data (nozzle
+and spray axis per plan time); a plan without it (a synthetic plan) gets no coating figure, and report.json
+says why.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from streamer.cli import UsageError, emit_json
+from streamer.runrecord import JOURNAL, read_journal
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="PNG figures of a job's run record (positions, errors, speed, gun, cycle)")
+    p.add_argument("run_dir", help="a job's run folder (with state.jsonl, events.jsonl, journal.jsonl)")
+    p.add_argument("--out", metavar="DIR", help="where to write the figures (default: RUN_DIR/report)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (files and figures)")
+    p.set_defaults(func=run)
+
+
+def _lines(path: Path) -> list[dict[str, Any]]:
+    out = []
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"report: {path}: cannot read: {exc.strerror or exc}") from None
+    for line in text.splitlines():
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by a crash
+        if isinstance(obj, dict):
+            out.append(obj)
+    return out
+
+
+def load_record(folder: Path) -> dict[str, Any]:
+    if not folder.is_dir():
+        raise UsageError(f"report: {folder}: no such run folder")
+    for name in ("state.jsonl", "events.jsonl"):
+        if not (folder / name).is_file():
+            raise UsageError(f"report: {folder}: not a run folder (no {name})")
+    states = [s for s in _lines(folder / "state.jsonl") if isinstance(s.get("q_cmd"), list)]
+    if len(states) < 2:
+        raise UsageError(f"report: {folder}/state.jsonl: fewer than 2 state records: nothing to plot")
+    journal = read_journal(folder / JOURNAL)
+    rec = {"folder": folder, "states": states, "events": _lines(folder / "events.jsonl"),
+           "header": journal[0] if journal else {}, "journal": journal}
+    cyc = folder / "cycles.npz"
+    if cyc.is_file():
+        with np.load(cyc) as z:
+            rec["cycles"] = {k: z[k] for k in z.files}
+    return rec
+
+
+def run(args: argparse.Namespace) -> int:
+    folder = Path(args.run_dir)
+    rec = load_record(folder)
+    out = Path(args.out) if args.out else folder / "report"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"report: --out {out}: cannot create: {exc.strerror or exc}") from None
+    result = make_report(rec, out)
+    if args.json:
+        emit_json(result)
+    else:
+        for f in result["files"]:
+            print(f)
+        for k, v in result["figures"].items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def _plan(rec: dict[str, Any]):
+    from plans.errors import PlanError
+    from plans.planfile import load_plan
+
+    plan_dir = rec["header"].get("plan_dir")
+    if not plan_dir:
+        return None, "the journal names no plan folder"
+    try:
+        return load_plan(Path(plan_dir)), None
+    except (PlanError, OSError) as exc:
+        return None, f"{plan_dir}: {exc}"
+
+
+def make_report(rec: dict[str, Any], out: Path) -> dict[str, Any]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    states = rec["states"]
+    t = np.array([s["t"] for s in states])
+    qc = np.array([s["q_cmd"] for s in states], dtype=float)
+    qa = np.array([s["q_act"] if s.get("q_act") else s["q_cmd"] for s in states], dtype=float)
+    s_plan = np.array([s.get("plan_time_s") or 0.0 for s in states])
+    rate = np.array([s.get("rate") or 0.0 for s in states])
+    speed = np.array([s.get("speed_percent") or 0.0 for s in states])
+    n = qc.shape[1]
+    plan, plan_error = _plan(rec)
+    names = list(plan.joint_names) if plan is not None else [f"j{i + 1}" for i in range(n)]
+    files: list[str] = []
+    title = f"{rec['header'].get('plan', '?')} — {rec['folder'].name}"
+
+    def save(fig, name: str) -> None:
+        path = out / name
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        files.append(str(path))
+
+    rows = (n + 1) // 2
+    fig, axes = plt.subplots(rows, 2, figsize=(12, 2.0 * rows), sharex=True, squeeze=False)
+    for i in range(n):
+        ax = axes[i % rows][i // rows]
+        ax.plot(t, qc[:, i], label="commanded", lw=1.2)
+        ax.plot(t, qa[:, i], "--", label="actual", lw=1.0)
+        ax.set_ylabel(names[i])
+    axes[0][0].legend(loc="upper right", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("job time [s]")
+    fig.suptitle(f"joint positions [m | rad]: {title}")
+    fig.tight_layout()
+    save(fig, "joints.png")
+
+    fe = qc - qa
+    fig, ax = plt.subplots(figsize=(12, 4))
+    for i in range(n):
+        ax.plot(t, fe[:, i] * 1000, lw=0.9, label=names[i])
+    ax.set_xlabel("job time [s]")
+    ax.set_ylabel("commanded − actual [mm | mrad]")
+    ax.legend(ncol=5, fontsize=7)
+    ax.set_title(f"following error: {title}")
+    fig.tight_layout()
+    save(fig, "following_error.png")
+
+    fig, ax1 = plt.subplots(figsize=(12, 3.5))
+    ax1.plot(t, speed, label="speed override [%]", color="tab:blue")
+    ax1.set_ylabel("override [%]")
+    ax2 = ax1.twinx()
+    ax2.plot(t, rate, label="path rate ṡ", color="tab:orange")
+    ax2.set_ylabel("ṡ [plan s / s]")
+    ax1.set_xlabel("job time [s]")
+    ax1.set_title(f"speed: {title}")
+    fig.tight_layout()
+    save(fig, "speed.png")
+
+    executed = _gun_intervals(rec["events"])
+    planned = ([(a.t, b.t) for a, b in zip(plan.gun_events[::2], plan.gun_events[1::2], strict=False)]
+               if plan is not None else [])
+    fig, ax = plt.subplots(figsize=(12, 2.6))
+    for a, b in planned:
+        ax.broken_barh([(a, b - a)], (1.1, 0.8), color="tab:gray")
+    for a, b in executed:
+        ax.broken_barh([(a, b - a)], (0.1, 0.8), color="tab:green")
+    ax.set_yticks([0.5, 1.5], ["executed", "planned"])
+    ax.set_xlabel("plan time [s]")
+    ax.set_title(f"gun on: {title}")
+    fig.tight_layout()
+    save(fig, "gun.png")
+
+    figures: dict[str, Any] = {
+        "states": len(states),
+        "job_s": float(t[-1] - t[0]),
+        "plan_time_s": float(s_plan.max()),
+        "following_error_max": {names[i]: float(np.max(np.abs(fe[:, i]))) for i in range(n)},
+        "gun_intervals": {"executed": len(executed), "planned": len(planned)},
+        "gun_on_s": float(sum(b - a for a, b in executed)),
+        "rings_done": [e["ring"] for e in rec["events"] if e.get("kind") == "ring_done" and e.get("complete")],
+    }
+    cyc = rec.get("cycles")
+    if cyc is not None and cyc["compute_s"].size:
+        comp, late = cyc["compute_s"] * 1e3, cyc["late_s"] * 1e3
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        top = max(float(np.percentile(late, 99.9)), float(np.percentile(comp, 99.9)), 0.1)
+        bins = np.linspace(0.0, top, 60)
+        ax.hist(comp, bins=bins, alpha=0.6, label="compute")
+        ax.hist(late, bins=bins, alpha=0.6, label="wake-up lateness")
+        ax.set_yscale("log")
+        ax.set_xlabel("ms")
+        ax.set_ylabel("cycles")
+        ax.legend()
+        ax.set_title(f"cycle times ({comp.size} cycles of {float(cyc['period_s']) * 1e3:g} ms)")
+        fig.tight_layout()
+        save(fig, "cycle_times.png")
+        figures["cycle_ms"] = {k: {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+                                   "max": float(a.max())} for k, a in (("compute", comp), ("lateness", late))}
+    else:
+        figures["cycle_ms"] = None
+    figures["coating"] = {"skipped": plan_error or "the plan carries no nozzle/spray-axis task data "
+                                                   "(synthetic plan): no coating prediction"}
+    result = {"ok": True, "run_dir": str(rec["folder"]), "files": files, "figures": figures}
+    (out / "report.json").write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
+    return result
+
+
+def _gun_intervals(events: list[dict[str, Any]]) -> list[tuple[float, float]]:
+    """Executed gun-on intervals in plan time, from the gun events."""
+    out, start = [], None
+    for e in events:
+        if e.get("kind") != "gun":
+            continue
+        s = e.get("plan_time")
+        if s is None:
+            continue
+        if e.get("on") and start is None:
+            start = float(s)
+        elif not e.get("on") and start is not None:
+            out.append((start, float(s)))
+            start = None
+    return out
