@@ -23,6 +23,14 @@ PY = sys.executable
 CMD_TIMEOUT_S = 40.0
 
 
+def _die_with_parent() -> None:
+    """In the child: SIGKILL when the test process dies (a killed pytest must not leave a service running)."""
+    import ctypes
+
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -138,7 +146,7 @@ class ServiceProcess:
             e["WATCHDOG_USEC"] = "1000000"
         self.proc = subprocess.Popen([PY, "-m", "streamer", "run", "--cell", str(cell.cell_file), "--sim"],
                                      stdout=self.log, stderr=subprocess.STDOUT, env=e, cwd=cell.folder,
-                                     start_new_session=True)
+                                     start_new_session=True, preexec_fn=_die_with_parent)
 
     def kill(self, sig: int = signal.SIGKILL) -> None:
         if self.proc.poll() is None:

@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 
 import pytest
 
-from tests.service.harness import Cell, NotifySocket, ServiceProcess, Watcher
+from tests.service.harness import PY, Cell, NotifySocket, ServiceProcess, Watcher, env
 
 
 @pytest.fixture(scope="module")
@@ -73,6 +74,22 @@ def test_a_short_job_end_to_end(svc):
     watch.wait(lambda w: any(s.startswith("done") for s in notify.fields("STATUS")), 5, "STATUS=done")
     assert any(s.startswith("running, plan short") for s in notify.fields("STATUS"))
     assert notify.fields("WATCHDOG").count("1") >= 2
+
+
+def test_monitor_once_shows_the_state(svc):
+    cell, _proc, _watch, _notify = svc
+    base = [PY, "-m", "streamer", "monitor", "--cell", str(cell.cell_file), "--once"]
+    p = subprocess.run([*base, "--json", "--credentials", str(cell.cred["monitor"])], capture_output=True,
+                       text=True, timeout=60, env=env())
+    assert p.returncode == 0, p.stderr
+    got = json.loads(p.stdout)
+    assert got["ok"] and got["state"]["plan"] == "short" and "cycle" in got["state"]
+    p = subprocess.run([*base, "--credentials", str(cell.cred["monitor"])], capture_output=True, text=True,
+                       timeout=60, env=env())
+    assert p.returncode == 0 and "ductpaint monitor" in p.stdout and "short" in p.stdout
+    p = subprocess.run([*base, "--timeout", "2", "--credentials", str(cell.cred["wrong"])], capture_output=True,
+                       text=True, timeout=60, env=env())
+    assert p.returncode == 3 and "refused the session" in p.stderr
 
 
 def test_pause_and_resume_move_along_the_path(svc):

@@ -5,19 +5,21 @@ any byte."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import subprocess
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from plans.planfile import load_plan
 from streamer.runrecord import Journal, read_journal
 from streamer.service import find_interrupted
-from tests.service.harness import PY, Cell, env
+from tests.service.harness import PY, Cell, _die_with_parent, env
 
 
 def _ok(result):
@@ -26,9 +28,32 @@ def _ok(result):
     return reply
 
 
+@pytest.mark.slow
 def test_sigkill_mid_ring_then_resume_from_the_interrupted_ring(tmp_path, start_service):
     cell = Cell(tmp_path)
     svc, watch = start_service(cell)
+    # a monitor that must survive the service's death and restart
+    mon_out = tmp_path / "monitor.jsonl"
+    with open(mon_out, "w") as f:
+        monitor = subprocess.Popen([PY, "-m", "streamer", "monitor", "--cell", str(cell.cell_file), "--json",
+                                    "--duration", "120", "--credentials", str(cell.cred["monitor"])],
+                                   stdout=f, stderr=subprocess.STDOUT, env=env(), preexec_fn=_die_with_parent)
+    try:
+        _run_kill_resume(cell, svc, watch, start_service, tmp_path)
+        # the monitor saw both lives of the service: job time starts again after the restart
+        monitor.send_signal(signal.SIGINT)
+        monitor.wait(timeout=20)
+    finally:
+        if monitor.poll() is None:
+            monitor.kill()
+            monitor.wait(timeout=10)
+    lines = [json.loads(x) for x in mon_out.read_text().splitlines() if x.startswith("{")]
+    ts = [x["state"]["t"] for x in lines if "state" in x]
+    assert any(b < a for a, b in itertools.pairwise(ts)), "no restart seen by the monitor"
+    assert any(x["state"].get("interrupted") for x in lines if "state" in x)  # and the restored job
+
+
+def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
     _ok(cell.cmd("load", str(cell.plan)))
     _ok(cell.cmd("enable"))
     watch.wait_state("ready")
