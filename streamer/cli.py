@@ -27,7 +27,7 @@ class UsageError(Exception):
     """Bad input on the command line or in a file it names (exit status 2)."""
 
 
-USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, PlanError, UsageError, StreamerError, DriveFault)
+USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, PlanError, DriveFault, UsageError, StreamerError)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -96,7 +96,7 @@ class PathBounds:
         self.a_max = np.asarray(a_max, dtype=float) * safety
         self.j_max = np.asarray(j_max, dtype=float) * safety
         # window maxima per block, precomputed: the bounds at s only look up its block
-        span = int(math.ceil(LOOKAHEAD_S / BLOCK_S))
+        span = math.ceil(LOOKAHEAD_S / BLOCK_S)
         self._wv, self._wa, self._wj = (np.array([x[max(k - span, 0):k + span + 1].max(axis=0)
                                                   for k in range(nblocks)]) for x in (self._v, self._a, self._j))
         self._nblocks = nblocks
@@ -114,7 +114,7 @@ class PathBounds:
         a block are computed once per grid value and cached.
         """
         k = min(max(int(s / BLOCK_S), 0), self._nblocks - 1)
-        ui = int(math.ceil(max(u, 0.0) * U_GRID - 1e-9))
+        ui = math.ceil(max(u, 0.0) * U_GRID - 1e-9)
         b = self._cache.get((k, ui))
         if b is None:
             b = self._cache[(k, ui)] = self._bounds(k, ui / U_GRID)
@@ -170,6 +170,10 @@ class TimeScale:
         self.target_rate = 0.0
         self.goal: float | None = None  # goto target, None in rate mode
         self.end_s = bounds.duration_s
+        self.clamped = 0  # steps where ṡ would have gone below zero in rate mode (see step)
+        self._latched: Bounds | None = None
+        self._latched_target = -1.0
+        self._latched_s = 0.0
 
     # --- requests ----------------------------------------------------------------------------------------
     def set_rate(self, rate: float) -> None:
@@ -192,17 +196,33 @@ class TimeScale:
         st = self.state
         inp, out = self._inp, self._out
         if self.goal is not None:
-            u = max(abs(st.sd), speed)
-            b = self.bounds.bounds(st.s, u)
+            b = self._latched
+            if b is None or self._latched_target != -2.0 or abs(st.s - self._latched_s) > 0.5 * LOOKAHEAD_S:
+                b = self.bounds.bounds(st.s, max(abs(st.sd), speed))  # latched, as for a transition below
+                self._latched, self._latched_target, self._latched_s = b, -2.0, st.s
             inp.control_interface = ControlInterface.Position
             inp.target_position = [self.goal]
             inp.target_velocity = [0.0]
             inp.max_velocity = [max(min(speed, b.speed_cap), 1e-3)]
         else:
-            u = max(st.sd, self.target_rate)
-            b = self.bounds.bounds(st.s, u)
+            # A transition (start, pause, resume, speed change, stop) keeps the bounds it started with: they
+            # cover the path within LOOKAHEAD_S, more than it travels. Bounds that change under Ruckig mid-way
+            # (looser as ṡ falls, tighter as new blocks enter the window) make it brake late and end below zero.
+            want = min(self.target_rate, self.bounds.bounds(st.s, max(st.sd, self.target_rate)).speed_cap)
+            b = self._latched
+            target = want
+            if b is None or target != self._latched_target or abs(st.s - self._latched_s) > 0.5 * LOOKAHEAD_S:
+                b_new = self.bounds.bounds(st.s, max(st.sd, target))
+                if (b is not None and st.sdd < 0.0 and target > st.sd
+                        and st.sd - st.sdd * st.sdd / (2.0 * b_new.sddd_max) < 0.0):
+                    # late in a stop: turning s̈ around at the new jerk bound would take ṡ below zero (the
+                    # path backwards), so the stop finishes with its own bounds; the new rate follows from rest
+                    target = 0.0
+                else:
+                    b = b_new
+                    self._latched, self._latched_target, self._latched_s = b, target, st.s
             inp.control_interface = ControlInterface.Velocity
-            inp.target_velocity = [min(self.target_rate, b.speed_cap)]
+            inp.target_velocity = [target]
             inp.max_velocity = [SPEED_MAX * 2]
         inp.max_acceleration = [b.sdd_max]
         inp.max_jerk = [b.sddd_max]
@@ -217,6 +237,10 @@ class TimeScale:
         sddd = (sdd - st.sdd) / self.period_s
         if self.goal is not None and result == Result.Finished:
             s, sd, sdd = self.goal, 0.0, 0.0
+        if self.goal is None and sd < 0.0:
+            # never backwards in rate mode (a bound that tightened mid-stop): hold at rest where ṡ crossed 0
+            self.clamped += 1
+            s, sd, sdd = max(s, st.s), 0.0, 0.0
         if s >= self.end_s:  # the plan ends at rest: clamp s, the joints are already still
             s, sd, sdd = self.end_s, 0.0, 0.0
         elif s <= 0.0 and sd <= 0.0:
@@ -231,6 +255,9 @@ class TimeScale:
         self.state = Rate(min(max(s, 0.0), self.end_s), 0.0, 0.0, 0.0)
         self.target_rate = 0.0
         self.goal = None
+        self._latched: Bounds | None = None
+        self._latched_target = -1.0
+        self._latched_s = 0.0
 
 
 def joint_motion(sample: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], r: Rate

@@ -29,11 +29,20 @@ SW_MASKED = {
 }
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_HEARTBEAT = 0x8130
+STANDSTILL = 100.0  # counts/s below which a stopping axis counts as at rest
 
 
 class SimDrive(SimNode):
-    def __init__(self, node_id: int, eds: Path, send, name: str, master_id: int = 0x7F,
-                 omega: float = 2 * math.pi * 30.0, initial_counts: int = 0) -> None:
+    def __init__(
+        self,
+        node_id: int,
+        eds: Path,
+        send,
+        name: str,
+        master_id: int = 0x7F,
+        omega: float = 2 * math.pi * 50.0,
+        initial_counts: int = 0,
+    ) -> None:
         self.omega = omega
         self.initial_counts = initial_counts
         super().__init__(node_id, eds, send, name, master_id)
@@ -58,11 +67,19 @@ class SimDrive(SimNode):
     @property
     def statusword(self) -> int:
         sw = SW_MASKED[self.state] | cia402.SW_REMOTE
-        if self.state in (cia402.READY, cia402.SWITCHED_ON, cia402.OPERATION_ENABLED, cia402.FAULT_REACTION,
-                          cia402.QUICK_STOP_ACTIVE):
+        if self.state in (
+            cia402.READY,
+            cia402.SWITCHED_ON,
+            cia402.OPERATION_ENABLED,
+            cia402.FAULT_REACTION,
+            cia402.QUICK_STOP_ACTIVE,
+        ):
             sw |= cia402.SW_VOLTAGE_ENABLED
-        if self.state != cia402.QUICK_STOP_ACTIVE and self.state not in (cia402.SWITCH_ON_DISABLED,
-                                                                          cia402.NOT_READY, cia402.FAULT):
+        if self.state != cia402.QUICK_STOP_ACTIVE and self.state not in (
+            cia402.SWITCH_ON_DISABLED,
+            cia402.NOT_READY,
+            cia402.FAULT,
+        ):
             sw |= cia402.SW_QUICK_STOP
         if self.limit_active:
             sw |= cia402.SW_INTERNAL_LIMIT
@@ -102,9 +119,9 @@ class SimDrive(SimNode):
             self.mode = value
         elif index == 0x6040:
             self._controlword(value)
-        elif index == 0x607A and self.mode == cia402.MODE_CSP:
-            self.target = float(value)
-        elif index == 0x60C1 and sub == 1 and self.mode == cia402.MODE_IP:
+        elif (index == 0x607A and self.mode == cia402.MODE_CSP) or (
+            index == 0x60C1 and sub == 1 and self.mode == cia402.MODE_IP
+        ):
             self.target = float(value)
 
     # --- device state machine (CiA 402 figure 4) --------------------------------------------------------
@@ -135,11 +152,10 @@ class SimDrive(SimNode):
         elif cw & 0x0F == 0x07:  # switch on / disable operation
             if s in (cia402.READY, cia402.OPERATION_ENABLED):
                 self.state = cia402.SWITCHED_ON
-        elif cw & 0x0F == 0x0F:  # enable operation
-            if s in (cia402.SWITCHED_ON, cia402.QUICK_STOP_ACTIVE) and self.mode in (cia402.MODE_CSP,
-                                                                                    cia402.MODE_IP):
-                self.state = cia402.OPERATION_ENABLED
-                self.demand = self.pos
+        elif (cw & 0x0F == 0x0F and s in (cia402.SWITCHED_ON, cia402.QUICK_STOP_ACTIVE)
+              and self.mode in (cia402.MODE_CSP, cia402.MODE_IP)):  # enable operation
+            self.state = cia402.OPERATION_ENABLED
+            self.demand = self.pos
         self.ip_active = bool(cw & 0x10) and self.state == cia402.OPERATION_ENABLED
 
     def _start_quick_stop(self) -> None:
@@ -180,27 +196,29 @@ class SimDrive(SimNode):
         else:
             self.vel = 0.0
         self.now = now
-        if self.state == cia402.FAULT_REACTION and abs(self.vel) < 1.0:
+        if self.state == cia402.FAULT_REACTION and abs(self.vel) < STANDSTILL:
             self.state = cia402.FAULT
-        if self.state == cia402.QUICK_STOP_ACTIVE and abs(self.vel) < 1.0:
+        if self.state == cia402.QUICK_STOP_ACTIVE and abs(self.vel) < STANDSTILL:
             option = self._value(0x605A, 0, 2) if self.has(0x605A) else 2
             if option in (0, 1, 2, 3):
                 self.state = cia402.SWITCH_ON_DISABLED
 
     def before_tpdo(self) -> None:
-        """At the SYNC: take the new target, check limits and the following error."""
+        """At the SYNC: check the following error against the demand of the last cycle, take the new target
+        (within the software limits)."""
         if self.state != cia402.OPERATION_ENABLED:
             return
         if self.mode == cia402.MODE_IP and not self.ip_active:
+            return
+        window = self._value(0x6065, 0, 0xFFFFFFFF) if self.has(0x6065) else 0xFFFFFFFF
+        if window != 0xFFFFFFFF and abs(self.demand - self.pos) > window:
+            self.following_error = True
+            self.fault(EMCY_FOLLOWING_ERROR, 0x21)
             return
         target = self.target
         lo, hi = self._limits()
         self.limit_active = not lo <= target <= hi
         self.demand = min(max(target, lo), hi)
-        window = self._value(0x6065, 0, 0xFFFFFFFF) if self.has(0x6065) else 0xFFFFFFFF
-        if window != 0xFFFFFFFF and abs(self.demand - self.pos) > window:
-            self.following_error = True
-            self.fault(EMCY_FOLLOWING_ERROR, 0x21)
 
     def _limits(self) -> tuple[float, float]:
         if not (self.has(0x607D, 1) and self.has(0x607D, 2)):

@@ -21,7 +21,15 @@ from plans.planfile import Plan, load_plan, save_plan
 from streamer.cli import UsageError, emit_json
 from streamer.errors import StreamerError
 
-DEFAULT_CELL = Path(__file__).resolve().parents[2] / "config" / "cell.yaml"
+_CHECKOUT_CELL = Path(__file__).resolve().parents[2] / "config" / "cell.yaml"
+
+
+def default_cell() -> str:
+    """``config/cell.yaml`` of the working directory, else of the checkout this package runs from."""
+    for p in (Path.cwd() / "config" / "cell.yaml", _CHECKOUT_CELL):
+        if p.is_file():
+            return str(p)
+    raise UsageError("demo: no config/cell.yaml here or next to the package: pass --cell CELL")
 DEMO_PLAN_S = 40.0
 
 
@@ -37,7 +45,7 @@ def reference_plan(cell: CellConfig) -> Plan:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run the reference plan on a simulated cell (virtual time by default)")
-    p.add_argument("--cell", default=str(DEFAULT_CELL), help="cell configuration (default: config/cell.yaml)")
+    p.add_argument("--cell", help="cell configuration (default: config/cell.yaml)")
     p.add_argument("--plan", help="plan folder to run instead of the reference plan")
     p.add_argument("--realtime", action="store_true", help="run on the wall clock with the real-time settings")
     p.add_argument("--until", type=float, metavar="SECONDS", help="stop along the path at this plan time")
@@ -63,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     for ep in args.listen or []:
         if not ep.startswith(("tcp/127.", "tcp/localhost:", "udp/127.", "tcp/[::1]")):
             raise UsageError(f"demo: --listen {ep}: the demo listens on loopback only (tcp/127.0.0.1:PORT)")
-    cell = load_cell(args.cell)
+    cell = load_cell(args.cell or default_cell())
     steps = load_script(args.script) if args.script else []
     root = Path(args.run_dir) if args.run_dir else cell.run_dir
     try:
@@ -138,7 +146,10 @@ def _run_with_progress(streamer, plan: Plan, until, max_job_s: float, console) -
             job = cycle.job
             s = job.ts.state.s if job.ts else 0.0
             seg = job.segment()
-            ring = f"ring {seg['ring']} {seg['pass']}" if seg and seg["ring"] is not None else (seg or {}).get("kind", "")
+            if seg and seg["ring"] is not None:
+                ring = f"ring {seg['ring']} {seg['pass']}"
+            else:
+                ring = (seg or {}).get("kind", "")
             gun = "gun on" if job._gun_on else ""
             bar.update(task, completed=s, state=job.state, extra=f"{ring:<10} {gun}")
 
