@@ -1,12 +1,11 @@
-"""Fixtures of the service tests (the harness is in harness.py)."""
+"""Fixtures of the service tests (the harness is in svc_harness.py)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import pytest
-
-from tests.service.harness import Cell, NotifySocket, ServiceProcess, Watcher
+from svc_harness import Cell, NotifySocket, ServiceProcess, Watcher
 
 
 @pytest.fixture

@@ -4,9 +4,9 @@ nothing sent (these fail before any session is opened; nothing listens on the ce
 from __future__ import annotations
 
 import pytest
+from svc_harness import Cell
 
 from streamer.cli import main
-from tests.service.harness import Cell
 
 
 @pytest.fixture

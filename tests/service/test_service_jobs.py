@@ -9,8 +9,7 @@ import signal
 import subprocess
 
 import pytest
-
-from tests.service.harness import PY, Cell, NotifySocket, ServiceProcess, Watcher, env
+from svc_harness import PY, Cell, NotifySocket, ServiceProcess, Watcher, env
 
 
 @pytest.fixture(scope="module")

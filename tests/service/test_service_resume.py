@@ -15,11 +15,11 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from svc_harness import PY, Cell, _die_with_parent, env
 
 from plans.planfile import load_plan
 from streamer.runrecord import Journal, read_journal
 from streamer.service import find_interrupted
-from tests.service.harness import PY, Cell, _die_with_parent, env
 
 
 def _ok(result):
