@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
 from typing import Any
 
 import pytest
+
+# the harness is a sibling module: importable in every import mode, installed package or not
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
 from svc_harness import Cell, NotifySocket, ServiceProcess, Watcher
 
 
