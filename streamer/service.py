@@ -389,6 +389,8 @@ class Service:
         self.watchdog.beat(cycle.k)
         snap = self.streamer.io.last_state
         line = status_line(snap, job)
+        if self._restore_error:
+            line = f"{line}; interrupted job not restored: {self._restore_error}"
         if self.stop_requested:
             line = f"stopping ({self.stop_requested}): {line}"
         if line != self._last_status:
