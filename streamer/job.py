@@ -40,7 +40,7 @@ ENABLE_TIMEOUT_S = 5.0
 ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of q(s)
 LIMIT_TOLERANCE = 0.01
 # drive events that are reported, not faults (a garbage frame is counted and ignored by the drivers)
-INFO_EVENTS = ("bad_frame", "info", "warning")
+INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning")  # "heartbeat": a lost heartbeat is back
 # backward differences of the last four setpoints: velocity, acceleration and jerk (times dt, dt², dt³)
 _DIFF = np.array([[0.0, 0.0, -1.0, 1.0], [0.0, 1.0, -2.0, 1.0], [-1.0, 3.0, -3.0, 1.0]])
 
@@ -568,8 +568,8 @@ class Job:
             "ring": seg["ring"] if seg else None,
             "pass": seg["pass"] if seg else None,
             "speed_percent": round(self.speed * 100, 3),
-            "q_cmd": [round(float(x), 7) for x in self.q_cmd],
-            "q_act": [round(float(x), 7) for x in self.q_act] if self.q_act is not None else None,
+            "q_cmd": self.q_cmd.tolist(),  # full floats: rounding element by element costs the cycle time
+            "q_act": self.q_act.tolist() if self.q_act is not None else None,
             "following_error_max": {"value": float(fe_abs[k]) if fe_abs.size else 0.0, "joint": self.names[k],
                                     "job_max": self.fe_max_job},
             "gun": {"on": self._gun_on, "flux_l_min": round(self._flux, 6)},
