@@ -143,7 +143,7 @@ def test_a_whole_job_passes_every_working_state(cell, plan):
     assert h.cmd("start").ok
     h.run_until("done")
     seen = {e["state"] for o in h.outs for e in o.events if e["kind"] == "state"}
-    assert seen >= set(STATES) - {"fault", "idle"}
+    assert seen >= set(STATES) - {"fault", "idle", "rewinding"}  # rewinding: only after a restore (service)
 
 
 def test_a_fault_closes_the_gun_at_once_and_stops_along_the_path(cell, plan):
