@@ -247,8 +247,8 @@ class Service:
     """Signal handling, sd_notify and job records around one :class:`streamer.runner.Streamer`."""
 
     def __init__(self, cell: CellConfig, *, sim: bool, plan: str | None, run_dir: Path | None = None,
-                 listen: list[str] | None = None, notifier: Notifier | None = None) -> None:
-        self.cell, self.sim_mode, self.plan_arg = cell, sim, plan
+                 listen: list[str] | None = None, notifier: Notifier | None = None, can_log: bool = False) -> None:
+        self.cell, self.sim_mode, self.plan_arg, self.can_log = cell, sim, plan, can_log
         self.root = Path(run_dir) if run_dir else cell.run_dir
         self.listen = listen
         self.notifier = notifier or Notifier()
@@ -283,11 +283,12 @@ class Service:
         interrupted = find_interrupted(self.root)
         restore = self._restore_plan(interrupted) if interrupted else None
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
-        can_log = self.root / f"{stamp}-{self.cell.name}-can.log"
+        # every frame of the whole service run (the drivers keep one file per process): ~0.45 MB/s at 4 ms
+        can_log = self.root / f"{stamp}-{self.cell.name}-can.log" if self.can_log else None
         self.notifier.status("booting the drives")
         rig, drivers = self._boot(can_log, interrupted if restore else None)
         header = {"cell": self.cell.name, "period_s": self.cell.period_s, "mode": "sim" if self.sim_mode else "bus",
-                  "can_log": str(can_log)}
+                  "can_log": str(can_log) if can_log else None}
         self.records = JobRecords(self.cell, self.root, header)
         streamer = None
         try:
@@ -346,7 +347,7 @@ class Service:
             s0 = _nearest_on_path(prepared, np.asarray(it.q_act, dtype=float), s0)
         return prepared, s0
 
-    def _boot(self, can_log: Path, interrupted: Interrupted | None):
+    def _boot(self, can_log: Path | None, interrupted: Interrupted | None):
         if self.sim_mode:
             from streamer.sim_rig import boot_sim
 

@@ -25,6 +25,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run-dir", metavar="DIR", help="folder for run records (default: the cell's run_dir)")
     p.add_argument("--listen", metavar="ENDPOINT", action="append",
                    help="Zenoh listen endpoint instead of the cell's (repeatable)")
+    p.add_argument("--can-log", action="store_true",
+                   help="write every CAN frame of this service run in candump format to the run folder "
+                        "(about 0.45 MB/s at a 4 ms cycle)")
     p.add_argument("--json", action="store_true", help="print the last job's summary as one JSON object at exit")
     p.set_defaults(func=run)
 
@@ -38,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="ductpaint: %(name)s: %(message)s")
     logging.getLogger("canopen").setLevel(logging.WARNING)  # every SDO of the boot at INFO
     svc = Service(cell, sim=args.sim, plan=args.plan, run_dir=Path(args.run_dir) if args.run_dir else None,
-                  listen=args.listen)
+                  listen=args.listen, can_log=args.can_log)
     svc.install_signals()
     status = svc.run()
     if args.json:

@@ -23,8 +23,8 @@ def cell_dir(tmp_path):
 def start_service():
     made: list[Any] = []
 
-    def start(cell: Cell, notify: NotifySocket | None = None, watch: bool = True):
-        svc = ServiceProcess(cell, notify)
+    def start(cell: Cell, notify: NotifySocket | None = None, watch: bool = True, extra: tuple[str, ...] = ()):
+        svc = ServiceProcess(cell, notify, extra)
         made.append(svc)
         w = None
         if watch:

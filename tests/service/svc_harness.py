@@ -137,14 +137,14 @@ class NotifySocket:
 class ServiceProcess:
     """``ductpaint run --cell CELL --sim`` in its own process group."""
 
-    def __init__(self, cell: Cell, notify: NotifySocket | None = None) -> None:
+    def __init__(self, cell: Cell, notify: NotifySocket | None = None, extra: tuple[str, ...] = ()) -> None:
         self.cell, self.notify = cell, notify
         self.log = open(cell.folder / f"service-{time.monotonic_ns()}.log", "w")  # noqa: SIM115
         e = env()
         if notify is not None:
             e["NOTIFY_SOCKET"] = notify.path
             e["WATCHDOG_USEC"] = "1000000"
-        self.proc = subprocess.Popen([PY, "-m", "streamer", "run", "--cell", str(cell.cell_file), "--sim"],
+        self.proc = subprocess.Popen([PY, "-m", "streamer", "run", "--cell", str(cell.cell_file), "--sim", *extra],
                                      stdout=self.log, stderr=subprocess.STDOUT, env=e, cwd=cell.folder,
                                      start_new_session=True, preexec_fn=_die_with_parent)
 

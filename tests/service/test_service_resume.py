@@ -12,6 +12,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+import can
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -31,7 +32,7 @@ def _ok(result):
 @pytest.mark.slow
 def test_sigkill_mid_ring_then_resume_from_the_interrupted_ring(tmp_path, start_service):
     cell = Cell(tmp_path)
-    svc, watch = start_service(cell)
+    svc, watch = start_service(cell, extra=("--can-log",))
     # a monitor that must survive the service's death and restart
     mon_out = tmp_path / "monitor.jsonl"
     with open(mon_out, "w") as f:
@@ -69,6 +70,9 @@ def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
 
     it = find_interrupted(cell.runs)
     assert it is not None and it.rings_done == [0] and it.plan_time_s is not None
+    # --can-log: every frame of that service run, in candump format, up to the kill
+    frames = list(can.CanutilsLogReader(it.header["can_log"]))
+    assert sum(1 for m in frames if m.arbitration_id == 0x080) > 100  # SYNCs from the cycle
     assert it.header["plan_dir"] == str(cell.plan.resolve()) or it.header["plan_dir"] == str(cell.plan)
 
     _svc2, watch2 = start_service(cell)
