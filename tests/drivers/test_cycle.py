@@ -96,9 +96,11 @@ def test_bad_setpoints_are_refused_and_nothing_is_sent(rig):
     with pytest.raises(DriveFault, match="joint j4 setpoint nan rad outside its limits"):
         rig.drv.write(bad, False, 0.0)
     bad = q.copy()
-    bad[0] = 1.2
+    j1 = rig.cell.joints[0]
+    bad[0] = j1.position_max + 0.1
     with pytest.raises(
-        DriveFault, match=r"joint j1 setpoint 1.2 m outside its limits \[0, 1.1\]: nothing sent"
+        DriveFault,
+        match=rf"joint j1 setpoint {bad[0]} m outside its limits \[0, {j1.position_max:g}\]: nothing sent",
     ):
         rig.drv.write(bad, False, 0.0)
     with pytest.raises(DriveFault, match=r"\(9,\) positions for 10 joints"):
