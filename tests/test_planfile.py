@@ -160,8 +160,8 @@ def test_velocity_beyond_the_cell_names_joint_time_and_value(tmp_path, plan, cel
 
 def test_position_beyond_the_cell(tmp_path, plan, cell):
     q = plan.q.copy()
-    q[250, 0] = 1.5  # j1 stroke is [0, 1.1] m
-    with pytest.raises(PlanError, match=r"joint j1 at t = 5\.000 s: position 1\.5 m outside its limits \[0, 1\.1\]"):
+    q[250, 0] = 1.5  # j1 stroke is [0, 1.25] m
+    with pytest.raises(PlanError, match=r"joint j1 at t = 5\.000 s: position 1\.5 m outside its limits \[0, 1\.25\]"):
         load_plan(_save(tmp_path, _with(plan, q=q)), cell)
 
 
