@@ -540,6 +540,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         peaks = _peaks_in(plan_traj, spans, pl.vmax, pl.amax, pl.jmax)
         again = False
         over: list[str] = []
+        need: dict[int, float] = {}
         for kind, _a0, _a1, b, ratio, joint, limit, at in peaks:
             if ratio <= 1.0 + 1e-6:
                 continue
@@ -547,14 +548,16 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
                 p = {"velocity": 1.0, "acceleration": 0.5, "jerk": 1.0 / 3.0}[limit]
                 b.stats["slow"] = b.stats.get("slow", 1.0) * ratio**p * 1.01
                 again = True
-            elif settings.slow_rings:
+            elif settings.slow_rings:  # the ring and its run-up and run-out share one factor
                 p = {"velocity": 1.0, "acceleration": 0.5, "jerk": 1.0 / 3.0}[limit]
-                pl.ring_slow[b.ring] = pl.ring_slow.get(b.ring, 1.0) * ratio**p * 1.01
+                need[b.ring] = max(need.get(b.ring, 1.0), ratio**p * 1.01)
                 again = True
             else:
                 what = "ring" if kind == "ring" else f"the {kind} of ring"
                 over.append(f"{what} {b.ring} (pass {b.pass_}): joint {JOINTS[joint]} would need {ratio:.2f} "
                             f"times its {limit} limit at t = {at:.2f} s")
+        for r, f in need.items():
+            pl.ring_slow[r] = pl.ring_slow.get(r, 1.0) * f
         if over:
             raise PlanError(f"{len(over)} ring(s) cannot be painted at their planned speed within the joint "
                             f"limits: {'; '.join(over[:4])}{' …' if len(over) > 4 else ''}. Lower the sweep "

@@ -91,3 +91,38 @@ def test_a_cell_with_other_joints_is_refused():
     cell = dataclasses.replace(CELL, joints=tuple(joints))
     with pytest.raises(PlanError, match="joint j4 is prismatic"):
         plan_joints(tp, duct, cell)
+
+
+def _slow_wrist_cell(vmax: float = 0.04):
+    import dataclasses
+
+    joints = list(CELL.joints)
+    joints[9] = dataclasses.replace(joints[9], velocity_max=vmax)  # j10 slower than its share of a ring
+    return dataclasses.replace(CELL, joints=tuple(joints))
+
+
+def test_a_ring_the_joints_cannot_follow_at_its_speed_fails_naming_ring_and_joint():
+    duct = straight_tube()
+    tp = task_plan(duct, stations=(0.6,), samples=60)
+    with pytest.raises(PlanError, match=r"ring 0 \(pass A\): joint j10 would need [0-9.]+ times its velocity"):
+        plan_joints(tp, duct, _slow_wrist_cell())
+
+
+def test_slowed_rings_keep_the_film_by_scaling_the_flux():
+    from plans.jointplan import JointPlanSettings
+
+    duct = straight_tube()
+    tp = task_plan(duct, stations=(0.6,), samples=60)
+    cell = _slow_wrist_cell(0.08)
+    plan = plan_joints(tp, duct, cell, settings=JointPlanSettings(slow_rings=True))
+    f = plan.figures["slowed_rings"][0]
+    assert f > 1.0
+    ring = plan.rings[0]
+    assert ring.nozzle_speed_m_s == pytest.approx(0.125 / f, rel=0.02)
+    on = next(e for e in plan.gun_events if e.on)
+    assert on.flux_l_min == pytest.approx(0.17 / f, rel=2e-3)  # flux / speed unchanged: the same film
+    vmax, _, _ = plan.trajectory().peaks()
+    assert vmax[0][9] <= 0.08 * 1.01
+    # slowed so far that the flux would leave the gun's range: refused, naming the ring
+    with pytest.raises(PlanError, match=r"ring 0: slowed [0-9.]+ times .* flux [0-9.]+ L/min would leave"):
+        plan_joints(tp, duct, _slow_wrist_cell(0.02), settings=JointPlanSettings(slow_rings=True))
