@@ -11,6 +11,8 @@ speed:
   min_m_s: 0.05             # slower and the paint sags
   max_m_s: 0.20             # faster and the gun vibrates
   transition_m_s: 0.10      # nozzle speed on the gun-off moves (entry, transitions, exit)
+  axis_rate_max_rad_s: null # a number: slow a whole ring, flux with it (same film), where the spray axis
+                            # would turn faster than this at a tight corner; null: never
 transfer_efficiency:        # η against the peripheral wall curvature (1/m, concave > 0); linear in between.
   curvature_per_m: [0.0, 2.5, 5.0, 10.0]   # PLACEHOLDER: replace by the cell's measured table
   efficiency: [0.60, 0.62, 0.645, 0.68]
@@ -19,7 +21,7 @@ interlacing:
   overlap_d: auto           # D / W; auto: the least-variance pair near d = 0.3 (paper 2.2.4)
   interlacing_c: auto       # C / W; auto with overlap_d
 rings:
-  method: offset-speed      # offset-speed (default) | offset | parallel-speed | parallel | normal | normal-speed
+  method: parallel-speed    # parallel-speed (default) | parallel | offset-speed | offset | normal | normal-speed
   hose_limit_deg: 420       # the hoses allow this much cumulative gun rotation about the duct axis
   samples_per_ring: 400     # task samples per ring (Planner II's IK wants about 400)
   entry_m: 0.5              # entry and exit run this far outside the duct along the centreline
