@@ -85,6 +85,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true", help="compare on 6 rings instead of pass A (19)")
+    ap.add_argument("--compare-rings", type=int, default=19, help="rings chained in the comparison (38: both passes)")
     args = ap.parse_args(argv)
     duct = load_duct(ROOT / "config" / "duct-s.yaml")
     process = load_process(ROOT / "config" / "process.yaml")
@@ -121,7 +122,7 @@ def main(argv=None) -> int:
         "fk_axis_le_0.5_deg": f["fk_axis_err_max_deg"] <= 0.5,
         "min_clearance_ge_25_mm": f["min_clearance_m"] >= 0.025,
     }
-    fig["with_vs_without_intertwining"] = _compare(tp, duct, cell, 6 if args.quick else 19)
+    fig["with_vs_without_intertwining"] = _compare(tp, duct, cell, 6 if args.quick else args.compare_rings)
     if args.json:
         print(json.dumps(fig))
     else:
