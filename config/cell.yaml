@@ -86,7 +86,7 @@ joints:
     position_max: 3.141593
     velocity_max: 1.2
     acceleration_max: 4.0
-    jerk_max: 40.0
+    jerk_max: 80.0  # light hollow-shaft roll: the gun's wrist
     following_error_window: 0.02
   - name: j7  # bend, +/-100 deg
     kind: revolute
@@ -110,7 +110,7 @@ joints:
     position_max: 3.141593
     velocity_max: 1.2
     acceleration_max: 4.0
-    jerk_max: 40.0
+    jerk_max: 80.0  # light hollow-shaft roll: the gun's wrist
     following_error_window: 0.02
   - name: j9  # bend, +/-100 deg
     kind: revolute
@@ -134,7 +134,7 @@ joints:
     position_max: 3.665191
     velocity_max: 1.2
     acceleration_max: 4.0
-    jerk_max: 40.0
+    jerk_max: 80.0  # light hollow-shaft roll: the gun's wrist
     following_error_window: 0.02
 gun:
   node_id: 11
