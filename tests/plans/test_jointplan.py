@@ -126,3 +126,28 @@ def test_slowed_rings_keep_the_film_by_scaling_the_flux():
     # slowed so far that the flux would leave the gun's range: refused, naming the ring
     with pytest.raises(PlanError, match=r"ring 0: slowed [0-9.]+ times .* flux [0-9.]+ L/min would leave"):
         plan_joints(tp, duct, _slow_wrist_cell(0.02), settings=JointPlanSettings(slow_rings=True))
+
+
+def test_clearance_in_a_worker_process_gives_the_same_plan():
+    from plans.jointplan import JointPlanSettings
+    from plans.process import Process
+    from plans.tasks import plan_tasks
+    from tests.plans.p1_ducts import straight
+
+    duct = straight(0.4, 1.0)  # Planner I's duct: can be sent to a worker process
+    tp = plan_tasks(duct, Process(samples_per_ring=80))
+    here = plan_joints(tp, duct, CELL, settings=JointPlanSettings(workers=0))
+    there = plan_joints(tp, duct, CELL, settings=JointPlanSettings(workers=1))
+    assert there.figures["clearance_workers"] == 1 and here.figures["clearance_workers"] == 0
+    assert np.array_equal(here.t, there.t) and np.array_equal(here.q, there.q)
+    assert here.figures["segment_min_clearance_m"] == there.figures["segment_min_clearance_m"]
+
+
+def test_a_task_plan_without_rings_is_refused():
+    import dataclasses
+
+    duct = straight_tube()
+    tp = task_plan(duct, stations=(0.6,), samples=40)
+    empty = dataclasses.replace(tp, segments=tuple(s for s in tp.segments if s.kind != "ring"))
+    with pytest.raises(PlanError, match="no rings"):
+        plan_joints(empty, duct, CELL)
