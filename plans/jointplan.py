@@ -265,71 +265,73 @@ class _Planner:
         q = self.ik.reach(q, first)
         q = self.ik.relax(q, first, iters=self.s.relax_steps)
         check = self._checker()
-        off_checks: dict[int, object] = {}
-        pending = None  # (index, q at its start, attempt, ik, futures) of the last ring block
-        i = 0
-        ik = self.ik
-        while i < len(blocks):
-            b = blocks[i]
-            if b.kind == "off":
-                q = self._track(self.ik, q, b, hold_first=i > 0)
-                if b.label != "exit":  # hold the next ring's start: the arm settles toward the centre
-                    tgt = b.path.target(len(b.path) - 1)
-                    extra = [q]
-                    for _ in range(self.s.relax_steps):
-                        q, _, _, _ = self.ik.solve(q, tgt)
-                        extra.append(q)
-                    b.Q = np.concatenate([b.Q, np.array(extra[1:])])
-                    n_extra = len(extra) - 1
-                    b.path = _Path(*(np.concatenate([v[: len(b.Q) - n_extra], np.repeat(v[-1:], n_extra, 0)])
-                                     for v in (b.path.P, b.path.A, b.path.X)))
-                if check is not None:
-                    off_checks[i] = check(b.Q)
-                i += 1
-                continue
-            group = blocks[i:i + 3]
-            q_start = q
-            q = self._group(ik, q, group)
-            futs = [check(g.Q) for g in group] if check is not None else None
+        try:
+            off_checks: dict[int, object] = {}
+            pending = None  # (index, q at its start, attempt, ik, futures) of the last ring block
+            i = 0
+            ik = self.ik
+            while i < len(blocks):
+                b = blocks[i]
+                if b.kind == "off":
+                    q = self._track(self.ik, q, b, hold_first=i > 0)
+                    if b.label != "exit":  # hold the next ring's start: the arm settles toward the centre
+                        tgt = b.path.target(len(b.path) - 1)
+                        extra = [q]
+                        for _ in range(self.s.relax_steps):
+                            q, _, _, _ = self.ik.solve(q, tgt)
+                            extra.append(q)
+                        b.Q = np.concatenate([b.Q, np.array(extra[1:])])
+                        n_extra = len(extra) - 1
+                        b.path = _Path(*(np.concatenate([v[: len(b.Q) - n_extra], np.repeat(v[-1:], n_extra, 0)])
+                                         for v in (b.path.P, b.path.A, b.path.X)))
+                    if check is not None:
+                        off_checks[i] = check(b.Q)
+                    i += 1
+                    continue
+                group = blocks[i:i + 3]
+                q_start = q
+                q = self._group(ik, q, group)
+                futs = [check(g.Q) for g in group] if check is not None else None
+                if pending is not None:
+                    pi, pq, pat, pik, pf = pending
+                    pgroup = blocks[pi:pi + 3]
+                    bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
+                    if bad is not None:  # redo that ring block (re-tuned), then everything after it
+                        attempt, rik = pat, pik
+                        while bad is not None:
+                            rik = self._retune(rik, pgroup, bad, attempt)
+                            attempt += 1
+                            q = self._group(rik, pq, pgroup)
+                            bad = self._bad(pgroup, [check(g.Q).result() for g in pgroup])
+                        pending = None
+                        i = pi + 3
+                        continue
+                    if self.progress:
+                        self.progress(pgroup[1].ring + 1, n_rings, f"ring {pgroup[1].ring} (pass {pgroup[1].pass_})")
+                pending = (i, q_start, 0, ik, futs)
+                i += 3
             if pending is not None:
                 pi, pq, pat, pik, pf = pending
                 pgroup = blocks[pi:pi + 3]
                 bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
-                if bad is not None:  # redo that ring block (re-tuned), then everything after it
+                if bad is not None:  # the last ring block: redo it and the exit
                     attempt, rik = pat, pik
                     while bad is not None:
                         rik = self._retune(rik, pgroup, bad, attempt)
                         attempt += 1
                         q = self._group(rik, pq, pgroup)
                         bad = self._bad(pgroup, [check(g.Q).result() for g in pgroup])
-                    pending = None
-                    i = pi + 3
-                    continue
+                    ex = blocks[pi + 3]
+                    q = self._track(self.ik, q, ex)
+                    off_checks[pi + 3] = check(ex.Q)
                 if self.progress:
                     self.progress(pgroup[1].ring + 1, n_rings, f"ring {pgroup[1].ring} (pass {pgroup[1].pass_})")
-            pending = (i, q_start, 0, ik, futs)
-            i += 3
-        if pending is not None:
-            pi, pq, pat, pik, pf = pending
-            pgroup = blocks[pi:pi + 3]
-            bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
-            if bad is not None:  # the last ring block: redo it and the exit
-                attempt, rik = pat, pik
-                while bad is not None:
-                    rik = self._retune(rik, pgroup, bad, attempt)
-                    attempt += 1
-                    q = self._group(rik, pq, pgroup)
-                    bad = self._bad(pgroup, [check(g.Q).result() for g in pgroup])
-                ex = blocks[pi + 3]
-                q = self._track(self.ik, q, ex)
-                off_checks[pi + 3] = check(ex.Q)
-            if self.progress:
-                self.progress(pgroup[1].ring + 1, n_rings, f"ring {pgroup[1].ring} (pass {pgroup[1].pass_})")
-        for k in sorted(off_checks):
-            b = blocks[k]
-            where = "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
-            self._check_block(b, off_checks[k].result(), where)
-        self._close()
+            for k in sorted(off_checks):
+                b = blocks[k]
+                where = "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
+                self._check_block(b, off_checks[k].result(), where)
+        finally:
+            self._close()
         self.timers["solve_s"] = time.perf_counter() - t0
         return blocks
 
