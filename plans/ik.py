@@ -1,19 +1,21 @@
 """Inverse kinematics by gradient projection with the intertwining objective (paper eqs. 24–27, Steps 1–6).
 
 The task is 5-D: the nozzle position p (3) and the spray axis a (2: the rotation of a about the two
-directions across it). The pattern's orientation about the spray axis (the nozzle frame's x, the long axis of
-the elliptical pattern) is a secondary task below it, and the intertwining objective G (eq. 25) acts in what
-is left of the null space:
+directions across it). Per path point:
 
-    dq = J₁⁺ ξ₁ + P₂ (w ξ₂ − J₂ J₁⁺ ξ₁) − λ N₁₂ ∇H,     H = G + joint-limit and hose barriers
+    dq = J₁⁺ ξ₁ + Z w₂ (ξ₂ − J₂ J₁⁺ ξ₁) − (λ / h_max) Z₁₂ Z₁₂ᵀ ∇H,     H = G + barriers
 
-where ξ₁ is the task error to the next path point (Step 1's velocity times Δt plus the error left over, so
-the tool never drifts: Step 5), J₁⁺ a damped pseudo-inverse (damping grows only as the smallest singular
-value falls below a threshold, so away from singular configurations it is the paper's J⁺ = Jᵀ(JJᵀ)⁻¹),
-P₂ the damped pseudo-inverse of J₂ N₁, N₁ and N₁₂ exact null-space projectors from the SVD. One such step
-per path point, then pure task corrections until |ξ| < ε (Step 5). Joints that would leave their limits are
-locked for the step and the step is solved again (clamping loop); barriers keep joints and the hose's total
-roll q6 + q8 + q10 away from their limits before that is needed.
+ξ₁ is the task error to the next path point (Step 1's velocity times Δt plus the error left over, so the tool
+never drifts: Step 5), J₁⁺ a damped pseudo-inverse (damping grows only as the smallest singular value falls
+below ``sigma_damp``: elsewhere it is the paper's J⁺ = Jᵀ(JJᵀ)⁻¹), Z an exact null-space basis from the same
+SVD. The second term is the optional pattern-roll task (the nozzle frame's x, the long axis of the elliptical
+pattern, about the spray axis), damped, weight ``roll_weight`` (0 by default: the roll is free and reported).
+The last term is eq. 27 in what is left of the null space (Z₁₂), with λ divided by the largest curvature h_max
+of H there, so that the step is stable for any λ ≤ 1 (``newton=True`` takes the Gauss-Newton step instead).
+H adds to G (eq. 25) smooth barriers at the joint limits and the hose's total roll q6 + q8 + q10, and a weak
+pull to mid-range that shares the motion among the three rolls. One such step per path point, then plain
+corrections until |ξ| < ε (Step 5). Joints that would leave their limits are locked for the step and the step
+is solved again (clamping loop); the hose's total roll is held on its limit as a task row if it would pass it.
 
 Null-space modes, for the paper's comparison: ``intertwining`` (eq. 27), ``posture`` (toward a fixed joint
 posture, with the same barriers), ``none`` (plain pseudo-inverse, eq. 24 with E = 0: joint limits only by the
