@@ -8,6 +8,7 @@ A run folder (events, state trace, candump log, journal) is written under ``--ru
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as _dt
 import hashlib
 import json
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cell import CellConfig, load_cell
+from plans.errors import PlanError
 from plans.planfile import Plan, load_plan, save_plan
 from streamer.cli import UsageError, emit_json
 from streamer.errors import StreamerError
@@ -30,17 +32,58 @@ def default_cell() -> str:
         if p.is_file():
             return str(p)
     raise UsageError("demo: no config/cell.yaml here or next to the package: pass --cell CELL")
-DEMO_PLAN_S = 40.0
 
 
-def reference_plan(cell: CellConfig) -> Plan:
-    """The plan the demo runs. Until the planner's reference plan exists: a synthetic one for the cell.
+def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
+    """The plan the demo runs: the reference duct planned for this cell, from a cache when it is current.
 
-    The one function to switch when the planner lands (plan the reference duct here instead).
+    The duct (``duct-s.yaml``) and process (``process.yaml``) files sit next to the cell file. The plan is
+    cached in ``<root>/reference-plan`` (root: the run folder) with a fingerprint of the duct, process and cell files and the
+    planner version; any change plans again (about 20–30 s on a 2-core machine).
     """
-    from plans.synthetic import synthetic_plan
+    from plans import __version__ as planner_version
+    from plans.duct import load_duct
+    from plans.jointplan import plan_joints
+    from plans.process import check_against_cell, load_process
+    from plans.tasks import check_flux, plan_tasks
 
-    return synthetic_plan(cell, duration_s=DEMO_PLAN_S, rings=4, name="demo-synthetic")
+    folder = cell.source.parent if cell.source else _CHECKOUT_CELL.parent
+    duct_file, process_file = folder / "duct-s.yaml", folder / "process.yaml"
+    if not duct_file.is_file():
+        raise UsageError(f"demo: no reference duct {duct_file} next to the cell file: pass --plan PLAN")
+    inputs = [duct_file, *([process_file] if process_file.is_file() else []), *([cell.source] if cell.source else [])]
+    digest = hashlib.sha256(planner_version.encode())
+    for f in inputs:
+        digest.update(f.read_bytes())
+    fingerprint = digest.hexdigest()
+    cache = root / "reference-plan"
+    try:
+        cached = load_plan(cache, cell)
+        if cached.made_by.get("fingerprint") == fingerprint:
+            return cached
+    except PlanError:
+        pass  # none yet, or stale or damaged: plan again
+    process = load_process(process_file if process_file.is_file() else None)
+    check_against_cell(process, cell)
+    duct = load_duct(duct_file, standoff_m=process.standoff_m)
+    if console is not None:
+        console.print(f"planning the reference duct {duct_file.name} for cell {cell.name} (once; cached in {cache})")
+    from rich.progress import Progress
+
+    with Progress(console=console, transient=True, disable=console is None) as bar:
+        tid = bar.add_task("task plan", total=None)
+
+        def progress(done: int, total: int, what: str) -> None:
+            bar.update(tid, completed=done, total=total, description=f"joint plan: {what}")
+
+        tasks = plan_tasks(duct, process)
+        check_flux(tasks, cell)
+        plan = plan_joints(tasks, duct, cell, process=process, progress=progress, name="reference")
+    made_by = {**plan.made_by, "fingerprint": fingerprint, "duct": str(duct_file),
+               "process": str(process_file) if process_file.is_file() else "defaults"}
+    plan = dataclasses.replace(plan, made_by=made_by)
+    save_plan(plan, cache)
+    return load_plan(cache, cell)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -83,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
         plan_dir = Path(args.plan)
         plan = load_plan(plan_dir, vcell)
     else:
-        plan = reference_plan(vcell)
+        plan = reference_plan(vcell, root, None if args.json else _console(args))
     header = {"plan": plan.name, "cell": cell.name, "period_s": cell.period_s,
               "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
               "mode": "realtime" if args.realtime else "virtual"}
