@@ -38,8 +38,8 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
     """The plan the demo runs: the reference duct planned for this cell, from a cache when it is current.
 
     The duct (``duct-s.yaml``) and process (``process.yaml``) files sit next to the cell file. The plan is
-    cached in ``<root>/reference-plan`` (root: the run folder) with a fingerprint of the duct, process and cell files and the
-    planner version; any change plans again (about 20–30 s on a 2-core machine).
+    cached in ``<root>/reference-plan`` (root: the run folder) with a fingerprint of the duct, process and
+    cell files and the planner version; any change plans again (about 20–30 s on a 2-core machine).
     """
     from plans import __version__ as planner_version
     from plans.duct import load_duct
