@@ -288,7 +288,8 @@ class Service:
         self.notifier.status("booting the drives")
         rig, drivers = self._boot(can_log, interrupted if restore else None)
         header = {"cell": self.cell.name, "period_s": self.cell.period_s, "mode": "sim" if self.sim_mode else "bus",
-                  "can_log": str(can_log) if can_log else None}
+                  "can_log": str(can_log) if can_log else None,
+                  "valve_delays_s": [self.cell.gun.valve_on_delay_s, self.cell.gun.valve_off_delay_s]}
         self.records = JobRecords(self.cell, self.root, header)
         streamer = None
         try:

@@ -86,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
         plan = reference_plan(vcell)
     header = {"plan": plan.name, "cell": cell.name, "period_s": cell.period_s,
               "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-              "mode": "realtime" if args.realtime else "virtual"}
+              "mode": "realtime" if args.realtime else "virtual",
+              "valve_delays_s": [cell.gun.valve_on_delay_s, cell.gun.valve_off_delay_s]}
     record = RunRecord(root, plan.name, header)
     if not args.plan:
         plan_dir = save_plan(plan, record.folder / "plan")  # saved first, then loaded like any plan

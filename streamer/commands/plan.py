@@ -24,6 +24,7 @@ from plans import coating, interlacing
 from plans.duct import load_duct
 from plans.process import check_against_cell, load_process
 from plans.tasks import check_flux, plan_tasks, save_tasks
+from streamer import provenance
 from streamer.cli import UsageError, emit_json
 
 
@@ -75,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         tasks.figures["coating"] = coating.table(coat)
         made_by = {"tool": "ductpaint plan", "duct": str(duct.source), "cell": str(Path(args.cell).resolve()),
                    "process": str(process.source) if process.source else "defaults"}
+        plan_made_by = provenance.made_by(duct, process, tasks, cell_path=args.cell)
         out.mkdir(parents=True, exist_ok=True)
         save_tasks(tasks, out / "tasks", made_by)
         coating.figure(coat, out / "coating.png", f"{duct.name}, {process.ring_method}")
@@ -85,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
             bar.step("joint plan")
             plan = joints(tasks, duct, cell, process=process, progress=bar.task("joint plan"))
+            plan = _with_made_by(plan, plan_made_by)
             save_plan(plan, out)
     result = {
         "ok": True,
@@ -104,6 +107,21 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print(result)
     return 0
+
+
+def _with_made_by(plan, rec: dict):
+    """The plan with what made it (duct, process, robot: see streamer.provenance) merged into its made_by,
+    so that ``ductpaint report`` can predict the coating of a run of it."""
+    import dataclasses
+
+    from plans.robot import BOOM_BEHIND_INLET_M, URDF
+
+    planner = dict(plan.made_by or {})
+    behind = (planner.get("settings") or {}).get("boom_behind_inlet_m", BOOM_BEHIND_INLET_M)
+    urdf = URDF.with_name(planner["robot"]) if isinstance(planner.get("robot"), str) else URDF
+    robot = {"urdf": urdf.name, "sha256": provenance.sha256_file(urdf) if urdf.is_file() else None,
+             "behind_m": float(behind)}
+    return dataclasses.replace(plan, made_by={**planner, **rec, "robot": robot})
 
 
 class _Bar:

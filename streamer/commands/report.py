@@ -206,11 +206,117 @@ def make_report(rec: dict[str, Any], out: Path) -> dict[str, Any]:
                                    "max": float(a.max())} for k, a in (("compute", comp), ("lateness", late))}
     else:
         figures["cycle_ms"] = None
-    figures["coating"] = {"skipped": plan_error or "the plan carries no nozzle/spray-axis task data "
-                                                   "(synthetic plan): no coating prediction"}
+    if plan is None:
+        figures["coating"] = {"skipped": f"no plan: {plan_error}"}
+    else:
+        figures["coating"] = _coating(rec, plan, out, title, files)
     result = {"ok": True, "run_dir": str(rec["folder"]), "files": files, "figures": figures}
     (out / "report.json").write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     return result
+
+
+def _valve_record(rec: dict[str, Any]) -> tuple[list[tuple[float, bool, float]], list[str]]:
+    """The gun as it sprayed, in job time: (t, on, flux) at every valve change, from the gun events (the
+    valve commands) shifted by the cell's valve delays recorded in the journal header."""
+    notes = []
+    delays = rec["header"].get("valve_delays_s")
+    if not (isinstance(delays, list) and len(delays) == 2):
+        delays = [0.0, 0.0]
+        notes.append("the journal records no valve delays: the valve is taken to follow its commands at once")
+    out = []
+    for e in rec["events"]:
+        if e.get("kind") != "gun" or not isinstance(e.get("t"), (int, float)):
+            continue
+        on = bool(e.get("on"))
+        out.append((float(e["t"]) + float(delays[0] if on else delays[1]), on, float(e.get("flux_l_min") or 0.0)))
+    out.sort(key=lambda x: x[0])
+    return out, notes
+
+
+def spray_record(rec: dict[str, Any], robot):
+    """The executed spray motion: FK of the actual joint positions of the state trace, the valve record, and
+    the trace's resolution (seconds). Returns (SprayRecord, notes, resolution_s)."""
+    from plans.coating import SprayRecord
+
+    states = rec["states"]
+    t = np.array([s["t"] for s in states], float)
+    have_act = [bool(s.get("q_act")) for s in states]
+    q = np.array([s["q_act"] if s.get("q_act") else s["q_cmd"] for s in states], float)
+    notes = []
+    if not all(have_act):
+        notes.append(f"{have_act.count(False)} of {len(states)} state records have no actual positions: "
+                     "the commanded ones are used there")
+    valve, vnotes = _valve_record(rec)
+    notes += vnotes
+    # the trace's samples plus every valve change (joint positions linear between trace samples)
+    ts = np.unique(np.concatenate([t, [v[0] for v in valve if t[0] < v[0] < t[-1]]]))
+    ts = ts[np.concatenate([[True], np.diff(ts) > 1e-6])]
+    qs = np.column_stack([np.interp(ts, t, q[:, i]) for i in range(q.shape[1])])
+    nozzle = np.empty((ts.size, 3))
+    axis = np.empty((ts.size, 3))
+    pattern = np.empty((ts.size, 3))
+    for k in range(ts.size):
+        m = robot.nozzle(qs[k])
+        nozzle[k], axis[k], pattern[k] = m.translation, m.rotation[:, 2], m.rotation[:, 0]
+    on = np.zeros(ts.size, bool)
+    flux = np.zeros(ts.size)
+    vt = np.array([v[0] for v in valve])
+    for k, tk in enumerate(ts):
+        j = int(np.searchsorted(vt, tk, side="right")) - 1 if vt.size else -1
+        if j >= 0:
+            on[k], flux[k] = valve[j][1], valve[j][2]
+    resolution = float(np.median(np.diff(t)))
+    return SprayRecord(ts, nozzle, axis, on, flux, pattern), notes, resolution
+
+
+def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str]) -> dict[str, Any]:
+    """Planner I's coating simulation of the executed motion and gun record: coating.png + Table-1 rows."""
+    from plans import coating
+    from plans.errors import PlanError
+    from streamer.provenance import rebuild
+
+    try:
+        duct, process, robot, design_m, notes = rebuild(plan.made_by or {})
+    except PlanError as exc:
+        return {"skipped": f"no coating prediction: {exc}"}
+    try:
+        record, more, resolution = spray_record(rec, robot)
+        if not record.gun_on.any():
+            return {"skipped": "no coating prediction: the gun never sprayed in this run", "notes": notes + more}
+        coat = coating.simulate(duct, record, process, design_m)
+    except PlanError as exc:
+        return {"skipped": f"no coating prediction: {exc}", "notes": notes}
+    path = out / "coating.png"
+    coating.figure(coat, path, f"predicted from the executed run: {title}")
+    files.append(str(path))
+    rows = coating.table(coat)
+    painted = _painted_stats(coat, record, duct, process)
+    return {"duct": duct.name, "design_film_um": round(design_m * 1e6, 3),
+            "resolution_s": round(resolution, 6), "samples": int(record.t.size),
+            "resolution": f"motion from the decimated state trace: one sample every {resolution:g} s of job time "
+                          f"(plus every valve change), joint positions linear in between",
+            "table": rows, **({"painted": painted} if painted else {}), "notes": notes + more}
+
+
+def _painted_stats(coat, record, duct, process) -> dict[str, Any] | None:
+    """Statistics over the stations the run painted (between the first and last spray-centre station with
+    the gun open, less half a pattern width at each end): what a partial run is judged by."""
+    from plans.coating import statistics
+
+    on = np.asarray(record.gun_on, bool)
+    if not on.any():
+        return None
+    spot_s = duct.locate(record.nozzle[on] + process.standoff_m * record.axis[on])
+    lo = max(float(np.min(spot_s)) + process.width_m / 2, process.edge_band_m)
+    hi = min(float(np.max(spot_s)) - process.width_m / 2, duct.length_m - process.edge_band_m)
+    if hi <= lo:
+        return None
+    g = coat.grid
+    mask = ((g.s >= lo) & (g.s <= hi))[:, None] & np.ones(g.theta.size, bool)[None, :]
+    st = statistics(coat.film, g.area, mask, process.tolerance)
+    return {"s_from_m": round(lo, 4), "s_to_m": round(hi, 4), "min": round(st["min"], 4),
+            "max": round(st["max"], 4), "mean": round(st["mean"], 4), "dev_pos_pct": round(100 * st["dev_pos"], 2),
+            "dev_neg_pct": round(100 * st["dev_neg"], 2), "in_tolerance_pct": round(100 * st["in_tolerance"], 2)}
 
 
 def _gun_intervals(events: list[dict[str, Any]]) -> list[tuple[float, float]]:
