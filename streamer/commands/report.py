@@ -286,16 +286,46 @@ def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str])
         coat = coating.simulate(duct, record, process, design_m)
     except PlanError as exc:
         return {"skipped": f"no coating prediction: {exc}", "notes": notes}
-    path = out / "coating.png"
-    coating.figure(coat, path, f"predicted from the executed run: {title}")
-    files.append(str(path))
     rows = coating.table(coat)
     painted = _painted_stats(coat, record, duct, process)
+    path = out / "coating.png"
+    _coating_figure(coat, rows, painted, path, f"coating predicted from the executed run: {title}",
+                    f"trace every {resolution:g} s")
+    files.append(str(path))
     return {"duct": duct.name, "design_film_um": round(design_m * 1e6, 3),
             "resolution_s": round(resolution, 6), "samples": int(record.t.size),
             "resolution": f"motion from the decimated state trace: one sample every {resolution:g} s of job time "
                           f"(plus every valve change), joint positions linear in between",
             "table": rows, **({"painted": painted} if painted else {}), "notes": notes + more}
+
+
+def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | None, path: Path, title: str,
+                    note: str, span: float = 0.10) -> None:
+    """The unrolled film (station × angle) over 1 ± span, with the Table-1 statistics below it."""
+    import math
+
+    import matplotlib.pyplot as plt
+
+    g = coat.grid
+    fig, (ax, axt) = plt.subplots(2, 1, figsize=(12, 7.2), height_ratios=[3, 1.6])
+    step = max(1, g.s.size // 1500)
+    im = ax.imshow(coat.film[::step].T, origin="lower", aspect="auto", cmap="RdBu_r", vmin=1 - span,
+                   vmax=1 + span, extent=(g.s[0], g.s[-1], 0.0, math.degrees(g.theta[-1] + g.dtheta)))
+    fig.colorbar(im, ax=ax, label="film / design")
+    ax.set_xlabel("station s [m]")
+    ax.set_ylabel("section angle θ [°] (0 right, 90 top)")
+    ax.set_title(f"{title} ({note})", fontsize=10)
+    table = rows + ([{"region": f"painted {painted['s_from_m']:.2f}–{painted['s_to_m']:.2f} m", **painted}]
+                    if painted else [])
+    cells = [[r["region"], f"{r['min']:.3f}", f"{r['max']:.3f}", f"{r['mean']:.3f}", f"+{r['dev_pos_pct']:.1f}",
+              f"−{r['dev_neg_pct']:.1f}", f"{r['in_tolerance_pct']:.1f}"] for r in table]
+    axt.axis("off")
+    t = axt.table(cells, colLabels=["region", "min", "max", "mean", "+dev %", "−dev %", "in tolerance %"],
+                  loc="center", cellLoc="center")
+    t.scale(1.0, 1.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def _painted_stats(coat, record, duct, process) -> dict[str, Any] | None:

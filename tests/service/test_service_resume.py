@@ -113,6 +113,7 @@ def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
     rep = json.loads(p.stdout)
     names = sorted(Path(f).name for f in rep["files"])
     assert names == ["cycle_times.png", "following_error.png", "gun.png", "joints.png", "speed.png"]
+    assert "synthetic plan" in rep["figures"]["coating"]["skipped"]  # one line: why there is no coating
     for f in rep["files"]:
         assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert rep["figures"]["rings_done"] == [1, 2]
