@@ -10,9 +10,14 @@ named in its journal:
 - ``cycle_times.png``: histogram of the cycle's compute time and wake-up lateness;
 - ``report.json``: the figures behind them (rings painted, gun on time, largest errors, cycle percentiles).
 
-The predicted coating from the executed motion (Planner I's simulation) needs the plan's task data (nozzle
-and spray axis per plan time); a plan without it (a synthetic plan) gets no coating figure, and report.json
-says why.
+- ``coating.png``: the coating predicted from the executed run (Planner I's ``plans.coating.simulate``) with
+  the Table-1 statistics per region, the whole duct and the painted band.
+
+The coating prediction rebuilds the duct, process and arm from the plan's ``made_by`` (written by
+``ductpaint plan``, see :mod:`streamer.provenance`), runs the arm's FK on the actual joint positions of the
+state trace (one sample every ``TRACE_PERIOD_S``, joint positions linear in between) and takes the gun from
+the gun events (the valve commands) shifted by the cell's valve delays. A plan without that record (a
+synthetic plan) gets no coating figure, and the report says why in one line.
 """
 
 from __future__ import annotations
@@ -86,7 +91,19 @@ def run(args: argparse.Namespace) -> int:
         for f in result["files"]:
             print(f)
         for k, v in result["figures"].items():
-            print(f"{k}: {v}")
+            if k != "coating":
+                print(f"{k}: {v}")
+        c = result["figures"]["coating"]
+        if "skipped" in c:
+            print(f"coating: {c['skipped']}")
+        else:
+            print(f"coating predicted ({c['resolution']}); 1 = design film {c['design_film_um']:g} µm:")
+            for r in c["table"] + ([{"region": "painted", **c["painted"]}] if c.get("painted") else []):
+                print(f"  {r['region']:<13} min {r['min']:.3f}  max {r['max']:.3f}  mean {r['mean']:.3f}  "
+                      f"+{r['dev_pos_pct']:.1f} % / −{r['dev_neg_pct']:.1f} %  "
+                      f"in tolerance {r['in_tolerance_pct']:.1f} %")
+        for note in c.get("notes", []):
+            print(f"  note: {note}")
     return 0
 
 
