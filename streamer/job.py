@@ -363,6 +363,8 @@ class Job:
         if self._gun_on:  # at once: before anything else this cycle
             self._event("gun", on=False, flux_l_min=0.0, reason="fault")
         self._gun_on, self._flux = False, 0.0
+        # quick stop is for axes: a fault of the gun node ("gun") closes the gun by the gun output (above) and
+        # stops the axes along the path (below); asking the drivers to quick-stop "gun" fails the cycle's write
         if joint is not None and joint in self.names:
             self._requests.append(("quick_stop", (joint,)))
         elif source == "bus":

@@ -137,3 +137,27 @@ def test_overrun_streak_is_a_fault(cell, short_plan, tmp_path):
     assert summary["state"] == "fault"
     assert summary["faults"][0]["source"] == "cycle" and "overrun" in summary["faults"][0]["text"]
     assert summary["cycle"]["worst_overrun_streak"] >= 5
+
+
+def _gun_node_fault(live, short_plan, inject, sources) -> None:
+    _painting(live, short_plan)
+    gun = live.rig.cell.gun.node_id
+    inject(gun)
+    _fault_checks(live, sources, "gun")  # the gun closes in the fault's cycle
+    s = live.client.wait(lambda s: s["rate"] == 0.0 and not s["gun"]["on"], 20, "at rest, gun closed")
+    _on_path_after(live)  # the axes stopped along the path ...
+    _others_enabled(live, lost=-1)  # ... every one of them still enabled: none was quick-stopped
+    faults = s["faults"]
+    assert all("bus error" not in f["text"] for f in faults), faults
+    assert all(f["source"] != "bus" for f in faults), faults
+    assert not [e for e in live.client.events if e["kind"] == "fault" and "bus error" in e["text"]]
+    assert not live.rig.sim.gun.valve_open(live.rig.sim.gun.records[-1].valve_s + 1.0)
+
+
+def test_gun_node_heartbeat_loss_closes_the_gun_and_stops_along_the_path(live, short_plan):
+    _gun_node_fault(live, short_plan, live.rig.sim.silence, ("heartbeat_lost", "feedback_missing"))
+    live.rig.sim.silence(live.rig.cell.gun.node_id, False)
+
+
+def test_gun_node_emcy_closes_the_gun_and_stops_along_the_path(live, short_plan):
+    _gun_node_fault(live, short_plan, lambda node: live.rig.sim.inject_emcy(node, 0x5000), "emcy")
