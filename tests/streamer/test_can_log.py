@@ -1,0 +1,48 @@
+"""The drivers' candump log of a boot and a few cycles: every line a valid frame, as many as the drivers
+counted. During boot canopen's listener thread records received frames while the caller's thread records
+the sent ones (SDO, NMT): both write the same file."""
+
+from __future__ import annotations
+
+import re
+
+import can
+import numpy as np
+import pytest
+
+from streamer.sim_rig import boot_sim
+
+_LINE = re.compile(r"^\(\d+\.\d+\) \S+ [0-9A-F]{3}#[0-9A-F]{0,16} [RT]$")
+CYCLES = 50
+
+
+@pytest.mark.parametrize("attempt", range(2))
+def test_can_log_of_boot_and_cycles_parses_and_counts(cell, tmp_path, attempt):
+    log = tmp_path / "can.log"
+    rig = boot_sim(cell, can_log=log)
+    try:
+        drv, sim = rig.drivers, rig.sim
+        q = None
+        for k in range(CYCLES):
+            t = k * rig.cell.period_s
+            fb = drv.read(t)
+            q = fb.positions if q is None else q
+            drv.write(q, False, 0.0)
+            drv.sync(t)
+            sim.step(t)
+        counters = dict(drv.counters)
+    finally:
+        rig.close()
+    text = log.read_text(encoding="ascii")  # garbage bytes would not even decode
+    lines = text.splitlines()
+    bad = [(i + 1, ln) for i, ln in enumerate(lines) if not _LINE.match(ln)]
+    assert not bad, f"{len(bad)} damaged lines of {len(lines)}, first: {bad[:3]}"
+    with can.CanutilsLogReader(str(log)) as reader:
+        msgs = list(reader)
+    assert len(msgs) == len(lines) == counters["frames_rx"] + counters["frames_tx"]
+    assert sum(not m.is_rx for m in msgs) == counters["frames_tx"]
+    assert sum(m.is_rx for m in msgs) == counters["frames_rx"]
+    ids = [m.arbitration_id for m in msgs]
+    assert ids.count(0x080) == CYCLES  # every SYNC of the cycles
+    assert any(0x600 <= i <= 0x67F for i in ids) and any(0x580 <= i <= 0x5FF for i in ids)  # boot's SDO
+    assert np.all(np.diff([m.timestamp for m in msgs]) > -1.0)  # times in order (threads may swap by µs)
