@@ -313,7 +313,23 @@ def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str])
             "resolution_s": round(resolution, 6), "samples": int(record.t.size),
             "resolution": f"motion from the decimated state trace: one sample every {resolution:g} s of job time "
                           f"(plus every valve change), joint positions linear in between",
-            "table": rows, **({"painted": painted} if painted else {}), "notes": notes + more}
+            "table": rows, **({"painted": painted} if painted else {}),
+            **({"planned": planned} if (planned := _planned_coating(rec)) else {}), "notes": notes + more}
+
+
+def _planned_coating(rec: dict[str, Any]) -> list[dict[str, Any]] | None:
+    """The plan's own coating prediction (Table-1 rows of its task plan), when the plan folder has it."""
+    import yaml
+
+    plan_dir = rec["header"].get("plan_dir")
+    f = Path(plan_dir) / "tasks" / "tasks.yaml" if plan_dir else None
+    if f is None or not f.is_file():
+        return None
+    try:
+        rows = (yaml.safe_load(f.read_text(encoding="utf-8")).get("figures") or {}).get("coating")
+    except (OSError, yaml.YAMLError, AttributeError):
+        return None
+    return rows if isinstance(rows, list) else None
 
 
 def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | None, path: Path, title: str,

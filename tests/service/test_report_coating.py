@@ -82,6 +82,7 @@ def test_report_of_a_planned_run_predicts_the_coating(tmp_path):
     assert set(rows) == {"front_bottom", "front_top", "back", "whole"}
     # both passes run: the whole duct as planned (the ends taper), the painted band near the design
     assert abs(rows["whole"]["mean"] - planned["whole"]["mean"]) < 0.02
+    assert c["planned"] == list(planned.values())  # the plan's own prediction, side by side
     painted = c["painted"]
     assert abs(painted["mean"] - 1.0) < 0.03 and painted["in_tolerance_pct"] > 95.0
     assert 0.9 < rows["whole"]["mean"] < 1.05 and rows["whole"]["min"] < rows["whole"]["mean"] < rows["whole"]["max"]
