@@ -10,9 +10,14 @@ named in its journal:
 - ``cycle_times.png``: histogram of the cycle's compute time and wake-up lateness;
 - ``report.json``: the figures behind them (rings painted, gun on time, largest errors, cycle percentiles).
 
-The predicted coating from the executed motion (Planner I's simulation) needs the plan's task data (nozzle
-and spray axis per plan time); a plan without it (a synthetic plan) gets no coating figure, and report.json
-says why.
+- ``coating.png``: the coating predicted from the executed run (Planner I's ``plans.coating.simulate``) with
+  the Table-1 statistics per region, the whole duct and the painted band.
+
+The coating prediction rebuilds the duct, process and arm from the plan's ``made_by`` (written by
+``ductpaint plan``, see :mod:`streamer.provenance`), runs the arm's FK on the actual joint positions of the
+state trace (one sample every ``TRACE_PERIOD_S``, joint positions linear in between) and takes the gun from
+the gun events (the valve commands) shifted by the cell's valve delays. A plan without that record (a
+synthetic plan) gets no coating figure, and the report says why in one line.
 """
 
 from __future__ import annotations
@@ -86,7 +91,19 @@ def run(args: argparse.Namespace) -> int:
         for f in result["files"]:
             print(f)
         for k, v in result["figures"].items():
-            print(f"{k}: {v}")
+            if k != "coating":
+                print(f"{k}: {v}")
+        c = result["figures"]["coating"]
+        if "skipped" in c:
+            print(f"coating: {c['skipped']}")
+        else:
+            print(f"coating predicted ({c['resolution']}); 1 = design film {c['design_film_um']:g} µm:")
+            for r in c["table"] + ([{"region": "painted", **c["painted"]}] if c.get("painted") else []):
+                print(f"  {r['region']:<13} min {r['min']:.3f}  max {r['max']:.3f}  mean {r['mean']:.3f}  "
+                      f"+{r['dev_pos_pct']:.1f} % / −{r['dev_neg_pct']:.1f} %  "
+                      f"in tolerance {r['in_tolerance_pct']:.1f} %")
+        for note in c.get("notes", []):
+            print(f"  note: {note}")
     return 0
 
 
@@ -206,11 +223,163 @@ def make_report(rec: dict[str, Any], out: Path) -> dict[str, Any]:
                                    "max": float(a.max())} for k, a in (("compute", comp), ("lateness", late))}
     else:
         figures["cycle_ms"] = None
-    figures["coating"] = {"skipped": plan_error or "the plan carries no nozzle/spray-axis task data "
-                                                   "(synthetic plan): no coating prediction"}
+    if plan is None:
+        figures["coating"] = {"skipped": f"no plan: {plan_error}"}
+    else:
+        figures["coating"] = _coating(rec, plan, out, title, files)
     result = {"ok": True, "run_dir": str(rec["folder"]), "files": files, "figures": figures}
     (out / "report.json").write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     return result
+
+
+def _valve_record(rec: dict[str, Any]) -> tuple[list[tuple[float, bool, float]], list[str]]:
+    """The gun as it sprayed, in job time: (t, on, flux) at every valve change, from the gun events (the
+    valve commands) shifted by the cell's valve delays recorded in the journal header."""
+    notes = []
+    delays = rec["header"].get("valve_delays_s")
+    if not (isinstance(delays, list) and len(delays) == 2):
+        delays = [0.0, 0.0]
+        notes.append("the journal records no valve delays: the valve is taken to follow its commands at once")
+    out = []
+    for e in rec["events"]:
+        if e.get("kind") != "gun" or not isinstance(e.get("t"), (int, float)):
+            continue
+        on = bool(e.get("on"))
+        out.append((float(e["t"]) + float(delays[0] if on else delays[1]), on, float(e.get("flux_l_min") or 0.0)))
+    out.sort(key=lambda x: x[0])
+    return out, notes
+
+
+def spray_record(rec: dict[str, Any], robot):
+    """The executed spray motion: FK of the actual joint positions of the state trace, the valve record, and
+    the trace's resolution (seconds). Returns (SprayRecord, notes, resolution_s)."""
+    from plans.coating import SprayRecord
+
+    states = rec["states"]
+    t = np.array([s["t"] for s in states], float)
+    have_act = [bool(s.get("q_act")) for s in states]
+    q = np.array([s["q_act"] if s.get("q_act") else s["q_cmd"] for s in states], float)
+    notes = []
+    if not all(have_act):
+        notes.append(f"{have_act.count(False)} of {len(states)} state records have no actual positions: "
+                     "the commanded ones are used there")
+    valve, vnotes = _valve_record(rec)
+    notes += vnotes
+    # the trace's samples plus every valve change (joint positions linear between trace samples)
+    ts = np.unique(np.concatenate([t, [v[0] for v in valve if t[0] < v[0] < t[-1]]]))
+    ts = ts[np.concatenate([[True], np.diff(ts) > 1e-6])]
+    qs = np.column_stack([np.interp(ts, t, q[:, i]) for i in range(q.shape[1])])
+    nozzle = np.empty((ts.size, 3))
+    axis = np.empty((ts.size, 3))
+    pattern = np.empty((ts.size, 3))
+    for k in range(ts.size):
+        m = robot.nozzle(qs[k])
+        nozzle[k], axis[k], pattern[k] = m.translation, m.rotation[:, 2], m.rotation[:, 0]
+    on = np.zeros(ts.size, bool)
+    flux = np.zeros(ts.size)
+    vt = np.array([v[0] for v in valve])
+    for k, tk in enumerate(ts):
+        j = int(np.searchsorted(vt, tk, side="right")) - 1 if vt.size else -1
+        if j >= 0:
+            on[k], flux[k] = valve[j][1], valve[j][2]
+    resolution = float(np.median(np.diff(t)))
+    return SprayRecord(ts, nozzle, axis, on, flux, pattern), notes, resolution
+
+
+def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str]) -> dict[str, Any]:
+    """Planner I's coating simulation of the executed motion and gun record: coating.png + Table-1 rows."""
+    from plans import coating
+    from plans.errors import PlanError
+    from streamer.provenance import rebuild
+
+    try:
+        duct, process, robot, design_m, notes = rebuild(plan.made_by or {})
+    except PlanError as exc:
+        return {"skipped": f"no coating prediction: {exc}"}
+    try:
+        record, more, resolution = spray_record(rec, robot)
+        if not record.gun_on.any():
+            return {"skipped": "no coating prediction: the gun never sprayed in this run", "notes": notes + more}
+        coat = coating.simulate(duct, record, process, design_m)
+    except PlanError as exc:
+        return {"skipped": f"no coating prediction: {exc}", "notes": notes}
+    rows = coating.table(coat)
+    painted = _painted_stats(coat, record, duct, process)
+    path = out / "coating.png"
+    _coating_figure(coat, rows, painted, path, f"coating predicted from the executed run: {title}",
+                    f"trace every {resolution:g} s")
+    files.append(str(path))
+    return {"duct": duct.name, "design_film_um": round(design_m * 1e6, 3),
+            "resolution_s": round(resolution, 6), "samples": int(record.t.size),
+            "resolution": f"motion from the decimated state trace: one sample every {resolution:g} s of job time "
+                          f"(plus every valve change), joint positions linear in between",
+            "table": rows, **({"painted": painted} if painted else {}),
+            **({"planned": planned} if (planned := _planned_coating(rec)) else {}), "notes": notes + more}
+
+
+def _planned_coating(rec: dict[str, Any]) -> list[dict[str, Any]] | None:
+    """The plan's own coating prediction (Table-1 rows of its task plan), when the plan folder has it."""
+    import yaml
+
+    plan_dir = rec["header"].get("plan_dir")
+    f = Path(plan_dir) / "tasks" / "tasks.yaml" if plan_dir else None
+    if f is None or not f.is_file():
+        return None
+    try:
+        rows = (yaml.safe_load(f.read_text(encoding="utf-8")).get("figures") or {}).get("coating")
+    except (OSError, yaml.YAMLError, AttributeError):
+        return None
+    return rows if isinstance(rows, list) else None
+
+
+def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | None, path: Path, title: str,
+                    note: str, span: float = 0.10) -> None:
+    """The unrolled film (station × angle) over 1 ± span, with the Table-1 statistics below it."""
+    import math
+
+    import matplotlib.pyplot as plt
+
+    g = coat.grid
+    fig, (ax, axt) = plt.subplots(2, 1, figsize=(12, 7.2), height_ratios=[3, 1.6])
+    step = max(1, g.s.size // 1500)
+    im = ax.imshow(coat.film[::step].T, origin="lower", aspect="auto", cmap="RdBu_r", vmin=1 - span,
+                   vmax=1 + span, extent=(g.s[0], g.s[-1], 0.0, math.degrees(g.theta[-1] + g.dtheta)))
+    fig.colorbar(im, ax=ax, label="film / design")
+    ax.set_xlabel("station s [m]")
+    ax.set_ylabel("section angle θ [°] (0 right, 90 top)")
+    ax.set_title(f"{title} ({note})", fontsize=10)
+    table = rows + ([{"region": f"painted {painted['s_from_m']:.2f}–{painted['s_to_m']:.2f} m", **painted}]
+                    if painted else [])
+    cells = [[r["region"], f"{r['min']:.3f}", f"{r['max']:.3f}", f"{r['mean']:.3f}", f"+{r['dev_pos_pct']:.1f}",
+              f"−{r['dev_neg_pct']:.1f}", f"{r['in_tolerance_pct']:.1f}"] for r in table]
+    axt.axis("off")
+    t = axt.table(cells, colLabels=["region", "min", "max", "mean", "+dev %", "−dev %", "in tolerance %"],
+                  loc="center", cellLoc="center")
+    t.scale(1.0, 1.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _painted_stats(coat, record, duct, process) -> dict[str, Any] | None:
+    """Statistics over the stations the run painted (between the first and last spray-centre station with
+    the gun open, less half a pattern width at each end): what a partial run is judged by."""
+    from plans.coating import statistics
+
+    on = np.asarray(record.gun_on, bool)
+    if not on.any():
+        return None
+    spot_s = duct.locate(record.nozzle[on] + process.standoff_m * record.axis[on])
+    lo = max(float(np.min(spot_s)) + process.width_m / 2, process.edge_band_m)
+    hi = min(float(np.max(spot_s)) - process.width_m / 2, duct.length_m - process.edge_band_m)
+    if hi <= lo:
+        return None
+    g = coat.grid
+    mask = ((g.s >= lo) & (g.s <= hi))[:, None] & np.ones(g.theta.size, bool)[None, :]
+    st = statistics(coat.film, g.area, mask, process.tolerance)
+    return {"s_from_m": round(lo, 4), "s_to_m": round(hi, 4), "min": round(st["min"], 4),
+            "max": round(st["max"], 4), "mean": round(st["mean"], 4), "dev_pos_pct": round(100 * st["dev_pos"], 2),
+            "dev_neg_pct": round(100 * st["dev_neg"], 2), "in_tolerance_pct": round(100 * st["in_tolerance"], 2)}
 
 
 def _gun_intervals(events: list[dict[str, Any]]) -> list[tuple[float, float]]:
