@@ -111,3 +111,16 @@ def rebuild(rec: dict[str, Any]):
     if design is None:
         raise PlanError("the plan records no design film (made_by.design_film_m)")
     return duct, process, robot, float(design), notes
+
+
+def stamp(plan, rec: dict):
+    """The plan with what made it (duct, process, robot: see streamer.provenance) merged into its made_by,
+    so that ``ductpaint report`` can predict the coating of a run of it."""
+    from plans.robot import BOOM_BEHIND_INLET_M, URDF
+
+    planner = dict(plan.made_by or {})
+    behind = (planner.get("settings") or {}).get("boom_behind_inlet_m", BOOM_BEHIND_INLET_M)
+    urdf = URDF.with_name(planner["robot"]) if isinstance(planner.get("robot"), str) else URDF
+    robot = {"urdf": urdf.name, "sha256": sha256_file(urdf) if urdf.is_file() else None,
+             "behind_m": float(behind)}
+    return dataclasses.replace(plan, made_by={**planner, **rec, "robot": robot})

@@ -20,6 +20,7 @@ from typing import Any
 from cell import CellConfig, load_cell
 from plans.errors import PlanError
 from plans.planfile import Plan, load_plan, save_plan
+from streamer import provenance
 from streamer.cli import UsageError, emit_json
 from streamer.errors import StreamerError
 
@@ -52,7 +53,7 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
     if not duct_file.is_file():
         raise UsageError(f"demo: no reference duct {duct_file} next to the cell file: pass --plan PLAN")
     inputs = [duct_file, *([process_file] if process_file.is_file() else []), *([cell.source] if cell.source else [])]
-    digest = hashlib.sha256(planner_version.encode())
+    digest = hashlib.sha256(f"{planner_version} {provenance.MADE_BY_VERSION}".encode())
     for f in inputs:
         digest.update(f.read_bytes())
     fingerprint = digest.hexdigest()
@@ -79,9 +80,8 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
         tasks = plan_tasks(duct, process)
         check_flux(tasks, cell)
         plan = plan_joints(tasks, duct, cell, process=process, progress=progress, name="reference")
-    made_by = {**plan.made_by, "fingerprint": fingerprint, "duct": str(duct_file),
-               "process": str(process_file) if process_file.is_file() else "defaults"}
-    plan = dataclasses.replace(plan, made_by=made_by)
+    plan = provenance.stamp(plan, provenance.made_by(duct, process, tasks, cell_path=cell.source))
+    plan = dataclasses.replace(plan, made_by={**plan.made_by, "fingerprint": fingerprint})
     save_plan(plan, cache)
     return load_plan(cache, cell)
 

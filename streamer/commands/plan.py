@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
             bar.step("joint plan")
             plan = joints(tasks, duct, cell, process=process, progress=bar.task("joint plan"))
-            plan = _with_made_by(plan, plan_made_by)
+            plan = provenance.stamp(plan, plan_made_by)
             save_plan(plan, out)
     result = {
         "ok": True,
@@ -107,21 +107,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print(result)
     return 0
-
-
-def _with_made_by(plan, rec: dict):
-    """The plan with what made it (duct, process, robot: see streamer.provenance) merged into its made_by,
-    so that ``ductpaint report`` can predict the coating of a run of it."""
-    import dataclasses
-
-    from plans.robot import BOOM_BEHIND_INLET_M, URDF
-
-    planner = dict(plan.made_by or {})
-    behind = (planner.get("settings") or {}).get("boom_behind_inlet_m", BOOM_BEHIND_INLET_M)
-    urdf = URDF.with_name(planner["robot"]) if isinstance(planner.get("robot"), str) else URDF
-    robot = {"urdf": urdf.name, "sha256": provenance.sha256_file(urdf) if urdf.is_file() else None,
-             "behind_m": float(behind)}
-    return dataclasses.replace(plan, made_by={**planner, **rec, "robot": robot})
 
 
 class _Bar:
