@@ -298,7 +298,10 @@ class Coating:
         return self.thickness_m / self.design_m
 
     def max_deviation(self, region: str = "whole") -> float:
+        """The larger relative deviation from the mean; infinite for a region that got no paint."""
         st = self.stats[region]
+        if st["dev_pos"] is None:
+            return float("inf")
         return max(st["dev_pos"], st["dev_neg"])
 
 
@@ -315,8 +318,11 @@ def region_masks(grid: WallGrid, length_m: float, edge_band_m: float) -> dict[st
     }
 
 
-def statistics(film: np.ndarray, area: np.ndarray, mask: np.ndarray, tolerance: float) -> dict[str, float]:
-    """Area-weighted min, max, mean, deviations from the mean (shares) and share within ±tolerance of 1."""
+def statistics(film: np.ndarray, area: np.ndarray, mask: np.ndarray, tolerance: float) -> dict[str, float | None]:
+    """Area-weighted min, max, mean, deviations from the mean (shares) and share within ±tolerance of 1.
+
+    A region that got no paint (mean 0, e.g. not reached by a partial run) has no relative deviation: None.
+    """
     f, a = film[mask], area[mask]
     if f.size == 0:
         raise PlanError("coating statistics: the region holds no wall (edge bands too wide?)")
@@ -325,8 +331,8 @@ def statistics(film: np.ndarray, area: np.ndarray, mask: np.ndarray, tolerance: 
         "min": float(f.min()),
         "max": float(f.max()),
         "mean": mean,
-        "dev_pos": float(f.max() / mean - 1.0),
-        "dev_neg": float(1.0 - f.min() / mean),
+        "dev_pos": float(f.max() / mean - 1.0) if mean > 0 else None,
+        "dev_neg": float(1.0 - f.min() / mean) if mean > 0 else None,
         "in_tolerance": float(np.sum(a[np.abs(f - 1.0) <= tolerance]) / np.sum(a)),
     }
 
@@ -354,16 +360,27 @@ def simulate_tasks(duct: Duct, plan, grid: WallGrid | None = None) -> Coating:
     return simulate(duct, SprayRecord.from_tasks(plan), plan.process, plan.design_thickness_m(), grid)
 
 
+def row(region: str, st: dict[str, float | None]) -> dict[str, Any]:
+    """One row like the paper's Table 1 (deviations in %, None for a region that got no paint)."""
+
+    def pct(share: float | None) -> float | None:
+        return None if share is None else round(100 * share, 2)
+
+    return {"region": region, "min": round(st["min"], 4), "max": round(st["max"], 4), "mean": round(st["mean"], 4),
+            "dev_pos_pct": pct(st["dev_pos"]), "dev_neg_pct": pct(st["dev_neg"]),
+            "in_tolerance_pct": pct(st["in_tolerance"])}
+
+
 def table(coating: Coating) -> list[dict[str, Any]]:
-    """Rows like the paper's Table 1 (percentages rounded to 0.1)."""
-    rows = []
-    for name in REGIONS:
-        st = coating.stats[name]
-        rows.append({"region": name, "min": round(st["min"], 4), "max": round(st["max"], 4),
-                     "mean": round(st["mean"], 4), "dev_pos_pct": round(100 * st["dev_pos"], 2),
-                     "dev_neg_pct": round(100 * st["dev_neg"], 2),
-                     "in_tolerance_pct": round(100 * st["in_tolerance"], 2)})
-    return rows
+    """Rows like the paper's Table 1."""
+    return [row(name, coating.stats[name]) for name in REGIONS]
+
+
+def deviation_text(r: dict[str, Any]) -> str:
+    """'+a % / −b %' of a table row, or 'no paint'."""
+    if r["dev_pos_pct"] is None:
+        return "no paint"
+    return f"+{r['dev_pos_pct']:.1f} % / −{r['dev_neg_pct']:.1f} %"
 
 
 def figure(coating: Coating, path: str | Path, title: str = "", span: float = 0.10) -> Path:
@@ -383,7 +400,7 @@ def figure(coating: Coating, path: str | Path, title: str = "", span: float = 0.
     ax.set_ylabel("section angle θ [°] (0 right, 90 top)")
     st = coating.stats.get("whole")
     if st:
-        dev = f"+{100 * st['dev_pos']:.1f}% / −{100 * st['dev_neg']:.1f}%"
+        dev = deviation_text(row("whole", st))
         title = (f"{title}  " if title else "") + f"whole duct: mean {st['mean']:.3f}, {dev}"
     ax.set_title(title)
     fig.tight_layout()

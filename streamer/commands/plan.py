@@ -167,7 +167,8 @@ def _print(r: dict) -> None:
                   title="simulated coating (1 = design)")
     for row in r["coating"]:
         table.add_row(row["region"], f"{row['min']:.3f}", f"{row['max']:.3f}", f"{row['mean']:.3f}",
-                      f"{row['dev_pos_pct']:.1f}", f"{row['dev_neg_pct']:.1f}", f"{row['in_tolerance_pct']:.1f}")
+                      *("–" if row[k] is None else f"{row[k]:.1f}" for k in ("dev_pos_pct", "dev_neg_pct")),
+                      f"{row['in_tolerance_pct']:.1f}")
     con.print(table)
     for w in r["warnings"]:
         con.print(f"[yellow]warning:[/] {w}")

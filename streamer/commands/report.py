@@ -88,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(result)
     else:
+        from plans import coating
+
         for f in result["files"]:
             print(f)
         for k, v in result["figures"].items():
@@ -100,8 +102,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"coating predicted ({c['resolution']}); 1 = design film {c['design_film_um']:g} µm:")
             for r in c["table"] + ([{"region": "painted", **c["painted"]}] if c.get("painted") else []):
                 print(f"  {r['region']:<13} min {r['min']:.3f}  max {r['max']:.3f}  mean {r['mean']:.3f}  "
-                      f"+{r['dev_pos_pct']:.1f} % / −{r['dev_neg_pct']:.1f} %  "
-                      f"in tolerance {r['in_tolerance_pct']:.1f} %")
+                      f"{coating.deviation_text(r)}  in tolerance {r['in_tolerance_pct']:.1f} %")
         for note in c.get("notes", []):
             print(f"  note: {note}")
     return 0
@@ -350,8 +351,11 @@ def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | 
     ax.set_title(f"{title} ({note})", fontsize=10)
     table = rows + ([{"region": f"painted {painted['s_from_m']:.2f}–{painted['s_to_m']:.2f} m", **painted}]
                     if painted else [])
-    cells = [[r["region"], f"{r['min']:.3f}", f"{r['max']:.3f}", f"{r['mean']:.3f}", f"+{r['dev_pos_pct']:.1f}",
-              f"−{r['dev_neg_pct']:.1f}", f"{r['in_tolerance_pct']:.1f}"] for r in table]
+    def pct(v: float | None, sign: str) -> str:
+        return "–" if v is None else f"{sign}{v:.1f}"
+
+    cells = [[r["region"], f"{r['min']:.3f}", f"{r['max']:.3f}", f"{r['mean']:.3f}", pct(r["dev_pos_pct"], "+"),
+              pct(r["dev_neg_pct"], "−"), f"{r['in_tolerance_pct']:.1f}"] for r in table]
     axt.axis("off")
     t = axt.table(cells, colLabels=["region", "min", "max", "mean", "+dev %", "−dev %", "in tolerance %"],
                   loc="center", cellLoc="center")
@@ -364,6 +368,7 @@ def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | 
 def _painted_stats(coat, record, duct, process) -> dict[str, Any] | None:
     """Statistics over the stations the run painted (between the first and last spray-centre station with
     the gun open, less half a pattern width at each end): what a partial run is judged by."""
+    from plans import coating
     from plans.coating import statistics
 
     on = np.asarray(record.gun_on, bool)
@@ -377,9 +382,9 @@ def _painted_stats(coat, record, duct, process) -> dict[str, Any] | None:
     g = coat.grid
     mask = ((g.s >= lo) & (g.s <= hi))[:, None] & np.ones(g.theta.size, bool)[None, :]
     st = statistics(coat.film, g.area, mask, process.tolerance)
-    return {"s_from_m": round(lo, 4), "s_to_m": round(hi, 4), "min": round(st["min"], 4),
-            "max": round(st["max"], 4), "mean": round(st["mean"], 4), "dev_pos_pct": round(100 * st["dev_pos"], 2),
-            "dev_neg_pct": round(100 * st["dev_neg"], 2), "in_tolerance_pct": round(100 * st["in_tolerance"], 2)}
+    rec = coating.row("painted", st)
+    del rec["region"]
+    return {"s_from_m": round(lo, 4), "s_to_m": round(hi, 4), **rec}
 
 
 def _gun_intervals(events: list[dict[str, Any]]) -> list[tuple[float, float]]:

@@ -139,3 +139,18 @@ def test_coating_map_is_written(reference, tmp_path):
 def test_design_thickness_matches_the_task_plan(cylinder):
     _, plan, _ = cylinder
     assert coating.design_thickness_m(plan.process, plan.pitch_m) == pytest.approx(plan.design_thickness_m())
+
+
+def test_an_unpainted_region_has_no_relative_deviation_and_stays_valid_json():
+    import json
+
+    import numpy as np
+
+    from plans.coating import deviation_text, row, statistics
+
+    film = np.zeros((4, 5))
+    st = statistics(film, np.ones_like(film), np.ones_like(film, bool), 0.1)
+    assert st["mean"] == 0.0 and st["dev_pos"] is None and st["dev_neg"] is None
+    r = row("front_top", st)
+    json.dumps(r, allow_nan=False)  # a report of a partial run is valid JSON
+    assert deviation_text(r) == "no paint"
