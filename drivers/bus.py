@@ -5,10 +5,67 @@ code.
 
 from __future__ import annotations
 
+import queue
+import time
+
 import can
+from can.interfaces.virtual import VirtualBus, channels_lock
 
 from cell import BusConfig
 from drivers.errors import DriveFault
+
+
+class FastVirtualBus(VirtualBus):
+    """python-can's ``virtual`` interface (same channels, queues and semantics: every other bus instance on
+    the channel gets its own copy of the frame, stamped with the send time, ``channel`` and ``is_rx``), with
+    the copy made by the ``Message`` constructor instead of ``copy.deepcopy`` (a quarter of the cost; the
+    deep copy was the largest single item of a lock-step cycle). Instances interoperate with plain
+    ``can.Bus(interface="virtual")`` ones on the same channel.
+
+    Its receive queue is a ``queue.SimpleQueue`` (C, no Python-level lock and condition) when the queue is
+    unbounded (``rx_queue_size=0``, the default): same FIFO order, same ``put``/``get`` calls."""
+
+    def __init__(self, channel="channel-0", **kwargs) -> None:
+        super().__init__(channel=channel, **kwargs)
+        if not kwargs.get("rx_queue_size"):
+            with channels_lock:
+                fast: queue.SimpleQueue = queue.SimpleQueue()
+                self.channel[next(i for i, q in enumerate(self.channel) if q is self.queue)] = fast
+                self.queue = fast  # type: ignore[assignment]
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            own = bus_queue is self.queue
+            if own and not self.receive_own_messages:
+                continue
+            copy = can.Message(
+                timestamp=timestamp,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                channel=self.channel_id,
+                dlc=msg.dlc,
+                data=bytearray(msg.data),
+                is_fd=msg.is_fd,
+                is_rx=not own,
+                bitrate_switch=msg.bitrate_switch,
+                error_state_indicator=msg.error_state_indicator,
+            )
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
+
+
+def virtual_bus(channel: str, **kwargs) -> can.BusABC:
+    """A bus on python-can's virtual interface (:class:`FastVirtualBus`)."""
+    return FastVirtualBus(channel=channel, **kwargs)
 
 
 def open_bus(bus: BusConfig, **overrides) -> can.BusABC:
@@ -16,6 +73,8 @@ def open_bus(bus: BusConfig, **overrides) -> can.BusABC:
     (``interface=``, ``channel=``, ``receive_own_messages=``...)."""
     kwargs = {"interface": bus.interface, "channel": bus.channel, "bitrate": bus.bitrate} | overrides
     try:
+        if kwargs["interface"] == "virtual":
+            return virtual_bus(**{k: v for k, v in kwargs.items() if k not in ("interface", "bitrate")})
         return can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
         hint = ""

@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 
 from cell import CellConfig
+from drivers.bus import virtual_bus
 from drivers.busload import DRIVE_EDS, GUN_EDS
 from drivers.errors import DriveFault
 from drivers.sim.drive import SimDrive
@@ -35,7 +36,9 @@ class SimCell:
         **bus_kwargs,
     ) -> None:
         self.cell = cell
-        self.bus = can.Bus(interface=interface, channel=channel or cell.bus.channel, **bus_kwargs)
+        ch = channel or cell.bus.channel
+        self.bus = (virtual_bus(ch, **bus_kwargs) if interface == "virtual"
+                    else can.Bus(interface=interface, channel=ch, **bus_kwargs))
         self._lock = threading.RLock()
         master = cell.heartbeat.master_node_id
         self.drives: list[SimDrive] = []
