@@ -1,8 +1,11 @@
 """Benchmark of the streamer's control loop. ``python bench/bench_loop.py [--json] [--seconds S]``
 
-1. Compute time per cycle (read → update → write → sync; 10 axes, gun, Zenoh publishing to a subscriber) at
-   4 ms and 1 ms, on the wall clock with the real-time settings where granted, the simulated cell running in
-   its own thread (it shares the CPUs and the GIL: the figures include that).
+1. Compute time per cycle (read → update → write → sync → snapshot/event hand-over; 10 axes, gun, Zenoh
+   publishing to a subscriber) at 4 ms and 1 ms, on the wall clock with the real-time settings where granted.
+   The simulated cell stands for hardware: it is stepped in lock-step right after each cycle's hand-over, on
+   the real clock, outside the timed region (its step time and the sum are reported too). Once more at 4 ms
+   with the simulated cell in a thread of this process (it takes GIL slices inside the timed region: the
+   pessimistic figure of the earlier bench).
 2. Wake-up lateness of that loop against a bare timer loop (same clock, same settings, no work) measured in the
    same run: the ratio of the p99s says what the loop adds.
 3. Virtual-time speed: seconds of plan per second of wall time in lock-step with the simulated cell, and the
@@ -71,7 +74,12 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def loop_realtime(period_s: float, seconds: float) -> dict:
+def loop_realtime(period_s: float, seconds: float, sim_thread: bool = False) -> dict:
+    """The loop on the wall clock. The simulated devices stand for separate hardware: by default they are
+    stepped in lock-step right after the cycle's hand-over, on the real clock, outside the timed region (the
+    compute figure is the controller's own work: read → update → write → sync → snapshot/event hand-over);
+    their step time is reported beside it. ``sim_thread``: they run in a thread of this process instead,
+    taking GIL slices inside the controller's timed region (the pessimistic figure)."""
     import zenoh
 
     cell = load_cell(CELL)
@@ -79,13 +87,15 @@ def loop_realtime(period_s: float, seconds: float) -> dict:
     # the loop anyway, with the bus-load budget lifted
     bus = dataclasses.replace(cell.bus, load_budget=10.0) if period_s < 0.004 else cell.bus
     cell = dataclasses.replace(cell, period_s=period_s, bus=bus)
-    rig = boot_sim(cell, realtime=True)
+    rig = boot_sim(cell, realtime=sim_thread)
     port = _free_port()
     try:
         plan = synthetic_plan(rig.cell, duration_s=max(seconds, 8.0), rings=2)
         feed = ScriptFeed([], prepare_plan(plan, rig.cell))
         st = Streamer(rig.cell, rig.drivers, realtime=True, listen=[f"tcp/127.0.0.1:{port}"], script=feed,
                       overrun_limit=10**9)
+        if not sim_thread:
+            st.cycle.sim = rig.sim  # lock-step on the real clock (the Streamer leaves it out in real time)
         conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps("peer"))
         conf.insert_json5("scouting/multicast/enabled", "false")
@@ -107,7 +117,11 @@ def loop_realtime(period_s: float, seconds: float) -> dict:
     c = st.cycle.stats.compute_s[skip:n]
     w = st.cycle.stats.late_s[skip:n]
     u = st.cycle.stats.update_s[skip:n]
-    return {"period_ms": period_s * 1e3, "compute_ms": _pct(c), "update_ms": _pct(u), "lateness_ms": _pct(w),
+    sim = st.cycle.stats.sim_s[skip:n]
+    return {"period_ms": period_s * 1e3, "sim": "thread" if sim_thread else "lock-step, outside the timed region",
+            "compute_ms": _pct(c), "update_ms": _pct(u), "lateness_ms": _pct(w),
+            "sim_step_ms": None if sim_thread else _pct(sim),
+            "compute_plus_sim_ms": None if sim_thread else _pct(c + sim),
             "overruns": st.cycle.stats.overruns, "state": summary["state"], "states_received": got["state"],
             "faults": [f["text"] for f in summary["faults"]],
             "realtime": st.rt_report, "_late": w}
@@ -158,8 +172,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=6.0, help="wall seconds per real-time loop (default 6)")
     args = ap.parse_args()
     out: dict = {"loops": []}
-    for period in (0.004, 0.001):
-        res = loop_realtime(period, args.seconds)
+    for period, sim_thread in ((0.004, False), (0.001, False), (0.004, True)):
+        res = loop_realtime(period, args.seconds, sim_thread)
         bare = bare_timer(period, len(res["_late"]))
         late = res.pop("_late")
         res["bare_timer_lateness_ms"] = _pct(bare)
@@ -174,7 +188,13 @@ def main() -> int:
         print(f"cycle {r['period_ms']:g} ms: compute p50 {r['compute_ms']['p50']:.3f} p99 {r['compute_ms']['p99']:.3f} "
               f"max {r['compute_ms']['max']:.3f} ms (p99 = {r['compute_p99_share_of_period']:.0%} of the period), "
               f"{r['overruns']} overruns in {r['compute_ms']['n']} cycles; of it job.update p50 "
-              f"{r['update_ms']['p50']:.3f} p99 {r['update_ms']['p99']:.3f} ms; end state {r['state']}")
+              f"{r['update_ms']['p50']:.3f} p99 {r['update_ms']['p99']:.3f} ms; end state {r['state']}; "
+              f"simulated cell: {r['sim']}")
+        if r["sim_step_ms"] is not None:
+            cs = r["compute_plus_sim_ms"]
+            print(f"  simulated cell step p50 {r['sim_step_ms']['p50']:.3f} p99 {r['sim_step_ms']['p99']:.3f} ms; "
+                  f"controller + sim step p50 {cs['p50']:.3f} p99 {cs['p99']:.3f} max {cs['max']:.3f} ms "
+                  f"(p99 = {cs['p99'] / r['period_ms']:.0%} of the period)")
         b = r["bare_timer_lateness_ms"]
         print(f"  wake-up lateness p50 {r['lateness_ms']['p50']:.3f} p99 {r['lateness_ms']['p99']:.3f} max "
               f"{r['lateness_ms']['max']:.3f} ms; bare timer p50 {b['p50']:.3f} p99 {b['p99']:.3f} max {b['max']:.3f}"

@@ -14,6 +14,8 @@ from can.interfaces.virtual import VirtualBus, channels_lock
 from cell import BusConfig
 from drivers.errors import DriveFault
 
+_Message = can.Message
+
 
 class FastVirtualBus(VirtualBus):
     """python-can's ``virtual`` interface (same channels, queues and semantics: every other bus instance on
@@ -33,6 +35,16 @@ class FastVirtualBus(VirtualBus):
                 self.channel[next(i for i, q in enumerate(self.channel) if q is self.queue)] = fast
                 self.queue = fast  # type: ignore[assignment]
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        # the cyclic path polls (timeout 0): without filters that is one queue look-up; else python-can's
+        if timeout == 0 and not self._filters:
+            self._check_if_open()
+            try:
+                return self.queue.get_nowait()
+            except queue.Empty:
+                return None
+        return super().recv(timeout)
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
@@ -41,20 +53,9 @@ class FastVirtualBus(VirtualBus):
             own = bus_queue is self.queue
             if own and not self.receive_own_messages:
                 continue
-            copy = can.Message(
-                timestamp=timestamp,
-                arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame,
-                channel=self.channel_id,
-                dlc=msg.dlc,
-                data=bytearray(msg.data),
-                is_fd=msg.is_fd,
-                is_rx=not own,
-                bitrate_switch=msg.bitrate_switch,
-                error_state_indicator=msg.error_state_indicator,
-            )
+            copy = _Message(timestamp, msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
+                            msg.is_error_frame, self.channel_id, msg.dlc, bytearray(msg.data), msg.is_fd,
+                            not own, msg.bitrate_switch, msg.error_state_indicator)
             try:
                 bus_queue.put(copy, block=True, timeout=timeout)
             except queue.Full:

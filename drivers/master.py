@@ -699,7 +699,8 @@ class Drivers:
         q = np.asarray(positions, dtype=float)
         if q.shape != (self._n,):
             raise DriveFault(f"write(): {q.shape} positions for {self._n} joints ({', '.join(self._names)})")
-        live = np.array([ax.sm.enabled and ax.sm.request == cia402.ENABLE for ax in self._axes])
+        live_each = [ax.sm.enabled and ax.sm.request == cia402.ENABLE for ax in self._axes]
+        live = np.array(live_each)
         # setpoints of axes that are not enabled are not sent (they get their actual position): not checked
         bad = live & (~np.isfinite(q) | (q < self._lo - 1e-9) | (q > self._hi + 1e-9))
         if bad.any():
@@ -710,9 +711,9 @@ class Drivers:
                 f"[{j.position_min:g}, {j.position_max:g}]: nothing sent"
             )
         flux_raw = gun.flux_to_raw(self._gun, flux_l_min)
-        targets = np.rint(np.where(live, q, 0.0) * self._gain + self._offset).astype(np.int64)
-        for i, ax in enumerate(self._axes):
-            ax.target = int(targets[i]) if live[i] else ax.actual
+        targets = np.rint(np.where(live, q, 0.0) * self._gain + self._offset).astype(np.int64).tolist()
+        for ax, t, on in zip(self._axes, targets, live_each, strict=True):
+            ax.target = t if on else ax.actual
         self._gun_on, self._gun_flux_raw = bool(gun_on), flux_raw
         self._send_rpdos(self._last_now or 0.0)
 

@@ -3,7 +3,7 @@
 One cycle k at deadline t_k = t_0 + k·period::
 
     sleep_until(t_k) → fb = drivers.read(t_k) → out = job.update(inputs) → drivers.write(out)
-                     → drivers.sync(t_k) → [sim.step(t_k) in lock-step] → hand over snapshot, events, replies
+                     → drivers.sync(t_k) → hand over snapshot, events, replies → [sim.step(t_k) in lock-step]
 
 The same code runs in real time (:class:`streamer.clock.RealClock`, on a real-time thread) and in virtual
 time (:class:`streamer.clock.VirtualClock`, in lock-step with ``drivers.sim``). Nothing here waits on
@@ -41,6 +41,7 @@ class CycleStats:
     compute_s: np.ndarray = field(default_factory=lambda: np.zeros(STATS_WINDOW))
     late_s: np.ndarray = field(default_factory=lambda: np.zeros(STATS_WINDOW))
     update_s: np.ndarray = field(default_factory=lambda: np.zeros(STATS_WINDOW))  # job.update alone
+    sim_s: np.ndarray = field(default_factory=lambda: np.zeros(STATS_WINDOW))  # lock-step sim step (not compute)
 
     def record(self, compute: float, late: float, update: float) -> None:
         i = self.cycles % STATS_WINDOW
@@ -134,8 +135,6 @@ class Cycle:
             self.drv.sync(now)
         except Exception as exc:
             self._bus_error = f"bus error on write: {exc}"
-        if self.sim is not None:
-            self.sim.step(now)
         # hand-over: never blocks
         for ev in out.events:
             self.outbox.post(ev)
@@ -166,6 +165,13 @@ class Cycle:
                 self.stats.streak = 0
         else:
             self.stats.cycles += 1
+        if self.sim is not None:
+            # the simulated devices answer this cycle's frames (lock-step). They stand for hardware, so their
+            # step is outside the controller's compute time; with a real clock it runs in the loop's idle time
+            s0 = time.perf_counter()
+            self.sim.step(now)
+            if not clock.virtual:
+                self.stats.sim_s[(self.stats.cycles - 1) % STATS_WINDOW] = time.perf_counter() - s0
         self.k = k + 1
         self.last = out
         return out

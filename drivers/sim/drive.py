@@ -27,6 +27,21 @@ SW_MASKED = {
     cia402.FAULT_REACTION: 0x000F,
     cia402.FAULT: 0x0008,
 }
+
+
+def _sw_base(state: str) -> int:
+    """The statusword bits that follow from the device state alone."""
+    sw = SW_MASKED[state] | cia402.SW_REMOTE
+    if state in (cia402.READY, cia402.SWITCHED_ON, cia402.OPERATION_ENABLED, cia402.FAULT_REACTION,
+                 cia402.QUICK_STOP_ACTIVE):
+        sw |= cia402.SW_VOLTAGE_ENABLED
+    if state != cia402.QUICK_STOP_ACTIVE and state not in (cia402.SWITCH_ON_DISABLED, cia402.NOT_READY,
+                                                           cia402.FAULT):
+        sw |= cia402.SW_QUICK_STOP
+    return sw
+
+
+_SW_BASE = {state: _sw_base(state) for state in SW_MASKED}
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_HEARTBEAT = 0x8130
 STANDSTILL = 100.0  # counts/s below which a stopping axis counts as at rest
@@ -70,21 +85,7 @@ class SimDrive(SimNode):
 
     @property
     def statusword(self) -> int:
-        sw = SW_MASKED[self.state] | cia402.SW_REMOTE
-        if self.state in (
-            cia402.READY,
-            cia402.SWITCHED_ON,
-            cia402.OPERATION_ENABLED,
-            cia402.FAULT_REACTION,
-            cia402.QUICK_STOP_ACTIVE,
-        ):
-            sw |= cia402.SW_VOLTAGE_ENABLED
-        if self.state != cia402.QUICK_STOP_ACTIVE and self.state not in (
-            cia402.SWITCH_ON_DISABLED,
-            cia402.NOT_READY,
-            cia402.FAULT,
-        ):
-            sw |= cia402.SW_QUICK_STOP
+        sw = _SW_BASE[self.state]
         if self.limit_active:
             sw |= cia402.SW_INTERNAL_LIMIT
         if self.following_error:
@@ -113,6 +114,20 @@ class SimDrive(SimNode):
         if index == 0x1001:
             return 0x01 if self.state in (cia402.FAULT, cia402.FAULT_REACTION) else 0
         return None
+
+    def live_getter(self, index: int, sub: int):
+        if index == 0x6041:
+            return self._statusword
+        if index == 0x6064:
+            return self._position_actual
+        return super().live_getter(index, sub)
+
+    def _statusword(self) -> int:
+        return self.statusword
+
+    def _position_actual(self) -> int:
+        p = self.frozen if self.frozen is not None else round(self.pos)
+        return -(2**31) if p < -(2**31) else (2**31 - 1 if p > 2**31 - 1 else p)
 
     def write_live(self, index: int, sub: int, value) -> None:
         if index == 0x6060:

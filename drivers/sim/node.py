@@ -86,7 +86,8 @@ class SimNode:
         self._pdo_dirty = True
         self._rpdos: list[_Pdo] = []
         self._tpdos: list[_Pdo] = []
-        self._latched: list[tuple[_Pdo, bytes]] = []
+        self._sync_tpdos: list[_Pdo] = []  # valid TPDOs sent on SYNCs (transmission type 1..240)
+        self._latched: dict[_Pdo, bytes] = {}  # synchronous RPDOs received, applied at the next SYNC
         self._sync_count = 0
         self.emcy_sent: list[tuple[float, int, int]] = []
 
@@ -165,12 +166,13 @@ class SimNode:
             return
         self._refresh_pdos()
         self._sync_count += 1
-        for pdo, data in self._latched:
-            self._apply_pdo(pdo, data)
-        self._latched.clear()
+        if self._latched:
+            for pdo, data in self._latched.items():
+                self._apply_pdo(pdo, data)
+            self._latched.clear()
         self.before_tpdo()
-        for pdo in self._tpdos:
-            if pdo.valid and 1 <= pdo.transmission <= 240 and self._sync_count % pdo.transmission == 0:
+        for pdo in self._sync_tpdos:
+            if self._sync_count % pdo.transmission == 0:
                 self.send(pdo.cob_id, self._pack_pdo(pdo))
 
     def before_tpdo(self) -> None:
@@ -189,7 +191,9 @@ class SimNode:
                     self.emcy(0x8210, 0x11)  # PDO not processed due to length error
                     continue
                 if pdo.transmission <= 240:
-                    self._latched = [(p, d) for p, d in self._latched if p is not pdo] + [(pdo, bytes(data))]
+                    latched = self._latched
+                    latched.pop(pdo, None)  # the newest frame of a PDO wins and is applied last
+                    latched[pdo] = bytes(data)
                 else:
                     self._apply_pdo(pdo, bytes(data))
 
@@ -244,6 +248,14 @@ class SimNode:
     def read_live(self, index: int, sub: int):
         """Subclasses return live process values (statusword, position...) or None."""
         return None
+
+    def live_getter(self, index: int, sub: int):
+        """A function of no arguments returning the live value of ``index:sub`` (what ``read_live`` returns),
+        or None for a value kept in the object dictionary. Compiled into the TPDO packers; subclasses return
+        direct accessors for their hot values."""
+        if self.read_live(index, sub) is None:
+            return None
+        return lambda: self.read_live(index, sub)
 
     def _on_write(self, index: int, subindex: int, od: ODVariable, data: bytes) -> None:
         code = self.refusals.get((index, subindex))
@@ -316,6 +328,7 @@ class SimNode:
         self._pdo_dirty = False
         self._rpdos = self._read_pdos(0x1400)
         self._tpdos = self._read_pdos(0x1800)
+        self._sync_tpdos = [p for p in self._tpdos if p.valid and 1 <= p.transmission <= 240]
 
     def _read_pdos(self, base: int) -> list[_Pdo]:
         out = []
@@ -350,8 +363,9 @@ class SimNode:
                     return
                 fmt += code
                 pdo.fields.append((index, sub, pos, size))
-                if self.read_live(index, sub) is not None:
-                    pdo.getters.append(lambda i=index, s=sub: self.read_live(i, s))
+                live = self.live_getter(index, sub)
+                if live is not None:
+                    pdo.getters.append(live)
                 else:
                     pdo.getters.append(lambda i=index, s=sub, v=var: v.decode_raw(self.local.get_data(i, s)))
             pos += size
