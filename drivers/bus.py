@@ -64,6 +64,22 @@ class FastVirtualBus(VirtualBus):
             raise can.CanOperationError("Could not send message to one or more recipients")
 
 
+    def send_fresh(self, msg: can.Message) -> None:
+        """``send`` for a frame the caller built for this one send and never touches again: the last receiver
+        gets ``msg`` itself (stamped like a copy), the others copies."""
+        self._check_if_open()
+        ch = self.channel
+        if len(ch) != 2 or self.receive_own_messages:
+            self.send(msg)  # copies for every receiver
+            return
+        other = ch[1] if ch[0] is self.queue else ch[0]
+        if not self.preserve_timestamps:
+            msg.timestamp = time.time()
+        msg.channel = self.channel_id
+        msg.is_rx = True
+        other.put(msg)
+
+
 def virtual_bus(channel: str, **kwargs) -> can.BusABC:
     """A bus on python-can's virtual interface (:class:`FastVirtualBus`)."""
     return FastVirtualBus(channel=channel, **kwargs)

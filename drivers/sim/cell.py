@@ -40,6 +40,8 @@ class SimCell:
         self.bus = (virtual_bus(ch, **bus_kwargs) if interface == "virtual"
                     else can.Bus(interface=interface, channel=ch, **bus_kwargs))
         self._lock = threading.RLock()
+        # a frame built for one send needs no copy on the fast virtual bus
+        self._send_frame = getattr(self.bus, "send_fresh", self.bus.send)
         master = cell.heartbeat.master_node_id
         self.drives: list[SimDrive] = []
         for i, j in enumerate(cell.joints):
@@ -76,7 +78,7 @@ class SimCell:
 
     def _send(self, can_id: int, data: bytes) -> None:
         self.frames_tx += 1
-        self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        self._send_frame(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
 
     def send_raw(self, can_id: int, data: bytes, dlc: int | None = None) -> None:
         """Put any frame on the bus (malformed or unknown frames for tests)."""

@@ -122,6 +122,11 @@ class SimDrive(SimNode):
             return self._position_actual
         return super().live_getter(index, sub)
 
+    def live_setter(self, index: int, sub: int):
+        if index == 0x6040:
+            return self._controlword
+        return super().live_setter(index, sub)
+
     def _statusword(self) -> int:
         return self.statusword
 

@@ -43,7 +43,7 @@ _STRUCT = {0x01: "B", 0x02: "b", 0x03: "h", 0x04: "i", 0x05: "B", 0x06: "H", 0x0
 
 
 class _Pdo:
-    __slots__ = ("cob_id", "entries", "fields", "getters", "size", "struct", "transmission", "valid")
+    __slots__ = ("cob_id", "entries", "fields", "getters", "setters", "size", "struct", "transmission", "valid")
 
     def __init__(
         self, cob_id: int, valid: bool, transmission: int, entries: list[tuple[int, int, int]]
@@ -56,6 +56,7 @@ class _Pdo:
         self.struct: struct.Struct | None = None  # compiled by SimNode._compile for the common basic types
         self.fields: list[tuple[int, int, int, int]] = []  # (index, sub, byte offset, size) of non-dummies
         self.getters: list = []
+        self.setters: list = []
 
 
 class SimNode:
@@ -275,6 +276,11 @@ class SimNode:
     def write_live(self, index: int, sub: int, value) -> None:
         """Subclasses take process values written by SDO or PDO; raise SdoAbortedError to refuse."""
 
+    def live_setter(self, index: int, sub: int):
+        """A function of the value doing what ``write_live(index, sub, value)`` does (compiled into the RPDO
+        appliers); subclasses return direct setters for their hot values."""
+        return lambda value: self.write_live(index, sub, value)
+
     def after_sdo_write(self) -> None:
         if getattr(self, "_pending_consumer", None) is not None:
             self._pending_consumer = None
@@ -363,6 +369,7 @@ class SimNode:
                     return
                 fmt += code
                 pdo.fields.append((index, sub, pos, size))
+                pdo.setters.append(self.live_setter(index, sub))
                 live = self.live_getter(index, sub)
                 if live is not None:
                     pdo.getters.append(live)
@@ -385,9 +392,10 @@ class SimNode:
     def _apply_pdo(self, pdo: _Pdo, data: bytes) -> None:
         if pdo.struct is not None:
             store = self.local.data_store
-            for (index, sub, pos, size), value in zip(pdo.fields, pdo.struct.unpack_from(data), strict=True):
+            values = pdo.struct.unpack_from(data)
+            for (index, sub, pos, size), setter, value in zip(pdo.fields, pdo.setters, values, strict=True):
                 store.setdefault(index, {})[sub] = data[pos:pos + size]
-                self.write_live(index, sub, value)
+                setter(value)
             return
         pos = 0
         for index, sub, size in pdo.entries:
