@@ -184,6 +184,7 @@ class Drivers:
         self._lo = np.array([j.position_min for j in cell.joints])
         self._hi = np.array([j.position_max for j in cell.joints])
         self._window = np.array([j.following_error_window for j in cell.joints])
+        self._lo_margin, self._hi_margin = self._lo - 1e-9, self._hi + 1e-9  # limits as write() checks them
         self._gun_msg = can.Message(
             arbitration_id=0x200 + self._gun.node_id, data=bytearray(3), is_extended_id=False
         )
@@ -202,15 +203,10 @@ class Drivers:
         with self._log_lock:
             self.counters["frames_rx" if rx else "frames_tx"] += 1
             if self._log is not None:
-                if not rx:
-                    msg = can.Message(
-                        timestamp=time.time(),
-                        arbitration_id=msg.arbitration_id,
-                        data=bytes(msg.data),
-                        is_extended_id=msg.is_extended_id,
-                        is_rx=False,
-                        channel=self.cell.bus.channel,
-                    )
+                if not rx:  # our own frame (sent, the bus has its copies): stamp it and write it as it is
+                    msg.timestamp = time.time()
+                    msg.is_rx = False
+                    msg.channel = self.cell.bus.channel
                 self._log.on_message_received(msg)
 
     def _send(self, msg: can.Message, now_s: float) -> None:
@@ -669,10 +665,10 @@ class Drivers:
         self._positions = pos
         # the position sampled at SYNC k results from following the target taken at SYNC k-1
         tgt = (np.array([ax.target_followed for ax in self._axes], dtype=float) - self._offset) / self._gain
-        enabled_each = np.array([ax.sm.enabled for ax in self._axes])
+        enabled_each = [ax.sm.enabled for ax in self._axes]
         fe = np.where(enabled_each, tgt - pos, 0.0)
         over = np.abs(fe) > self._window
-        for i in np.flatnonzero(over):
+        for i in np.flatnonzero(over) if over.any() else ():
             ax = self._axes[i]
             key = "fe " + ax.joint.name
             if key not in self._faults and not ax.fe_reported:
@@ -689,7 +685,7 @@ class Drivers:
         events, self._events = self._events, []
         states = tuple(ax.sm.state for ax in self._axes)
         faulted = bool(self._faults) or any(s in (cia402.FAULT, cia402.FAULT_REACTION) for s in states)
-        return Feedback(pos, states, bool(enabled_each.all()), faulted, fe, events, dict(self.counters))
+        return Feedback(pos, states, all(enabled_each), faulted, fe, events, dict(self.counters))
 
     def write(self, positions, gun_on: bool, flux_l_min: float) -> None:
         """Setpoints for the next SYNC (SI): pack and send the RPDOs. Axes not yet in operation enabled get
@@ -702,7 +698,7 @@ class Drivers:
         live_each = [ax.sm.enabled and ax.sm.request == cia402.ENABLE for ax in self._axes]
         live = np.array(live_each)
         # setpoints of axes that are not enabled are not sent (they get their actual position): not checked
-        bad = live & (~np.isfinite(q) | (q < self._lo - 1e-9) | (q > self._hi + 1e-9))
+        bad = live & (~np.isfinite(q) | (q < self._lo_margin) | (q > self._hi_margin))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             j = self.cell.joints[i]

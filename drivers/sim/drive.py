@@ -117,7 +117,7 @@ class SimDrive(SimNode):
 
     def live_getter(self, index: int, sub: int):
         if index == 0x6041:
-            return self._statusword
+            return type(self).statusword.fget.__get__(self)
         if index == 0x6064:
             return self._position_actual
         return super().live_getter(index, sub)
@@ -126,9 +126,6 @@ class SimDrive(SimNode):
         if index == 0x6040:
             return self._controlword
         return super().live_setter(index, sub)
-
-    def _statusword(self) -> int:
-        return self.statusword
 
     def _position_actual(self) -> int:
         p = self.frozen if self.frozen is not None else round(self.pos)

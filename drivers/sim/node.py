@@ -165,7 +165,8 @@ class SimNode:
     def on_sync(self) -> None:
         if self.nmt != NMT_OPERATIONAL:
             return
-        self._refresh_pdos()
+        if self._pdo_dirty:
+            self._refresh_pdos()
         self._sync_count += 1
         if self._latched:
             for pdo, data in self._latched.items():
@@ -174,7 +175,11 @@ class SimNode:
         self.before_tpdo()
         for pdo in self._sync_tpdos:
             if self._sync_count % pdo.transmission == 0:
-                self.send(pdo.cob_id, self._pack_pdo(pdo))
+                packer = pdo.struct
+                if packer is not None:
+                    self.send(pdo.cob_id, packer.pack(*[g() for g in pdo.getters]))
+                else:
+                    self.send(pdo.cob_id, self._pack_pdo(pdo))
 
     def before_tpdo(self) -> None:
         """Subclasses sample their feedback here (at the SYNC)."""
