@@ -69,6 +69,9 @@ def decode_state(sw: int) -> str:
     return UNKNOWN
 
 
+# every mask above is within 0x6F: the state is a function of sw & 0x6F (a table look-up in the cycle)
+_STATE_OF = tuple(decode_state(v) for v in range(0x70))
+
 ENABLE, DISABLE, QUICK_STOP, FAULT_RESET = "enable", "disable", "quick_stop", "fault_reset"
 
 
@@ -88,7 +91,7 @@ class Axis:
     def update(self, statusword: int | None) -> int:
         """Decode ``statusword`` (None: none received yet) and return the next controlword."""
         if statusword is not None:
-            self.state = decode_state(statusword)
+            self.state = _STATE_OF[statusword & 0x6F]
         s, r = self.state, self.request
         if r == FAULT_RESET:
             if s not in (FAULT, FAULT_REACTION):

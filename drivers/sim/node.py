@@ -87,6 +87,7 @@ class SimNode:
         self._pdo_dirty = True
         self._rpdos: list[_Pdo] = []
         self._tpdos: list[_Pdo] = []
+        self._rpdo_by_cob: dict[int, list[_Pdo]] = {}  # valid RPDOs by COB-ID, in configuration order
         self._sync_tpdos: list[_Pdo] = []  # valid TPDOs sent on SYNCs (transmission type 1..240)
         self._latched: dict[_Pdo, bytes] = {}  # synchronous RPDOs received, applied at the next SYNC
         self._sync_count = 0
@@ -191,17 +192,16 @@ class SimNode:
     def on_rpdo(self, cob_id: int, data: bytes) -> None:
         if self.nmt != NMT_OPERATIONAL:
             return
-        for pdo in self._rpdos:
-            if pdo.valid and pdo.cob_id == cob_id:
-                if len(data) < pdo.size:
-                    self.emcy(0x8210, 0x11)  # PDO not processed due to length error
-                    continue
-                if pdo.transmission <= 240:
-                    latched = self._latched
-                    latched.pop(pdo, None)  # the newest frame of a PDO wins and is applied last
-                    latched[pdo] = bytes(data)
-                else:
-                    self._apply_pdo(pdo, bytes(data))
+        for pdo in self._rpdo_by_cob.get(cob_id, ()):  # the valid RPDOs of this COB-ID
+            if len(data) < pdo.size:
+                self.emcy(0x8210, 0x11)  # PDO not processed due to length error
+                continue
+            if pdo.transmission <= 240:
+                latched = self._latched
+                latched.pop(pdo, None)  # the newest frame of a PDO wins and is applied last
+                latched[pdo] = bytes(data)
+            else:
+                self._apply_pdo(pdo, bytes(data))
 
     def tick(self, now: float) -> None:
         """Heartbeat production and consumption at ``now`` (after the frames of this step)."""
@@ -340,6 +340,10 @@ class SimNode:
         self._rpdos = self._read_pdos(0x1400)
         self._tpdos = self._read_pdos(0x1800)
         self._sync_tpdos = [p for p in self._tpdos if p.valid and 1 <= p.transmission <= 240]
+        self._rpdo_by_cob = {}
+        for p in self._rpdos:
+            if p.valid:
+                self._rpdo_by_cob.setdefault(p.cob_id, []).append(p)
 
     def _read_pdos(self, base: int) -> list[_Pdo]:
         out = []
