@@ -34,6 +34,7 @@ import canopen  # noqa: E402
 
 from cell import load_cell  # noqa: E402
 from drivers import Drivers, bus_load, open_bus  # noqa: E402
+from drivers.bus import virtual_bus  # noqa: E402
 from drivers.busload import DRIVE_EDS, GUN_EDS  # noqa: E402
 from drivers.sim import SimCell  # noqa: E402
 
@@ -110,12 +111,12 @@ def main() -> int:
     sim.close()
     # the baseline: canopen's PDO objects on a bus of their own (neither path copies frames for the other)
     channel2 = cell.bus.channel + "-canopen"
-    bus2 = can.Bus(interface="virtual", channel=channel2)
+    bus2 = virtual_bus(channel2)  # the same virtual-bus implementation as ours (open_bus)
     network = canopen.Network(bus2)
     nodes, gun_pdo = _canopen_nodes(cell, network)
     # the nodes' side of each bus: puts the TPDOs on it and takes (and drops) what the master sends
-    peer = can.Bus(interface="virtual", channel=cell.bus.channel)
-    peer2 = can.Bus(interface="virtual", channel=channel2)
+    peer = virtual_bus(cell.bus.channel)
+    peer2 = virtual_bus(channel2)
     tpdos = [
         can.Message(
             arbitration_id=0x180 + j.node_id,

@@ -98,7 +98,9 @@ class CommandPort:
 
     # --- the cycle's side ------------------------------------------------------------------------------------
     def drain(self) -> list[Command]:
-        out = []
+        out: list[Command] = []
+        if not self._q.queue:  # the usual case, without the lock and the Empty exception; a command queued
+            return out         # at this instant is taken in the next cycle
         for _ in range(MAX_PER_CYCLE):
             try:
                 out.append(self._q.get_nowait())
