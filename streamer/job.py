@@ -45,6 +45,17 @@ INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning")  # "heartbeat": a lo
 _DIFF = np.array([[0.0, 0.0, -1.0, 1.0], [0.0, 1.0, -2.0, 1.0], [-1.0, 3.0, -3.0, 1.0]])
 
 
+def _argmax_abs(v: np.ndarray) -> int:
+    """``np.argmax(np.abs(v))`` (the first largest; the first NaN if any) without releasing the GIL:
+    ``np.argmax`` releases it, and a waiting thread (the I/O thread publishing on Zenoh) would then run inside
+    the control cycle until it blocks or the interpreter's switch interval (5 ms) takes the GIL back."""
+    a = np.abs(v).tolist()
+    for i, x in enumerate(a):
+        if x != x:
+            return i
+    return a.index(max(a))
+
+
 @dataclass(frozen=True)
 class PreparedPlan:
     """A plan made ready for the cycle (built outside it: this takes milliseconds)."""
@@ -193,7 +204,7 @@ class Job:
         if inp.following_error is not None:
             self.fe = np.asarray(inp.following_error, dtype=float)
             if self.state not in ("idle", "enabling"):
-                k = int(np.argmax(np.abs(self.fe)))
+                k = _argmax_abs(self.fe)
                 if abs(self.fe[k]) > self.fe_max_job:
                     self.fe_max_job, self.fe_max_joint = float(abs(self.fe[k])), self.names[k]
         self._check_faults(inp)
@@ -556,7 +567,7 @@ class Job:
     def snapshot(self) -> dict[str, Any]:
         """The state as plain JSON-able data (the …/state payload, without the cycle figures)."""
         fe_abs = np.abs(self.fe)
-        k = int(np.argmax(fe_abs)) if fe_abs.size else 0
+        k = _argmax_abs(self.fe) if fe_abs.size else 0
         plan = self.prepared.plan if self.prepared else None
         r = self.ts.state if self.ts else None
         seg = self.segment()
