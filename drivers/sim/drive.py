@@ -125,7 +125,19 @@ class SimDrive(SimNode):
     def live_setter(self, index: int, sub: int):
         if index == 0x6040:
             return self._controlword
+        if index == 0x607A:
+            return self._target_csp
+        if index == 0x60C1 and sub == 1:
+            return self._target_ip
         return super().live_setter(index, sub)
+
+    def _target_csp(self, value) -> None:  # write_live(0x607A, 0, value)
+        if self.mode == cia402.MODE_CSP:
+            self.target = float(value)
+
+    def _target_ip(self, value) -> None:  # write_live(0x60C1, 1, value)
+        if self.mode == cia402.MODE_IP:
+            self.target = float(value)
 
     def _position_actual(self) -> int:
         p = self.frozen if self.frozen is not None else round(self.pos)
