@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 
 from cell import CellConfig
+from drivers.bus import virtual_bus
 from drivers.busload import DRIVE_EDS, GUN_EDS
 from drivers.errors import DriveFault
 from drivers.sim.drive import SimDrive
@@ -35,8 +36,12 @@ class SimCell:
         **bus_kwargs,
     ) -> None:
         self.cell = cell
-        self.bus = can.Bus(interface=interface, channel=channel or cell.bus.channel, **bus_kwargs)
+        ch = channel or cell.bus.channel
+        self.bus = (virtual_bus(ch, **bus_kwargs) if interface == "virtual"
+                    else can.Bus(interface=interface, channel=ch, **bus_kwargs))
         self._lock = threading.RLock()
+        # a frame built for one send needs no copy on the fast virtual bus
+        self._send_frame = getattr(self.bus, "send_fresh", self.bus.send)
         master = cell.heartbeat.master_node_id
         self.drives: list[SimDrive] = []
         for i, j in enumerate(cell.joints):
@@ -73,7 +78,7 @@ class SimCell:
 
     def _send(self, can_id: int, data: bytes) -> None:
         self.frames_tx += 1
-        self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        self._send_frame(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
 
     def send_raw(self, can_id: int, data: bytes, dlc: int | None = None) -> None:
         """Put any frame on the bus (malformed or unknown frames for tests)."""

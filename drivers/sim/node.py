@@ -43,7 +43,7 @@ _STRUCT = {0x01: "B", 0x02: "b", 0x03: "h", 0x04: "i", 0x05: "B", 0x06: "H", 0x0
 
 
 class _Pdo:
-    __slots__ = ("cob_id", "entries", "fields", "getters", "size", "struct", "transmission", "valid")
+    __slots__ = ("cob_id", "entries", "fields", "getters", "setters", "size", "struct", "transmission", "valid")
 
     def __init__(
         self, cob_id: int, valid: bool, transmission: int, entries: list[tuple[int, int, int]]
@@ -56,6 +56,7 @@ class _Pdo:
         self.struct: struct.Struct | None = None  # compiled by SimNode._compile for the common basic types
         self.fields: list[tuple[int, int, int, int]] = []  # (index, sub, byte offset, size) of non-dummies
         self.getters: list = []
+        self.setters: list = []
 
 
 class SimNode:
@@ -86,7 +87,9 @@ class SimNode:
         self._pdo_dirty = True
         self._rpdos: list[_Pdo] = []
         self._tpdos: list[_Pdo] = []
-        self._latched: list[tuple[_Pdo, bytes]] = []
+        self._rpdo_by_cob: dict[int, list[_Pdo]] = {}  # valid RPDOs by COB-ID, in configuration order
+        self._sync_tpdos: list[_Pdo] = []  # valid TPDOs sent on SYNCs (transmission type 1..240)
+        self._latched: dict[_Pdo, bytes] = {}  # synchronous RPDOs received, applied at the next SYNC
         self._sync_count = 0
         self.emcy_sent: list[tuple[float, int, int]] = []
 
@@ -163,15 +166,21 @@ class SimNode:
     def on_sync(self) -> None:
         if self.nmt != NMT_OPERATIONAL:
             return
-        self._refresh_pdos()
+        if self._pdo_dirty:
+            self._refresh_pdos()
         self._sync_count += 1
-        for pdo, data in self._latched:
-            self._apply_pdo(pdo, data)
-        self._latched.clear()
+        if self._latched:
+            for pdo, data in self._latched.items():
+                self._apply_pdo(pdo, data)
+            self._latched.clear()
         self.before_tpdo()
-        for pdo in self._tpdos:
-            if pdo.valid and 1 <= pdo.transmission <= 240 and self._sync_count % pdo.transmission == 0:
-                self.send(pdo.cob_id, self._pack_pdo(pdo))
+        for pdo in self._sync_tpdos:
+            if self._sync_count % pdo.transmission == 0:
+                packer = pdo.struct
+                if packer is not None:
+                    self.send(pdo.cob_id, packer.pack(*[g() for g in pdo.getters]))
+                else:
+                    self.send(pdo.cob_id, self._pack_pdo(pdo))
 
     def before_tpdo(self) -> None:
         """Subclasses sample their feedback here (at the SYNC)."""
@@ -183,15 +192,16 @@ class SimNode:
     def on_rpdo(self, cob_id: int, data: bytes) -> None:
         if self.nmt != NMT_OPERATIONAL:
             return
-        for pdo in self._rpdos:
-            if pdo.valid and pdo.cob_id == cob_id:
-                if len(data) < pdo.size:
-                    self.emcy(0x8210, 0x11)  # PDO not processed due to length error
-                    continue
-                if pdo.transmission <= 240:
-                    self._latched = [(p, d) for p, d in self._latched if p is not pdo] + [(pdo, bytes(data))]
-                else:
-                    self._apply_pdo(pdo, bytes(data))
+        for pdo in self._rpdo_by_cob.get(cob_id, ()):  # the valid RPDOs of this COB-ID
+            if len(data) < pdo.size:
+                self.emcy(0x8210, 0x11)  # PDO not processed due to length error
+                continue
+            if pdo.transmission <= 240:
+                latched = self._latched
+                latched.pop(pdo, None)  # the newest frame of a PDO wins and is applied last
+                latched[pdo] = bytes(data)
+            else:
+                self._apply_pdo(pdo, bytes(data))
 
     def tick(self, now: float) -> None:
         """Heartbeat production and consumption at ``now`` (after the frames of this step)."""
@@ -245,6 +255,14 @@ class SimNode:
         """Subclasses return live process values (statusword, position...) or None."""
         return None
 
+    def live_getter(self, index: int, sub: int):
+        """A function of no arguments returning the live value of ``index:sub`` (what ``read_live`` returns),
+        or None for a value kept in the object dictionary. Compiled into the TPDO packers; subclasses return
+        direct accessors for their hot values."""
+        if self.read_live(index, sub) is None:
+            return None
+        return lambda: self.read_live(index, sub)
+
     def _on_write(self, index: int, subindex: int, od: ODVariable, data: bytes) -> None:
         code = self.refusals.get((index, subindex))
         if code is not None:
@@ -262,6 +280,11 @@ class SimNode:
 
     def write_live(self, index: int, sub: int, value) -> None:
         """Subclasses take process values written by SDO or PDO; raise SdoAbortedError to refuse."""
+
+    def live_setter(self, index: int, sub: int):
+        """A function of the value doing what ``write_live(index, sub, value)`` does (compiled into the RPDO
+        appliers); subclasses return direct setters for their hot values."""
+        return lambda value: self.write_live(index, sub, value)
 
     def after_sdo_write(self) -> None:
         if getattr(self, "_pending_consumer", None) is not None:
@@ -316,6 +339,11 @@ class SimNode:
         self._pdo_dirty = False
         self._rpdos = self._read_pdos(0x1400)
         self._tpdos = self._read_pdos(0x1800)
+        self._sync_tpdos = [p for p in self._tpdos if p.valid and 1 <= p.transmission <= 240]
+        self._rpdo_by_cob = {}
+        for p in self._rpdos:
+            if p.valid:
+                self._rpdo_by_cob.setdefault(p.cob_id, []).append(p)
 
     def _read_pdos(self, base: int) -> list[_Pdo]:
         out = []
@@ -350,8 +378,10 @@ class SimNode:
                     return
                 fmt += code
                 pdo.fields.append((index, sub, pos, size))
-                if self.read_live(index, sub) is not None:
-                    pdo.getters.append(lambda i=index, s=sub: self.read_live(i, s))
+                pdo.setters.append(self.live_setter(index, sub))
+                live = self.live_getter(index, sub)
+                if live is not None:
+                    pdo.getters.append(live)
                 else:
                     pdo.getters.append(lambda i=index, s=sub, v=var: v.decode_raw(self.local.get_data(i, s)))
             pos += size
@@ -371,9 +401,10 @@ class SimNode:
     def _apply_pdo(self, pdo: _Pdo, data: bytes) -> None:
         if pdo.struct is not None:
             store = self.local.data_store
-            for (index, sub, pos, size), value in zip(pdo.fields, pdo.struct.unpack_from(data), strict=True):
+            values = pdo.struct.unpack_from(data)
+            for (index, sub, pos, size), setter, value in zip(pdo.fields, pdo.setters, values, strict=True):
                 store.setdefault(index, {})[sub] = data[pos:pos + size]
-                self.write_live(index, sub, value)
+                setter(value)
             return
         pos = 0
         for index, sub, size in pdo.entries:
