@@ -112,6 +112,12 @@ def main(argv=None) -> int:
               "fk_mid_pos_err_max_m", "fk_mid_axis_err_max_deg", "pattern_roll_dev_max_deg", "hose_twist_deg",
               "slowed_rings", "time_ik_s", "time_clearance_s", "time_timing_s"):
         fig[k] = f[k]
+    # the film: as the task plan asks for it, and as the joint plan's FK paints it (pattern roll included)
+    from plans.coating import simulate_tasks
+    from plans.planfilm import film_figures
+
+    fig["film_task_plan"] = film_figures(simulate_tasks(duct, tp))
+    fig["film_from_joints"] = f.get("film_from_joints")
     out = Path("/tmp/ductpaint-bench-planner2-plan")
     save_plan(plan, out)
     load_plan(out, cell)
@@ -121,6 +127,8 @@ def main(argv=None) -> int:
         "fk_nozzle_le_0.5_mm": f["fk_pos_err_max_m"] <= 5e-4,
         "fk_axis_le_0.5_deg": f["fk_axis_err_max_deg"] <= 0.5,
         "min_clearance_ge_25_mm": f["min_clearance_m"] >= 0.025,
+        "film_from_joints_within_6_pct": f["film_from_joints"] is not None
+        and max(f["film_from_joints"]["dev_pos"], f["film_from_joints"]["dev_neg"]) <= 0.06,
     }
     fig["with_vs_without_intertwining"] = _compare(tp, duct, cell, 6 if args.quick else args.compare_rings)
     if args.json:

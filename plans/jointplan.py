@@ -32,6 +32,7 @@ from plans.errors import PlanError
 from plans.ik import IKSettings, IKSolver, Target
 from plans.intertwining import Centreline, Intertwining
 from plans.planfile import GunEvent, JointSpec, Plan, Segment
+from plans.planfilm import film_figures, predicted_film
 from plans.robot import BOOM_BEHIND_INLET_M, HOSE_LIMIT_DEG, JOINTS, ROLLS, Robot, load_robot
 from plans.timing import (
     c2_spline,
@@ -62,6 +63,7 @@ class JointPlanSettings:
     # by f so the film stays the same (thickness ∝ flux / speed), refused if that leaves the gun's flux
     # range.
     slow_rings: bool = False
+    film: bool = True  # simulate the film from the plan's own FK into figures["film_from_joints"] (≈ 1 s)
 
 
 @dataclass
@@ -641,7 +643,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         "time_timing_s": round(pl.timers["timing_s"], 3),
         "time_total_s": round(time.perf_counter() - t_start, 3),
     }
-    return Plan(
+    plan = Plan(
         name=name or f"{getattr(task_plan, 'duct_name', 'duct')}-joint-plan",
         joints=JointSpec.from_cell(cell),
         t=t, q=Q, qd=qd,
@@ -653,6 +655,13 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
                               "boom_behind_inlet_m": settings.behind_m}},
         figures=figures,
     )
+    if settings.film and hasattr(task_plan, "design_thickness_m"):
+        # the honest film: the pattern as the joints turn it, not as the task plan asked for it
+        t0 = time.perf_counter()
+        c = predicted_film(plan, duct, process, robot, task_plan.design_thickness_m())
+        figures["film_from_joints"] = {**film_figures(c), "time_s": round(time.perf_counter() - t0, 3)}
+        figures["time_total_s"] = round(time.perf_counter() - t_start, 3)
+    return plan
 
 
 def _fk_figures(robot: Robot, spans, traj, slow: dict[int, float]) -> dict:
