@@ -52,6 +52,8 @@ class IKSettings:
     damping_max: float = 0.05  # μ at a singular configuration
     roll_weight: float = 0.0  # share of the pattern-roll error corrected per path point (0: roll free)
     roll_step_max_rad: float = math.radians(3.0)
+    roll_deadband_rad: float = 0.0  # roll errors below this are (smoothly) left alone
+    roll_damping: float = 0.05  # μ of the roll row's damped inverse: bounds the joint step where it is weak
     null_step_max: float = 0.03  # cap on the null-space step per path point [rad | m]
     limit_margin: float = 0.25  # barrier acts in the outer share of each joint's range
     limit_gain: float = 10.0  # κ of the barriers [m²/rad⁴]
@@ -261,9 +263,12 @@ class IKSolver:
         if w > 0.0 and xi2 != 0.0 and Z.shape[1]:  # the pattern roll, in the null space of the 5-D task
             r = (J2 @ Z)[0]
             rn = float(np.dot(r, r))
+            band = self.s.roll_deadband_rad
+            if band > 0.0:  # smooth deadband: ~0 within the band, the excess beyond it (no kink)
+                xi2 = xi2 - band * math.tanh(xi2 / band)
             want = float(np.clip(w * xi2, -self.s.roll_step_max_rad, self.s.roll_step_max_rad))
             # damped 1-D pseudo-inverse: gives the roll up smoothly where the null space cannot turn it
-            dq = dq + Z @ (r * ((want - float(J2[0] @ dq)) / (rn + self.s.damping_max**2)))
+            dq = dq + Z @ (r * ((want - float(J2[0] @ dq)) / (rn + self.s.roll_damping**2)))
             if rn > 1e-12 and Z.shape[1] > 1:  # what is left: the null space of the roll row too
                 e = r / math.sqrt(rn)
                 h = e.copy()

@@ -28,6 +28,7 @@ import numpy as np
 
 from cell import CellConfig
 from plans.clearance import DEFAULT_MINIMUM_M, Clearance
+from plans.duct import Duct
 from plans.errors import PlanError
 from plans.ik import IKSettings, IKSolver, Target
 from plans.intertwining import Centreline, Intertwining
@@ -63,7 +64,13 @@ class JointPlanSettings:
     # by f so the film stays the same (thickness ∝ flux / speed), refused if that leaves the gun's flux
     # range.
     slow_rings: bool = False
-    film: bool = True  # simulate the film from the plan's own FK into figures["film_from_joints"] (≈ 1 s)
+    # the pattern roll about the spray axis while painting: the IK's roll task weight on the ring blocks (run-up,
+    # ring, run-out) and while the arm settles at each ring's start (gun off, time-scaled: there the roll
+    # unwinds what it strayed on the free gun-off move). None: the IK settings' roll_weight everywhere.
+    ring_roll_weight: float | None = 0.5
+    ring_roll_deadband_deg: float = 3.0  # … roll errors within this are left alone (smoothly)
+    ring_roll_damping: float = 0.3  # … μ of the roll row: where the null space turns the roll weakly, let go
+    film: bool = True  # figures["film_from_joints"]: the film from the plan's own FK (≈ 1 s; needs a plans.duct.Duct)
 
 
 @dataclass
@@ -201,6 +208,10 @@ class _Planner:
         self.centreline = Centreline(duct)
         self.G = Intertwining(self.robot, self.centreline, settings.ik.weights)
         self.ik = IKSolver(self.robot, self.G, settings.ik)
+        w = settings.ring_roll_weight
+        self.ik_ring = self.ik if w is None else self.ik.with_settings(
+            roll_weight=w, roll_deadband_rad=math.radians(settings.ring_roll_deadband_deg),
+            roll_damping=settings.ring_roll_damping)
         self.clearance = Clearance(self.robot, duct, self.centreline) if settings.check_clearance else None
         self.vmax = np.array([j.velocity_max for j in cell.joints])
         self.amax = np.array([j.acceleration_max for j in cell.joints])
@@ -271,7 +282,7 @@ class _Planner:
             off_checks: dict[int, object] = {}
             pending = None  # (index, q at its start, attempt, ik, futures) of the last ring block
             i = 0
-            ik = self.ik
+            ik = self.ik_ring
             while i < len(blocks):
                 b = blocks[i]
                 if b.kind == "off":
@@ -280,7 +291,7 @@ class _Planner:
                         tgt = b.path.target(len(b.path) - 1)
                         extra = [q]
                         for _ in range(self.s.relax_steps):
-                            q, _, _, _ = self.ik.solve(q, tgt)
+                            q, _, _, _ = self.ik_ring.solve(q, tgt)
                             extra.append(q)
                         b.Q = np.concatenate([b.Q, np.array(extra[1:])])
                         n_extra = len(extra) - 1
@@ -655,7 +666,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
                               "boom_behind_inlet_m": settings.behind_m}},
         figures=figures,
     )
-    if settings.film and hasattr(task_plan, "design_thickness_m"):
+    if settings.film and isinstance(duct, Duct) and hasattr(task_plan, "design_thickness_m"):
         # the honest film: the pattern as the joints turn it, not as the task plan asked for it
         t0 = time.perf_counter()
         c = predicted_film(plan, duct, process, robot, task_plan.design_thickness_m())

@@ -151,3 +151,34 @@ def test_a_task_plan_without_rings_is_refused():
     empty = dataclasses.replace(tp, segments=tuple(s for s in tp.segments if s.kind != "ring"))
     with pytest.raises(PlanError, match="no rings"):
         plan_joints(empty, duct, CELL)
+
+
+def _ring_roll_deg(plan, tp, duct) -> float:
+    """Largest pattern roll about the spray axis, FK of the plan's ring knots against the task's pattern."""
+    from plans.ik import roll_error
+
+    robot = load_robot(duct)
+    worst = 0.0
+    for seg, tseg in zip(plan.rings, tp.rings, strict=True):
+        k = np.flatnonzero((plan.t >= seg.t_start - 1e-9) & (plan.t <= seg.t_end + 1e-9))
+        assert k.size == tseg.i_end - tseg.i_start + 1  # the ring's knots are its task samples
+        for kk, i in zip(k, range(tseg.i_start, tseg.i_end + 1), strict=True):
+            R = robot.nozzle(plan.q[kk]).rotation
+            worst = max(worst, abs(math.degrees(roll_error(R[:, 2], R[:, 0], tp.pattern[i]))))
+    return worst
+
+
+def test_the_pattern_roll_is_held_on_rings_in_the_bend():
+    from plans.jointplan import JointPlanSettings
+    from tests.plans._p2_ducts import s_duct
+
+    duct = s_duct()
+    tp = task_plan(duct, stations=(1.4,), samples=60)
+    held = plan_joints(tp, duct, CELL)
+    assert _ring_roll_deg(held, tp, duct) <= 8.0
+    assert held.figures["pattern_roll_dev_max_deg"] == pytest.approx(_ring_roll_deg(held, tp, duct), abs=0.01)
+    assert held.figures["fk_pos_err_max_m"] <= 5e-4 and held.figures["fk_axis_err_max_deg"] <= 0.5
+    held.trajectory()  # within the cell's limits: plan_joints refuses otherwise (strict rings)
+    # with the roll free the same ring strays well past the bound: the roll task is what holds it
+    free = plan_joints(tp, duct, CELL, settings=JointPlanSettings(ring_roll_weight=0.0))
+    assert _ring_roll_deg(free, tp, duct) > 12.0
