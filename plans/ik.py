@@ -59,6 +59,7 @@ class IKSettings:
     limit_gain: float = 10.0  # κ of the barriers [m²/rad⁴]
     hose_margin_rad: float = math.radians(10.0)  # the hose barrier acts within this of the hose limit
     centring: float = 0.1  # c: weak pull of every joint to mid-range [m²]
+    roll_centring: float | None = 1.0  # c for the rolls j6, j8, j10 (None: ``centring``): shares the hose twist
     posture: tuple[float, ...] | None = None  # for mode "posture": the fixed joint posture
 
     def __post_init__(self) -> None:
@@ -129,6 +130,9 @@ class IKSolver:
         self.n = robot.nq
         self._mid = 0.5 * (robot.lower + robot.upper)
         self._half = 0.5 * (robot.upper - robot.lower)
+        self._centring = np.full(self.n, settings.centring)
+        if settings.roll_centring is not None:
+            self._centring[list(ROLLS)] = settings.roll_centring
         self.steps = 0  # IK steps done (each one Jacobian, one SVD)
         self.last_G = float("nan")  # G (eq. 25) where the last null-space step started
 
@@ -174,8 +178,9 @@ class IKSolver:
         """
         k = self.s.limit_gain
         u = (q - self._mid) / self._half
-        g0 = self.s.centring * u / self._half  # weak pull to mid-range: shares motions G is blind to
-        H0 = np.diag(self.s.centring / self._half**2)
+        c = self._centring
+        g0 = c * u / self._half  # weak pull to mid-range: shares motions G is blind to
+        H0 = np.diag(c / self._half**2)
         over = np.maximum(np.abs(q - self._mid) - (1.0 - self.s.limit_margin) * self._half, 0.0)
         g = g0 + k * over**3 * np.sign(q - self._mid)
         H = H0 + np.diag(3.0 * k * over**2)

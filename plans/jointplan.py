@@ -669,8 +669,11 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
     if settings.film and isinstance(duct, Duct) and hasattr(task_plan, "design_thickness_m"):
         # the honest film: the pattern as the joints turn it, not as the task plan asked for it
         t0 = time.perf_counter()
-        c = predicted_film(plan, duct, process, robot, task_plan.design_thickness_m())
-        figures["film_from_joints"] = {**film_figures(c), "time_s": round(time.perf_counter() - t0, 3)}
+        try:
+            c = predicted_film(plan, duct, process, robot, task_plan.design_thickness_m())
+            figures["film_from_joints"] = {**film_figures(c), "time_s": round(time.perf_counter() - t0, 3)}
+        except PlanError as exc:  # a figure, not a reason to refuse the plan (e.g. a duct shorter than its edge bands)
+            figures["film_from_joints"] = {"error": str(exc)}
         figures["time_total_s"] = round(time.perf_counter() - t_start, 3)
     return plan
 

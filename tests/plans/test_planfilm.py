@@ -1,0 +1,72 @@
+"""The film predicted from a joint plan's own FK (plans.planfilm): on a short real duct the joint plan's
+nozzle and spray axis reproduce the task plan's film, and a pattern turned off the stroke's across
+direction shows in the film as it would on the cell."""
+
+import math
+
+import numpy as np
+import pytest
+
+from cell import load_cell
+from plans import coating
+from plans.errors import PlanError
+from plans.jointplan import plan_joints
+from plans.planfilm import film_figures, predicted_film, spray_record_of
+from plans.process import load_process
+from plans.robot import load_robot
+from plans.tasks import plan_tasks
+from tests.plans.p1_ducts import PROCESS_YAML, straight
+
+CELL = load_cell("config/cell.yaml")
+
+
+@pytest.fixture(scope="module")
+def short_plan():
+    duct = straight(length=0.35)
+    proc = load_process(PROCESS_YAML)
+    tp = plan_tasks(duct, proc)
+    plan = plan_joints(tp, duct, CELL, proc)
+    robot = load_robot(duct, hose_limit_deg=math.degrees(proc.hose_limit_rad))
+    return duct, proc, tp, plan, robot
+
+
+def test_the_record_is_the_fk_of_the_ring_knots(short_plan):
+    _duct, _proc, tp, plan, robot = short_plan
+    rec = spray_record_of(plan, robot)
+    # every ring's task samples (and its closing off sample) are knots of the plan
+    assert rec.t.size == sum(r.i_end - r.i_start + 1 for r in tp.rings)
+    assert int(rec.gun_on.sum()) == rec.t.size - len(tp.rings)  # off at each ring's last knot
+    k = np.concatenate([np.arange(r.i_start, r.i_end + 1) for r in tp.rings])
+    assert np.abs(rec.nozzle - tp.nozzle[k]).max() < 5e-4
+    assert np.degrees(np.arccos(np.clip(np.sum(rec.axis * tp.axis[k], axis=1), -1, 1))).max() < 0.5
+    assert np.allclose(np.linalg.norm(rec.pattern, axis=1), 1.0)
+
+
+def test_the_joint_plan_film_is_the_task_film_up_to_the_pattern_roll(short_plan):
+    from dataclasses import replace
+
+    duct, proc, tp, plan, robot = short_plan
+    design = tp.design_thickness_m()
+    grid = coating.WallGrid.for_duct(duct, proc.coating_grid_m)
+    task = film_figures(coating.simulate_tasks(duct, tp, grid))
+    rec = spray_record_of(plan, robot)
+    # with the pattern taken across the stroke, the joint plan paints the task plan's film
+    across = film_figures(coating.simulate(duct, replace(rec, pattern=None), proc, design, grid))
+    assert across["dev_pos"] == pytest.approx(task["dev_pos"], abs=0.003)
+    assert across["dev_neg"] == pytest.approx(task["dev_neg"], abs=0.003)
+    # the plan's own figure is this module's prediction
+    own = film_figures(predicted_film(plan, duct, proc, robot, design, grid))
+    assert plan.figures["film_from_joints"]["dev_pos"] == pytest.approx(own["dev_pos"], abs=1e-5)
+    # the pattern turned 30° about the spray axis: the stripes narrow and the film shows it
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    turned = c * rec.pattern + s * np.cross(rec.axis, rec.pattern)
+    bad = film_figures(coating.simulate(duct, replace(rec, pattern=turned), proc, design, grid))
+    assert max(bad["dev_pos"], bad["dev_neg"]) > max(own["dev_pos"], own["dev_neg"]) + 0.08
+
+
+def test_a_plan_without_gun_on_intervals_is_refused(short_plan):
+    from dataclasses import replace
+
+    *_, plan, robot = short_plan
+    with pytest.raises(PlanError, match="no gun-on interval"):
+        spray_record_of(replace(plan, gun_events=()), robot)
