@@ -67,8 +67,8 @@ class JointPlanSettings:
     # the pattern roll about the spray axis while painting: the IK's roll task weight on the ring blocks (run-up,
     # ring, run-out) and while the arm settles at each ring's start (gun off, time-scaled: there the roll
     # unwinds what it strayed on the free gun-off move). None: the IK settings' roll_weight everywhere.
-    ring_roll_weight: float | None = 0.5
-    ring_roll_deadband_deg: float = 3.0  # … roll errors within this are left alone (smoothly)
+    ring_roll_weight: float | None = 0.8
+    ring_roll_deadband_deg: float = 1.5  # … roll errors within this are left alone (smoothly)
     ring_roll_damping: float = 0.3  # … μ of the roll row: where the null space turns the roll weakly, let go
     film: bool = True  # figures["film_from_joints"]: the film from the plan's own FK (≈ 1 s; needs a plans.duct.Duct)
 
