@@ -70,6 +70,7 @@ class JointPlanSettings:
     ring_roll_weight: float | None = 0.8
     ring_roll_deadband_deg: float = 1.5  # … roll errors within this are left alone (smoothly)
     ring_roll_damping: float = 0.3  # … μ of the roll row: where the null space turns the roll weakly, let go
+    hold_roll_on_transitions: bool = True  # the ring roll task also on the gun-off moves between rings
     film: bool = True  # figures["film_from_joints"]: the film from the plan's own FK (≈ 1 s; needs a plans.duct.Duct)
 
 
@@ -286,7 +287,8 @@ class _Planner:
             while i < len(blocks):
                 b = blocks[i]
                 if b.kind == "off":
-                    q = self._track(self.ik, q, b, hold_first=i > 0)
+                    oik = self.ik_ring if (b.label == "transition" and self.s.hold_roll_on_transitions) else self.ik
+                    q = self._track(oik, q, b, hold_first=i > 0)
                     if b.label != "exit":  # hold the next ring's start: the arm settles toward the centre
                         tgt = b.path.target(len(b.path) - 1)
                         extra = [q]
