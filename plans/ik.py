@@ -59,7 +59,7 @@ class IKSettings:
     limit_gain: float = 10.0  # κ of the barriers [m²/rad⁴]
     hose_margin_rad: float = math.radians(10.0)  # the hose barrier acts within this of the hose limit
     centring: float = 0.1  # c: weak pull of every joint to mid-range [m²]
-    roll_centring: float | None = 1.0  # c for the rolls j6, j8, j10 (None: ``centring``): shares the hose twist
+    roll_centring: float | None = None  # c for the rolls j6, j8, j10 (None: ``centring``): shares the hose twist
     posture: tuple[float, ...] | None = None  # for mode "posture": the fixed joint posture
 
     def __post_init__(self) -> None:

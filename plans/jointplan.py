@@ -70,6 +70,8 @@ class JointPlanSettings:
     ring_roll_weight: float | None = 0.8
     ring_roll_deadband_deg: float = 1.5  # … roll errors within this are left alone (smoothly)
     ring_roll_damping: float = 0.3  # … μ of the roll row: where the null space turns the roll weakly, let go
+    ring_roll_centring: float | None = 1.0  # … the rolls' pull to mid-range (shares the hose twist, keeps j10 off
+    # its barrier while the roll is held; None: the IK settings')
     hold_roll_on_transitions: bool = True  # the ring roll task also on the gun-off moves between rings
     film: bool = True  # figures["film_from_joints"]: the film from the plan's own FK (≈ 1 s; needs a plans.duct.Duct)
 
@@ -212,7 +214,9 @@ class _Planner:
         w = settings.ring_roll_weight
         self.ik_ring = self.ik if w is None else self.ik.with_settings(
             roll_weight=w, roll_deadband_rad=math.radians(settings.ring_roll_deadband_deg),
-            roll_damping=settings.ring_roll_damping)
+            roll_damping=settings.ring_roll_damping,
+            roll_centring=settings.ring_roll_centring if settings.ring_roll_centring is not None
+            else settings.ik.roll_centring)
         self.clearance = Clearance(self.robot, duct, self.centreline) if settings.check_clearance else None
         self.vmax = np.array([j.velocity_max for j in cell.joints])
         self.amax = np.array([j.acceleration_max for j in cell.joints])
