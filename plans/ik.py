@@ -52,11 +52,14 @@ class IKSettings:
     damping_max: float = 0.05  # μ at a singular configuration
     roll_weight: float = 0.0  # share of the pattern-roll error corrected per path point (0: roll free)
     roll_step_max_rad: float = math.radians(3.0)
+    roll_deadband_rad: float = 0.0  # roll errors below this are (smoothly) left alone
+    roll_damping: float = 0.05  # μ of the roll row's damped inverse: bounds the joint step where it is weak
     null_step_max: float = 0.03  # cap on the null-space step per path point [rad | m]
     limit_margin: float = 0.25  # barrier acts in the outer share of each joint's range
     limit_gain: float = 10.0  # κ of the barriers [m²/rad⁴]
     hose_margin_rad: float = math.radians(10.0)  # the hose barrier acts within this of the hose limit
     centring: float = 0.1  # c: weak pull of every joint to mid-range [m²]
+    roll_centring: float | None = None  # c for the rolls j6, j8, j10 (None: ``centring``): shares the hose twist
     posture: tuple[float, ...] | None = None  # for mode "posture": the fixed joint posture
 
     def __post_init__(self) -> None:
@@ -127,6 +130,9 @@ class IKSolver:
         self.n = robot.nq
         self._mid = 0.5 * (robot.lower + robot.upper)
         self._half = 0.5 * (robot.upper - robot.lower)
+        self._centring = np.full(self.n, settings.centring)
+        if settings.roll_centring is not None:
+            self._centring[list(ROLLS)] = settings.roll_centring
         self.steps = 0  # IK steps done (each one Jacobian, one SVD)
         self.last_G = float("nan")  # G (eq. 25) where the last null-space step started
 
@@ -172,8 +178,9 @@ class IKSolver:
         """
         k = self.s.limit_gain
         u = (q - self._mid) / self._half
-        g0 = self.s.centring * u / self._half  # weak pull to mid-range: shares motions G is blind to
-        H0 = np.diag(self.s.centring / self._half**2)
+        c = self._centring
+        g0 = c * u / self._half  # weak pull to mid-range: shares motions G is blind to
+        H0 = np.diag(c / self._half**2)
         over = np.maximum(np.abs(q - self._mid) - (1.0 - self.s.limit_margin) * self._half, 0.0)
         g = g0 + k * over**3 * np.sign(q - self._mid)
         H = H0 + np.diag(3.0 * k * over**2)
@@ -261,9 +268,12 @@ class IKSolver:
         if w > 0.0 and xi2 != 0.0 and Z.shape[1]:  # the pattern roll, in the null space of the 5-D task
             r = (J2 @ Z)[0]
             rn = float(np.dot(r, r))
+            band = self.s.roll_deadband_rad
+            if band > 0.0:  # smooth deadband: ~0 within the band, the excess beyond it (no kink)
+                xi2 = xi2 - band * math.tanh(xi2 / band)
             want = float(np.clip(w * xi2, -self.s.roll_step_max_rad, self.s.roll_step_max_rad))
             # damped 1-D pseudo-inverse: gives the roll up smoothly where the null space cannot turn it
-            dq = dq + Z @ (r * ((want - float(J2[0] @ dq)) / (rn + self.s.damping_max**2)))
+            dq = dq + Z @ (r * ((want - float(J2[0] @ dq)) / (rn + self.s.roll_damping**2)))
             if rn > 1e-12 and Z.shape[1] > 1:  # what is left: the null space of the roll row too
                 e = r / math.sqrt(rn)
                 h = e.copy()

@@ -28,10 +28,12 @@ import numpy as np
 
 from cell import CellConfig
 from plans.clearance import DEFAULT_MINIMUM_M, Clearance
+from plans.duct import Duct
 from plans.errors import PlanError
 from plans.ik import IKSettings, IKSolver, Target
 from plans.intertwining import Centreline, Intertwining
 from plans.planfile import GunEvent, JointSpec, Plan, Segment
+from plans.planfilm import film_figures, predicted_film
 from plans.robot import BOOM_BEHIND_INLET_M, HOSE_LIMIT_DEG, JOINTS, ROLLS, Robot, load_robot
 from plans.timing import (
     c2_spline,
@@ -62,6 +64,16 @@ class JointPlanSettings:
     # by f so the film stays the same (thickness ∝ flux / speed), refused if that leaves the gun's flux
     # range.
     slow_rings: bool = False
+    # the pattern roll about the spray axis while painting: the IK's roll task weight on the ring blocks (run-up,
+    # ring, run-out) and while the arm settles at each ring's start (gun off, time-scaled: there the roll
+    # unwinds what it strayed on the free gun-off move). None: the IK settings' roll_weight everywhere.
+    ring_roll_weight: float | None = 0.8
+    ring_roll_deadband_deg: float = 1.5  # … roll errors within this are left alone (smoothly)
+    ring_roll_damping: float = 0.3  # … μ of the roll row: where the null space turns the roll weakly, let go
+    ring_roll_centring: float | None = 1.0  # … the rolls' pull to mid-range (shares the hose twist, keeps j10 off
+    # its barrier while the roll is held; None: the IK settings')
+    hold_roll_on_transitions: bool = True  # the ring roll task also on the gun-off moves between rings
+    film: bool = True  # figures["film_from_joints"]: the film from the plan's own FK (≈ 1 s; needs a plans.duct.Duct)
 
 
 @dataclass
@@ -199,6 +211,12 @@ class _Planner:
         self.centreline = Centreline(duct)
         self.G = Intertwining(self.robot, self.centreline, settings.ik.weights)
         self.ik = IKSolver(self.robot, self.G, settings.ik)
+        w = settings.ring_roll_weight
+        self.ik_ring = self.ik if w is None else self.ik.with_settings(
+            roll_weight=w, roll_deadband_rad=math.radians(settings.ring_roll_deadband_deg),
+            roll_damping=settings.ring_roll_damping,
+            roll_centring=settings.ring_roll_centring if settings.ring_roll_centring is not None
+            else settings.ik.roll_centring)
         self.clearance = Clearance(self.robot, duct, self.centreline) if settings.check_clearance else None
         self.vmax = np.array([j.velocity_max for j in cell.joints])
         self.amax = np.array([j.acceleration_max for j in cell.joints])
@@ -269,16 +287,17 @@ class _Planner:
             off_checks: dict[int, object] = {}
             pending = None  # (index, q at its start, attempt, ik, futures) of the last ring block
             i = 0
-            ik = self.ik
+            ik = self.ik_ring
             while i < len(blocks):
                 b = blocks[i]
                 if b.kind == "off":
-                    q = self._track(self.ik, q, b, hold_first=i > 0)
+                    oik = self.ik_ring if (b.label == "transition" and self.s.hold_roll_on_transitions) else self.ik
+                    q = self._track(oik, q, b, hold_first=i > 0)
                     if b.label != "exit":  # hold the next ring's start: the arm settles toward the centre
                         tgt = b.path.target(len(b.path) - 1)
                         extra = [q]
                         for _ in range(self.s.relax_steps):
-                            q, _, _, _ = self.ik.solve(q, tgt)
+                            q, _, _, _ = self.ik_ring.solve(q, tgt)
                             extra.append(q)
                         b.Q = np.concatenate([b.Q, np.array(extra[1:])])
                         n_extra = len(extra) - 1
@@ -641,7 +660,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         "time_timing_s": round(pl.timers["timing_s"], 3),
         "time_total_s": round(time.perf_counter() - t_start, 3),
     }
-    return Plan(
+    plan = Plan(
         name=name or f"{getattr(task_plan, 'duct_name', 'duct')}-joint-plan",
         joints=JointSpec.from_cell(cell),
         t=t, q=Q, qd=qd,
@@ -653,6 +672,16 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
                               "boom_behind_inlet_m": settings.behind_m}},
         figures=figures,
     )
+    if settings.film and isinstance(duct, Duct) and hasattr(task_plan, "design_thickness_m"):
+        # the honest film: the pattern as the joints turn it, not as the task plan asked for it
+        t0 = time.perf_counter()
+        try:
+            c = predicted_film(plan, duct, process, robot, task_plan.design_thickness_m())
+            figures["film_from_joints"] = {**film_figures(c), "time_s": round(time.perf_counter() - t0, 3)}
+        except PlanError as exc:  # a figure, not a reason to refuse the plan (e.g. a duct shorter than its edge bands)
+            figures["film_from_joints"] = {"error": str(exc)}
+        figures["time_total_s"] = round(time.perf_counter() - t_start, 3)
+    return plan
 
 
 def _fk_figures(robot: Robot, spans, traj, slow: dict[int, float]) -> dict:
