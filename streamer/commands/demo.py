@@ -42,6 +42,7 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
     cached in ``<root>/reference-plan`` (root: the run folder) with a fingerprint of the duct, process and
     cell files and the planner version; any change plans again (about 20–30 s on a 2-core machine).
     """
+    import plans as plans_pkg
     from plans import __version__ as planner_version
     from plans.duct import load_duct
     from plans.jointplan import plan_joints
@@ -53,8 +54,10 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
     if not duct_file.is_file():
         raise UsageError(f"demo: no reference duct {duct_file} next to the cell file: pass --plan PLAN")
     inputs = [duct_file, *([process_file] if process_file.is_file() else []), *([cell.source] if cell.source else [])]
+    # the planner's own files count too: a changed planner plans again even before its version moves
+    planner_files = sorted(p for p in Path(plans_pkg.__file__).parent.rglob("*") if p.suffix in (".py", ".urdf"))
     digest = hashlib.sha256(f"{planner_version} {provenance.MADE_BY_VERSION}".encode())
-    for f in inputs:
+    for f in [*inputs, *planner_files]:
         digest.update(f.read_bytes())
     fingerprint = digest.hexdigest()
     cache = root / "reference-plan"
