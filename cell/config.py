@@ -8,14 +8,11 @@ the drivers use.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from cell.errors import ConfigError
+from cell.yamlread import Reader, kind_of, read_yaml
 
 JOINT_KINDS = ("prismatic", "revolute")
 UNIT_OF_KIND = {"prismatic": "m", "revolute": "rad"}
@@ -103,118 +100,6 @@ class CellConfig:
         raise KeyError(name)
 
 
-# --- validation helpers -------------------------------------------------------------------------------------
-
-
-class _Reader:
-    """Walks a parsed YAML mapping, recording the key path for error messages."""
-
-    def __init__(self, file: str, data: Any, path: str = "") -> None:
-        self.file = file
-        self.data = data
-        self.path = path
-
-    def fail(self, reason: str, key: str | None = None) -> ConfigError:
-        where = self._key(key) if key is not None else (self.path or "(top level)")
-        return ConfigError(f"{self.file}: {where}: {reason}")
-
-    def _key(self, key: str | int) -> str:
-        if isinstance(key, int):
-            return f"{self.path}[{key}]"
-        return f"{self.path}.{key}" if self.path else key
-
-    def mapping(self, allowed: set[str], required: set[str]) -> None:
-        if not isinstance(self.data, dict):
-            raise self.fail(f"expected a mapping, got {_kind(self.data)}")
-        for k in self.data:
-            if not isinstance(k, str):
-                raise self.fail(f"keys must be strings, got {k!r}")
-            if k not in allowed:
-                raise self.fail(f"unknown key (allowed: {', '.join(sorted(allowed))})", k)
-        for k in sorted(required):
-            if k not in self.data:
-                raise self.fail("missing key", k)
-
-    def sub(self, key: str | int) -> _Reader:
-        return _Reader(self.file, self.data[key], self._key(key))
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def str(self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
-        v = self.data.get(key, default)
-        if not isinstance(v, str) or not v:
-            raise self.fail(f"expected a non-empty string, got {_kind(v)}", key)
-        if choices is not None and v not in choices:
-            raise self.fail(f"must be one of {', '.join(choices)}, got {v!r}", key)
-        return v
-
-    def num(
-        self,
-        key: str,
-        default: float | None = None,
-        lo: float | None = None,
-        hi: float | None = None,
-        lo_open: bool = False,
-    ) -> float:
-        v = self.data.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.fail(f"expected a number, got {_kind(v)}", key)
-        v = float(v)
-        if not math.isfinite(v):
-            raise self.fail(f"must be finite, got {v}", key)
-        if lo is not None and (v <= lo if lo_open else v < lo):
-            raise self.fail(f"must be {'>' if lo_open else '>='} {lo:g}, got {v:g}", key)
-        if hi is not None and v > hi:
-            raise self.fail(f"must be <= {hi:g}, got {v:g}", key)
-        return v
-
-    def int(self, key: str, default: int | None = None, lo: int | None = None, hi: int | None = None) -> int:
-        v = self.data.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.fail(f"expected an integer, got {_kind(v)}", key)
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self.fail(f"must be in [{lo}, {hi}], got {v}", key)
-        return v
-
-    def bool(self, key: str, default: bool | None = None) -> bool:
-        v = self.data.get(key, default)
-        if not isinstance(v, bool):
-            raise self.fail(f"expected true or false, got {_kind(v)}", key)
-        return v
-
-    def str_list(self, key: str, default: list[str] | None = None) -> tuple[str, ...]:
-        v = self.data.get(key, default)
-        if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
-            raise self.fail(f"expected a list of strings, got {_kind(v)}", key)
-        return tuple(v)
-
-    def path_or_none(self, key: str, base: Path) -> Path | None:
-        v = self.data.get(key)
-        if v is None:
-            return None
-        if not isinstance(v, str) or not v:
-            raise self.fail(f"expected a file path, got {_kind(v)}", key)
-        p = Path(v)
-        return p if p.is_absolute() else (base / p)
-
-
-def _kind(v: Any) -> str:
-    if v is None:
-        return "nothing"
-    if isinstance(v, bool):
-        return f"a boolean ({v})"
-    if isinstance(v, (int, float)):
-        return f"a number ({v})"
-    if isinstance(v, str):
-        return f"a string ({v!r})"
-    if isinstance(v, list):
-        return "a list"
-    if isinstance(v, dict):
-        return "a mapping"
-    return type(v).__name__
-
-
 _JOINT_KEYS = {
     "name", "kind", "node_id", "counts_per_unit", "sign", "offset_counts", "position_min", "position_max",
     "velocity_max", "acceleration_max", "jerk_max", "following_error_window", "eds",
@@ -222,7 +107,7 @@ _JOINT_KEYS = {
 _JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign"}
 
 
-def _joint(r: _Reader, base: Path) -> JointConfig:
+def _joint(r: Reader, base: Path) -> JointConfig:
     r.mapping(_JOINT_KEYS, _JOINT_REQUIRED)
     kind = r.str("kind", choices=JOINT_KINDS)
     pmin = r.num("position_min")
@@ -255,7 +140,7 @@ def _joint(r: _Reader, base: Path) -> JointConfig:
     )
 
 
-def _gun(r: _Reader, base: Path) -> GunConfig:
+def _gun(r: Reader, base: Path) -> GunConfig:
     keys = {"node_id", "valve_on_delay_s", "valve_off_delay_s", "flux_min_l_min", "flux_max_l_min", "eds"}
     r.mapping(keys, keys - {"eds"})
     fmin = r.num("flux_min_l_min", lo=0.0)
@@ -272,7 +157,7 @@ def _gun(r: _Reader, base: Path) -> GunConfig:
     )
 
 
-def _bus(r: _Reader) -> BusConfig:
+def _bus(r: Reader) -> BusConfig:
     keys = {"interface", "channel", "bitrate", "load_budget", "frame_sharing"}
     r.mapping(keys, {"interface", "channel", "bitrate"})
     return BusConfig(
@@ -284,7 +169,7 @@ def _bus(r: _Reader) -> BusConfig:
     )
 
 
-def _heartbeat(r: _Reader, period_s: float) -> HeartbeatConfig:
+def _heartbeat(r: Reader, period_s: float) -> HeartbeatConfig:
     keys = {"master_node_id", "master_period_s", "node_period_s", "consumer_timeout_s"}
     r.mapping(keys, set())
     hb = HeartbeatConfig(
@@ -301,7 +186,7 @@ def _heartbeat(r: _Reader, period_s: float) -> HeartbeatConfig:
     return hb
 
 
-def _zenoh(r: _Reader, cell_name: str, base: Path) -> ZenohConfig:
+def _zenoh(r: Reader, cell_name: str, base: Path) -> ZenohConfig:
     keys = {"mode", "listen", "connect", "prefix", "config_file"}
     r.mapping(keys, set())
     mode = r.str("mode", "peer", choices=("peer", "client"))
@@ -325,7 +210,7 @@ _TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "
 def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> CellConfig:
     """Validate a parsed YAML document; relative paths are resolved against ``base``."""
     base = base or Path.cwd()
-    r = _Reader(file, data)
+    r = Reader(file, data)
     r.mapping(_TOP_KEYS, {"name", "joints", "gun", "bus"})
     name = r.str("name")
     if not all(ch.isalnum() or ch in "-_" for ch in name):
@@ -333,7 +218,7 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
     period = r.num("period_s", 0.004, lo=0.001, hi=0.010)
     jr = r.sub("joints")
     if not isinstance(jr.data, list) or not jr.data:
-        raise jr.fail(f"expected a non-empty list of joints, got {_kind(jr.data)}")
+        raise jr.fail(f"expected a non-empty list of joints, got {kind_of(jr.data)}")
     joints = tuple(_joint(jr.sub(i), base) for i in range(len(jr.data)))
     gun = _gun(r.sub("gun"), base)
     seen_names: dict[str, int] = {}
@@ -345,11 +230,11 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
         if j.node_id in seen_nodes:
             raise jr.fail(f"node_id {j.node_id} already used by {seen_nodes[j.node_id]}", i)
         seen_nodes[j.node_id] = f"joint {j.name}"
-    hb = _heartbeat(r.sub("heartbeat") if r.has("heartbeat") else _Reader(file, {}, "heartbeat"), period)
+    hb = _heartbeat(r.sub("heartbeat") if r.has("heartbeat") else Reader(file, {}, "heartbeat"), period)
     if hb.master_node_id in seen_nodes:
         raise r.fail(f"master_node_id {hb.master_node_id} is used by {seen_nodes[hb.master_node_id]}",
                      "heartbeat")
-    zr = r.sub("zenoh") if r.has("zenoh") else _Reader(file, {}, "zenoh")
+    zr = r.sub("zenoh") if r.has("zenoh") else Reader(file, {}, "zenoh")
     run_dir = r.path_or_none("run_dir", base) or (base / "runs")
     return CellConfig(
         name=name,
@@ -367,15 +252,5 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
 def load_cell(path: str | Path) -> CellConfig:
     """Read and validate a cell configuration file."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        raise ConfigError(f"{path}: {where}not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    cfg = parse_cell(data, str(path), path.resolve().parent)
+    cfg = parse_cell(read_yaml(path), str(path), path.resolve().parent)
     return replace(cfg, source=path.resolve())

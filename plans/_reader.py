@@ -1,131 +1,25 @@
-"""Reading the planner's YAML files (duct, process) with the key path in every error.
+"""Reading the planner's YAML files (duct, process): the project's reader with :class:`PlanError`.
 
-The same checks as :mod:`cell.config` (unknown keys, missing keys, wrong types, out of range), raising
-:class:`plans.errors.PlanError` naming the file, the key and the reason.
+The same checks as the cell configuration (``cell.yamlread``): unknown keys, missing keys, wrong types and
+values out of range, each naming the file, the key and the reason.
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from cell import yamlread
+from cell.yamlread import check_num, kind_of
 from plans.errors import PlanError
+
+__all__ = ["Reader", "check_num", "kind_of", "read_yaml"]
+
+
+class Reader(yamlread.Reader):
+    error = PlanError
 
 
 def read_yaml(path: str | Path) -> Any:
     """Parse a YAML file; unreadable or malformed files raise :class:`PlanError` with the line."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise PlanError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise PlanError(f"{path}: not a text file (UTF-8 expected)") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        raise PlanError(f"{path}: {where}not valid YAML ({getattr(exc, 'problem', exc)})") from None
-
-
-def kind_of(v: Any) -> str:
-    if v is None:
-        return "nothing"
-    if isinstance(v, bool):
-        return f"a boolean ({v})"
-    if isinstance(v, (int, float)):
-        return f"a number ({v})"
-    if isinstance(v, str):
-        return f"a string ({v!r})"
-    if isinstance(v, list):
-        return "a list"
-    if isinstance(v, dict):
-        return "a mapping"
-    return type(v).__name__
-
-
-class Reader:
-    """Walks a parsed YAML mapping, recording the key path for error messages."""
-
-    def __init__(self, file: str, data: Any, path: str = "") -> None:
-        self.file = file
-        self.data = data
-        self.path = path
-
-    def fail(self, reason: str, key: str | int | None = None) -> PlanError:
-        where = self._key(key) if key is not None else (self.path or "(top level)")
-        return PlanError(f"{self.file}: {where}: {reason}")
-
-    def _key(self, key: str | int) -> str:
-        if isinstance(key, int):
-            return f"{self.path}[{key}]"
-        return f"{self.path}.{key}" if self.path else key
-
-    def mapping(self, allowed: set[str], required: set[str]) -> None:
-        if not isinstance(self.data, dict):
-            raise self.fail(f"expected a mapping, got {kind_of(self.data)}")
-        for k in self.data:
-            if not isinstance(k, str):
-                raise self.fail(f"keys must be strings, got {k!r}")
-            if k not in allowed:
-                raise self.fail(f"unknown key (allowed: {', '.join(sorted(allowed))})", k)
-        for k in sorted(required):
-            if k not in self.data:
-                raise self.fail("missing key", k)
-
-    def sub(self, key: str | int) -> Reader:
-        return Reader(self.file, self.data[key], self._key(key))
-
-    def sub_or_empty(self, key: str) -> Reader:
-        return self.sub(key) if key in self.data else Reader(self.file, {}, self._key(key))
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def str(self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
-        v = self.data.get(key, default)
-        if not isinstance(v, str) or not v:
-            raise self.fail(f"expected a non-empty string, got {kind_of(v)}", key)
-        if choices is not None and v not in choices:
-            raise self.fail(f"must be one of {', '.join(choices)}, got {v!r}", key)
-        return v
-
-    def num(self, key: str, default: float | None = None, lo: float | None = None, hi: float | None = None,
-            lo_open: bool = False) -> float:
-        v = self.data.get(key, default)
-        return check_num(self, key, v, lo, hi, lo_open)
-
-    def bool(self, key: str, default: bool | None = None) -> bool:
-        v = self.data.get(key, default)
-        if not isinstance(v, bool):
-            raise self.fail(f"expected true or false, got {kind_of(v)}", key)
-        return v
-
-    def num_list(self, key: str, length: int | None = None, default: list | None = None,
-                 lo: float | None = None, lo_open: bool = False, min_length: int = 1) -> list[float]:
-        v = self.data.get(key, default)
-        if not isinstance(v, list):
-            raise self.fail(f"expected a list of numbers, got {kind_of(v)}", key)
-        if length is not None and len(v) != length:
-            raise self.fail(f"expected {length} numbers, got {len(v)}", key)
-        if len(v) < min_length:
-            raise self.fail(f"expected at least {min_length} numbers, got {len(v)}", key)
-        sub = Reader(self.file, v, self._key(key))
-        return [check_num(sub, i, x, lo, None, lo_open) for i, x in enumerate(v)]
-
-
-def check_num(r: Reader, key: str | int, v: Any, lo: float | None, hi: float | None, lo_open: bool) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise r.fail(f"expected a number, got {kind_of(v)}", key)
-    v = float(v)
-    if not math.isfinite(v):
-        raise r.fail(f"must be finite, got {v}", key)
-    if lo is not None and (v <= lo if lo_open else v < lo):
-        raise r.fail(f"must be {'>' if lo_open else '>='} {lo:g}, got {v:g}", key)
-    if hi is not None and v > hi:
-        raise r.fail(f"must be <= {hi:g}, got {v:g}", key)
-    return v
+    return yamlread.read_yaml(path, PlanError)
