@@ -14,7 +14,6 @@ A progress bar shows on a terminal (stderr); ``--json`` prints one JSON object i
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import time
 from pathlib import Path
@@ -39,24 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _joint_planner():
-    """Planner II's entry point, ``plans.jointplan.plan_joints``, or None while it is not there."""
-    try:
-        mod = importlib.import_module("plans.jointplan")
-    except ModuleNotFoundError as exc:
-        if exc.name == "plans.jointplan":
-            return None
-        raise
-    return getattr(mod, "plan_joints", None)
-
-
 def run(args: argparse.Namespace) -> int:
-    joints = None
-    if not args.tasks_only:
-        joints = _joint_planner()
-        if joints is None:
-            raise UsageError("plan: joint planning (plans.jointplan) is not part of this build yet: "
-                             "run with --tasks-only for the task plan")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"plan: {out} exists and is not a folder")
@@ -82,11 +64,12 @@ def run(args: argparse.Namespace) -> int:
         coating.figure(coat, out / "coating.png", f"{duct.name}, {process.ring_method}")
         interlacing.figure(out / "interlacing.png", chosen=(tasks.c, tasks.d))
         plan = None
-        if joints is not None:
+        if not args.tasks_only:
+            from plans.jointplan import plan_joints
             from plans.planfile import save_plan
 
             bar.step("joint plan")
-            plan = joints(tasks, duct, cell, process=process, progress=bar.task("joint plan"))
+            plan = plan_joints(tasks, duct, cell, process=process, progress=bar.task("joint plan"))
             plan = provenance.stamp(plan, plan_made_by)
             save_plan(plan, out)
     result = {

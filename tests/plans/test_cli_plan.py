@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import pytest
@@ -47,13 +46,6 @@ def test_a_bad_process_file_is_refused(tmp_path):
     r = ductpaint("plan", "--duct", str(DUCT_YAML), "--cell", str(CELL_YAML), "-o", str(tmp_path / "o"),
                   "--tasks-only", "--process", str(bad))
     assert r.returncode == 2 and "p.yaml: speed.base_m_s: expected a number" in r.stderr
-
-
-@pytest.mark.skipif(importlib.util.find_spec("plans.jointplan") is not None,
-                    reason="the joint planner is part of this build")
-def test_without_tasks_only_the_missing_joint_planner_is_explained(tmp_path):
-    r = ductpaint("plan", "--duct", str(DUCT_YAML), "--cell", str(CELL_YAML), "-o", str(tmp_path / "o"))
-    assert r.returncode == 2 and "--tasks-only" in r.stderr and not (tmp_path / "o").exists()
 
 
 def test_interlacing_regions_and_point(tmp_path):
