@@ -292,34 +292,24 @@ class Drivers:
         notifier = can.Notifier(self.bus, [MessageListener(network), _Watch()], timeout=0.005)
         report = BootReport([], {}, 0.0)
         try:
-            seen.clear()
-            network.send_message(0, bytes([NMT_RESET_COMM, 0]))
-            self._wait(
-                lambda: all(seen.get(n) == NMT_BOOTUP for n in expected),
-                timeout_s,
-                lambda: self._missing(
-                    "no boot-up",
-                    [n for n in expected if seen.get(n) != NMT_BOOTUP],
-                    timeout_s,
-                    "check power, wiring, node ids and the bit rate",
-                ),
-            )
+            def command_and_wait(nmt: int, state: int, wait_s: float, what: str, hint: str) -> None:
+                """Send an NMT command to all nodes and wait until each reports ``state``."""
+                seen.clear()
+                network.send_message(0, bytes([nmt, 0]))
+                self._wait(
+                    lambda: all(seen.get(n) == state for n in expected),
+                    wait_s,
+                    lambda: self._missing(what, [n for n in expected if seen.get(n) != state], wait_s, hint),
+                )
+
+            command_and_wait(NMT_RESET_COMM, NMT_BOOTUP, timeout_s, "no boot-up",
+                             "check power, wiring, node ids and the bit rate")
             for ax in self._axes:
                 self._configure_drive(network, ax, report)
             self._configure_gun(network, report)
-            seen.clear()
-            network.send_message(0, bytes([NMT_START, 0]))
-            wait_s = max(timeout_s, 3 * self._hb.node_period_s)
-            self._wait(
-                lambda: all(seen.get(n) == NMT_OPERATIONAL for n in expected),
-                wait_s,
-                lambda: self._missing(
-                    "no heartbeat in operational state",
-                    [n for n in expected if seen.get(n) != NMT_OPERATIONAL],
-                    wait_s,
-                    "the node did not start (NMT start) or does not produce its heartbeat",
-                ),
-            )
+            command_and_wait(NMT_START, NMT_OPERATIONAL, max(timeout_s, 3 * self._hb.node_period_s),
+                             "no heartbeat in operational state",
+                             "the node did not start (NMT start) or does not produce its heartbeat")
         finally:
             notifier.stop(timeout=1.0)
         for ax in self._axes:
