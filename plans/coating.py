@@ -383,6 +383,17 @@ def deviation_text(r: dict[str, Any]) -> str:
     return f"+{r['dev_pos_pct']:.1f} % / −{r['dev_neg_pct']:.1f} %"
 
 
+def draw_map(fig, ax, coating: Coating, span: float = 0.10) -> None:
+    """The unrolled film (station × angle) on matplotlib axes ``ax``, colours over 1 ± ``span``."""
+    g = coating.grid
+    step = max(1, g.s.size // 1500)
+    im = ax.imshow(coating.film[::step].T, origin="lower", aspect="auto", cmap="RdBu_r", vmin=1 - span,
+                   vmax=1 + span, extent=(g.s[0], g.s[-1], 0.0, math.degrees(g.theta[-1] + g.dtheta)))
+    fig.colorbar(im, ax=ax, label="film / design")
+    ax.set_xlabel("station s [m]")
+    ax.set_ylabel("section angle θ [°] (0 right, 90 top)")
+
+
 def figure(coating: Coating, path: str | Path, title: str = "", span: float = 0.10) -> Path:
     """The unrolled film (station × angle) as a PNG, colours over 1 ± ``span``."""
     import matplotlib
@@ -390,14 +401,8 @@ def figure(coating: Coating, path: str | Path, title: str = "", span: float = 0.
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    g = coating.grid
     fig, ax = plt.subplots(figsize=(12, 4.5))
-    step = max(1, g.s.size // 1500)
-    im = ax.imshow(coating.film[::step].T, origin="lower", aspect="auto", cmap="RdBu_r", vmin=1 - span,
-                   vmax=1 + span, extent=(g.s[0], g.s[-1], 0.0, math.degrees(g.theta[-1] + g.dtheta)))
-    fig.colorbar(im, ax=ax, label="film / design")
-    ax.set_xlabel("station s [m]")
-    ax.set_ylabel("section angle θ [°] (0 right, 90 top)")
+    draw_map(fig, ax, coating, span)
     st = coating.stats.get("whole")
     if st:
         dev = deviation_text(row("whole", st))

@@ -260,6 +260,16 @@ class _Planner:
                 return g, res
         return None
 
+    def _redo(self, group: list[_Block], q_start, ik: IKSolver, attempt: int, bad, check):
+        """Step 6's "return to Step 2": re-tune and re-solve a ring block until its clearance holds
+        (``_retune`` raises PlanError once the retries are spent); returns the block's last configuration."""
+        while bad is not None:
+            ik = self._retune(ik, group, bad, attempt)
+            attempt += 1
+            q = self._group(ik, q_start, group)
+            bad = self._bad(group, [check(g.Q).result() for g in group])
+        return q
+
     def _retune(self, ik: IKSolver, group: list[_Block], bad, attempt: int) -> IKSolver:
         """Step 6 → Step 2: a stronger pull to the centreline (λ doubled), and the pattern roll let go."""
         if attempt >= self.s.retries:
@@ -316,12 +326,7 @@ class _Planner:
                     pgroup = blocks[pi:pi + 3]
                     bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
                     if bad is not None:  # redo that ring block (re-tuned), then everything after it
-                        attempt, rik = pat, pik
-                        while bad is not None:
-                            rik = self._retune(rik, pgroup, bad, attempt)
-                            attempt += 1
-                            q = self._group(rik, pq, pgroup)
-                            bad = self._bad(pgroup, [check(g.Q).result() for g in pgroup])
+                        q = self._redo(pgroup, pq, pik, pat, bad, check)
                         pending = None
                         i = pi + 3
                         continue
@@ -334,12 +339,7 @@ class _Planner:
                 pgroup = blocks[pi:pi + 3]
                 bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
                 if bad is not None:  # the last ring block: redo it and the exit
-                    attempt, rik = pat, pik
-                    while bad is not None:
-                        rik = self._retune(rik, pgroup, bad, attempt)
-                        attempt += 1
-                        q = self._group(rik, pq, pgroup)
-                        bad = self._bad(pgroup, [check(g.Q).result() for g in pgroup])
+                    q = self._redo(pgroup, pq, pik, pat, bad, check)
                     ex = blocks[pi + 3]
                     q = self._track(self.ik, q, ex)
                     off_checks[pi + 3] = check(ex.Q)

@@ -336,18 +336,13 @@ def _planned_coating(rec: dict[str, Any]) -> list[dict[str, Any]] | None:
 def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | None, path: Path, title: str,
                     note: str, span: float = 0.10) -> None:
     """The unrolled film (station × angle) over 1 ± span, with the Table-1 statistics below it."""
-    import math
 
     import matplotlib.pyplot as plt
 
-    g = coat.grid
+    from plans.coating import draw_map
+
     fig, (ax, axt) = plt.subplots(2, 1, figsize=(12, 7.2), height_ratios=[3, 1.6])
-    step = max(1, g.s.size // 1500)
-    im = ax.imshow(coat.film[::step].T, origin="lower", aspect="auto", cmap="RdBu_r", vmin=1 - span,
-                   vmax=1 + span, extent=(g.s[0], g.s[-1], 0.0, math.degrees(g.theta[-1] + g.dtheta)))
-    fig.colorbar(im, ax=ax, label="film / design")
-    ax.set_xlabel("station s [m]")
-    ax.set_ylabel("section angle θ [°] (0 right, 90 top)")
+    draw_map(fig, ax, coat, span)
     ax.set_title(f"{title} ({note})", fontsize=10)
     table = rows + ([{"region": f"painted {painted['s_from_m']:.2f}–{painted['s_to_m']:.2f} m", **painted}]
                     if painted else [])
