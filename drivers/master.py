@@ -46,6 +46,9 @@ MODES = {cia402.MODE_CSP: "csp", cia402.MODE_IP: "ip"}
 
 _AXIS = struct.Struct("<iH")  # target / actual position INTEGER32 + controlword / statusword UNSIGNED16
 _SHARED = struct.Struct("<ii")  # two targets in one RPDO (dummy mapping)
+_CW = struct.Struct("<H")
+_SW_ALERT = cia402.SW_FAULT | cia402.SW_FOLLOWING_ERROR
+_STOPPED_STATES = (cia402.FAULT, cia402.FAULT_REACTION)
 
 
 @dataclass(frozen=True)
@@ -229,7 +232,10 @@ class Drivers:
                 )
             return
         self._send_fail_since = None
-        self._record(msg, False)
+        if self._log is None:
+            self.counters["frames_tx"] += 1
+        else:
+            self._record(msg, False)
 
     def _event(self, node: int, joint: str | None, kind: str, text: str, now_s: float) -> None:
         self._events.append(DriveEvent(node, joint, kind, text, now_s))
@@ -492,18 +498,24 @@ class Drivers:
         if self._last_now is None or now_s < self._last_now:
             self._rebase(now_s)
         self._last_now = now_s
-        bus = self.bus
+        recv = self.bus.recv
         rx = self._rx
+        axes = self._axes
+        log = self._log
+        n = 0
         for _ in range(MAX_FRAMES_PER_READ):
             try:
-                msg = bus.recv(0.0)
+                msg = recv(0.0)
             except can.CanError as exc:
                 self.counters["bus_errors"] += 1
                 self._event(0, None, "bus_error", f"receiving failed: {exc}", now_s)
                 break
             if msg is None:
                 break
-            self._record(msg, True)
+            n += 1
+            if log is not None:
+                with self._log_lock:
+                    log.on_message_received(msg)
             if msg.is_error_frame:
                 self.counters["bus_errors"] += 1
                 text = can_error_text(msg.arbitration_id, bytes(msg.data))
@@ -522,7 +534,7 @@ class Drivers:
                 if len(data) < 6:
                     self._bad(msg, "short_frames", f"TPDO with {len(data)} data bytes (6 expected)", now_s)
                     continue
-                ax = self._axes[i]
+                ax = axes[i]
                 ax.actual, ax.statusword = _AXIS.unpack_from(data)
                 ax.seen_s = now_s
             elif kind == "hb":
@@ -543,6 +555,7 @@ class Drivers:
             self.counters["bus_errors"] += 1
             self._event(0, None, "bus_error", f"more than {MAX_FRAMES_PER_READ} frames since the last cycle: "
                         "the rest waits for the next one (a node floods the bus?)", now_s)
+        self.counters["frames_rx"] += n
         self._watch(now_s)
         return self._feedback(now_s)
 
@@ -607,11 +620,13 @@ class Drivers:
                     f"(timeout {timeout:g} s)",
                     now_s,
                 )
+        check_fb = self._syncs > 0
         for ax in self._axes:
-            j = ax.joint
             sw = ax.statusword
             ax.controlword = ax.sm.update(sw)
-            if sw is not None:
+            # the checks below change nothing unless a bit is set or was reported (the common case: none)
+            if sw is not None and (sw & _SW_ALERT or ax.fault_reported or ax.fe_reported):
+                j = ax.joint
                 fault = bool(sw & cia402.SW_FAULT)
                 if fault and not ax.fault_reported:
                     self._event(
@@ -635,8 +650,9 @@ class Drivers:
                     ax.fe_reported = True
                 elif not fe and "fe " + j.name not in self._faults:
                     ax.fe_reported = False
-            if self._syncs and ax.seen_s is not None and now_s - ax.seen_s > timeout:
+            if check_fb and ax.seen_s is not None and now_s - ax.seen_s > timeout:
                 if not ax.missing_reported:
+                    j = ax.joint
                     ax.missing_reported = True
                     self._faults.add(f"fb {j.name}")
                     self._event(
@@ -646,17 +662,29 @@ class Drivers:
                         f"no TPDO from {j.name} (node {j.node_id}) for {now_s - ax.seen_s:.3f} s",
                         now_s,
                     )
-            else:
+            elif ax.missing_reported:
                 ax.missing_reported = False
 
     def _feedback(self, now_s: float) -> Feedback:
-        actual = np.array([ax.actual for ax in self._axes], dtype=float)
-        pos = (actual - self._offset) / self._gain
+        # the position sampled at SYNC k results from following the target taken at SYNC k-1; an axis that
+        # is not enabled follows nothing: its "target" is its actual position, so its following error is 0
+        states = []
+        actual, followed = [], []
+        enabled = True
+        for ax in self._axes:
+            s = ax.sm.state
+            states.append(s)
+            actual.append(ax.actual)
+            if s == cia402.OPERATION_ENABLED:
+                followed.append(ax.target_followed)
+            else:
+                followed.append(ax.actual)
+                enabled = False
+        counts = np.array((actual, followed), dtype=float)
+        both = (counts - self._offset) / self._gain  # (actual, target followed) in SI
+        pos = both[0]
         self._positions = pos
-        # the position sampled at SYNC k results from following the target taken at SYNC k-1
-        tgt = (np.array([ax.target_followed for ax in self._axes], dtype=float) - self._offset) / self._gain
-        enabled_each = [ax.sm.enabled for ax in self._axes]
-        fe = np.where(enabled_each, tgt - pos, 0.0)
+        fe = both[1] - pos
         over = np.abs(fe) > self._window
         for i in np.flatnonzero(over) if over.any() else ():
             ax = self._axes[i]
@@ -673,9 +701,8 @@ class Drivers:
                     now_s,
                 )
         events, self._events = self._events, []
-        states = tuple(ax.sm.state for ax in self._axes)
-        faulted = bool(self._faults) or any(s in (cia402.FAULT, cia402.FAULT_REACTION) for s in states)
-        return Feedback(pos, states, all(enabled_each), faulted, fe, events, dict(self.counters))
+        faulted = bool(self._faults) or cia402.FAULT in states or cia402.FAULT_REACTION in states
+        return Feedback(pos, tuple(states), enabled, faulted, fe, events, dict(self.counters))
 
     def write(self, positions, gun_on: bool, flux_l_min: float) -> None:
         """Setpoints for the next SYNC (SI): pack and send the RPDOs. Axes not yet in operation enabled get
@@ -685,39 +712,44 @@ class Drivers:
         q = np.asarray(positions, dtype=float)
         if q.shape != (self._n,):
             raise DriveFault(f"write(): {q.shape} positions for {self._n} joints ({', '.join(self._names)})")
-        live_each = [ax.sm.enabled and ax.sm.request == cia402.ENABLE for ax in self._axes]
-        live = np.array(live_each)
-        # setpoints of axes that are not enabled are not sent (they get their actual position): not checked
-        bad = live & (~np.isfinite(q) | (q < self._lo_margin) | (q > self._hi_margin))
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            j = self.cell.joints[i]
-            raise DriveFault(
-                f"write(): joint {j.name} setpoint {q[i]} {j.unit} outside its limits "
-                f"[{j.position_min:g}, {j.position_max:g}]: nothing sent"
-            )
+        axes = self._axes
+        live_each = [ax.sm.state == cia402.OPERATION_ENABLED and ax.sm.request == cia402.ENABLE for ax in axes]
+        inside = (q >= self._lo_margin) & (q <= self._hi_margin)  # False for NaN too
+        if not inside.all():
+            # setpoints of axes that are not enabled are not sent (they get their actual position): not checked
+            bad = np.array(live_each) & ~inside
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                j = self.cell.joints[i]
+                raise DriveFault(
+                    f"write(): joint {j.name} setpoint {q[i]} {j.unit} outside its limits "
+                    f"[{j.position_min:g}, {j.position_max:g}]: nothing sent"
+                )
+            q = np.where(inside, q, 0.0)  # never converted, but kept finite for the conversion below
         flux_raw = gun.flux_to_raw(self._gun, flux_l_min)
-        targets = np.rint(np.where(live, q, 0.0) * self._gain + self._offset).astype(np.int64).tolist()
-        for ax, t, on in zip(self._axes, targets, live_each, strict=True):
+        targets = np.rint(q * self._gain + self._offset).astype(np.int64).tolist()
+        for ax, t, on in zip(axes, targets, live_each, strict=True):
             ax.target = t if on else ax.actual
         self._gun_on, self._gun_flux_raw = bool(gun_on), flux_raw
         self._send_rpdos(self._last_now or 0.0)
 
     def _send_rpdos(self, now_s: float) -> None:
         axes = self._axes
+        send = self._send
         for msg, idx in self._out:
             if len(idx) == 1:
                 ax = axes[idx[0]]
                 _AXIS.pack_into(msg.data, 0, ax.target, ax.controlword)
             else:
                 _SHARED.pack_into(msg.data, 0, axes[idx[0]].target, axes[idx[1]].target)
-            self._send(msg, now_s)
+            send(msg, now_s)
+        last_cw = self._last_cw
         for i, msg in self._cw_frames.items():
             cw = axes[i].controlword
-            if cw != self._last_cw[i]:
-                self._last_cw[i] = cw
-                struct.pack_into("<H", msg.data, 0, cw)
-                self._send(msg, now_s)
+            if cw != last_cw[i]:
+                last_cw[i] = cw
+                _CW.pack_into(msg.data, 0, cw)
+                send(msg, now_s)
         gun.RPDO_STRUCT.pack_into(
             self._gun_msg.data, 0, gun.GUN_ON_BIT if self._gun_on else 0, self._gun_flux_raw
         )

@@ -17,6 +17,7 @@ accelerations and jerks of the trajectory within the cell's limits.
 
 from __future__ import annotations
 
+import bisect
 import datetime as _dt
 import hashlib
 import io
@@ -150,6 +151,9 @@ class Trajectory:
         self._end_q = np.array(q[-1], dtype=float)
         self._end_qd = np.array(qd[-1], dtype=float)
         self._hint = 0
+        # the streamer samples once per cycle: knot times as Python floats (no numpy scalar per comparison)
+        self._tl = self.t.tolist()
+        self._t_first, self._t_last = self._tl[0], self._tl[-1]
 
     @property
     def duration_s(self) -> float:
@@ -160,27 +164,29 @@ class Trajectory:
         return self._c0.shape[1]
 
     def _segment(self, t: float) -> int:
+        """The interval k with t_k <= t < t_k+1 (t within the plan): the last one or the next, else bisection."""
         k = self._hint
-        ts = self.t
+        ts = self._tl
         if ts[k] <= t < ts[k + 1]:
             return k
         if k + 2 < len(ts) and ts[k + 1] <= t < ts[k + 2]:
             self._hint = k + 1
             return k + 1
-        k = int(np.searchsorted(ts, t, side="right")) - 1
+        k = bisect.bisect_right(ts, t) - 1
         k = min(max(k, 0), len(ts) - 2)
         self._hint = k
         return k
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """q, dq/dt, d2q/dt2, d3q/dt3 at time t (clamped to the plan: constant outside it)."""
-        if t >= self.t[-1]:
+        t = float(t)
+        if t >= self._t_last:
             z = np.zeros_like(self._end_q)
             return self._end_q.copy(), z, z, z
-        if t <= self.t[0]:
-            t = float(self.t[0])
+        if t <= self._t_first:
+            t = self._t_first
         k = self._segment(t)
-        x = t - self.t[k]
+        x = t - self._tl[k]
         c0, c1, c2, c3 = self._c0[k], self._c1[k], self._c2[k], self._c3[k]
         q = c0 + x * (c1 + x * (c2 + x * c3))
         v = c1 + x * (2.0 * c2 + 3.0 * x * c3)
@@ -188,7 +194,15 @@ class Trajectory:
         return q, v, a, 6.0 * c3
 
     def position(self, t: float) -> np.ndarray:
-        return self.sample(t)[0]
+        """q at time t (as ``sample(t)[0]``, without the derivatives: the streamer's once-per-cycle call)."""
+        t = float(t)
+        if t >= self._t_last:
+            return self._end_q.copy()
+        if t <= self._t_first:
+            t = self._t_first
+        k = self._segment(t)
+        x = t - self._tl[k]
+        return self._c0[k] + x * (self._c1[k] + x * (self._c2[k] + x * self._c3[k]))
 
     def sample_many(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised q, qd, qdd at the times ``ts`` (within the plan)."""

@@ -41,8 +41,10 @@ ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of 
 LIMIT_TOLERANCE = 0.01
 # drive events that are reported, not faults (a garbage frame is counted and ignored by the drivers)
 INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning")  # "heartbeat": a lost heartbeat is back
-# backward differences of the last four setpoints: velocity, acceleration and jerk (times dt, dt², dt³)
+# backward differences of the last four setpoints (oldest first): velocity, acceleration and jerk (times dt,
+# dt², dt³). The setpoints live in a ring of four rows; _DIFF_AT[p] is _DIFF for the ring whose oldest row is p.
 _DIFF = np.array([[0.0, 0.0, -1.0, 1.0], [0.0, 1.0, -2.0, 1.0], [-1.0, 3.0, -3.0, 1.0]])
+_DIFF_AT = tuple(np.ascontiguousarray(_DIFF[:, [(r - p) % 4 for r in range(4)]]) for p in range(4))
 
 
 def _argmax_abs(v: np.ndarray) -> int:
@@ -152,7 +154,9 @@ class Job:
         self._after_approach = "running"
         self._gun_on = False
         self._flux = 0.0
-        self._hist: list[np.ndarray] = []
+        self._hist = np.zeros((4, n))  # the last setpoints, a ring (see _monitor)
+        self._hist_n = 0  # rows filled
+        self._hist_next = 0  # the row the next setpoint goes to (the oldest once all four are filled)
         self.limit_violations = 0
         self.peak_ratio = np.zeros(3)  # largest |v|, |a|, |j| of the setpoints over the limits
         self._ring_idx = -1  # index into plan.rings of the ring being painted
@@ -295,7 +299,8 @@ class Job:
     def _approach(self, target: np.ndarray, then: str) -> None:
         self.free.start(self.q_cmd, np.zeros_like(self.q_cmd), np.zeros_like(self.q_cmd), target)
         self._after_approach = then
-        self._hist = [self.q_cmd.copy()] * 3  # the move starts from rest
+        self._hist[:3] = self.q_cmd  # the move starts from rest
+        self._hist_n, self._hist_next = 3, 3
         self._goto("approach")
 
     def _cmd_pause(self, args: dict) -> None:
@@ -448,7 +453,7 @@ class Job:
         if st in ("idle", "enabling"):
             if self.q_act is not None:
                 self.q_cmd = self.q_act.copy()
-            self._hist = []
+            self._hist_n = self._hist_next = 0
             return self.q_cmd
         if free_active:
             self.q_cmd = self.free.step()
@@ -543,15 +548,16 @@ class Job:
             i = int(np.flatnonzero(out)[0])
             q[:] = np.clip(q, self.q_min, self.q_max)
             self._fault("limit_guard", f"joint {self.names[i]}: setpoint outside its position limits: held")
-        h = self._hist
-        h.append(q.copy())
-        if len(h) > 4:
-            del h[0]
-        if len(h) < 4:
-            return
-        ratio = (np.abs(_DIFF @ np.array(h)) * self._inv_lim).max(axis=1)  # v, a, j over their limits
+        i = self._hist_next
+        self._hist[i] = q
+        self._hist_next = i = (i + 1) & 3
+        if self._hist_n < 4:
+            self._hist_n += 1
+            if self._hist_n < 4:
+                return
+        ratio = (np.abs(_DIFF_AT[i] @ self._hist) * self._inv_lim).max(axis=1)  # v, a, j over their limits
         np.maximum(self.peak_ratio, ratio, out=self.peak_ratio)
-        if ratio.max() > 1 + LIMIT_TOLERANCE:
+        if max(ratio.tolist()) > 1 + LIMIT_TOLERANCE:
             self.limit_violations += 1
             if self.limit_violations <= 10:
                 self._event("limit", ratio=[round(float(x), 4) for x in ratio])

@@ -22,6 +22,8 @@ from drivers.sim.drive import SimDrive
 from drivers.sim.gun import SimGun
 from drivers.sim.node import SimNode
 
+_Message = can.Message
+
 
 class SimCell:
     """The cell's nodes: ``drives`` (by joint order), ``gun``; fault injection by node id."""
@@ -78,7 +80,9 @@ class SimCell:
 
     def _send(self, can_id: int, data: bytes) -> None:
         self.frames_tx += 1
-        self._send_frame(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        # positional: timestamp, arbitration_id, is_extended_id, is_remote_frame, is_error_frame, channel, dlc,
+        # data (the keyword call costs a third more, for every frame of every node)
+        self._send_frame(_Message(0.0, can_id, False, False, False, None, None, data))
 
     def send_raw(self, can_id: int, data: bytes, dlc: int | None = None) -> None:
         """Put any frame on the bus (malformed or unknown frames for tests)."""

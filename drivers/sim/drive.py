@@ -161,8 +161,10 @@ class SimDrive(SimNode):
 
     def _controlword(self, cw: int) -> None:
         old = self.controlword
-        self.controlword = cw
         s = self.state
+        if cw == old and s == cia402.OPERATION_ENABLED:
+            return  # every cycle's RPDO repeats the controlword: nothing changes
+        self.controlword = cw
         if s == cia402.FAULT:
             if cw & 0x80 and not old & 0x80:
                 self.state = cia402.SWITCH_ON_DISABLED

@@ -43,7 +43,8 @@ _STRUCT = {0x01: "B", 0x02: "b", 0x03: "h", 0x04: "i", 0x05: "B", 0x06: "H", 0x0
 
 
 class _Pdo:
-    __slots__ = ("cob_id", "entries", "fields", "getters", "setters", "size", "struct", "transmission", "valid")
+    __slots__ = ("appliers", "cob_id", "entries", "fields", "getters", "setters", "size", "struct", "transmission",
+                 "valid")
 
     def __init__(
         self, cob_id: int, valid: bool, transmission: int, entries: list[tuple[int, int, int]]
@@ -57,6 +58,7 @@ class _Pdo:
         self.fields: list[tuple[int, int, int, int]] = []  # (index, sub, byte offset, size) of non-dummies
         self.getters: list = []
         self.setters: list = []
+        self.appliers: list = []  # (index, sub, start, end, setter) per non-dummy entry
 
 
 class SimNode:
@@ -174,13 +176,15 @@ class SimNode:
                 self._apply_pdo(pdo, data)
             self._latched.clear()
         self.before_tpdo()
+        if self.silent:
+            return
         for pdo in self._sync_tpdos:
             if self._sync_count % pdo.transmission == 0:
                 packer = pdo.struct
                 if packer is not None:
-                    self.send(pdo.cob_id, packer.pack(*[g() for g in pdo.getters]))
+                    self._send(pdo.cob_id, packer.pack(*[g() for g in pdo.getters]))
                 else:
-                    self.send(pdo.cob_id, self._pack_pdo(pdo))
+                    self._send(pdo.cob_id, self._pack_pdo(pdo))
 
     def before_tpdo(self) -> None:
         """Subclasses sample their feedback here (at the SYNC)."""
@@ -386,6 +390,7 @@ class SimNode:
                     pdo.getters.append(lambda i=index, s=sub, v=var: v.decode_raw(self.local.get_data(i, s)))
             pos += size
         pdo.struct = struct.Struct(fmt)
+        pdo.appliers = [(i, s, p, p + n, f) for (i, s, p, n), f in zip(pdo.fields, pdo.setters, strict=True)]
 
     def _pack_pdo(self, pdo: _Pdo) -> bytes:
         if pdo.struct is not None:
@@ -401,9 +406,11 @@ class SimNode:
     def _apply_pdo(self, pdo: _Pdo, data: bytes) -> None:
         if pdo.struct is not None:
             store = self.local.data_store
-            values = pdo.struct.unpack_from(data)
-            for (index, sub, pos, size), setter, value in zip(pdo.fields, pdo.setters, values, strict=True):
-                store.setdefault(index, {})[sub] = data[pos:pos + size]
+            for (index, sub, start, end, setter), value in zip(pdo.appliers, pdo.struct.unpack_from(data), strict=True):
+                entry = store.get(index)
+                if entry is None:
+                    entry = store[index] = {}
+                entry[sub] = data[start:end]
                 setter(value)
             return
         pos = 0
