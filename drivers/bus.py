@@ -38,7 +38,8 @@ class FastVirtualBus(VirtualBus):
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # the cyclic path polls (timeout 0): without filters that is one queue look-up; else python-can's
         if timeout == 0 and not self._filters:
-            self._check_if_open()
+            if not self._open:
+                self._check_if_open()  # raises
             try:
                 return self.queue.get_nowait()
             except queue.Empty:
@@ -46,18 +47,20 @@ class FastVirtualBus(VirtualBus):
         return super().recv(timeout)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._check_if_open()
+        if not self._open:
+            self._check_if_open()  # raises
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         all_sent = True
+        own_queue, own_too, channel_id = self.queue, self.receive_own_messages, self.channel_id
         for bus_queue in self.channel:
-            own = bus_queue is self.queue
-            if own and not self.receive_own_messages:
+            own = bus_queue is own_queue
+            if own and not own_too:
                 continue
             copy = _Message(timestamp, msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
-                            msg.is_error_frame, self.channel_id, msg.dlc, bytearray(msg.data), msg.is_fd,
+                            msg.is_error_frame, channel_id, msg.dlc, bytearray(msg.data), msg.is_fd,
                             not own, msg.bitrate_switch, msg.error_state_indicator)
             try:
-                bus_queue.put(copy, block=True, timeout=timeout)
+                bus_queue.put(copy, True, timeout)
             except queue.Full:
                 all_sent = False
         if not all_sent:
@@ -67,7 +70,8 @@ class FastVirtualBus(VirtualBus):
     def send_fresh(self, msg: can.Message) -> None:
         """``send`` for a frame the caller built for this one send and never touches again: the last receiver
         gets ``msg`` itself (stamped like a copy), the others copies."""
-        self._check_if_open()
+        if not self._open:
+            self._check_if_open()  # raises
         ch = self.channel
         if len(ch) != 2 or self.receive_own_messages:
             self.send(msg)  # copies for every receiver

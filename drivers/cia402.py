@@ -93,6 +93,8 @@ class Axis:
         if statusword is not None:
             self.state = _STATE_OF[statusword & 0x6F]
         s, r = self.state, self.request
+        if s == OPERATION_ENABLED and r == ENABLE:  # the usual case, every cycle of a job
+            return (CW_ENABLE_OPERATION | CW_IP_ENABLE) if self.mode == MODE_IP else CW_ENABLE_OPERATION
         if r == FAULT_RESET:
             if s not in (FAULT, FAULT_REACTION):
                 self.request = DISABLE

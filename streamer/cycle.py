@@ -136,8 +136,9 @@ class Cycle:
         except Exception as exc:
             self._bus_error = f"bus error on write: {exc}"
         # hand-over: never blocks
+        outbox = self.outbox
         for ev in out.events:
-            self.outbox.post(ev)
+            outbox.post(ev)
         if out.replies:
             self.port.deliver(out.replies, self.job.state)
         else:
@@ -147,7 +148,10 @@ class Cycle:
             snap["cycle"] = self.stats.brief()
             self.mailbox.put(snap)
             if k % self._trace_every == 0:
-                self.outbox.post({"kind": "_trace", "snapshot": snap})
+                outbox.post({"kind": "_trace", "snapshot": snap})
+            outbox.ring()  # the I/O thread publishes now, in this cycle's idle time
+        elif out.events:
+            outbox.ring()
         done = clock.now()
         if not clock.virtual:
             compute = done - woke

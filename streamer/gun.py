@@ -13,14 +13,13 @@ ring is marked); below the range the gun closes and the ring is marked incomplet
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from cell import GunConfig
 from plans.planfile import Plan
 
 
-@dataclass(frozen=True)
-class GunCommand:
+class GunCommand(NamedTuple):  # built every cycle: a tuple costs a fifth of a frozen dataclass
     on: bool
     flux_l_min: float
     ring: int | None  # the planned interval's ring, when one is active

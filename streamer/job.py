@@ -51,10 +51,14 @@ def _argmax_abs(v: np.ndarray) -> int:
     """``np.argmax(np.abs(v))`` (the first largest; the first NaN if any) without releasing the GIL:
     ``np.argmax`` releases it, and a waiting thread (the I/O thread publishing on Zenoh) would then run inside
     the control cycle until it blocks or the interpreter's switch interval (5 ms) takes the GIL back."""
-    a = np.abs(v).tolist()
-    for i, x in enumerate(a):
-        if x != x:
-            return i
+    return _index_of_max(np.abs(v).tolist())
+
+
+def _index_of_max(a: list[float]) -> int:
+    """The index of the largest of ``a`` (the first NaN if any)."""
+    total = sum(a)  # NaN if any is (the values are absolute: no inf - inf)
+    if total != total:
+        return next(i for i, x in enumerate(a) if x != x)
     return a.index(max(a))
 
 
@@ -205,13 +209,16 @@ class Job:
         self._requests = []
         if inp.positions is not None:
             self.q_act = np.asarray(inp.positions, dtype=float)
+        fe_abs = None
         if inp.following_error is not None:
             self.fe = np.asarray(inp.following_error, dtype=float)
+            fe_abs = np.abs(self.fe)
             if self.state not in ("idle", "enabling"):
-                k = _argmax_abs(self.fe)
-                if abs(self.fe[k]) > self.fe_max_job:
-                    self.fe_max_job, self.fe_max_joint = float(abs(self.fe[k])), self.names[k]
-        self._check_faults(inp)
+                a = fe_abs.tolist()
+                k = _index_of_max(a)
+                if a[k] > self.fe_max_job:
+                    self.fe_max_job, self.fe_max_joint = a[k], self.names[k]
+        self._check_faults(inp, fe_abs)
         replies = [self._command(c) for c in inp.commands]
         self._advance(inp)
         q = self._setpoint()
@@ -391,7 +398,7 @@ class Job:
             self.ts.set_rate(0.0)
         self._goto("fault", text)
 
-    def _check_faults(self, inp: Inputs) -> None:
+    def _check_faults(self, inp: Inputs, fe_abs: np.ndarray | None) -> None:
         for ev in inp.drive_events:
             kind = str(getattr(ev, "kind", "fault"))
             if kind in INFO_EVENTS:
@@ -405,8 +412,8 @@ class Job:
         if inp.faulted and self.state not in ("idle", "fault"):
             self._fault("drive", "a drive reports a fault (statusword)")
         if self.state in ("approach", *PATH_STATES, "paused", "stopped", "ready", "done"):
-            bad = np.flatnonzero(np.abs(self.fe) > self.fe_window)
-            for i in bad:
+            over = (np.abs(self.fe) if fe_abs is None else fe_abs) > self.fe_window
+            for i in np.flatnonzero(over) if over.any() else ():
                 self._fault("following_error", f"joint {self.names[i]}: following error {self.fe[i]:.4g} "
                             f"exceeds its window {self.fe_window[i]:g}", self.names[i])
             if self.state not in ("ready", "done") and not inp.enabled and not inp.faulted and not self.faults:

@@ -1,7 +1,9 @@
 """Hand-over between the cycle and the threads around it, never blocking the cycle.
 
 - :class:`Mailbox`: the latest value only (the state snapshot); the cycle overwrites, the reader takes.
-- :class:`Outbox`: events in order (a deque: append and popleft are atomic in CPython and never wait).
+- :class:`Outbox`: events in order (a deque: append and popleft are atomic in CPython and never wait), and a
+  doorbell: the cycle rings it after its hand-over, so the I/O thread runs right after a cycle, in the idle
+  time before the next deadline, instead of at a random phase that can hold the GIL when the cycle wakes.
 - :class:`CommandPort`: commands into the cycle through a bounded queue; the cycle takes what is there each
   cycle (at most :data:`MAX_PER_CYCLE`) and hands back replies, which wake the thread that asked.
 """
@@ -39,10 +41,29 @@ class Outbox:
     def __init__(self, maxlen: int = 100_000) -> None:
         self._q: deque[Any] = deque(maxlen=maxlen)
         self.posted = 0
+        self._bell: queue.SimpleQueue[None] = queue.SimpleQueue()  # C: put never waits
+        self._rung = False
 
     def post(self, item: Any) -> None:
         self._q.append(item)
         self.posted += 1
+
+    def ring(self) -> None:
+        """Wake the reader (never waits; at most one ring pending)."""
+        if not self._rung:
+            self._rung = True
+            self._bell.put(None)
+
+    def wait(self, timeout_s: float) -> bool:
+        """The reader's side: wait for a ring (True) or ``timeout_s`` (False). Posts made before a ring are
+        in the queue when this returns: a ring skipped because one was pending is covered by that one."""
+        try:
+            self._bell.get(timeout=timeout_s)
+            rung = True
+        except queue.Empty:
+            rung = False
+        self._rung = False
+        return rung
 
     def drain(self) -> list[Any]:
         out = []

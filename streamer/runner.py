@@ -26,6 +26,8 @@ from streamer.runrecord import RunRecord
 log = logging.getLogger("ductpaint.streamer")
 END_STATES = ("done", "stopped", "fault", "idle")
 STATE_PERIOD_S = 0.04
+STATE_SLACK_S = 0.01  # a snapshot that comes this much early is still published (wake-up jitter)
+IO_IDLE_WAKE_S = 0.05  # the I/O thread's wake-up when no cycle rings (the cycle rings at least at 25 Hz)
 _channels = itertools.count(1)
 
 
@@ -36,7 +38,13 @@ def virtual_cell(cell: CellConfig, channel: str | None = None) -> CellConfig:
 
 
 class IoThread:
-    """Outside the cycle: events to the run record and …/event, the latest state to …/state at 25 Hz."""
+    """Outside the cycle: events to the run record and …/event, the latest state to …/state at 25 Hz.
+
+    It wakes when the cycle rings the outbox after its hand-over (so its work, and the GIL it holds, falls
+    in the cycle's idle time), or every ``IO_IDLE_WAKE_S`` when no cycle runs. The state goes out at most
+    at 25 Hz of wall time: in real time every snapshot the cycle hands over (one per 40 ms), in virtual time
+    one in many.
+    """
 
     def __init__(self, outbox: Outbox, mailbox: Mailbox, record: RunRecord | None = None, zio: Any = None,
                  on_event: Callable[[dict[str, Any]], None] | None = None) -> None:
@@ -53,17 +61,18 @@ class IoThread:
         while not self._stop.is_set():
             self.flush()
             now = time.monotonic()
-            if now >= next_state:
-                self._publish_state()
-                next_state = now + STATE_PERIOD_S
-            self._stop.wait(0.005)
+            if now >= next_state - STATE_SLACK_S and self._publish_state():
+                next_state = max(next_state + STATE_PERIOD_S, now)
+            self.outbox.wait(IO_IDLE_WAKE_S)
 
-    def _publish_state(self) -> None:
+    def _publish_state(self) -> bool:
         snap, self._seen = self.mailbox.take(self._seen)
-        if snap is not None:
-            self.last_state = snap
-            if self.zio is not None:
-                self.zio.publish_state(snap)
+        if snap is None:
+            return False
+        self.last_state = snap
+        if self.zio is not None:
+            self.zio.publish_state(snap)
+        return True
 
     def flush(self) -> None:
         for ev in self.outbox.drain():
@@ -81,6 +90,7 @@ class IoThread:
 
     def close(self) -> None:
         self._stop.set()
+        self.outbox.ring()
         self._thread.join(timeout=5.0)
         self.flush()
         self._publish_state()

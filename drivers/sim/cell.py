@@ -116,12 +116,13 @@ class SimCell:
         for node in self.nodes.values():
             node.now = now
         msg = first
+        recv, dispatch = self.bus.recv, self._dispatch
         while True:
             if msg is None:
-                msg = self.bus.recv(0.0)
+                msg = recv(0.0)
                 if msg is None:
                     break
-            self._dispatch(msg)
+            dispatch(msg)
             msg = None
         for node in self.nodes.values():
             node.tick(now)
@@ -133,7 +134,16 @@ class SimCell:
         cid = msg.arbitration_id
         data = bytes(msg.data)
         nodes = self.nodes
-        if cid == 0x000:
+        if 0x200 <= cid < 0x580:  # RPDOs first: most of the frames
+            if self._rpdo_map is None:
+                self._rpdo_map = {}
+                for node in nodes.values():
+                    for cob in node.rpdo_ids():
+                        self._rpdo_map.setdefault(cob, []).append(node)
+            for node in self._rpdo_map.get(cid, ()):
+                if not node.silent:
+                    node.on_rpdo(cid, data)
+        elif cid == 0x000:
             if len(data) >= 2:
                 for node in nodes.values():
                     if data[1] in (0, node.id) and not node.silent:
@@ -152,15 +162,6 @@ class SimCell:
             if node is not None and not node.silent:
                 node.on_sdo(data)
                 self._rpdo_map = None
-        elif 0x200 <= cid < 0x580:
-            if self._rpdo_map is None:
-                self._rpdo_map = {}
-                for node in nodes.values():
-                    for cob in node.rpdo_ids():
-                        self._rpdo_map.setdefault(cob, []).append(node)
-            for node in self._rpdo_map.get(cid, ()):
-                if not node.silent:
-                    node.on_rpdo(cid, data)
 
     def start(self) -> None:
         """Run the nodes in a thread on the monotonic clock (until ``stop()``)."""

@@ -170,21 +170,24 @@ class SimNode:
             return
         if self._pdo_dirty:
             self._refresh_pdos()
-        self._sync_count += 1
-        if self._latched:
-            for pdo, data in self._latched.items():
-                self._apply_pdo(pdo, data)
-            self._latched.clear()
+        self._sync_count = n = self._sync_count + 1
+        latched = self._latched
+        if latched:
+            apply = self._apply_pdo
+            for pdo, data in latched.items():
+                apply(pdo, data)
+            latched.clear()
         self.before_tpdo()
         if self.silent:
             return
+        send = self._send
         for pdo in self._sync_tpdos:
-            if self._sync_count % pdo.transmission == 0:
+            if n % pdo.transmission == 0:
                 packer = pdo.struct
                 if packer is not None:
-                    self._send(pdo.cob_id, packer.pack(*[g() for g in pdo.getters]))
+                    send(pdo.cob_id, packer.pack(*[g() for g in pdo.getters]))
                 else:
-                    self._send(pdo.cob_id, self._pack_pdo(pdo))
+                    send(pdo.cob_id, self._pack_pdo(pdo))
 
     def before_tpdo(self) -> None:
         """Subclasses sample their feedback here (at the SYNC)."""
