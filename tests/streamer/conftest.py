@@ -46,37 +46,26 @@ class Decoded:
     gun_on: np.ndarray  # (K,) bool
     flux_raw: np.ndarray  # (K,) int
     frames: list[tuple[int, bytes]]  # every frame from the first SYNC on: (COB-ID, data)
-    damaged: int  # lines of the log that are not candump lines
 
 
 _LINE = re.compile(rb"^\(\d+\.\d+\) \S+ [0-9A-F]{3}#[0-9A-F]{0,16}( [RT])?$")
 
 
-def clean_log(path: Path) -> tuple[Path, int, int]:
-    """A copy of the log without damaged lines; (copy, damaged lines, damaged lines after the first SYNC).
-
-    The drivers' boot phase writes the log from two threads (canopen's listener and the caller) through one
-    text file, which can interleave and damage bytes (seen up to the first cycles, when the damaged buffer is
-    flushed): a drivers defect, reported. Callers check that every SYNC of the run is in the log.
-    """
-    good, bad, bad_after_sync, synced = [], 0, 0, False
-    for line in Path(path).read_bytes().split(b"\n"):
-        if not line:
-            continue
-        if _LINE.match(line):
-            good.append(line)
-            synced = synced or b" 080#" in line
-        else:
-            bad += 1
-            bad_after_sync += synced
-    out = Path(str(path) + ".clean")
-    out.write_bytes(b"\n".join(good) + b"\n")
-    return out, bad, bad_after_sync
+def check_log(path: Path) -> int:
+    """The number of frames in a candump log; a damaged line (one that is not a candump line, e.g. bytes of
+    two writers interleaved) fails the test, naming its line number and content."""
+    lines = Path(path).read_bytes().split(b"\n")
+    if lines and not lines[-1]:
+        lines.pop()  # the newline that ends the last line
+    for number, line in enumerate(lines, start=1):
+        if not _LINE.match(line):
+            pytest.fail(f"{path}: line {number} of {len(lines)} is not a candump line: {line!r}", pytrace=False)
+    return len(lines)
 
 
 def decode_log(path: Path, cell) -> Decoded:
     """Per SYNC: the latest RPDO1 target of every joint (bytes 0..3, INTEGER32) and the gun RPDO (<Bh)."""
-    path, bad, _ = clean_log(path)
+    check_log(path)
     node_index = {j.node_id: i for i, j in enumerate(cell.joints)}
     cpu = np.array([j.counts_per_unit * j.sign for j in cell.joints], dtype=float)
     off = np.array([j.offset_counts for j in cell.joints], dtype=float)
@@ -104,7 +93,7 @@ def decode_log(path: Path, cell) -> Decoded:
                 gun = (bool(do & 1), ao)
             if started:
                 frames.append((cid, data))
-    return Decoded(np.array(qs), np.array(en), np.array(guns), np.array(flux), frames, bad)
+    return Decoded(np.array(qs), np.array(en), np.array(guns), np.array(flux), frames)
 
 
 def quantum(cell) -> np.ndarray:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from streamer.sim_rig import boot_sim
+from tests.streamer.conftest import check_log, decode_log
 
 _LINE = re.compile(r"^\(\d+\.\d+\) \S+ [0-9A-F]{3}#[0-9A-F]{0,16} [RT]$")
 CYCLES = 50
@@ -46,3 +47,19 @@ def test_can_log_of_boot_and_cycles_parses_and_counts(cell, tmp_path, attempt):
     assert ids.count(0x080) == CYCLES  # every SYNC of the cycles
     assert any(0x600 <= i <= 0x67F for i in ids) and any(0x580 <= i <= 0x5FF for i in ids)  # boot's SDO
     assert np.all(np.diff([m.timestamp for m in msgs]) > -1.0)  # times in order (threads may swap by µs)
+
+
+def test_a_damaged_line_in_a_log_fails_the_decoding_naming_line_and_content(cell, tmp_path):
+    """The decoder of the streamer tests tolerates nothing: two writers' bytes interleaved on line 3."""
+    log = tmp_path / "damaged.log"
+    with can.CanutilsLogWriter(str(log)) as w:
+        for cid in (0x080, 0x201, 0x080):
+            w.on_message_received(can.Message(arbitration_id=cid, data=b"\x01\x02", is_extended_id=False,
+                                              channel="vcan0"))
+    assert check_log(log) == 3
+    lines = log.read_bytes().splitlines()
+    lines.insert(2, lines[1][:20] + lines[2])  # "(0.000000) vcan0 201(0.000000) vcan0 080#0102 R"
+    log.write_bytes(b"\n".join(lines) + b"\n")
+    with pytest.raises(pytest.fail.Exception, match=r"line 3 of 4 is not a candump line: b'\(") as failed:
+        decode_log(log, cell)
+    assert repr(lines[2]) in str(failed.value)

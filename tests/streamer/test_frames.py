@@ -12,7 +12,7 @@ from streamer.runner import END_STATES, Streamer
 from streamer.runrecord import RunRecord
 from streamer.script import ScriptFeed, parse_script
 from streamer.sim_rig import boot_sim
-from tests.streamer.conftest import decode_log, quantum
+from tests.streamer.conftest import check_log, decode_log, quantum
 
 # pause in ring 0, resume, slow to 50 %, speed up to 120 %, stop, retract to the entry
 SCRIPT = "5.2 pause\n6.4 resume\n8.5 speed 50\n11 speed 120\n13.5 stop\n14.5 retract\n"
@@ -54,6 +54,8 @@ def run_scripted(cell, plan, tmp_path, script=SCRIPT, inject=None, until=None):
     finally:
         tap.shutdown()
         rig.close()
+    check_log(record.can_log)  # the drivers' own log, boot included: every line a candump line
+    summary["_drivers_log"] = record.can_log
     log = tmp_path / "tap.log"
     with can.CanutilsLogWriter(str(log)) as w:
         for m in tapped:
@@ -90,7 +92,8 @@ def test_the_script_ran_as_written(scripted):
     summary, dec, st = scripted
     assert summary["state"] == "done" and not summary["faults"]
     assert len(dec.q) == st.cycle.k  # every cycle's SYNC is in the log
-    assert dec.damaged == 0
+    with can.CanutilsLogReader(str(summary["_drivers_log"])) as reader:  # and in the drivers' own log
+        assert sum(m.arbitration_id == 0x080 for m in reader) == st.cycle.k
     states = [e["state"] for e in st.io.events if e["kind"] == "state"]
     for s in ("approach", "running", "pausing", "paused", "resuming", "stopping", "stopped", "retracting", "done"):
         assert s in states
