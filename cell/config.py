@@ -17,6 +17,20 @@ from cell.yamlread import Reader, kind_of, read_yaml
 JOINT_KINDS = ("prismatic", "revolute")
 UNIT_OF_KIND = {"prismatic": "m", "revolute": "rad"}
 
+# CiA 402 quick stop option code (0x605A) values that stop the axis under control, and what each does; 0
+# (disable drive function: the axis coasts, a vertical axis falls onto its brake) and the manufacturer-specific
+# negative values are refused
+QUICK_STOP_OPTIONS = {
+    1: "slow down on the slow-down ramp, then switch on disabled",
+    2: "slow down on the quick-stop ramp, then switch on disabled",
+    3: "slow down on the current limit, then switch on disabled",
+    4: "slow down on the voltage limit, then switch on disabled",
+    5: "slow down on the slow-down ramp, then stay in quick stop active",
+    6: "slow down on the quick-stop ramp, then stay in quick stop active",
+    7: "slow down on the current limit, then stay in quick stop active",
+    8: "slow down on the voltage limit, then stay in quick stop active",
+}
+
 
 @dataclass(frozen=True)
 class JointConfig:
@@ -35,6 +49,7 @@ class JointConfig:
     jerk_max: float
     following_error_window: float
     eds: Path | None  # device file of the drive; None = the drive shipped with ductpaint
+    quick_stop_option: int = 2  # 0x605A, written at boot: one of QUICK_STOP_OPTIONS
 
     @property
     def unit(self) -> str:
@@ -103,8 +118,9 @@ class CellConfig:
 _JOINT_KEYS = {
     "name", "kind", "node_id", "counts_per_unit", "sign", "offset_counts", "position_min", "position_max",
     "velocity_max", "acceleration_max", "jerk_max", "following_error_window", "eds",
+    "quick_stop_option",
 }
-_JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign"}
+_JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign", "quick_stop_option"}
 
 
 def _joint(r: Reader, base: Path) -> JointConfig:
@@ -123,6 +139,11 @@ def _joint(r: Reader, base: Path) -> JointConfig:
         c = sign * counts * p + offset
         if not -(2**31) <= c <= 2**31 - 1:
             raise r.fail(f"position limit {p:g} maps to {c:.0f} counts, outside INTEGER32", "counts_per_unit")
+    option = r.data.get("quick_stop_option", 2)
+    if isinstance(option, bool) or not isinstance(option, int) or option not in QUICK_STOP_OPTIONS:
+        allowed = "; ".join(f"{k} = {v}" for k, v in QUICK_STOP_OPTIONS.items())
+        raise r.fail(f"must be a CiA 402 quick stop option code (0x605A) that stops the axis, got {option!r}; "
+                     f"allowed: {allowed}", "quick_stop_option")
     return JointConfig(
         name=r.str("name"),
         kind=kind,
@@ -137,6 +158,7 @@ def _joint(r: Reader, base: Path) -> JointConfig:
         jerk_max=r.num("jerk_max", lo=0.0, lo_open=True),
         following_error_window=r.num("following_error_window", lo=0.0, lo_open=True),
         eds=r.path_or_none("eds", base),
+        quick_stop_option=option,
     )
 
 

@@ -16,6 +16,12 @@ heartbeat:
   node_period_s: 0.1
   consumer_timeout_s: 0.3
 joints:
+  # optional per joint: sign (1), offset_counts (0), eds (the drive shipped with ductpaint) and
+  # quick_stop_option, the CiA 402 quick stop option code 0x605A written at boot (default 2):
+  #   1 / 2 / 3 / 4: slow down on the slow-down ramp / quick-stop ramp / current limit / voltage limit, then
+  #                  switch on disabled
+  #   5 / 6 / 7 / 8: the same, then stay in quick stop active (the drive holds the axis at rest)
+  # 0 (disable the drive function: the axis coasts) and manufacturer codes are refused
   - name: j1
     kind: prismatic
     node_id: 1

@@ -35,7 +35,6 @@ NMT_OPERATIONAL, NMT_BOOTUP = 0x05, 0x00
 NMT_STATE_NAMES = {0x00: "boot-up", 0x04: "stopped", 0x05: "operational", 0x7F: "pre-operational"}
 SYNC_ID = 0x080
 ABORT_QUICK_STOP = 3  # 0x6007: on master heartbeat loss, quick stop
-QUICK_STOP_OPTION = 2  # 0x605A: slow down on the quick-stop ramp, then switch on disabled
 SYNCHRONOUS = 1  # PDO transmission type: every SYNC
 EVENT_DRIVEN = 0xFF
 PDO_DISABLED = 0x80000000
@@ -421,7 +420,7 @@ class Drivers:
                 "master watches the following error"
             )
         if sdo.has(0x605A):
-            sdo.write(0x605A, 0, QUICK_STOP_OPTION)
+            sdo.write(0x605A, 0, j.quick_stop_option)  # per joint, validated against CiA 402 by the config
         else:
             report.warnings.append(
                 f"{sdo.who}: {eds.name} lacks 0x605A (quick stop option code): the drive's "

@@ -84,6 +84,30 @@ def test_refusals_name_the_key(tmp_path, cell_yaml_text, mutate, key, reason):
     assert reason in msg, msg
 
 
+
+@pytest.mark.parametrize("value", [0, 9, -1, 2.0, True, "2", [2]])
+def test_quick_stop_option_must_stop_the_axis(tmp_path, cell_yaml_text, value):
+    """0x605A per joint: 0 (the axis coasts), values CiA 402 does not define, manufacturer codes and non-integers
+    are refused, naming the file, the key path and every allowed value."""
+    data = _data(cell_yaml_text)
+    data["joints"][5]["quick_stop_option"] = value
+    with pytest.raises(ConfigError) as err:
+        _load(tmp_path, data)
+    msg = str(err.value)
+    assert msg.startswith(f"{tmp_path / 'cell.yaml'}: joints[5].quick_stop_option: must be a CiA 402 quick stop "
+                          f"option code (0x605A) that stops the axis, got {value!r}; allowed: 1 = slow down"), msg
+    for code in range(1, 9):
+        assert f"{code} = slow down on the " in msg, msg
+    assert "0 = " not in msg
+
+
+def test_quick_stop_option_per_joint_defaults_to_2(tmp_path, cell_yaml_text):
+    data = _data(cell_yaml_text)
+    data["joints"][3]["quick_stop_option"] = 6
+    data["joints"][4]["quick_stop_option"] = 1
+    cfg = _load(tmp_path, data)
+    assert [j.quick_stop_option for j in cfg.joints] == [2, 2, 2, 6, 1, 2, 2, 2, 2, 2]
+
 def test_unreadable_and_invalid_yaml(tmp_path):
     with pytest.raises(ConfigError, match="cannot read"):
         load_cell(tmp_path / "missing.yaml")

@@ -192,8 +192,17 @@ class SimDrive(SimNode):
         self.ip_active = bool(cw & 0x10) and self.state == cia402.OPERATION_ENABLED
 
     def _start_quick_stop(self) -> None:
+        """As 0x605A says (CiA 402): 0 disables the drive function at once; 1 and 5 stop on the slow-down ramp
+        (modelled as twice the quick-stop distance, v (1 + omega t) exp(-omega t)); 2 and 6 on the quick-stop
+        ramp; the current- and voltage-limit stops (3, 4, 7, 8) as on the quick-stop ramp. At rest, 1..4 go
+        to switch on disabled and 5..8 stay in quick stop active (see ``advance``)."""
+        option = self._value(0x605A, 0, 2) if self.has(0x605A) else 2
+        if option == 0:
+            self.state = cia402.SWITCH_ON_DISABLED
+            return
         self.state = cia402.QUICK_STOP_ACTIVE
-        self.demand = self.pos + self.vel / self.omega  # the ramp: come to rest just ahead
+        ramp = 2.0 if option in (1, 5) else 1.0
+        self.demand = self.pos + ramp * self.vel / self.omega  # the ramp: come to rest just ahead
 
     def fault(self, code: int, register: int = 0x01) -> None:
         if self.state in (cia402.FAULT, cia402.FAULT_REACTION):
@@ -233,7 +242,7 @@ class SimDrive(SimNode):
             self.state = cia402.FAULT
         if self.state == cia402.QUICK_STOP_ACTIVE and abs(self.vel) < STANDSTILL:
             option = self._value(0x605A, 0, 2) if self.has(0x605A) else 2
-            if option in (0, 1, 2, 3):
+            if option in (0, 1, 2, 3, 4):
                 self.state = cia402.SWITCH_ON_DISABLED
 
     def before_tpdo(self) -> None:
