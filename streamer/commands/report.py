@@ -8,7 +8,9 @@ named in its journal:
 - ``speed.png``: the speed override and the path rate ṡ (plan seconds per second);
 - ``gun.png``: the gun's executed on-intervals against the plan's, in plan time;
 - ``cycle_times.png``: histogram of the cycle's compute time and wake-up lateness;
-- ``report.json``: the figures behind them (rings painted, gun on time, largest errors, cycle percentiles).
+- ``report.json``: the figures behind them (rings painted, gun on time, largest errors, cycle percentiles;
+  for a run in virtual time, or a record without ``cycles.npz``, ``cycle_ms`` says in a note why there are
+  none: ``{"virtual_time": true, "note": "..."}``).
 
 - ``coating.png``: the coating predicted from the executed run (Planner I's ``plans.coating.simulate``) with
   the Table-1 statistics per region, the whole duct and the painted band.
@@ -31,6 +33,11 @@ import numpy as np
 
 from streamer.cli import UsageError, emit_json
 from streamer.runrecord import JOURNAL, read_journal
+
+VIRTUAL_TIME_NOTE = ("the run was in virtual time (lock-step with the simulated cell): cycle compute time and "
+                     "wake-up lateness are measured only in real time")
+NO_CYCLES_NOTE = ("this record holds no cycle times (no cycles.npz): the cell service (ductpaint run) writes "
+                  "them at the end of each job, ductpaint demo --realtime does not")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -93,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
         for f in result["files"]:
             print(f)
         for k, v in result["figures"].items():
-            if k != "coating":
+            if k == "cycle_ms" and "note" in v:
+                print(f"cycle_ms: not measured: {v['note']}")
+            elif k != "coating":
                 print(f"{k}: {v}")
         c = result["figures"]["coating"]
         if "skipped" in c:
@@ -206,7 +215,9 @@ def make_report(rec: dict[str, Any], out: Path) -> dict[str, Any]:
         "rings_done": [e["ring"] for e in rec["events"] if e.get("kind") == "ring_done" and e.get("complete")],
     }
     cyc = rec.get("cycles")
-    if cyc is not None and cyc["compute_s"].size:
+    if rec["header"].get("mode") == "virtual":
+        figures["cycle_ms"] = {"virtual_time": True, "note": VIRTUAL_TIME_NOTE}
+    elif cyc is not None and cyc["compute_s"].size:
         comp, late = cyc["compute_s"] * 1e3, cyc["late_s"] * 1e3
         fig, ax = plt.subplots(figsize=(8, 3.5))
         top = max(float(np.percentile(late, 99.9)), float(np.percentile(comp, 99.9)), 0.1)
@@ -223,7 +234,7 @@ def make_report(rec: dict[str, Any], out: Path) -> dict[str, Any]:
         figures["cycle_ms"] = {k: {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
                                    "max": float(a.max())} for k, a in (("compute", comp), ("lateness", late))}
     else:
-        figures["cycle_ms"] = None
+        figures["cycle_ms"] = {"virtual_time": False, "note": NO_CYCLES_NOTE}
     if plan is None:
         figures["coating"] = {"skipped": f"no plan: {plan_error}"}
     else:

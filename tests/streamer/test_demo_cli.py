@@ -11,6 +11,7 @@ from cell import load_cell
 from plans.planfile import save_plan
 from plans.synthetic import synthetic_plan
 from streamer.cli import main
+from streamer.commands.report import VIRTUAL_TIME_NOTE
 from streamer.runrecord import read_journal
 from tests.streamer.conftest import free_port
 
@@ -55,6 +56,16 @@ def test_demo_until_with_a_script(tmp_path, capsys, short_plan):
     assert journal[0]["kind"] == "job" and journal[-1]["kind"] == "end"
     events = [json.loads(x) for x in (folder / "events.jsonl").read_text().splitlines()]
     assert any(e["kind"] == "speed" and e["percent"] == 60.0 for e in events)
+
+    # the report of that virtual-time run says in words why it has no cycle times
+    assert main(["report", str(folder), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["figures"]["cycle_ms"] == {"virtual_time": True, "note": VIRTUAL_TIME_NOTE}
+    assert "cycle_times.png" not in [Path(f).name for f in rep["files"]]
+    assert main(["report", str(folder), "--out", str(tmp_path / "printed")]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert f"cycle_ms: not measured: {VIRTUAL_TIME_NOTE}" in printed
+    assert VIRTUAL_TIME_NOTE.startswith("the run was in virtual time") and "only in real time" in VIRTUAL_TIME_NOTE
 
 
 @pytest.mark.parametrize("argv, message", [
