@@ -8,6 +8,10 @@ import struct
 
 import can
 import numpy as np
+import pytest
+
+from drivers import DriveFault
+from drivers.sim.node import NMT_PRE_OPERATIONAL
 
 # j1: quick-stop ramp, stay in quick stop active; j2: quick-stop ramp, then switch on disabled (the default);
 # j3: slow-down ramp, stay in quick stop active
@@ -25,6 +29,18 @@ def test_boot_writes_each_joints_quick_stop_option(cell, vcell, bus_kind, make_r
     assert report.warnings == []
     assert [d.value(0x605A) for d in rig.sim.drives] == [6, 2, 5, 2, 2, 2, 2, 2, 2, 2]
 
+
+
+def test_a_drive_that_refuses_the_option_fails_the_boot_naming_node_object_and_value(cell, vcell, bus_kind,
+                                                                                      make_rig):
+    rig = make_rig(_cell_with_options(cell, vcell, bus_kind))
+    rig.sim.refuse(3, 0x605A, 0, 0x06090030)  # a drive without the slow-down ramp: value range exceeded
+    with pytest.raises(DriveFault) as exc:
+        rig.boot()
+    msg = str(exc.value)
+    assert msg.startswith("node 3 (j3): writing 0x605A:00 (Quick stop option code) = 5 (0x5) refused: "
+                          "SDO abort 0x06090030"), msg
+    assert all(n.nmt == NMT_PRE_OPERATIONAL for n in rig.sim.nodes.values())  # nothing started
 
 def _statuswords(tap: can.BusABC, node_ids: tuple[int, ...]) -> dict[int, list[int]]:
     """Statusword (TPDO1 bytes 4..5) of every TPDO1 of ``node_ids`` waiting on the tap, per node."""
