@@ -125,16 +125,27 @@ class Cycle:
         out = self.job.update(inp)
         update = time.perf_counter() - u0
         self._bus_error = self._overrun_fault = None
-        try:
-            for req, joints in out.requests:
+        # each step on its own: a request or a write that fails must not cost the SYNC and the heartbeat (the
+        # drives would stop on their heartbeat consumers); sync() without a write holds the last setpoints
+        failed = []
+        for req, joints in out.requests:
+            try:
                 if req == "quick_stop":
                     self.drv.quick_stop(joints=list(joints) if joints else None)
                 else:
                     getattr(self.drv, req)()
+            except Exception as exc:
+                failed.append(f"{req} request failed: {exc}")
+        try:
             self.drv.write(out.positions, out.gun_on, out.flux_l_min)
+        except Exception as exc:
+            failed.append(f"write failed: {exc}")
+        try:
             self.drv.sync(now)
         except Exception as exc:
-            self._bus_error = f"bus error on write: {exc}"
+            failed.append(f"sync failed: {exc}")
+        if failed:
+            self._bus_error = "bus error on write: " + "; ".join(failed)
         # hand-over: never blocks
         outbox = self.outbox
         for ev in out.events:

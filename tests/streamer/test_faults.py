@@ -161,3 +161,42 @@ def test_gun_node_heartbeat_loss_closes_the_gun_and_stops_along_the_path(live, s
 
 def test_gun_node_emcy_closes_the_gun_and_stops_along_the_path(live, short_plan):
     _gun_node_fault(live, short_plan, lambda node: live.rig.sim.inject_emcy(node, 0x5000), "emcy")
+
+
+def test_a_failing_drive_request_still_syncs_and_faults_the_job(cell, short_plan):
+    """A request the drivers refuse (here: enable) is a fault of the job naming it; the cycle's write and SYNC
+    still go out, in that cycle too, so the drives never lose the master's SYNC and heartbeat."""
+    from drivers import DriveFault
+    from streamer.job import prepare_plan
+    from streamer.runner import Streamer
+    from streamer.script import ScriptFeed
+    from streamer.sim_rig import boot_sim
+
+    class RefusingEnable:
+        """The real drivers, except that enable() raises."""
+
+        def __init__(self, drivers) -> None:
+            self._drivers = drivers
+
+        def __getattr__(self, name):
+            return getattr(self._drivers, name)
+
+        def enable(self, joints=None) -> None:
+            raise DriveFault("enable refused (injected)")
+
+    _, plan = short_plan
+    rig = boot_sim(cell)
+    try:
+        feed = ScriptFeed([], prepare_plan(plan, rig.cell))
+        st = Streamer(rig.cell, RefusingEnable(rig.drivers), sim=rig.sim, zenoh=False, script=feed)
+        syncs = [d._sync_count for d in rig.sim.drives]
+        st.run(lambda job: job.state == "fault" and st.cycle.k > 50, max_job_s=2.0)
+        cycles = st.cycle.k
+        summary = st.close()
+        syncs = [d._sync_count - s for d, s in zip(rig.sim.drives, syncs, strict=True)]
+    finally:
+        rig.close()
+    assert summary["state"] == "fault"
+    text = summary["faults"][0]["text"]
+    assert "enable request failed" in text and "injected" in text, text
+    assert syncs == [cycles] * len(syncs)  # one SYNC per cycle, the failing cycle's included
