@@ -9,7 +9,12 @@
 2. Wake-up lateness of that loop against a bare timer loop (same clock, same settings, no work) measured in the
    same run: the ratio of the p99s says what the loop adds.
 3. Virtual-time speed: seconds of plan per second of wall time in lock-step with the simulated cell, and the
-   same for the streamer's own update alone (what the streamer costs without drivers and simulator).
+   same for the streamer's own update alone (what the streamer costs without drivers and simulator). The
+   controller's compute per cycle in lock-step (no sleep between cycles: warm caches) is reported too.
+4. The machine's own wake-up penalty: a fixed reference workload (Python and small numpy operations, like the
+   cycle's) timed right after each wake-up of a timer loop at 4 ms and 1 ms, against the same workload run
+   back to back. On a shared VM, code that just woke from a 4 ms sleep runs several times slower than the
+   same code run hot; this puts the loop's real-time compute figures in proportion.
 
 Figures are distributions (p50/p99/max) and ratios measured in one run; nothing here is a pass/fail test.
 """
@@ -66,6 +71,40 @@ def bare_timer(period_s: float, cycles: int) -> np.ndarray:
     th.start()
     th.join()
     return out
+
+
+_REF_A = np.arange(10.0)
+
+
+def _reference_work() -> None:
+    """About 20 µs of the cycle's kind of work when hot: Python arithmetic and 10-element numpy operations."""
+    s = 0.0
+    for i in range(20):
+        _REF_A * 2.0 + 1.0
+        s += i
+
+
+def reference_after_wake(period_s: float, cycles: int) -> np.ndarray:
+    """The reference workload's time right after each wake-up of a real-time timer loop (0: back to back)."""
+    out = np.zeros(cycles)
+
+    def run() -> None:
+        make_realtime()
+        clock = RealClock()
+        t0 = clock.now() + max(period_s, 1e-3)
+        with GcPaused():
+            for k in range(cycles):
+                if period_s:
+                    clock.sleep_until(t0 + k * period_s)
+                w = time.perf_counter()
+                _reference_work()
+                out[k] = time.perf_counter() - w
+        undo_realtime()
+
+    th = threading.Thread(target=run)
+    th.start()
+    th.join()
+    return out[50:]
 
 
 def _free_port() -> int:
@@ -134,12 +173,30 @@ def virtual_speed(seconds: float) -> dict:
         plan = synthetic_plan(rig.cell, duration_s=seconds, rings=2)
         feed = ScriptFeed([], prepare_plan(plan, rig.cell))
         st = Streamer(rig.cell, rig.drivers, sim=rig.sim, zenoh=False, script=feed)
+        # each cycle and its simulator step timed (two perf_counter calls each, under 1 % of a cycle): the
+        # controller's own compute per cycle, hot
+        cyc, simt = [], []
+        sim_step, cycle_step = rig.sim.step, st.cycle.step
+
+        def timed_sim(now: float) -> None:
+            t = time.perf_counter()
+            sim_step(now)
+            simt.append(time.perf_counter() - t)
+
+        def timed_cycle():
+            t = time.perf_counter()
+            r = cycle_step()
+            cyc.append(time.perf_counter() - t)
+            return r
+
+        rig.sim.step, st.cycle.step = timed_sim, timed_cycle
         w0 = time.perf_counter()
         st.run(lambda job: feed.finished and job.state in END_STATES, max_job_s=seconds * 3 + 10)
         wall = time.perf_counter() - w0
         st.close()
     finally:
         rig.close()
+    hot = np.array(cyc) - np.array(simt)
     job_s = st.cycle.k * cell.period_s
     # the streamer's own update alone, fed the feedback of perfectly following drives
     job = Job(cell)
@@ -163,7 +220,8 @@ def virtual_speed(seconds: float) -> dict:
     return {"plan_s": plan.duration_s, "job_s": job_s, "wall_s": wall, "plan_s_per_wall_s": plan.duration_s / wall,
             "streamer_update_us": core_wall / k * 1e6,
             "streamer_alone_plan_s_per_wall_s": plan.duration_s / core_wall,
-            "others_us_per_cycle": (wall / st.cycle.k - core_wall / k) * 1e6}
+            "others_us_per_cycle": (wall / st.cycle.k - core_wall / k) * 1e6,
+            "controller_hot_ms": _pct(hot), "sim_step_hot_ms": _pct(np.array(simt))}
 
 
 def main() -> int:
@@ -181,6 +239,12 @@ def main() -> int:
         res["compute_p99_share_of_period"] = res["compute_ms"]["p99"] / (period * 1e3)
         out["loops"].append(res)
     out["virtual"] = virtual_speed(20.0)
+    hot = _pct(reference_after_wake(0.0, 1500))
+    out["reference_work_ms"] = {"back_to_back": hot}
+    for period in (0.004, 0.001):
+        after = _pct(reference_after_wake(period, int(3.0 / period)))
+        out["reference_work_ms"][f"after_wake_{period * 1e3:g}ms"] = after
+        out["reference_work_ms"][f"wake_penalty_p50_{period * 1e3:g}ms"] = after["p50"] / hot["p50"]
     if args.json:
         print(json.dumps(out))
         return 0
@@ -205,6 +269,15 @@ def main() -> int:
           f"per wall second (with drivers and simulated cell); streamer update alone {v['streamer_update_us']:.0f} µs"
           f"/cycle = {v['streamer_alone_plan_s_per_wall_s']:.0f} s/s; drivers + simulator "
           f"{v['others_us_per_cycle']:.0f} µs/cycle")
+    h = v["controller_hot_ms"]
+    print(f"  controller compute per cycle in lock-step (hot, no sleep): p50 {h['p50']:.3f} p99 {h['p99']:.3f} ms; "
+          f"simulated cell step p50 {v['sim_step_hot_ms']['p50']:.3f} ms")
+    ref = out["reference_work_ms"]
+    print(f"reference workload: back to back p50 {ref['back_to_back']['p50'] * 1e3:.0f} µs; right after a wake-up "
+          f"at 4 ms p50 {ref['after_wake_4ms']['p50'] * 1e3:.0f} p99 {ref['after_wake_4ms']['p99'] * 1e3:.0f} µs "
+          f"({ref['wake_penalty_p50_4ms']:.1f}×), at 1 ms p50 {ref['after_wake_1ms']['p50'] * 1e3:.0f} p99 "
+          f"{ref['after_wake_1ms']['p99'] * 1e3:.0f} µs ({ref['wake_penalty_p50_1ms']:.1f}×): the machine's own "
+          "cost of waking")
     return 0
 
 

@@ -1,9 +1,17 @@
-"""Real-time settings for the control thread: SCHED_FIFO, mlockall, CPU pinning, garbage collector off.
+"""Real-time settings for the control thread: SCHED_FIFO, mlockall, CPU pinning, CPU idle latency 0,
+garbage collector off.
 
 Each is attempted on the calling thread only and may be refused (no CAP_SYS_NICE, RLIMIT_RTPRIO or
-RLIMIT_MEMLOCK too low, one CPU): :func:`make_realtime` returns what was and was not granted, and the
-caller logs it in one line. Threads inherit the scheduling policy of the thread that creates them, so the
-Zenoh session and every helper thread are created before this is called (DESIGN.md §3).
+RLIMIT_MEMLOCK too low, one CPU, no write access to /dev/cpu_dma_latency): :func:`make_realtime` returns
+what was and was not granted, and the caller logs it in one line. Threads inherit the scheduling policy of
+the thread that creates them, so the Zenoh session and every helper thread are created before this is
+called (DESIGN.md §3).
+
+CPU idle latency: while a process holds /dev/cpu_dma_latency open with 0 written to it, the kernel keeps
+the CPUs out of deep idle states (the PM QoS interface cyclictest and tuned's latency profiles use). A
+control thread that sleeps most of its 4 ms period otherwise wakes into a CPU (or, in a VM, a vCPU) that has
+to come back from idle first: measured here, the cycle's compute p50 drops by about a fifth with it
+(``python bench/bench_loop.py``). It is held until :func:`undo_realtime`.
 """
 
 from __future__ import annotations
@@ -13,9 +21,14 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import struct
+import threading
 from dataclasses import dataclass, field
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+_latency_fd: int | None = None  # held open while the request stands
+_latency_holders: set[int] = set()  # the threads that asked for it (released when the last one undoes)
 
 
 @dataclass
@@ -29,8 +42,10 @@ class RtReport:
         return f"real-time: granted {ok}" + (f"; not granted: {no}" if no else "")
 
 
-def make_realtime(priority: int = 80, cpu: int | None = None, lock_memory: bool = True) -> RtReport:
-    """Raise the calling thread to SCHED_FIFO ``priority``, lock memory, pin it to ``cpu`` (default: the last)."""
+def make_realtime(priority: int = 80, cpu: int | None = None, lock_memory: bool = True,
+                  cpu_latency: bool = True, latency_device: str = CPU_LATENCY_DEVICE) -> RtReport:
+    """Raise the calling thread to SCHED_FIFO ``priority``, lock memory, pin it to ``cpu`` (default: the last),
+    and ask for CPU idle latency 0 (``latency_device``) until :func:`undo_realtime`."""
     rep = RtReport()
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0 = the calling thread (Linux)
@@ -56,11 +71,48 @@ def make_realtime(priority: int = 80, cpu: int | None = None, lock_memory: bool 
             rep.refused.append("CPU pinning (one CPU only)")
     except (OSError, AttributeError) as exc:
         rep.refused.append(f"CPU pinning ({_why(exc)})")
+    if cpu_latency:
+        why = _hold_cpu_latency(latency_device)
+        if why is None:
+            rep.granted.append("CPU idle latency 0")
+        else:
+            rep.refused.append(f"CPU idle latency 0 ({why}; the udev rule systemd/90-ductpaint-cpu-latency.rules "
+                               f"gives the ductpaint group write access to {latency_device})")
     return rep
 
 
+def _hold_cpu_latency(device: str) -> str | None:
+    """Open ``device`` and write a 0 µs latency request (kept while the file stays open); None or why not."""
+    global _latency_fd
+    if _latency_fd is not None:
+        _latency_holders.add(threading.get_ident())
+        return None
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return _why(exc)
+    try:
+        os.write(fd, struct.pack("=i", 0))  # a binary s32 in microseconds
+    except OSError as exc:
+        os.close(fd)
+        return _why(exc)
+    _latency_fd = fd
+    _latency_holders.add(threading.get_ident())
+    return None
+
+
+def _release_cpu_latency() -> None:
+    global _latency_fd
+    _latency_holders.discard(threading.get_ident())
+    if _latency_fd is not None and not _latency_holders:
+        with contextlib.suppress(OSError):
+            os.close(_latency_fd)
+        _latency_fd = None
+
+
 def undo_realtime() -> None:
-    """Back to normal scheduling on the calling thread (end of a job, tests)."""
+    """Back to normal scheduling on the calling thread and no CPU latency request (end of a job, tests)."""
+    _release_cpu_latency()
     with contextlib.suppress(PermissionError, OSError, AttributeError):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     with contextlib.suppress(OSError, AttributeError):

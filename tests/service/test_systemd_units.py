@@ -70,3 +70,18 @@ def test_can_network_and_link_files():
 
     cell = yaml.safe_load((ROOT / "config" / "cell.yaml").read_text())
     assert cell["bus"]["bitrate"] == int(net["CAN"]["BitRate"]) and cell["bus"]["channel"] == "can0"
+
+
+def test_cpu_latency_device_reaches_the_service():
+    """The control thread asks for CPU idle latency 0 (streamer/rt.py): the unit binds the device into its
+    private /dev and allows it, and the udev rule gives the service's group write access."""
+    s = _ini(UNITS / "ductpaint.service")["Service"]
+    assert s["PrivateDevices"] == "yes"  # still: only this one device is added
+    assert s["BindPaths"] == "-/dev/cpu_dma_latency"  # "-": a kernel without it does not fail the start
+    assert s["DeviceAllow"] == "/dev/cpu_dma_latency rw"
+    rule = [line for line in (UNITS / "90-ductpaint-cpu-latency.rules").read_text().splitlines()
+            if line and not line.startswith("#")]
+    assert rule == ['KERNEL=="cpu_dma_latency", GROUP="ductpaint", MODE="0660"']
+    from streamer.rt import CPU_LATENCY_DEVICE
+
+    assert CPU_LATENCY_DEVICE == "/dev/cpu_dma_latency"
