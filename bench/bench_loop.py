@@ -215,7 +215,7 @@ def virtual_speed(seconds: float) -> dict:
         if job.state == "done" or k > 10**6:
             break
         if k % 10 == 0:
-            job.snapshot()  # the 25 Hz snapshot at 4 ms
+            job.sample()  # the 25 Hz snapshot at 4 ms (the cycle hands over the sample)
     core_wall = time.perf_counter() - w0
     return {"plan_s": plan.duration_s, "job_s": job_s, "wall_s": wall, "plan_s_per_wall_s": plan.duration_s / wall,
             "streamer_update_us": core_wall / k * 1e6,

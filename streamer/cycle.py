@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from cell import CellConfig
-from streamer.job import Command, Inputs, Job, Outputs
+from streamer.job import Command, Inputs, Job, Outputs, Sample, state_dict
 from streamer.mailbox import CommandPort, Mailbox, Outbox
 from streamer.runrecord import TRACE_PERIOD_S
 
@@ -61,12 +61,21 @@ class CycleStats:
                 "lateness_ms": {"p50": pct(w, 50), "p99": pct(w, 99), "max": float(w.max() * 1e3) if n else 0.0},
                 "update_ms": {"p50": pct(u, 50), "p99": pct(u, 99), "max": float(u.max() * 1e3) if n else 0.0}}
 
-    def brief(self) -> dict[str, Any]:
-        """Cheap figures for the 25 Hz snapshot (no percentiles)."""
+    def brief(self) -> tuple[int, int, float, float]:
+        """The last cycle's figures for the 25 Hz snapshot, raw (see :func:`snapshot_dict`)."""
+        if not self.cycles:
+            return 0, self.overruns, 0.0, 0.0
         i = (self.cycles - 1) % STATS_WINDOW
-        return {"cycles": self.cycles, "overruns": self.overruns,
-                "compute_ms": round(float(self.compute_s[i]) * 1e3, 4) if self.cycles else 0.0,
-                "lateness_ms": round(float(self.late_s[i]) * 1e3, 4) if self.cycles else 0.0}
+        return self.cycles, self.overruns, float(self.compute_s[i]), float(self.late_s[i])
+
+
+def snapshot_dict(sample: tuple[Sample, tuple[int, int, float, float]]) -> dict[str, Any]:
+    """The …/state payload from what the cycle handed over: (the job's sample, the cycle's brief figures)."""
+    job, (cycles, overruns, compute, late) = sample
+    out = state_dict(job)
+    out["cycle"] = {"cycles": cycles, "overruns": overruns, "compute_ms": round(compute * 1e3, 4),
+                    "lateness_ms": round(late * 1e3, 4)}
+    return out
 
 
 class Cycle:
@@ -155,11 +164,11 @@ class Cycle:
         else:
             self.port.last_state = self.job.state
         if k % self._snap_every == 0:
-            snap = self.job.snapshot()
-            snap["cycle"] = self.stats.brief()
+            # the raw sample only: the I/O thread makes the dict (snapshot_dict), outside the cycle
+            snap = (self.job.sample(), self.stats.brief())
             self.mailbox.put(snap)
             if k % self._trace_every == 0:
-                outbox.post({"kind": "_trace", "snapshot": snap})
+                outbox.post({"kind": "_trace", "sample": snap})
             outbox.ring()  # the I/O thread publishes now, in this cycle's idle time
         elif out.events:
             outbox.ring()

@@ -21,7 +21,7 @@ import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -60,6 +60,65 @@ def _index_of_max(a: list[float]) -> int:
     if total != total:
         return next(i for i, x in enumerate(a) if x != x)
     return a.index(max(a))
+
+
+class Sample(NamedTuple):
+    """The job's state at one cycle, as handed over to the I/O thread (see :meth:`Job.sample`)."""
+
+    t: float
+    state: str
+    prepared: PreparedPlan | None
+    s: float | None
+    sd: float | None
+    speed: float
+    q_cmd: np.ndarray
+    q_act: np.ndarray | None
+    fe: np.ndarray
+    fe_max_job: float
+    gun_on: bool
+    flux_l_min: float
+    rings_done: int
+    faults: tuple[dict[str, Any], ...]
+    interrupted: dict[str, Any] | None
+    names: Sequence[str]  # the cell's joint names
+
+
+def _segment(prepared: PreparedPlan | None, s: float | None) -> dict[str, Any] | None:
+    if prepared is None or s is None:
+        return None
+    k = bisect.bisect_right(prepared.seg_starts, s) - 1
+    if k < 0:
+        return None
+    seg = prepared.plan.segments[k]
+    return {"kind": seg.kind, "ring": seg.ring, "pass": seg.pass_}
+
+
+def state_dict(x: Sample) -> dict[str, Any]:
+    """The state as plain JSON-able data (the …/state payload, without the cycle figures)."""
+    fe_abs = np.abs(x.fe)
+    k = _argmax_abs(x.fe) if fe_abs.size else 0
+    plan = x.prepared.plan if x.prepared else None
+    seg = _segment(x.prepared, x.s)
+    return {
+        "t": round(x.t, 6),
+        "state": x.state,
+        "plan": plan.name if plan else None,
+        "plan_time_s": round(x.s, 6) if x.s is not None else None,
+        "rate": round(x.sd, 6) if x.sd is not None else None,
+        "progress": round(x.s / plan.duration_s, 6) if (x.s is not None and plan) else None,
+        "segment": seg["kind"] if seg else None,
+        "ring": seg["ring"] if seg else None,
+        "pass": seg["pass"] if seg else None,
+        "speed_percent": round(x.speed * 100, 3),
+        "q_cmd": x.q_cmd.tolist(),
+        "q_act": x.q_act.tolist() if x.q_act is not None else None,
+        "following_error_max": {"value": float(fe_abs[k]) if fe_abs.size else 0.0,
+                                "joint": x.names[k], "job_max": x.fe_max_job},
+        "gun": {"on": x.gun_on, "flux_l_min": round(x.flux_l_min, 6)},
+        "rings_done": x.rings_done,
+        "faults": list(x.faults),
+        "interrupted": x.interrupted,
+    }
 
 
 @dataclass(frozen=True)
@@ -571,41 +630,20 @@ class Job:
 
     # --- the snapshot --------------------------------------------------------------------------------------------
     def segment(self) -> dict[str, Any] | None:
-        if self.prepared is None or self.ts is None:
-            return None
-        k = bisect.bisect_right(self.prepared.seg_starts, self.ts.state.s) - 1
-        if k < 0:
-            return None
-        seg = self.prepared.plan.segments[k]
-        return {"kind": seg.kind, "ring": seg.ring, "pass": seg.pass_}
+        return _segment(self.prepared, self.ts.state.s if self.ts else None)
+
+    def sample(self) -> Sample:
+        """What the state snapshot says, taken in a microsecond or two (copies of the arrays, references to
+        data that does not change): the cycle hands this over and the I/O thread makes the dict of it."""
+        r = self.ts.state if self.ts else None
+        return Sample(self.t, self.state, self.prepared, r.s if r else None, r.sd if r else None, self.speed,
+                      self.q_cmd.copy(), self.q_act.copy() if self.q_act is not None else None, self.fe.copy(),
+                      self.fe_max_job, self._gun_on, self._flux, len(self.rings_done), tuple(self.faults),
+                      self.interrupted, self.names)
 
     def snapshot(self) -> dict[str, Any]:
         """The state as plain JSON-able data (the …/state payload, without the cycle figures)."""
-        fe_abs = np.abs(self.fe)
-        k = _argmax_abs(self.fe) if fe_abs.size else 0
-        plan = self.prepared.plan if self.prepared else None
-        r = self.ts.state if self.ts else None
-        seg = self.segment()
-        return {
-            "t": round(self.t, 6),
-            "state": self.state,
-            "plan": plan.name if plan else None,
-            "plan_time_s": round(r.s, 6) if r else None,
-            "rate": round(r.sd, 6) if r else None,
-            "progress": round(r.s / plan.duration_s, 6) if (r and plan) else None,
-            "segment": seg["kind"] if seg else None,
-            "ring": seg["ring"] if seg else None,
-            "pass": seg["pass"] if seg else None,
-            "speed_percent": round(self.speed * 100, 3),
-            "q_cmd": self.q_cmd.tolist(),  # full floats: rounding element by element costs the cycle time
-            "q_act": self.q_act.tolist() if self.q_act is not None else None,
-            "following_error_max": {"value": float(fe_abs[k]) if fe_abs.size else 0.0, "joint": self.names[k],
-                                    "job_max": self.fe_max_job},
-            "gun": {"on": self._gun_on, "flux_l_min": round(self._flux, 6)},
-            "rings_done": len(self.rings_done),
-            "faults": list(self.faults),
-            "interrupted": self.interrupted,
-        }
+        return state_dict(self.sample())
 
     def summary(self) -> dict[str, Any]:
         plan = self.prepared.plan if self.prepared else None

@@ -17,7 +17,7 @@ from typing import Any
 
 from cell import CellConfig
 from streamer.clock import RealClock, VirtualClock
-from streamer.cycle import Cycle
+from streamer.cycle import Cycle, snapshot_dict
 from streamer.job import Job
 from streamer.mailbox import CommandPort, Mailbox, Outbox
 from streamer.rt import GcPaused, make_realtime, undo_realtime
@@ -66,10 +66,10 @@ class IoThread:
             self.outbox.wait(IO_IDLE_WAKE_S)
 
     def _publish_state(self) -> bool:
-        snap, self._seen = self.mailbox.take(self._seen)
-        if snap is None:
+        sample, self._seen = self.mailbox.take(self._seen)
+        if sample is None:
             return False
-        self.last_state = snap
+        self.last_state = snap = snapshot_dict(sample)
         if self.zio is not None:
             self.zio.publish_state(snap)
         return True
@@ -78,7 +78,7 @@ class IoThread:
         for ev in self.outbox.drain():
             if ev.get("kind") == "_trace":
                 if self.record is not None:
-                    self.record.trace(ev["snapshot"])
+                    self.record.trace(snapshot_dict(ev["sample"]))
                 continue
             self.events.append(ev)
             if self.record is not None:
