@@ -187,6 +187,9 @@ class Drivers:
         self._hi = np.array([j.position_max for j in cell.joints])
         self._window = np.array([j.following_error_window for j in cell.joints])
         self._lo_margin, self._hi_margin = self._lo - 1e-9, self._hi + 1e-9  # limits as write() checks them
+        # what write() converts with, per axis, as Python floats: limits, gain, offset
+        self._counts_of = (self._lo_margin.tolist(), self._hi_margin.tolist(), self._gain.tolist(),
+                           self._offset.tolist())
         self._gun_msg = can.Message(
             arbitration_id=0x200 + self._gun.node_id, data=bytearray(3), is_extended_id=False
         )
@@ -711,24 +714,23 @@ class Drivers:
         q = np.asarray(positions, dtype=float)
         if q.shape != (self._n,):
             raise DriveFault(f"write(): {q.shape} positions for {self._n} joints ({', '.join(self._names)})")
-        axes = self._axes
-        live_each = [ax.sm.state == cia402.OPERATION_ENABLED and ax.sm.request == cia402.ENABLE for ax in axes]
-        inside = (q >= self._lo_margin) & (q <= self._hi_margin)  # False for NaN too
-        if not inside.all():
-            # setpoints of axes that are not enabled are not sent (they get their actual position): not checked
-            bad = np.array(live_each) & ~inside
-            if bad.any():
-                i = int(np.flatnonzero(bad)[0])
-                j = self.cell.joints[i]
+        # ten values: plain floats cost a tenth of a numpy operation each. round() rounds half to even, as rint
+        targets = []
+        for ax, x, lo, hi, gain, offset in zip(self._axes, q.tolist(), *self._counts_of, strict=True):
+            sm = ax.sm
+            if sm.state != cia402.OPERATION_ENABLED or sm.request != cia402.ENABLE:
+                targets.append(ax.actual)  # not sent as a setpoint: the axis holds where it is; not checked
+            elif lo <= x <= hi:  # False for NaN too
+                targets.append(round(x * gain + offset))
+            else:
+                j = ax.joint
                 raise DriveFault(
-                    f"write(): joint {j.name} setpoint {q[i]} {j.unit} outside its limits "
+                    f"write(): joint {j.name} setpoint {x} {j.unit} outside its limits "
                     f"[{j.position_min:g}, {j.position_max:g}]: nothing sent"
                 )
-            q = np.where(inside, q, 0.0)  # never converted, but kept finite for the conversion below
         flux_raw = gun.flux_to_raw(self._gun, flux_l_min)
-        targets = np.rint(q * self._gain + self._offset).astype(np.int64).tolist()
-        for ax, t, on in zip(axes, targets, live_each, strict=True):
-            ax.target = t if on else ax.actual
+        for ax, t in zip(self._axes, targets, strict=True):
+            ax.target = t
         self._gun_on, self._gun_flux_raw = bool(gun_on), flux_raw
         self._send_rpdos(self._last_now or 0.0)
 
