@@ -51,7 +51,7 @@ def test_latency_refused_says_why_and_how_and_the_rest_is_unchanged(tmp_path):
     line = rep.line()
     assert "not granted" in line and "CPU idle latency 0 (No such file or directory" in line
     assert "90-ductpaint-cpu-latency.rules" in line  # how to get it
-    assert rep.granted == plain.granted  # the other settings as without the request
+    assert [g.split(" ")[0] for g in rep.granted] == [g.split(" ")[0] for g in plain.granted]  # the others
     assert rt._latency_fd is None
 
 
@@ -103,3 +103,52 @@ def test_the_kernel_takes_the_request():
     assert "CPU idle latency 0" in rep.granted
     assert during == 0
     assert current() == before
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="one CPU: nothing to move")
+def test_the_control_cpu_is_left_to_the_control_thread(tmp_path):
+    """Every other thread of the process is moved off the control thread's CPU while it runs, and gets its
+    CPUs back after; a second control thread never moves the first."""
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(b"")
+    cpus = os.sched_getaffinity(0)
+    stop = threading.Event()
+    bystander = threading.Thread(target=stop.wait, args=(30,))
+    bystander.start()
+    first_in, second_done, first_done = threading.Event(), threading.Event(), threading.Event()
+    seen = {}
+
+    def first():
+        seen["first"] = rt.make_realtime(cpu=max(cpus), latency_device=str(dev))
+        seen["first_cpus"] = os.sched_getaffinity(0)
+        seen["bystander_during"] = os.sched_getaffinity(bystander.native_id)
+        seen["main_during"] = os.sched_getaffinity(threading.main_thread().native_id)
+        first_in.set()
+        second_done.wait(10)
+        seen["first_after_second"] = os.sched_getaffinity(0)
+        rt.undo_realtime()
+        first_done.set()
+
+    def second():
+        first_in.wait(10)
+        rt.make_realtime(cpu=min(cpus), latency_device=str(dev))
+        rt.undo_realtime()
+        second_done.set()
+
+    threads = [threading.Thread(target=first), threading.Thread(target=second)]
+    try:
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(20)
+        after = os.sched_getaffinity(bystander.native_id)
+    finally:
+        stop.set()
+        bystander.join(5)
+    control = max(cpus)
+    assert seen["first_cpus"] == {control}
+    assert "other threads moved off it" in seen["first"].line()
+    assert control not in seen["bystander_during"] and control not in seen["main_during"]
+    assert seen["first_after_second"] == {control}  # the second control thread left the first alone
+    assert after == cpus  # given back
+    assert os.sched_getaffinity(0) == cpus
