@@ -190,6 +190,7 @@ class Drivers:
         # what write() converts with, per axis, as Python floats: limits, gain, offset
         self._counts_of = (self._lo_margin.tolist(), self._hi_margin.tolist(), self._gain.tolist(),
                            self._offset.tolist())
+        self._window_of = self._window.tolist()
         self._gun_msg = can.Message(
             arbitration_id=0x200 + self._gun.node_id, data=bytearray(3), is_extended_id=False
         )
@@ -670,25 +671,26 @@ class Drivers:
     def _feedback(self, now_s: float) -> Feedback:
         # the position sampled at SYNC k results from following the target taken at SYNC k-1; an axis that
         # is not enabled follows nothing: its "target" is its actual position, so its following error is 0
-        states = []
-        actual, followed = [], []
+        # ten values: plain floats (the same IEEE operations numpy would do, a tenth of the cost each)
+        states, pos, fe, over = [], [], [], []
         enabled = True
-        for ax in self._axes:
+        _, _, gains, offsets = self._counts_of
+        for i, (ax, gain, offset, window) in enumerate(zip(self._axes, gains, offsets, self._window_of,
+                                                            strict=True)):
             s = ax.sm.state
             states.append(s)
-            actual.append(ax.actual)
+            p = (ax.actual - offset) / gain
+            pos.append(p)
             if s == cia402.OPERATION_ENABLED:
-                followed.append(ax.target_followed)
+                e = (ax.target_followed - offset) / gain - p
+                fe.append(e)
+                if abs(e) > window:
+                    over.append(i)
             else:
-                followed.append(ax.actual)
+                fe.append(0.0)
                 enabled = False
-        counts = np.array((actual, followed), dtype=float)
-        both = (counts - self._offset) / self._gain  # (actual, target followed) in SI
-        pos = both[0]
-        self._positions = pos
-        fe = both[1] - pos
-        over = np.abs(fe) > self._window
-        for i in np.flatnonzero(over) if over.any() else ():
+        self._positions = positions = np.array(pos)
+        for i in over:
             ax = self._axes[i]
             key = "fe " + ax.joint.name
             if key not in self._faults and not ax.fe_reported:
@@ -704,7 +706,7 @@ class Drivers:
                 )
         events, self._events = self._events, []
         faulted = bool(self._faults) or cia402.FAULT in states or cia402.FAULT_REACTION in states
-        return Feedback(pos, tuple(states), enabled, faulted, fe, events, dict(self.counters))
+        return Feedback(positions, tuple(states), enabled, faulted, np.array(fe), events, dict(self.counters))
 
     def write(self, positions, gun_on: bool, flux_l_min: float) -> None:
         """Setpoints for the next SYNC (SI): pack and send the RPDOs. Axes not yet in operation enabled get
