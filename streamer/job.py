@@ -195,6 +195,7 @@ class Job:
         self.names = cell.joint_names
         self.q_min = np.array([j.position_min for j in cell.joints])
         self.q_max = np.array([j.position_max for j in cell.joints])
+        self._limits_of = (self.q_min.tolist(), self.q_max.tolist())  # plain floats for the per-cycle check
         self.lim = np.array([[j.velocity_max, j.acceleration_max, j.jerk_max] for j in cell.joints]).T
         dt = self.period_s
         self._inv_lim = 1.0 / (self.lim * np.array([[dt], [dt * dt], [dt**3]]))
@@ -609,9 +610,9 @@ class Job:
     # --- limits ------------------------------------------------------------------------------------------------
     def _monitor(self, q: np.ndarray) -> None:
         """Finite differences of the setpoints against the limits; the last guard on positions."""
-        out = (q < self.q_min) | (q > self.q_max)
-        if out.any():
-            i = int(np.flatnonzero(out)[0])
+        lo, hi = self._limits_of
+        i = next((i for i, (x, a, b) in enumerate(zip(q.tolist(), lo, hi, strict=True)) if x < a or x > b), -1)
+        if i >= 0:
             q[:] = np.clip(q, self.q_min, self.q_max)
             self._fault("limit_guard", f"joint {self.names[i]}: setpoint outside its position limits: held")
         i = self._hist_next

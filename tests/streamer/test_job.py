@@ -221,3 +221,28 @@ def test_reported_drive_events_that_are_not_faults(cell, plan):
     assert h.job.state == "running" and not h.job.faults
     drive = [e for e in out.events if e["kind"] == "drive"]
     assert [e["event"] for e in drive] == ["bad_frame", "heartbeat"] and drive[1]["joint"] == "j4"
+
+
+def test_a_setpoint_beyond_a_position_limit_is_held_and_faults(cell, plan):
+    """The last guard: the plan (made for the cell) runs on a job whose cell has j3's upper limit just below
+    the plan's path; the setpoint that would cross it is held at the limit, the job faults naming j3, the gun
+    closes, and no setpoint ever leaves the limits."""
+    import dataclasses
+
+    q3 = plan.q[:, 2]
+    mid = 0.5 * (q3.min() + q3.max())
+    tight = dataclasses.replace(cell, joints=tuple(
+        dataclasses.replace(j, position_max=mid) if i == 2 else j for i, j in enumerate(cell.joints)))
+    assert q3.max() > mid > q3.min()
+    h = Harness(tight, plan)
+    h.q = np.clip(h.q, [j.position_min for j in tight.joints], [j.position_max for j in tight.joints])
+    h.prepared = prepare_plan(plan, cell)
+    assert h.cmd("load").ok and h.cmd("enable").ok
+    h.run_until("ready")
+    assert h.cmd("start").ok
+    h.run_until("fault", limit_s=60.0)
+    f = h.job.faults[0]
+    assert f["source"] == "limit_guard" and "j3" in f["text"], f
+    assert not h.outs[-1].gun_on
+    q = np.array([o.positions for o in h.outs])
+    assert q[:, 2].max() <= mid  # held at the limit, never beyond
