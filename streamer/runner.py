@@ -26,7 +26,7 @@ from streamer.runrecord import RunRecord
 log = logging.getLogger("ductpaint.streamer")
 END_STATES = ("done", "stopped", "fault", "idle")
 STATE_PERIOD_S = 0.04
-STATE_SLACK_S = 0.01  # a snapshot that comes this much early is still published (wake-up jitter)
+STATE_SLACK_S = 0.01  # a snapshot this much early is still published (wake-up jitter of the I/O thread)
 IO_IDLE_WAKE_S = 0.05  # the I/O thread's wake-up when no cycle rings (the cycle rings at least at 25 Hz)
 _channels = itertools.count(1)
 
@@ -41,9 +41,9 @@ class IoThread:
     """Outside the cycle: events to the run record and …/event, the latest state to …/state at 25 Hz.
 
     It wakes when the cycle rings the outbox after its hand-over (so its work, and the GIL it holds, falls
-    in the cycle's idle time), or every ``IO_IDLE_WAKE_S`` when no cycle runs. The state goes out at most
-    at 25 Hz of wall time: in real time every snapshot the cycle hands over (one per 40 ms), in virtual time
-    one in many.
+    in the cycle's idle time), or every ``IO_IDLE_WAKE_S`` when no cycle runs. In real time every snapshot
+    the cycle hands over goes out (one per 40 ms: 25 Hz); in virtual time, where the cycle hands them over
+    many times faster, at most one per ``STATE_PERIOD_S - STATE_SLACK_S`` of wall time.
     """
 
     def __init__(self, outbox: Outbox, mailbox: Mailbox, record: RunRecord | None = None, zio: Any = None,
@@ -57,12 +57,12 @@ class IoThread:
         self._thread.start()
 
     def _loop(self) -> None:
-        next_state = 0.0
+        last = -1.0
         while not self._stop.is_set():
             self.flush()
             now = time.monotonic()
-            if now >= next_state - STATE_SLACK_S and self._publish_state():
-                next_state = max(next_state + STATE_PERIOD_S, now)
+            if now - last >= STATE_PERIOD_S - STATE_SLACK_S and self._publish_state():
+                last = now
             self.outbox.wait(IO_IDLE_WAKE_S)
 
     def _publish_state(self) -> bool:
