@@ -47,7 +47,6 @@ _AXIS = struct.Struct("<iH")  # target / actual position INTEGER32 + controlword
 _SHARED = struct.Struct("<ii")  # two targets in one RPDO (dummy mapping)
 _CW = struct.Struct("<H")
 _SW_ALERT = cia402.SW_FAULT | cia402.SW_FOLLOWING_ERROR
-_STOPPED_STATES = (cia402.FAULT, cia402.FAULT_REACTION)
 
 
 @dataclass(frozen=True)
@@ -181,16 +180,11 @@ class Drivers:
         self._rx: dict[int, tuple[str, int]] = {}
         self._network: _Network | None = None
         self._pairs: tuple[tuple[int, int], ...] = ()
-        self._gain = np.array([a.scaling.gain for a in self._axes])
-        self._offset = np.array([a.scaling.offset_counts for a in self._axes], dtype=float)
-        self._lo = np.array([j.position_min for j in cell.joints])
-        self._hi = np.array([j.position_max for j in cell.joints])
-        self._window = np.array([j.following_error_window for j in cell.joints])
-        self._lo_margin, self._hi_margin = self._lo - 1e-9, self._hi + 1e-9  # limits as write() checks them
-        # what write() converts with, per axis, as Python floats: limits, gain, offset
-        self._counts_of = (self._lo_margin.tolist(), self._hi_margin.tolist(), self._gain.tolist(),
-                           self._offset.tolist())
-        self._window_of = self._window.tolist()
+        # per axis, as plain floats: the limits as write() checks them, counts per SI unit, offset in counts
+        self._counts_of = ([j.position_min - 1e-9 for j in cell.joints], [j.position_max + 1e-9 for j in cell.joints],
+                           [float(a.scaling.gain) for a in self._axes],
+                           [float(a.scaling.offset_counts) for a in self._axes])
+        self._window_of = [float(j.following_error_window) for j in cell.joints]
         self._gun_msg = can.Message(
             arbitration_id=0x200 + self._gun.node_id, data=bytearray(3), is_extended_id=False
         )

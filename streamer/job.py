@@ -47,15 +47,10 @@ _DIFF = np.array([[0.0, 0.0, -1.0, 1.0], [0.0, 1.0, -2.0, 1.0], [-1.0, 3.0, -3.0
 _DIFF_AT = tuple(np.ascontiguousarray(_DIFF[:, [(r - p) % 4 for r in range(4)]]) for p in range(4))
 
 
-def _argmax_abs(v: np.ndarray) -> int:
-    """``np.argmax(np.abs(v))`` (the first largest; the first NaN if any) without releasing the GIL:
+def _index_of_max(a: list[float]) -> int:
+    """The index of the largest of ``a`` (the first NaN if any): ``np.argmax`` without releasing the GIL.
     ``np.argmax`` releases it, and a waiting thread (the I/O thread publishing on Zenoh) would then run inside
     the control cycle until it blocks or the interpreter's switch interval (5 ms) takes the GIL back."""
-    return _index_of_max(np.abs(v).tolist())
-
-
-def _index_of_max(a: list[float]) -> int:
-    """The index of the largest of ``a`` (the first NaN if any)."""
     total = sum(a)  # NaN if any is (the values are absolute: no inf - inf)
     if total != total:
         return next(i for i, x in enumerate(a) if x != x)
@@ -95,8 +90,8 @@ def _segment(prepared: PreparedPlan | None, s: float | None) -> dict[str, Any] |
 
 def state_dict(x: Sample) -> dict[str, Any]:
     """The state as plain JSON-able data (the …/state payload, without the cycle figures)."""
-    fe_abs = np.abs(x.fe)
-    k = _argmax_abs(x.fe) if fe_abs.size else 0
+    fe_abs = np.abs(x.fe).tolist()
+    k = _index_of_max(fe_abs) if fe_abs else 0
     plan = x.prepared.plan if x.prepared else None
     seg = _segment(x.prepared, x.s)
     return {
@@ -112,7 +107,7 @@ def state_dict(x: Sample) -> dict[str, Any]:
         "speed_percent": round(x.speed * 100, 3),
         "q_cmd": x.q_cmd.tolist(),
         "q_act": x.q_act.tolist() if x.q_act is not None else None,
-        "following_error_max": {"value": float(fe_abs[k]) if fe_abs.size else 0.0,
+        "following_error_max": {"value": fe_abs[k] if fe_abs else 0.0,
                                 "joint": x.names[k], "job_max": x.fe_max_job},
         "gun": {"on": x.gun_on, "flux_l_min": round(x.flux_l_min, 6)},
         "rings_done": x.rings_done,
