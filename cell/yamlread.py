@@ -33,15 +33,21 @@ def kind_of(v: Any) -> str:
     return type(v).__name__
 
 
+def read_text(path: str | Path, error: type[Exception] = ConfigError, what: str = "the file") -> str:
+    """The UTF-8 text of a file; an unreadable one raises ``error`` naming the file (``what`` it is)."""
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: {what} is not UTF-8 text") from None
+
+
 def read_yaml(path: str | Path, error: type[Exception] = ConfigError) -> Any:
     """Parse a YAML file; an unreadable or malformed file raises ``error`` with the line and column."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise error(f"{path}: not a text file (UTF-8 expected)") from None
+    text = read_text(path, error)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:

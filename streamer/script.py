@@ -23,6 +23,7 @@ from typing import Any
 
 import yaml
 
+from cell.yamlread import read_text
 from streamer.errors import StreamerError
 from streamer.job import VERBS, Command, Job
 
@@ -100,14 +101,7 @@ def _ordered(steps: list[Step], where: str) -> list[Step]:
 
 
 def load_script(path: str | Path) -> list[Step]:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise StreamerError(f"{p}: cannot read the script: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise StreamerError(f"{p}: the script is not UTF-8 text") from None
-    return parse_script(text, str(p))
+    return parse_script(read_text(path, StreamerError, "the script"), str(path))
 
 
 class ScriptFeed:
