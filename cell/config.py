@@ -103,6 +103,7 @@ class CellConfig:
     zenoh: ZenohConfig
     run_dir: Path
     source: Path | None = None
+    update_failure_cycles: int = 50  # the job's update failing this many cycles in a row disables the drives
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -226,7 +227,7 @@ def _zenoh(r: Reader, cell_name: str, base: Path) -> ZenohConfig:
     return ZenohConfig(mode, listen, connect, prefix, r.path_or_none("config_file", base))
 
 
-_TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "run_dir"}
+_TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "run_dir", "update_failure_cycles"}
 
 
 def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> CellConfig:
@@ -238,6 +239,7 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
     if not all(ch.isalnum() or ch in "-_" for ch in name):
         raise r.fail(f"use letters, digits, '-' and '_' only, got {name!r}", "name")
     period = r.num("period_s", 0.004, lo=0.001, hi=0.010)
+    update_failure_cycles = r.int("update_failure_cycles", 50, lo=1, hi=round(1.0 / period))
     jr = r.sub("joints")
     if not isinstance(jr.data, list) or not jr.data:
         raise jr.fail(f"expected a non-empty list of joints, got {kind_of(jr.data)}")
@@ -268,6 +270,7 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
         zenoh=_zenoh(zr, name, base),
         run_dir=run_dir,
         source=None,
+        update_failure_cycles=update_failure_cycles,
     )
 
 

@@ -4,6 +4,9 @@
 # virtual interface; everything else stays as here.
 name: cell1
 period_s: 0.004
+# the job's update failing this many cycles in a row (the cycle holds the last setpoints, gun closed)
+# disables the drives; 1 to 1 s of cycles
+update_failure_cycles: 50
 bus:
   interface: socketcan
   channel: can0

@@ -758,12 +758,13 @@ class Drivers:
         if the loop stops, both stop, and the nodes' heartbeat consumers stop the axes and close the gun."""
         if not self._booted:
             raise DriveFault("sync() before boot(): boot the drives first")
-        if (
-            not self._wrote
-        ):  # nothing written this cycle: hold the last setpoints, keep the state machines going
+        if not self._wrote:
+            # nothing written this cycle (the write failed): hold the last setpoints, keep the state machines
+            # going, close the gun (no paint without a setpoint the streamer stands behind)
             for ax in self._axes:
                 if not (ax.sm.enabled and ax.sm.request == cia402.ENABLE):
                     ax.target = ax.actual
+            self._gun_on, self._gun_flux_raw = False, 0
             self._send_rpdos(now_s)
         self._send(self._sync_msg, now_s)
         self._syncs += 1

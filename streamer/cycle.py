@@ -10,11 +10,21 @@ time (:class:`streamer.clock.VirtualClock`, in lock-step with ``drivers.sim``). 
 Zenoh, disk or logging: the snapshot goes to a latest-value :class:`Mailbox`, events to an :class:`Outbox`,
 replies to the :class:`CommandPort`. A cycle that ends after the next deadline is an overrun;
 ``overrun_limit`` overruns in a row are a fault (the job stops along the path, the gun closes).
+
+No exception ends the loop. Each stage is guarded on its own, so SYNC and the heartbeat go out every cycle
+whatever failed: a failing read, request, write, sync, hand-over or simulator step is a fault the job gets in
+its next update (it stops along the path, the gun closes). When ``job.update`` itself raises, the cycle
+holds the last setpoints with the gun closed for that cycle (the write still goes out), replies to the
+commands it took that they were not done, and hands the job the fault when ``update`` works again; after
+``cell.update_failure_cycles`` failures in a row it disables the drives. Every such fault names the stage
+and the exception (type, message, where) in an event and in the state.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from cell import CellConfig
-from streamer.job import Command, Inputs, Job, Outputs, Sample, state_dict
+from streamer.job import Command, Inputs, Job, Outputs, Reply, state_dict
 from streamer.mailbox import CommandPort, Mailbox, Outbox
 from streamer.runrecord import TRACE_PERIOD_S
 
@@ -69,13 +79,37 @@ class CycleStats:
         return self.cycles, self.overruns, float(self.compute_s[i]), float(self.late_s[i])
 
 
-def snapshot_dict(sample: tuple[Sample, tuple[int, int, float, float]]) -> dict[str, Any]:
-    """The …/state payload from what the cycle handed over: (the job's sample, the cycle's brief figures)."""
-    job, (cycles, overruns, compute, late) = sample
+def snapshot_dict(sample: tuple[Any, ...]) -> dict[str, Any]:
+    """The …/state payload from what the cycle handed over: (the job's sample, the cycle's brief figures
+    [, the cycle's own faults, holding]). ``holding``: ``job.update`` is failing and the cycle holds the
+    last setpoints with the gun closed; the state then says ``fault`` whatever the job's sample says."""
+    job, (cycles, overruns, compute, late) = sample[0], sample[1]
+    faults, holding = sample[2] if len(sample) > 2 else ((), False)
     out = state_dict(job)
     out["cycle"] = {"cycles": cycles, "overruns": overruns, "compute_ms": round(compute * 1e3, 4),
                     "lateness_ms": round(late * 1e3, 4)}
+    if faults:
+        out["faults"] = out["faults"] + list(faults)
+    if holding:
+        out["state"] = "fault"
+        out["gun"] = {"on": False, "flux_l_min": 0.0}
     return out
+
+
+def describe(stage: str, exc: BaseException) -> dict[str, str]:
+    """What failed, for a fault: the stage, the exception's type and message, and where it was raised (the
+    innermost frame, as package/module.py:line in function)."""
+    tb = traceback.extract_tb(exc.__traceback__)
+    where = ""
+    if tb:
+        f = tb[-1]
+        parts = f.filename.replace("\\", "/").split("/")
+        where = f"{'/'.join(parts[-2:])}:{f.lineno} in {f.name}"
+    return {"stage": stage, "type": type(exc).__name__, "message": str(exc), "where": where}
+
+
+def fault_text(d: dict[str, str]) -> str:
+    return f"{d['stage']} raised {d['type']}: {d['message']}" + (f" ({d['where']})" if d["where"] else "")
 
 
 class Cycle:
@@ -96,6 +130,12 @@ class Cycle:
         self.t0 = 0.0
         self._bus_error: str | None = None
         self._overrun_fault: str | None = None
+        self._cycle_error: str | None = None  # a hand-over or simulator step that failed: for the next update
+        self._job_error: str | None = None  # job.update failed: handed to the job when update works again
+        self.update_failures = 0  # job.update failures in a row
+        self.update_failure_cycles = cell.update_failure_cycles
+        self.faults: list[dict[str, str]] = []  # the cycle's own faults the job has not taken yet (state)
+        self._fault_keys: set[tuple[str, str, str]] = set()
         self.last: Outputs | None = None
         self.frames_sent = 0
 
@@ -119,11 +159,17 @@ class Cycle:
         try:
             fb = self.drv.read(now)
         except Exception as exc:  # a bus that fails is a fault of the job, never a crash of the loop
-            self._bus_error = f"bus error on read: {exc}"
-        commands = self.port.drain()
-        if self.script is not None:
-            commands = self.script(self.job, t_job) + commands
-        inp = Inputs(t=t_job, commands=commands, cycle_fault=self._bus_error or self._overrun_fault)
+            self._bus_error = f"bus error on read: {fault_text(self._raise('read', exc))}"
+        commands: list[Command] = []
+        try:
+            commands = self.port.drain()
+            if self.script is not None:
+                commands = self.script(self.job, t_job) + commands
+        except Exception as exc:
+            self._cycle_error = fault_text(self._raise("commands hand-over", exc))
+        inp = Inputs(t=t_job, commands=commands,
+                     cycle_fault=self._bus_error or self._overrun_fault or self._cycle_error,
+                     job_error=self._job_error)
         if fb is not None:
             inp.positions = fb.positions
             inp.following_error = fb.following_error
@@ -131,11 +177,22 @@ class Cycle:
             inp.faulted = bool(fb.faulted)
             inp.drive_events = fb.events
         u0 = time.perf_counter()
-        out = self.job.update(inp)
+        try:
+            out = self.job.update(inp)
+        except Exception as exc:
+            out = self._hold(exc, commands, fb)
+        else:
+            if self.faults:  # the job took the faults in this update: they are in its state now
+                self.update_failures = 0
+                self._job_error = None
+                self.faults.clear()
+            elif self._fault_keys and not self.job.faults:  # reset: the next failure is an event again
+                self._fault_keys.clear()
+            self._bus_error = self._overrun_fault = self._cycle_error = None
         update = time.perf_counter() - u0
-        self._bus_error = self._overrun_fault = None
         # each step on its own: a request or a write that fails must not cost the SYNC and the heartbeat (the
         # drives would stop on their heartbeat consumers); sync() without a write holds the last setpoints
+        # and closes the gun
         failed = []
         for req, joints in out.requests:
             try:
@@ -144,34 +201,21 @@ class Cycle:
                 else:
                     getattr(self.drv, req)()
             except Exception as exc:
-                failed.append(f"{req} request failed: {exc}")
+                failed.append(f"{req} request failed: {fault_text(self._raise(f'{req} request', exc))}")
         try:
             self.drv.write(out.positions, out.gun_on, out.flux_l_min)
         except Exception as exc:
-            failed.append(f"write failed: {exc}")
+            failed.append(f"write failed: {fault_text(self._raise('write', exc))}")
         try:
             self.drv.sync(now)
         except Exception as exc:
-            failed.append(f"sync failed: {exc}")
+            failed.append(f"sync failed: {fault_text(self._raise('sync', exc))}")
         if failed:
             self._bus_error = "bus error on write: " + "; ".join(failed)
-        # hand-over: never blocks
-        outbox = self.outbox
-        for ev in out.events:
-            outbox.post(ev)
-        if out.replies:
-            self.port.deliver(out.replies, self.job.state)
-        else:
-            self.port.last_state = self.job.state
-        if k % self._snap_every == 0:
-            # the raw sample only: the I/O thread makes the dict (snapshot_dict), outside the cycle
-            snap = (self.job.sample(), self.stats.brief())
-            self.mailbox.put(snap)
-            if k % self._trace_every == 0:
-                outbox.post({"kind": "_trace", "sample": snap})
-            outbox.ring()  # the I/O thread publishes now, in this cycle's idle time
-        elif out.events:
-            outbox.ring()
+        try:
+            self._hand_over(k, out)
+        except Exception as exc:  # the threads around miss a snapshot or an event; the cycle goes on
+            self._cycle_error = fault_text(self._raise("hand-over", exc))
         done = clock.now()
         if not clock.virtual:
             compute = done - woke
@@ -193,12 +237,72 @@ class Cycle:
             # the simulated devices answer this cycle's frames (lock-step). They stand for hardware, so their
             # step is outside the controller's compute time; with a real clock it runs in the loop's idle time
             s0 = time.perf_counter()
-            self.sim.step(now)
+            try:
+                self.sim.step(now)
+            except Exception as exc:
+                self._cycle_error = fault_text(self._raise("simulator step", exc))
             if not clock.virtual:
                 self.stats.sim_s[(self.stats.cycles - 1) % STATS_WINDOW] = time.perf_counter() - s0
         self.k = k + 1
         self.last = out
         return out
+
+    def _raise(self, stage: str, exc: BaseException) -> dict[str, str]:
+        """A fault of the cycle's own: an event (once per stage and exception type until the job has taken
+        it) and an entry in the state. Returns the description."""
+        d = describe(stage, exc)
+        key = (stage, d["type"], d["where"])
+        if key not in self._fault_keys:
+            self._fault_keys.add(key)
+            f = {"source": "cycle", "text": fault_text(d), "exception": d}
+            self.faults.append(f)
+            with contextlib.suppress(Exception):  # a broken outbox: the state still carries the fault
+                self.outbox.post({"t": round(self.k * self.period_s, 6), "kind": "fault", **f})
+        return d
+
+    def _hold(self, exc: Exception, commands: list[Command], fb: Any) -> Outputs:
+        """The outputs of a cycle whose ``job.update`` raised: the last setpoints, the gun closed, the commands
+        taken this cycle answered as not done; the drives disabled after ``update_failure_cycles`` in a row."""
+        self.update_failures += 1
+        text = fault_text(self._raise("job.update", exc))
+        self._job_error = f"the job's update failed: {text}"
+        if self.last is not None:
+            q = self.last.positions
+        elif fb is not None:
+            q = fb.positions
+        else:
+            q = self.drv.positions
+        requests: list[tuple[str, tuple[str, ...] | None]] = []
+        if self.update_failures == self.update_failure_cycles:
+            requests.append(("disable", None))
+            self._raise("job.update", RuntimeError(
+                f"job.update failed {self.update_failures} cycles in a row: holding position with the gun "
+                f"closed and disabling the drives (cell.update_failure_cycles = {self.update_failure_cycles})"))
+        replies = [Reply(c.token, False, "fault", f"not done: {text}") for c in commands]
+        return Outputs(q, False, 0.0, requests, replies, [])
+
+    def _hand_over(self, k: int, out: Outputs) -> None:
+        """Snapshot, events and replies to the threads around; never blocks."""
+        outbox = self.outbox
+        for ev in out.events:
+            outbox.post(ev)
+        holding = self.update_failures > 0
+        state = "fault" if holding else self.job.state
+        if out.replies:
+            self.port.deliver(out.replies, state)
+        else:
+            self.port.last_state = state
+        if k % self._snap_every == 0:
+            # the raw sample only: the I/O thread makes the dict (snapshot_dict), outside the cycle
+            sample = self.job.sample()
+            snap = ((sample, self.stats.brief(), (tuple(self.faults), holding)) if self.faults or holding
+                    else (sample, self.stats.brief()))
+            self.mailbox.put(snap)
+            if k % self._trace_every == 0:
+                outbox.post({"kind": "_trace", "sample": snap})
+            outbox.ring()  # the I/O thread publishes now, in this cycle's idle time
+        elif out.events or self.faults:
+            outbox.ring()
 
     def run(self, until: Callable[[Job], bool], max_job_s: float, on_cycle: Callable[[Cycle], None] | None = None,
             every: int = 50) -> None:

@@ -166,6 +166,7 @@ class Inputs:
     drive_events: Sequence[Any] = ()  # objects with node, joint, kind, text (drivers.DriveEvent)
     commands: Sequence[Command] = ()
     cycle_fault: str | None = None  # overrun streak, bus error: set by the cycle
+    job_error: str | None = None  # an earlier update raised (the cycle held the last setpoints): set by the cycle
 
 
 @dataclass
@@ -228,6 +229,7 @@ class Job:
         self._requests: list[tuple[str, tuple[str, ...] | None]] = []
         self.interrupted: dict[str, Any] | None = None  # a job restored after a crash (see restore)
         self._rewind_ring: int | None = None
+        self._sent: tuple[np.ndarray, float | None] = (self.q_cmd, None)  # the last setpoint returned, its s
 
     def restore(self, prepared: PreparedPlan, s: float, rings_done: Sequence[dict[str, Any]],
                 info: dict[str, Any]) -> None:
@@ -273,13 +275,30 @@ class Job:
                 k = _index_of_max(a)
                 if a[k] > self.fe_max_job:
                     self.fe_max_job, self.fe_max_joint = a[k], self.names[k]
+        if inp.job_error:
+            self._held(inp.job_error)
         self._check_faults(inp, fe_abs)
         replies = [self._command(c) for c in inp.commands]
         self._advance(inp)
         q = self._setpoint()
         self._gun(q)
         self._monitor(q)
+        self._sent = (q, self.ts.state.s if self.ts is not None else None)
         return Outputs(q, self._gun_on, self._flux, self._requests, replies, self._events)
+
+    def _held(self, text: str) -> None:
+        """An earlier update raised and the cycle held the last setpoint it got, gun closed: whatever that
+        update changed before it raised (the path parameter, the free move) is taken back to that setpoint, at
+        rest, so the next one continues from where the arm was held, without a jump. Then a fault as any."""
+        q, s = self._sent
+        self.q_cmd = q.copy()
+        if self.ts is not None and s is not None:
+            self.ts.reset(s)
+        if not self.free.finished:
+            self.free.start(q, np.zeros_like(q), np.zeros_like(q), None)
+        self._hist[:] = q  # held: at rest
+        self._hist_n, self._hist_next = 4, 0
+        self._fault("job", text)
 
     # --- events and state ----------------------------------------------------------------------------
     def _event(self, kind: str, **data: Any) -> None:
@@ -463,7 +482,7 @@ class Job:
             self._fault(kind, str(getattr(ev, "text", kind)), getattr(ev, "joint", None),
                         getattr(ev, "node", None))
         if inp.cycle_fault:
-            self._fault("bus" if "bus" in inp.cycle_fault else "cycle", inp.cycle_fault)
+            self._fault("bus" if inp.cycle_fault.startswith("bus error") else "cycle", inp.cycle_fault)
         if inp.faulted and self.state not in ("idle", "fault"):
             self._fault("drive", "a drive reports a fault (statusword)")
         if self.state in ("approach", *PATH_STATES, "paused", "stopped", "ready", "done"):
