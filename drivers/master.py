@@ -167,7 +167,9 @@ class Drivers:
         self._hb_seen: dict[int, float | None] = dict.fromkeys(self._node_names)
         self._hb_lost: set[int] = set()
         self._nmt: dict[int, int] = {}
-        self._next_master_hb: float | None = None
+        self._hb_t0: float | None = None  # the master heartbeat's grid: t0 + k·master_period_s (see sync)
+        self._hb_k = 0
+        self._hb_slack = cell.period_s / 2
         self._last_now: float | None = None
         self._wrote = False
         self._gun_on = False
@@ -323,7 +325,7 @@ class Drivers:
         self._hb_seen = dict.fromkeys(self._node_names)
         self._hb_lost.clear()
         self._faults.clear()
-        self._next_master_hb = None
+        self._hb_t0 = None
         self._last_now = None
         self._syncs = 0
         self._booted = True
@@ -439,6 +441,9 @@ class Drivers:
                 f"{sdo.who}: {eds.name} lacks 0x607D (software position limits): only the "
                 "streamer's limits protect the axis"
             )
+        # the first TPDO comes with the first SYNC, after the first cycle's RPDOs: until then the target sent to
+        # the (not enabled) axis is the position it stands at, read here, never a stale 0
+        ax.actual = ax.target = ax.target_in_effect = ax.target_followed = sdo.read(0x6064, 0)
 
     def _heartbeats(self, sdo: _Sdo, eds: Path) -> None:
         sdo.write(0x1017, 0, _ms(self._hb.node_period_s))
@@ -771,13 +776,18 @@ class Drivers:
         for ax in self._axes:
             ax.target_followed = ax.target_in_effect
             ax.target_in_effect = ax.target
-        if (
-            self._next_master_hb is None
-            or now_s >= self._next_master_hb
-            or now_s < self._next_master_hb - 1.0
-        ):
+        # the heartbeat on a fixed grid t0 + k·period from the first SYNC (never now + period: that drifts by a
+        # cycle's phase each time); half a cycle of slack for wake-up jitter and rounding; after a stall the
+        # missed ones are skipped, not sent in a burst; a clock that went back (a new run) restarts the grid
+        t0 = self._hb_t0
+        if t0 is None or now_s < t0 + self._hb_k * self._hb.master_period_s - 1.0:
+            self._hb_t0, self._hb_k = now_s, 0
             self._send(self._hb_msg, now_s)
-            self._next_master_hb = now_s + self._hb.master_period_s
+        else:
+            k = int((now_s - t0 + self._hb_slack) // self._hb.master_period_s)
+            if k > self._hb_k:
+                self._hb_k = k
+                self._send(self._hb_msg, now_s)
         self._wrote = False
 
     # --- axis requests (one step per cycle, never blocking) -------------------------------------------------

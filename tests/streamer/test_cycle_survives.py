@@ -102,12 +102,12 @@ def check_frames(cell, dec, st, k_fault: int) -> None:
     per_hb = round(cell.heartbeat.master_period_s / cell.period_s)
     sync_no = np.cumsum([cid == 0x080 for cid, _ in dec.frames])
     hb_at = [int(sync_no[i]) for i, (cid, _) in enumerate(dec.frames) if cid == HB_ID]
-    assert max(np.diff(hb_at)) <= per_hb + 1, np.unique(np.diff(hb_at))
+    assert hb_at[0] == 1 and np.diff(hb_at).tolist() == [per_hb] * (len(hb_at) - 1), np.unique(np.diff(hb_at))
     assert dec.gun_on[k_fault - 5:k_fault].any()  # it was painting
     assert not dec.gun_on[k_fault + 1:].any()  # closed in the fault's cycle or the next, and stays closed
     dt = cell.period_s
     vmax = np.array([j.velocity_max for j in cell.joints])
-    step = np.abs(np.diff(dec.q[1:], axis=0))
+    step = np.abs(np.diff(dec.q, axis=0))  # from the first SYNC: the targets before enable are the actual ones
     assert (step <= vmax * dt * 1.01 + 2 * quantum(cell)).all(), (step / (vmax * dt)).max(axis=0)
 
 
