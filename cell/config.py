@@ -16,6 +16,12 @@ from cell.yamlread import Reader, kind_of, read_yaml
 
 JOINT_KINDS = ("prismatic", "revolute")
 UNIT_OF_KIND = {"prismatic": "m", "revolute": "rad"}
+# the physical range of a joint's figures, per kind (m or rad; per s, s², s³): far beyond any arm of the
+# cell's class, and small enough that nothing built from them overflows
+_POSITION_MAX = {"prismatic": 100.0, "revolute": 20.0 * 3.141592653589793}
+_VELOCITY_MAX = {"prismatic": 10.0, "revolute": 100.0}
+_ACCELERATION_MAX = {"prismatic": 1000.0, "revolute": 10_000.0}
+_JERK_MAX = {"prismatic": 1e6, "revolute": 1e7}
 
 # CiA 402 quick stop option code (0x605A) values that stop the axis under control, and what each does; 0
 # (disable drive function: the axis coasts, a vertical axis falls onto its brake) and the manufacturer-specific
@@ -126,14 +132,14 @@ _JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign", "quick_stop_opt
 def _joint(r: Reader, base: Path) -> JointConfig:
     r.mapping(_JOINT_KEYS, _JOINT_REQUIRED)
     kind = r.str("kind", choices=JOINT_KINDS)
-    pmin = r.num("position_min")
-    pmax = r.num("position_max")
+    pmin = r.num("position_min", lo=-_POSITION_MAX[kind], hi=_POSITION_MAX[kind])
+    pmax = r.num("position_max", lo=-_POSITION_MAX[kind], hi=_POSITION_MAX[kind])
     if pmax <= pmin:
         raise r.fail(f"must be greater than position_min ({pmin:g}), got {pmax:g}", "position_max")
     sign = r.int("sign", 1)
     if sign not in (-1, 1):
         raise r.fail(f"must be 1 or -1, got {sign}", "sign")
-    counts = r.num("counts_per_unit", lo=0.0, lo_open=True)
+    counts = r.num("counts_per_unit", lo=0.0, lo_open=True, hi=1e9)
     offset = r.int("offset_counts", 0, lo=-(2**31), hi=2**31 - 1)
     for p in (pmin, pmax):
         c = sign * counts * p + offset
@@ -153,10 +159,10 @@ def _joint(r: Reader, base: Path) -> JointConfig:
         offset_counts=offset,
         position_min=pmin,
         position_max=pmax,
-        velocity_max=r.num("velocity_max", lo=0.0, lo_open=True),
-        acceleration_max=r.num("acceleration_max", lo=0.0, lo_open=True),
-        jerk_max=r.num("jerk_max", lo=0.0, lo_open=True),
-        following_error_window=r.num("following_error_window", lo=0.0, lo_open=True),
+        velocity_max=r.num("velocity_max", lo=0.0, lo_open=True, hi=_VELOCITY_MAX[kind]),
+        acceleration_max=r.num("acceleration_max", lo=0.0, lo_open=True, hi=_ACCELERATION_MAX[kind]),
+        jerk_max=r.num("jerk_max", lo=0.0, lo_open=True, hi=_JERK_MAX[kind]),
+        following_error_window=r.num("following_error_window", lo=0.0, lo_open=True, hi=pmax - pmin),
         eds=r.path_or_none("eds", base),
         quick_stop_option=option,
     )

@@ -61,7 +61,12 @@ def test_round_trip_through_yaml(tmp_path, cell_yaml_text):
         (lambda d: d["joints"][3].update(name="j1"), "joints[3]", "used twice"),
         (lambda d: d["joints"][0].update(position_max=-1.0), "joints[0].position_max", "greater than"),
         (lambda d: d["joints"][0].update(sign=0), "joints[0].sign", "1 or -1"),
-        (lambda d: d["joints"][0].update(counts_per_unit=1e10), "joints[0].counts_per_unit", "INTEGER32"),
+        (lambda d: d["joints"][0].update(counts_per_unit=1e9, position_max=3.0), "joints[0].counts_per_unit",
+         "INTEGER32"),
+        (lambda d: d["joints"][0].update(counts_per_unit=1e10), "joints[0].counts_per_unit", "must be <= 1e+09"),
+        (lambda d: d["joints"][0].update(position_max=1e308), "joints[0].position_max", "must be <= 100"),
+        (lambda d: d["joints"][5].update(velocity_max=1e6), "joints[5].velocity_max", "must be <= 100"),
+        (lambda d: d["joints"][0].update(jerkmax=8.0), "joints[0].jerkmax", "did you mean 'jerk_max'?"),
         (lambda d: d.update(period_s=0.02), "period_s", "must be <= 0.01"),
         (lambda d: d["gun"].update(flux_max_l_min=0.01), "gun.flux_max_l_min", "greater than"),
         (lambda d: d["bus"].update(bitrate=True), "bus.bitrate", "expected an integer"),
@@ -111,7 +116,7 @@ def test_quick_stop_option_per_joint_defaults_to_2(tmp_path, cell_yaml_text):
 def test_unreadable_and_invalid_yaml(tmp_path):
     with pytest.raises(ConfigError, match="cannot read"):
         load_cell(tmp_path / "missing.yaml")
-    with pytest.raises(ConfigError, match=r"line 2, column \d+: not valid YAML"):
+    with pytest.raises(ConfigError, match=r"cell\.yaml:2:\d+: not valid YAML: [^\n]+$"):
         _load(tmp_path, "name: a\n  joints: [\n")
     with pytest.raises(ConfigError, match=r"\(top level\): expected a mapping"):
         _load(tmp_path, "- 1\n- 2\n")
