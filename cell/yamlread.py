@@ -70,7 +70,7 @@ def kind_of(v: Any) -> str:
     return type(v).__name__
 
 
-def _short(path: str | Path) -> str:
+def short_path(path: str | Path) -> str:
     """A path as an error names it (a 3 000-character one shortened, so the line stays readable)."""
     s = str(path)
     return s if len(s) <= 200 else f"{s[:80]}…{s[-80:]} ({len(s)} characters)"
@@ -92,25 +92,25 @@ def read_bytes(path: str | Path, error: type[Exception] = ConfigError, what: str
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
         if exc.errno == errno.EISDIR:
-            raise error(f"{_short(path)}: {what} is a folder, not a file") from None
-        raise error(f"{_short(path)}: cannot read {what}: {os_reason(exc)}") from None
+            raise error(f"{short_path(path)}: {what} is a folder, not a file") from None
+        raise error(f"{short_path(path)}: cannot read {what}: {os_reason(exc)}") from None
     try:
         st = os.fstat(fd)
         if stat.S_ISDIR(st.st_mode):
-            raise error(f"{_short(path)}: {what} is a folder, not a file")
+            raise error(f"{short_path(path)}: {what} is a folder, not a file")
         if not stat.S_ISREG(st.st_mode):
-            raise error(f"{_short(path)}: {what} is not a regular file (a pipe, socket or device)")
+            raise error(f"{short_path(path)}: {what} is not a regular file (a pipe, socket or device)")
         if st.st_size > max_bytes:
-            raise error(f"{_short(path)}: {what} is {st.st_size} bytes, more than the {max_bytes} this reads")
+            raise error(f"{short_path(path)}: {what} is {st.st_size} bytes, more than the {max_bytes} this reads")
         chunks, size = [], 0
         while chunk := os.read(fd, 1 << 20):
             chunks.append(chunk)
             size += len(chunk)
             if size > max_bytes:  # grew while being read
-                raise error(f"{_short(path)}: {what} is more than the {max_bytes} bytes this reads")
+                raise error(f"{short_path(path)}: {what} is more than the {max_bytes} bytes this reads")
         return b"".join(chunks)
     except OSError as exc:
-        raise error(f"{_short(path)}: cannot read {what}: {os_reason(exc)}") from None
+        raise error(f"{short_path(path)}: cannot read {what}: {os_reason(exc)}") from None
     finally:
         os.close(fd)
 
@@ -122,7 +122,7 @@ def read_text(path: str | Path, error: type[Exception] = ConfigError, what: str 
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise error(f"{_short(path)}: {what} is not UTF-8 text (byte {exc.start})") from None
+        raise error(f"{short_path(path)}: {what} is not UTF-8 text (byte {exc.start})") from None
 
 
 def parse_yaml(text: str, where: str, error: type[Exception] = ConfigError) -> Any:
@@ -163,7 +163,7 @@ def check_shape(data: Any, where: str, error: type[Exception] = ConfigError) -> 
 
 def read_yaml(path: str | Path, error: type[Exception] = ConfigError, max_bytes: int = MAX_BYTES) -> Any:
     """Read and parse a YAML file (:func:`read_text`, :func:`parse_yaml`); every fault one line."""
-    return parse_yaml(read_text(path, error, max_bytes=max_bytes), _short(path), error)
+    return parse_yaml(read_text(path, error, max_bytes=max_bytes), short_path(path), error)
 
 
 class Reader:

@@ -33,6 +33,9 @@ import numpy as np
 import yaml
 
 from cell import CellConfig
+from cell.config import UNIT_OF_KIND
+from cell.yamlread import os_reason, short_path
+from plans._reader import Reader, kind_of, many, read_bytes, read_yaml
 from plans.errors import PlanError
 
 FORMAT = "ductpaint-plan"
@@ -41,8 +44,11 @@ MANIFEST = "manifest.yaml"
 ARRAYS = "arrays.npz"
 SEGMENT_KINDS = ("entry", "ring", "transition", "exit")
 PASSES = ("A", "B")
-_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml where built: the manifest of a long plan
-_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # has thousands of segments and gun events
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml where built: the manifest of a long plan
+# has thousands of segments and gun events (read with libyaml too, by cell.yamlread)
+MANIFEST_MAX_BYTES = 64 << 20
+ARRAYS_MAX_BYTES = 2 << 30
+DURATION_MAX_S = 86_400.0  # a day: no job is longer
 LIMIT_TOLERANCE = 0.01  # a trajectory may touch a limit; 1 % over is refused
 _REL = 1e-9
 
@@ -341,130 +347,85 @@ def load_plan(folder: str | Path, cell: CellConfig | None = None) -> Plan:
     """Read and validate a plan; with ``cell``, also check it against the cell's joints and limits."""
     folder = Path(folder)
     mpath = folder / MANIFEST
-    where = str(mpath)
-    if not folder.is_dir():
-        raise PlanError(f"{folder}: not a plan folder (expected {MANIFEST} and {ARRAYS} inside)")
     try:
-        raw = yaml.load(mpath.read_text(encoding="utf-8"), Loader=_LOADER)
-    except OSError as exc:
-        raise PlanError(f"{where}: cannot read: {exc.strerror or exc}") from None
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise PlanError(f"{where}: not valid YAML ({exc})") from None
-    m = _M(where, raw)
-    m.mapping()
-    fmt = m.get("format", str)
+        is_dir = folder.is_dir()
+    except OSError as exc:  # a name too long, a loop of links
+        raise PlanError(f"{short_path(folder)}: cannot read the plan folder: {os_reason(exc)}") from None
+    if not is_dir:
+        raise PlanError(f"{short_path(folder)}: not a plan folder (expected {MANIFEST} and {ARRAYS} inside)")
+    where = short_path(mpath)
+    m = Reader(where, read_yaml(mpath, max_bytes=MANIFEST_MAX_BYTES))
+    m.mapping(_TOP_KEYS, _TOP_KEYS)
+    fmt = m.data["format"]
     if fmt != FORMAT:
-        raise m.fail("format", f"expected {FORMAT!r}, got {fmt!r}")
-    version = m.get("version", int)
+        raise m.fail(f"expected {FORMAT!r}, got {kind_of(fmt)}", "format")
+    version = m.int("version")
     if version != VERSION:
-        raise m.fail("version", f"plan format version {version} is not supported (this reads {VERSION})")
-    name = m.get("name", str)
+        raise m.fail(f"plan format version {version} is not supported (this reads {VERSION})", "version")
+    name = m.str("name")
     joints = _joints(m)
     arrays = m.sub("arrays")
-    arrays.mapping()
-    file = arrays.get("file", str)
-    if "/" in file or "\\" in file or file.startswith("."):
-        raise arrays.fail("file", f"must be a file name inside the plan folder, got {file!r}")
-    sha = arrays.get("sha256", str)
+    arrays.mapping({"file", "sha256", "samples"}, {"file", "sha256", "samples"})
+    file = arrays.str("file")
+    if "/" in file or "\\" in file or file.startswith(".") or "\0" in file:
+        raise arrays.fail(f"must be a file name inside the plan folder, got {file!r}", "file")
+    sha = arrays.str("sha256")
     apath = folder / file
-    try:
-        data = apath.read_bytes()
-    except OSError as exc:
-        raise PlanError(f"{apath}: cannot read: {exc.strerror or exc}") from None
+    data = read_bytes(apath, "the arrays", ARRAYS_MAX_BYTES)
     actual = hashlib.sha256(data).hexdigest()
     if actual != sha:
-        raise PlanError(f"{apath}: checksum mismatch (manifest says {sha[:12]}…, file is {actual[:12]}…): "
+        raise PlanError(f"{short_path(apath)}: checksum mismatch (manifest says {sha[:12]}…, file is {actual[:12]}…): "
                         "the arrays were changed or truncated; plan again or restore the file")
     t, q, qd = _read_arrays(apath, data, len(joints))
-    samples = arrays.get("samples", int)
+    samples = arrays.int("samples", lo=2)
     if samples != t.shape[0]:
-        raise arrays.fail("samples", f"manifest says {samples} samples, arrays have {t.shape[0]}")
+        raise arrays.fail(f"manifest says {samples} samples, arrays have {t.shape[0]}", "samples")
     _check_times(apath, t)
-    duration = m.get("duration_s", (int, float))
-    if not math.isclose(float(duration), float(t[-1]), rel_tol=1e-9, abs_tol=1e-9):
-        raise m.fail("duration_s", f"says {duration} s but the trajectory ends at {t[-1]:.6f} s")
+    duration = m.num("duration_s", lo=0.0, lo_open=True, hi=DURATION_MAX_S)
+    if not math.isclose(duration, float(t[-1]), rel_tol=1e-9, abs_tol=1e-9):
+        raise m.fail(f"says {duration} s but the trajectory ends at {t[-1]:.6f} s", "duration_s")
     segments = _segments(m, float(t[-1]))
     gun = _gun_events(m, float(t[-1]))
-    made_by = m.get("made_by", dict)
-    figures = m.get("figures", dict)
-    created = m.get("created", str)
+    made_by, figures = (m.data[k] if isinstance(m.data[k], dict) else _not_mapping(m, k)
+                        for k in ("made_by", "figures"))
+    created = m.data["created"]
+    if not isinstance(created, str):
+        raise m.fail(f"expected a date and time (a string), got {kind_of(created)}", "created")
     plan = Plan(name, joints, t, q, qd, segments, gun, made_by, figures, created)
     if cell is not None:
-        check_against_cell(plan, cell, where=str(folder))
+        check_against_cell(plan, cell, where=short_path(folder))
     return plan
 
 
-class _M:
-    """Key access into the manifest with the key path in every error."""
-
-    def __init__(self, where: str, data: Any, path: str = "") -> None:
-        self.where, self.data, self.path = where, data, path
-
-    def fail(self, key: str | None, reason: str) -> PlanError:
-        k = f"{self.path}.{key}" if (self.path and key) else (key or self.path or "(top level)")
-        return PlanError(f"{self.where}: {k}: {reason}")
-
-    def mapping(self) -> None:
-        if not isinstance(self.data, dict):
-            raise self.fail(None, f"expected a mapping, got {type(self.data).__name__}")
-
-    def get(self, key: str, types: type | tuple[type, ...], optional: bool = False) -> Any:
-        if key not in self.data:
-            if optional:
-                return None
-            raise self.fail(key, "missing key")
-        v = self.data[key]
-        bad_bool = isinstance(v, bool) and bool not in (types if isinstance(types, tuple) else (types,))
-        if bad_bool or not isinstance(v, types):
-            names = "/".join(x.__name__ for x in (types if isinstance(types, tuple) else (types,)))
-            raise self.fail(key, f"expected {names}, got {type(v).__name__} ({v!r:.40})")
-        return v
-
-    def num(self, key: str, optional: bool = False) -> float | None:
-        v = self.get(key, (int, float), optional)
-        if v is None:
-            return None
-        if not math.isfinite(v):
-            raise self.fail(key, f"must be finite, got {v}")
-        return float(v)
-
-    def sub(self, key: str | int) -> _M:
-        if isinstance(key, int):
-            return _M(self.where, self.data[key], f"{self.path}[{key}]")
-        if key not in self.data:
-            raise self.fail(key, "missing key")
-        return _M(self.where, self.data[key], f"{self.path}.{key}" if self.path else key)
-
-    def items(self, key: str) -> list[_M]:
-        v = self.get(key, list)
-        sub = _M(self.where, v, f"{self.path}.{key}" if self.path else key)
-        out = [sub.sub(i) for i in range(len(v))]
-        for it in out:
-            it.mapping()
-        return out
+_TOP_KEYS = {"format", "version", "name", "created", "made_by", "duration_s", "joints", "arrays", "segments",
+             "gun_events", "figures"}
+_JOINT_KEYS = {"name", "kind", "unit", "position_min", "position_max", "velocity_max", "acceleration_max",
+               "jerk_max"}
 
 
-def _joints(m: _M) -> tuple[JointSpec, ...]:
+def _not_mapping(m: Reader, key: str) -> dict:
+    raise m.fail(f"expected a mapping, got {kind_of(m.data[key])}", key)
+
+
+def _joints(m: Reader) -> tuple[JointSpec, ...]:
     out = []
     names = set()
-    for jm in m.items("joints"):
-        name = jm.get("name", str)
+    for jm in m.items("joints", min_length=1):
+        jm.mapping(_JOINT_KEYS, _JOINT_KEYS)
+        name = jm.str("name")
         if name in names:
-            raise jm.fail("name", f"joint {name!r} listed twice")
+            raise jm.fail(f"joint {name!r} listed twice", "name")
         names.add(name)
-        kind = jm.get("kind", str)
-        if kind not in ("prismatic", "revolute"):
-            raise jm.fail("kind", f"must be prismatic or revolute, got {kind!r}")
-        spec = JointSpec(name, kind, *(jm.num(k) for k in (
-            "position_min", "position_max", "velocity_max", "acceleration_max", "jerk_max")))
-        if spec.position_max <= spec.position_min:
-            raise jm.fail("position_max", "must be greater than position_min")
-        for k in ("velocity_max", "acceleration_max", "jerk_max"):
-            if getattr(spec, k) <= 0:
-                raise jm.fail(k, "must be positive")
-        out.append(spec)
-    if not out:
-        raise m.fail("joints", "a plan needs at least one joint")
+        kind = jm.str("kind", choices=("prismatic", "revolute"))
+        unit = UNIT_OF_KIND[kind]
+        if jm.data["unit"] != unit:
+            raise jm.fail(f"a {kind} joint is in {unit}, got {kind_of(jm.data['unit'])}: plans are in SI "
+                          "units (m, rad)", "unit")
+        pmin, pmax = jm.num("position_min"), jm.num("position_max")
+        if pmax <= pmin:
+            raise jm.fail("must be greater than position_min", "position_max")
+        limits = (jm.num(k, lo=0.0, lo_open=True) for k in ("velocity_max", "acceleration_max", "jerk_max"))
+        out.append(JointSpec(name, kind, pmin, pmax, *limits))
     return tuple(out)
 
 
@@ -508,64 +469,63 @@ def _check_times(apath: Path, t: np.ndarray) -> None:
                         f"(t = {t[k]:.6f} s then {t[k + 1]:.6f} s)")
 
 
-def _segments(m: _M, duration: float) -> tuple[Segment, ...]:
+def _segments(m: Reader, duration: float) -> tuple[Segment, ...]:
     out: list[Segment] = []
     prev_end = 0.0
-    for sm in m.items("segments"):
-        kind = sm.get("kind", str)
-        if kind not in SEGMENT_KINDS:
-            raise sm.fail("kind", f"must be one of {', '.join(SEGMENT_KINDS)}, got {kind!r}")
+    for sm in m.items("segments", min_length=1):
+        sm.mapping(_SEGMENT_KEYS, {"kind", "t_start", "t_end"})
+        kind = sm.str("kind", choices=SEGMENT_KINDS)
         t0, t1 = sm.num("t_start"), sm.num("t_end")
         if not (0.0 <= t0 < t1 <= duration * (1 + _REL) + 1e-9):
-            raise sm.fail("t_end", f"segment [{t0:g}, {t1:g}] s is empty or outside the plan [0, {duration:g}] s")
+            raise sm.fail(f"segment [{t0:g}, {t1:g}] s is empty or outside the plan [0, {duration:g}] s", "t_end")
         if t0 < prev_end - 1e-9:
-            raise sm.fail("t_start", f"segment starts at {t0:g} s, before the previous one ends ({prev_end:g} s)")
+            raise sm.fail(f"segment starts at {t0:g} s, before the previous one ends ({prev_end:g} s)", "t_start")
         prev_end = t1
-        pass_ = sm.get("pass", str, optional=True)
-        if pass_ is not None and pass_ not in PASSES:
-            raise sm.fail("pass", f"must be A or B, got {pass_!r}")
-        ring = sm.get("ring", int, optional=True)
-        if ring is not None and ring < 0:
-            raise sm.fail("ring", f"must be >= 0, got {ring}")
+        pass_ = None if sm.data.get("pass") is None else sm.str("pass", choices=PASSES)
+        ring = sm.opt_int("ring", lo=0)
         if kind == "ring" and ring is None:
-            raise sm.fail("ring", "a ring segment needs its ring index")
-        speed = sm.num("nozzle_speed_m_s", optional=True)
-        if speed is not None and speed <= 0:
-            raise sm.fail("nozzle_speed_m_s", f"must be positive, got {speed:g}")
+            raise sm.fail("a ring segment needs its ring index", "ring")
+        speed = sm.opt_num("nozzle_speed_m_s", lo=0.0, lo_open=True, hi=10.0)
         out.append(Segment(kind, t0, t1, pass_, ring, speed))
+    if not any(s.kind == "ring" for s in out):
+        raise m.fail("the plan paints no ring (no segment of kind ring)", "segments")
     return tuple(out)
 
 
-def _gun_events(m: _M, duration: float) -> tuple[GunEvent, ...]:
+_SEGMENT_KEYS = {"kind", "t_start", "t_end", "pass", "ring", "nozzle_speed_m_s"}
+
+
+def _gun_events(m: Reader, duration: float) -> tuple[GunEvent, ...]:
     out: list[GunEvent] = []
     for i, em in enumerate(m.items("gun_events")):
+        em.mapping({"t", "on", "flux_l_min", "ring"}, {"t", "on", "flux_l_min"})
         t = em.num("t")
         if not 0.0 <= t <= duration:
-            raise em.fail("t", f"gun event at {t:g} s is outside the plan [0, {duration:g}] s")
-        on = em.get("on", bool)
-        flux = em.num("flux_l_min")
-        ring = em.get("ring", int, optional=True)
+            raise em.fail(f"gun event at {t:g} s is outside the plan [0, {duration:g}] s", "t")
+        on = em.bool("on")
+        flux = em.num("flux_l_min", lo=0.0, hi=100.0)
+        ring = em.opt_int("ring", lo=0)
         if out and t <= out[-1].t:
-            raise em.fail("t", f"gun events out of order: {t:g} s after {out[-1].t:g} s")
+            raise em.fail(f"gun events out of order: {t:g} s after {out[-1].t:g} s", "t")
         expected_on = i % 2 == 0
         if on != expected_on:
-            raise em.fail("on", f"expected an {'on' if expected_on else 'off'} event (events alternate on, off)")
+            raise em.fail(f"expected an {'on' if expected_on else 'off'} event (events alternate on, off)", "on")
         if on and flux <= 0:
-            raise em.fail("flux_l_min", f"an on event needs a positive flux, got {flux:g}")
+            raise em.fail(f"an on event needs a positive flux, got {flux:g}", "flux_l_min")
         out.append(GunEvent(t, on, flux, ring))
     if out and out[-1].on:
-        raise m.fail("gun_events", f"the gun is left on at the end of the plan (last event at {out[-1].t:g} s)")
+        raise m.fail(f"the gun is left on at the end of the plan (last event at {out[-1].t:g} s)", "gun_events")
     return tuple(out)
 
 
 def check_against_cell(plan: Plan, cell: CellConfig, where: str = "plan") -> None:
     """Refuse a plan made for other joints, for looser limits, or that leaves the cell's limits.
 
-    Raises one :class:`PlanError` whose message has one line per problem.
+    Raises one :class:`PlanError`: the first problem "(and N more)", all of them in ``problems_of(exc)``.
     """
     problems = plan_problems(plan, cell, where)
     if problems:
-        raise PlanError("\n".join(problems))
+        raise many(PlanError, problems)
 
 
 def plan_problems(plan: Plan, cell: CellConfig, where: str = "plan") -> list[str]:

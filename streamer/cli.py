@@ -1,8 +1,11 @@
 """The ``ductpaint`` command line: one console script, a subcommand per job.
 
 Each subcommand lives in ``streamer/commands/<name>.py`` with ``add_parser(subparsers)`` and ``run(args)``.
-``run`` returns the exit status. Bad input raises one of the project's error families; here it becomes one
-line on stderr and exit status 2, never a traceback.
+``run`` returns the exit status. Bad input raises one of the project's error families, and a file that cannot
+be read or written raises an ``OSError`` naming it; here either becomes one line on stderr and exit status 2,
+never a traceback (several faults: the first and "(and N more)"; with ``--json`` stdout also gets
+``{"ok": false, "error": ..., "problems": [...]}`` listing them all). Any other exception is a bug and shows
+its traceback; ``--debug`` shows the traceback of every error.
 """
 
 from __future__ import annotations
@@ -11,9 +14,11 @@ import argparse
 import importlib
 import json
 import sys
+import traceback
 from collections.abc import Sequence
 
 from cell import ConfigError
+from cell.yamlread import os_reason, problems_of, short_path
 from drivers import DriveFault
 from plans.errors import PlanError
 from streamer.errors import StreamerError
@@ -38,9 +43,13 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ductpaint", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show the traceback of any error")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
         importlib.import_module(f"streamer.commands.{name}").add_parser(sub)
+    for p in sub.choices.values():  # also after the subcommand (SUPPRESS: absent there keeps the top's value)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show the traceback of any error")
     return parser
 
 
@@ -51,16 +60,32 @@ def emit_json(obj: object) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = None
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:
-        for line in str(exc).splitlines() or [type(exc).__name__]:
-            print(f"ductpaint: {line}", file=sys.stderr)
-        return EXIT_USAGE
+        return _refuse(args, argv, problems_of(exc))
+    except OSError as exc:
+        if exc.filename is None:  # not about a file the user named: a bug or the system, show it whole
+            raise
+        return _refuse(args, argv, [f"{short_path(exc.filename)}: {os_reason(exc)}"])
     except KeyboardInterrupt:
         print("ductpaint: interrupted", file=sys.stderr)
         return 130
+
+
+def _refuse(args: argparse.Namespace | None, argv: Sequence[str], problems: list[str]) -> int:
+    """One line on stderr for a refusal (several faults: the first and how many more); exit status 2."""
+    if getattr(args, "debug", False) or (args is None and "--debug" in argv):
+        traceback.print_exc()
+    lines = [" ".join(p.split()) or "error" for p in problems]  # one line each, whatever the message held
+    first = lines[0] if len(lines) == 1 else f"{lines[0]} (and {len(lines) - 1} more)"
+    print(f"ductpaint: {first}", file=sys.stderr)
+    if getattr(args, "json", False):
+        emit_json({"ok": False, "error": first, "problems": lines})
+    return EXIT_USAGE
 
 
 if __name__ == "__main__":

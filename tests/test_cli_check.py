@@ -68,10 +68,11 @@ def test_corrupted_plan_is_refused_in_one_line(tmp_path, plan_dir):
     (bad / ARRAYS).write_bytes(data[: len(data) // 2])
     r = ductpaint("check", str(bad), "--cell", str(CELL_YAML), "--json")
     assert r.returncode == 2
-    assert r.stdout == ""
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "checksum mismatch" in lines[0], r.stderr
     assert "Traceback" not in r.stderr
+    out = json.loads(r.stdout)  # --json: the refusal as one object too
+    assert out["ok"] is False and lines[0] == f"ductpaint: {out['error']}" and out["problems"] == [out["error"]]
 
 
 def test_bad_cell_names_the_key(tmp_path):
@@ -87,11 +88,22 @@ def test_plan_for_another_cell_is_refused(tmp_path, plan_dir):
     text = CELL_YAML.read_text().replace("velocity_max: 1.2", "velocity_max: 0.2")
     small = tmp_path / "cell.yaml"
     small.write_text(text)
-    r = ductpaint("check", str(plan_dir), "--cell", str(small))
+    r = ductpaint("check", str(plan_dir), "--cell", str(small), "--json")
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 7  # one line per revolute joint whose assumed limit is looser than the cell's
-    assert all("the plan assumed velocity_max = 1.2 rad, the cell allows 0.2" in ln for ln in lines)
+    assert len(lines) == 1 and lines[0].endswith(" (and 6 more)"), r.stderr
+    problems = json.loads(r.stdout)["problems"]
+    assert len(problems) == 7  # one per revolute joint whose assumed limit is looser than the cell's
+    assert all("the plan assumed velocity_max = 1.2 rad, the cell allows 0.2" in p for p in problems)
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    bad = tmp_path / "cell.yaml"
+    bad.write_text("name: [")
+    for args in (["--debug", "check", "--cell", str(bad)], ["check", "--cell", str(bad), "--debug"]):
+        r = ductpaint(*args)
+        assert r.returncode == 2 and "Traceback" in r.stderr, r.stderr
+        assert r.stderr.strip().splitlines()[-1].startswith(f"ductpaint: {bad}:2:1: not valid YAML"), r.stderr
 
 
 @pytest.mark.parametrize("args", [["check"], ["chekc"], ["check", "--cell"], []])

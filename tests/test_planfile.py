@@ -14,6 +14,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from cell.yamlread import problems_of
 from plans.errors import PlanError
 from plans.planfile import ARRAYS, MANIFEST, GunEvent, Plan, load_plan, save_plan
 from plans.synthetic import synthetic_plan
@@ -171,8 +172,10 @@ def test_all_problems_are_reported(tmp_path, plan, cell):
     q[260, 1] = -0.5
     with pytest.raises(PlanError) as err:
         load_plan(_save(tmp_path, _with(plan, q=q)), cell)
-    lines = str(err.value).splitlines()
-    assert any("joint j1" in ln for ln in lines) and any("joint j2" in ln for ln in lines)
+    msg = str(err.value)
+    problems = problems_of(err.value)
+    assert "\n" not in msg and msg == f"{problems[0]} (and {len(problems) - 1} more)", msg
+    assert any("joint j1" in p for p in problems) and any("joint j2" in p for p in problems)
 
 
 def test_gun_events_outside_and_out_of_order(tmp_path, plan):
@@ -207,6 +210,34 @@ def test_arrays_file_must_stay_inside_the_folder(tmp_path, plan):
     _edit_manifest(folder, lambda m: m["arrays"].update(file="../elsewhere.npz"))
     with pytest.raises(PlanError, match=r"arrays\.file: must be a file name inside the plan folder"):
         load_plan(folder)
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    (lambda m: m.update(segments=[]), r"manifest\.yaml: segments: expected at least 1 item, got 0$"),
+    (lambda m: m.update(segments=[s for s in m["segments"] if s["kind"] != "ring"]),
+     r"manifest\.yaml: segments: the plan paints no ring"),
+    (lambda m: m["joints"][0].update(unit="mm"),
+     r"manifest\.yaml: joints\[0\]\.unit: a prismatic joint is in m, got a string \('mm'\)"),
+    (lambda m: m["joints"][5].update(unit="deg"), r"joints\[5\]\.unit: a revolute joint is in rad"),
+    (lambda m: m.update(duration=1.0), r"manifest\.yaml: duration: unknown key \(did you mean 'duration_s'\?\)"),
+    (lambda m: m["segments"][0].update(t_stat=0.0), r"segments\[0\]\.t_stat: unknown key \(did you mean 't_start'"),
+    (lambda m: m["joints"][0].update(velocity_max=1e308), r"joints\[0\]\.velocity_max: must be within"),
+])
+def test_manifest_refusals(tmp_path, plan, edit, match):
+    """A plan that paints nothing, a unit that is not the joint's SI unit, an unknown key: refused, one line."""
+    folder = _save(tmp_path, plan)
+    _edit_manifest(folder, edit)
+    with pytest.raises(PlanError, match=match) as err:
+        load_plan(folder)
+    assert "\n" not in str(err.value)
+
+
+def test_several_unknown_keys_are_one_line(tmp_path, plan):
+    folder = _save(tmp_path, plan)
+    _edit_manifest(folder, lambda m: m.update(a=1, b=2, c=3))
+    with pytest.raises(PlanError, match=r": a: unknown key \(allowed: .*\) \(and 2 more\)$") as err:
+        load_plan(folder)
+    assert len(problems_of(err.value)) == 3
 
 
 # --- property tests ------------------------------------------------------------------------------------------
