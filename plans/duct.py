@@ -63,6 +63,10 @@ _N_THETA = 4096  # samples of the outlet's radial function
 BLEND_M = 0.02  # default fillet-to-edge blending (σ of a Gaussian along the outlet's wall) [m]
 _N_X = 20001  # samples of the arc-length table
 TWO_PI = 2.0 * math.pi
+# generic bounds of a duct file's figures (the range a building's ducts span, with room): they keep the
+# geometry finite; the planner's envelope (the ducts it promises to paint) is narrower
+LENGTH_MAX_M = 20.0  # each straight, the bend's length along x, the S-offset
+SECTION_MAX_M = 5.0  # the inlet's diameter, the outlet's corner coordinates and fillet radii
 
 
 def _smooth(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -396,7 +400,7 @@ def _outlet(r: Reader) -> Outlet:
         got = f"{len(cr.data)} points" if isinstance(cr.data, list) else kind_of(cr.data)
         raise cr.fail(f"expected a list of 4 corner points [u, v], got {got}")
     corners = np.array([_point(cr, i) for i in range(4)])
-    radii = np.array(r.num_list("corner_radii_m", length=4, lo=0.0, lo_open=True))
+    radii = np.array(r.num_list("corner_radii_m", length=4, lo=0.0, lo_open=True, hi=SECTION_MAX_M))
     edges = np.roll(corners, -1, axis=0) - corners
     cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
     if np.all(cross < 0):  # clockwise: same shape, turn it round
@@ -421,7 +425,7 @@ def _point(r: Reader, i: int) -> list[float]:
     sub = r.sub(i)
     if not isinstance(sub.data, list) or len(sub.data) != 2:
         raise sub.fail(f"expected a point [u, v] in metres, got {kind_of(sub.data)}")
-    return [check_num(sub, k, x, None, None, False) for k, x in enumerate(sub.data)]
+    return [check_num(sub, k, x, -SECTION_MAX_M, SECTION_MAX_M, False) for k, x in enumerate(sub.data)]
 
 
 def parse_duct(data, file: str = "<duct>", standoff_m: float = DEFAULT_STANDOFF_M) -> Duct:
@@ -431,20 +435,20 @@ def parse_duct(data, file: str = "<duct>", standoff_m: float = DEFAULT_STANDOFF_
     name = r.str("name")
     c = r.sub("centreline")
     c.mapping(_CENTRELINE, _CENTRELINE)
-    a = c.num("inlet_straight_m", lo=0.0)
-    lb = c.num("bend_length_m", lo=0.0, lo_open=True)
-    co = c.num("outlet_straight_m", lo=0.0)
-    h = c.num("offset_m")
+    a = c.num("inlet_straight_m", lo=0.0, hi=LENGTH_MAX_M)
+    lb = c.num("bend_length_m", lo=0.0, lo_open=True, hi=LENGTH_MAX_M)
+    co = c.num("outlet_straight_m", lo=0.0, hi=LENGTH_MAX_M)
+    h = c.num("offset_m", lo=-LENGTH_MAX_M, hi=LENGTH_MAX_M)
     inlet = r.sub("inlet")
     inlet.mapping({"diameter_m"}, {"diameter_m"})
-    dia = inlet.num("diameter_m", lo=0.0, lo_open=True)
+    dia = inlet.num("diameter_m", lo=0.0, lo_open=True, hi=SECTION_MAX_M)
     outlet = _outlet(r.sub("outlet"))
     blend = r.sub("outlet").num("blend_m", BLEND_M, lo=0.005, hi=0.1)
     x_len = a + lb + co
     m = r.sub_or_empty("morph")
     m.mapping({"start_m", "end_m"}, set())
-    start = m.num("start_m", 0.0, lo=0.0)
-    end = m.num("end_m", x_len, lo=0.0)
+    start = m.num("start_m", 0.0, lo=0.0, hi=3 * LENGTH_MAX_M)
+    end = m.num("end_m", x_len, lo=0.0, hi=3 * LENGTH_MAX_M)
     try:
         duct = Duct(name, a, lb, co, h, dia, outlet, 0.0, 1.0, blend_m=blend)
     except PlanError as exc:

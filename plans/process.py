@@ -119,7 +119,7 @@ def parse_process(data: Any, file: str = "<process>") -> Process:
     if e.has("curvature_per_m") != e.has("efficiency"):
         raise e.fail("give both curvature_per_m and efficiency (a table), or neither")
     if e.has("curvature_per_m"):
-        k = e.num_list("curvature_per_m", lo=0.0)
+        k = e.num_list("curvature_per_m", lo=0.0, hi=1000.0)
         eta = e.num_list("efficiency", lo=0.0, lo_open=True)
         if len(k) != len(eta):
             raise e.fail(f"has {len(eta)} values for {len(k)} curvatures", "efficiency")

@@ -15,11 +15,11 @@ interlacing, segments, gun events, totals, with the sha256 of the arrays) and ``
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import hashlib
 import io
 import math
-import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -28,10 +28,12 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cell.yamlread import short_path
 from plans import interlacing
+from plans._reader import Reader, kind_of, read_bytes, read_yaml
 from plans.duct import Duct
 from plans.errors import PlanError
-from plans.planfile import _atomic_write, _plain
+from plans.planfile import ARRAYS_MAX_BYTES, MANIFEST_MAX_BYTES, _atomic_write, _plain
 from plans.process import Process
 from plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
 from plans.speeds import axis_rate_factor, ring_speeds
@@ -382,49 +384,93 @@ def save_tasks(plan: TaskPlan, folder: str | Path, made_by: dict[str, Any] | Non
 
 
 def load_tasks(folder: str | Path) -> TaskPlan:
-    """Read a task plan saved by :func:`save_tasks`; checks format, version, checksum and shapes."""
+    """Read a task plan saved by :func:`save_tasks`; checks every key, the checksum and the arrays' shapes.
+
+    A damaged folder raises :class:`PlanError` in one line naming the file and the key."""
     folder = Path(folder)
     mpath = folder / MANIFEST
-    try:
-        m = yaml.safe_load(mpath.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise PlanError(f"{mpath}: cannot read: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise PlanError(f"{mpath}: not valid YAML ({exc})") from None
-    if not isinstance(m, dict) or m.get("format") != FORMAT:
-        raise PlanError(f"{mpath}: not a task plan (format {FORMAT!r} expected)")
-    if m.get("version") != VERSION:
-        raise PlanError(f"{mpath}: version {m.get('version')!r} is not supported (this reads {VERSION})")
+    m = Reader(short_path(mpath), read_yaml(mpath, max_bytes=MANIFEST_MAX_BYTES))
+    if not isinstance(m.data, dict) or m.data.get("format") != FORMAT:
+        raise PlanError(f"{short_path(mpath)}: not a task plan (format {FORMAT!r} expected)")
+    m.mapping(_TOP_KEYS, _TOP_KEYS - {"warnings", "figures", "made_by", "created"})
+    if m.data["version"] != VERSION:
+        raise m.fail(f"version {kind_of(m.data['version'])} is not supported (this reads {VERSION})", "version")
+    ar = m.sub("arrays")
+    ar.mapping({"file", "sha256", "samples"}, {"sha256", "samples"})
     apath = folder / ARRAYS
-    try:
-        data = apath.read_bytes()
-    except OSError as exc:
-        raise PlanError(f"{apath}: cannot read: {exc.strerror or exc}") from None
+    data = read_bytes(apath, "the task arrays", ARRAYS_MAX_BYTES)
     sha = hashlib.sha256(data).hexdigest()
-    if sha != m["arrays"]["sha256"]:
-        raise PlanError(f"{apath}: checksum mismatch (manifest {m['arrays']['sha256'][:12]}…, file "
+    if sha != ar.str("sha256"):
+        raise PlanError(f"{short_path(apath)}: checksum mismatch (manifest {ar.data['sha256'][:12]}…, file "
                         f"{sha[:12]}…): the arrays were changed or truncated; plan again")
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             arrays = {k: np.asarray(z[k]) for k in ARRAY_NAMES}
-    except (KeyError, ValueError, OSError, zipfile.BadZipFile) as exc:
-        raise PlanError(f"{apath}: cannot read the arrays ({exc})") from None
-    n = arrays["t"].shape[0]
+    except Exception as exc:  # numpy and zipfile raise many kinds for a damaged file
+        raise PlanError(f"{short_path(apath)}: cannot read the arrays ({type(exc).__name__}: {exc})") from None
+    n = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
     for k, a in arrays.items():
-        if a.shape[0] != n:
-            raise PlanError(f"{apath}: array {k} has {a.shape[0]} samples, t has {n}")
-    proc = Process(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in m["process"].items()})
-    segs = []
-    for s in m["segments"]:
-        s = dict(s)
-        if "pass" in s:
-            s["pass_"] = s.pop("pass")
-        for key in ("plane_point", "plane_normal"):
-            if key in s:
-                s[key] = tuple(s[key])
-        segs.append(TaskSegment(**s))
-    events = tuple(GunEvent(**e) for e in m["gun_events"])
-    il = m["interlacing"]
-    return TaskPlan(**arrays, segments=tuple(segs), gun_events=events, process=proc, duct_name=m["duct"],
-                    c=il["c"], d=il["d"], pitch_m=il["pitch_m"], offset_m=il["offset_m"],
-                    warnings=tuple(m.get("warnings", [])), figures=m.get("figures", {}))
+        if a.ndim == 0 or a.shape[0] != n or a.dtype.kind not in "biuf":
+            raise PlanError(f"{short_path(apath)}: array {k} has shape {a.shape} and dtype {a.dtype}, expected "
+                            f"{n} numeric samples like t")
+    if ar.int("samples") != n:
+        raise ar.fail(f"manifest says {ar.data['samples']} samples, arrays have {n}", "samples")
+    il = m.sub("interlacing")
+    il.mapping({"c", "d", "pitch_m", "offset_m"}, {"c", "d", "pitch_m", "offset_m"})
+    segs = tuple(_task_segment(sr) for sr in m.items("segments", min_length=1))
+    events = []
+    for er in m.items("gun_events"):
+        er.mapping({"t", "on", "flux_l_min", "ring"}, {"t", "on", "flux_l_min", "ring"})
+        events.append(GunEvent(er.num("t", lo=0.0), er.bool("on"), er.num("flux_l_min", lo=0.0, hi=100.0),
+                               er.int("ring", lo=-1)))
+    warnings = m.data.get("warnings", [])
+    if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
+        raise m.fail(f"expected a list of strings, got {kind_of(warnings)}", "warnings")
+    figures = m.data.get("figures", {})
+    if not isinstance(figures, dict):
+        raise m.fail(f"expected a mapping, got {kind_of(figures)}", "figures")
+    return TaskPlan(**arrays, segments=segs, gun_events=tuple(events), process=_process(m.sub("process")),
+                    duct_name=m.str("duct"), c=il.num("c", lo=0.0, hi=1.0), d=il.num("d", lo=0.0, hi=1.0),
+                    pitch_m=il.num("pitch_m", lo=0.0, lo_open=True, hi=10.0),
+                    offset_m=il.num("offset_m", lo=-10.0, hi=10.0), warnings=tuple(warnings), figures=figures)
+
+
+_TOP_KEYS = {"format", "version", "duct", "created", "made_by", "interlacing", "process", "arrays", "segments",
+             "gun_events", "warnings", "figures"}
+_SEGMENT_KEYS = {"kind", "i_start", "i_end", "t_start", "t_end", "pass", "ring", "direction", "speed_m_s",
+                 "plane_point", "plane_normal"}
+
+
+def _task_segment(r: Reader) -> TaskSegment:
+    r.mapping(_SEGMENT_KEYS, {"kind", "i_start", "i_end", "t_start", "t_end"})
+    point, normal = (None if r.data.get(k) is None else tuple(r.num_list(k, length=3, lo=-1000.0, hi=1000.0))
+                     for k in ("plane_point", "plane_normal"))
+    return TaskSegment(
+        kind=r.str("kind", choices=("entry", "ring", "transition", "exit")),
+        i_start=r.int("i_start", lo=0), i_end=r.int("i_end", lo=0),
+        t_start=r.num("t_start", lo=0.0), t_end=r.num("t_end", lo=0.0),
+        pass_=None if r.data.get("pass") is None else r.str("pass", choices=("A", "B")),
+        ring=r.opt_int("ring", lo=0), direction=r.opt_int("direction", lo=-1, hi=1),
+        speed_m_s=r.opt_num("speed_m_s", lo=0.0, hi=10.0), plane_point=point, plane_normal=normal)
+
+
+def _process(r: Reader) -> Process:
+    """The process as the task plan recorded it (every field, of its type; the ranges were checked when the
+    process file was read)."""
+    fields = {f.name: f.default for f in dataclasses.fields(Process) if f.name != "source"}
+    r.mapping(set(fields), set(fields))
+    kw: dict[str, Any] = {}
+    for k, default in fields.items():
+        if isinstance(default, bool):
+            kw[k] = r.bool(k)
+        elif isinstance(default, int):
+            kw[k] = r.int(k, lo=1)
+        elif isinstance(default, str):
+            kw[k] = r.str(k)
+        elif isinstance(default, tuple):
+            kw[k] = tuple(r.num_list(k))
+        elif default is None:
+            kw[k] = r.opt_num(k)
+        else:
+            kw[k] = r.num(k)
+    return Process(**kw)

@@ -192,7 +192,7 @@ def test_unreadable_files(tmp_path):
         load_duct(tmp_path / "missing.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: [unclosed\n")
-    with pytest.raises(PlanError, match=r"bad.yaml: line \d+, column \d+: not valid YAML"):
+    with pytest.raises(PlanError, match=r"bad.yaml:\d+:\d+: not valid YAML: [^\n]+$"):
         load_duct(bad)
     bad.write_text("- just\n- a list\n")
     with pytest.raises(PlanError, match=r"bad.yaml: \(top level\): expected a mapping"):
@@ -224,3 +224,16 @@ def test_yaml_round_trip_of_the_reference(tmp_path):
     p = tmp_path / "d.yaml"
     p.write_text(yaml.safe_dump(reference_doc()))
     assert load_duct(p).length_m == pytest.approx(load_duct(DUCT_YAML).length_m)
+
+
+@pytest.mark.parametrize(("section", "key", "value"), [
+    ("centreline", "inlet_straight_m", 1e308), ("centreline", "bend_length_m", 1e308),
+    ("centreline", "offset_m", -1e308), ("inlet", "diameter_m", 1e308), ("morph", "end_m", 1e308),
+    ("centreline", "outlet_straight_m", 10**400),
+])
+def test_huge_figures_are_refused_by_their_bounds(section, key, value):
+    """1e308 once gave an OverflowError, "SVD did not converge" or minutes of work: now its bound refuses it."""
+    doc = copy.deepcopy(reference_doc())
+    doc[section][key] = value
+    with pytest.raises(PlanError, match=rf"^m\.yaml: {section}\.{key}: must be (<=|>=|within)"):
+        parse_duct(doc, "m.yaml")

@@ -6,6 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
+import yaml
 
 from plans.errors import PlanError
 from plans.process import Process
@@ -79,3 +80,22 @@ def test_not_a_task_folder(tmp_path):
     (tmp_path / MANIFEST).write_text("format: something-else\n")
     with pytest.raises(PlanError, match="not a task plan"):
         load_tasks(tmp_path)
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    (lambda m: m.pop("segments"), r"tasks\.yaml: segments: missing key"),
+    (lambda m: m["gun_events"][0].pop("t"), r"gun_events\[0\]\.t: missing key"),
+    (lambda m: m["process"].update(width_m="wide"), r"process\.width_m: expected a number"),
+    (lambda m: m["process"].pop("entry_m"), r"process\.entry_m: missing key"),
+    (lambda m: m["segments"][0].update(kind=3), r"segments\[0\]\.kind: expected a non-empty string"),
+    (lambda m: m.update(interlacing=[1, 2]), r"interlacing: expected a mapping"),
+    (lambda m: m["arrays"].update(sha256=None), r"arrays\.sha256: expected a non-empty string"),
+])
+def test_damaged_manifest_is_one_plan_error(plan, tmp_path, edit, match):
+    """load_tasks once raised KeyError or TypeError on these."""
+    folder = save_tasks(plan, tmp_path / "t")
+    m = yaml.safe_load((folder / MANIFEST).read_text())
+    edit(m)
+    (folder / MANIFEST).write_text(yaml.safe_dump(m))
+    with pytest.raises(PlanError, match=match):
+        load_tasks(folder)
