@@ -15,19 +15,17 @@ time). Commands are fed to the job in the cycle itself, so a script run in virtu
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from cell.yamlread import read_text
+from cell.yamlread import Reader, parse_yaml, read_text
 from streamer.errors import StreamerError
 from streamer.job import VERBS, Command, Job
 
 SCRIPT_VERBS = tuple(v for v in VERBS if v not in ("load", "status"))
+MAX_TIME_S = 86_400.0  # a day of job time: no job is longer
 
 
 @dataclass(frozen=True)
@@ -54,31 +52,35 @@ def parse_script(text: str, where: str = "<script>") -> list[Step]:
 
 
 def _from_yaml(text: str, where: str) -> list[Step]:
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise StreamerError(f"{where}: not valid YAML ({exc})") from None
+    data = parse_yaml(text, where, StreamerError)
     if not isinstance(data, list):
         raise StreamerError(f"{where}: expected a list of {{t: <seconds>, cmd: <command>}}")
     steps = []
-    for i, item in enumerate(data):
-        if not isinstance(item, dict) or "t" not in item or "cmd" not in item:
-            raise StreamerError(f"{where}: item {i}: expected {{t: <seconds>, cmd: <command>}}, got {item!r:.60}")
-        rest = [] if "percent" not in item else [item["percent"]]
-        extra = set(item) - {"t", "cmd", "percent"}
-        if extra:
-            raise StreamerError(f"{where}: item {i}: unknown keys {', '.join(sorted(map(str, extra)))}")
-        steps.append(_step(item["t"], item["cmd"], rest, f"{where}: item {i}"))
+    for i, v in enumerate(data):
+        item = _Reader(where, v, f"item {i}")
+        item.mapping({"t", "cmd", "percent"}, {"t", "cmd"})
+        t = item.num("t", lo=0.0, hi=MAX_TIME_S)
+        verb = item.str("cmd", choices=SCRIPT_VERBS)
+        if verb == "speed":
+            steps.append(Step(t, verb, {"percent": item.num("percent", lo=10.0, hi=120.0)}))
+        elif item.has("percent"):
+            raise item.fail(f"{verb} takes no percent", "percent")
+        else:
+            steps.append(Step(t, verb))
     return _ordered(steps, where)
 
 
-def _step(t: Any, verb: Any, rest: list[Any], where: str) -> Step:
+class _Reader(Reader):
+    error = StreamerError
+
+
+def _step(t: str, verb: str, rest: list[str], where: str) -> Step:
     try:
         tf = float(t)
-    except (TypeError, ValueError):
+    except ValueError:
         raise StreamerError(f"{where}: time {t!r} is not a number of seconds") from None
-    if not math.isfinite(tf) or tf < 0:
-        raise StreamerError(f"{where}: time {t!r} must be a finite number of seconds >= 0")
+    if not 0 <= tf <= MAX_TIME_S:  # NaN fails too
+        raise StreamerError(f"{where}: time {t!r} must be a number of seconds in [0, {MAX_TIME_S:g}]")
     if verb not in SCRIPT_VERBS:
         raise StreamerError(f"{where}: unknown command {verb!r}; a script may use {', '.join(SCRIPT_VERBS)}")
     args: dict[str, Any] = {}
@@ -87,13 +89,13 @@ def _step(t: Any, verb: Any, rest: list[Any], where: str) -> Step:
             raise StreamerError(f"{where}: speed needs a percentage, e.g. '60 speed 50'")
         try:
             args["percent"] = float(rest[0])
-        except (TypeError, ValueError):
+        except ValueError:
             raise StreamerError(f"{where}: speed {rest[0]!r} is not a number") from None
         if not 10 <= args["percent"] <= 120:
             raise StreamerError(f"{where}: speed {args['percent']:g} % is outside 10–120 %")
     elif rest:
-        raise StreamerError(f"{where}: {verb} takes no argument, got {' '.join(map(str, rest))!r}")
-    return Step(tf, str(verb), args)
+        raise StreamerError(f"{where}: {verb} takes no argument, got {' '.join(rest)!r}")
+    return Step(tf, verb, args)
 
 
 def _ordered(steps: list[Step], where: str) -> list[Step]:

@@ -70,10 +70,17 @@ def test_script_text_and_yaml(tmp_path):
     ("10 speed\n", ":1: speed needs a percentage"),
     ("10 speed 200\n", ":1: speed 200 % is outside"),
     ("10 pause now\n", ":1: pause takes no argument"),
-    ("-5 pause\n", "must be a finite number of seconds >= 0"),
-    ("- {t: 1}\n", "item 0: expected {t: <seconds>, cmd: <command>}"),
-    ("- {t: 1, cmd: stop, when: now}\n", "item 0: unknown keys when"),
-    ("- [\n", "not valid YAML"),
+    ("-5 pause\n", ":1: time '-5' must be a number of seconds in [0, 86400]"),
+    ("nan pause\n", ":1: time 'nan' must be a number of seconds in [0, 86400]"),
+    ("- {t: 1}\n", "item 0.cmd: missing key"),
+    ("- 3\n", "item 0: expected a mapping, got a number (3)"),
+    ("- {t: 1, cmd: stop, when: now}\n", "item 0.when: unknown key"),
+    ("- {t: 1, cmd: stop, tt: 2}\n", "item 0.tt: unknown key (did you mean 't'?)"),
+    ("- {t: true, cmd: stop}\n", "item 0.t: expected a number, got a boolean (True)"),
+    ("- {t: 1.0e+308, cmd: stop}\n", "item 0.t: must be <= 86400"),
+    ("- {t: 1, cmd: pause, percent: 50}\n", "item 0.percent: pause takes no percent"),
+    ("- [\n", "run.txt:2:1: not valid YAML"),
+    ("[" * 20000, "nest"),  # libyaml: "exceeded maximum nesting depth"; pure Python: "nested more than"
 ])
 def test_script_errors_name_the_line(text, where):
     with pytest.raises(StreamerError, match=None) as exc:
