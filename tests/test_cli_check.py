@@ -112,3 +112,58 @@ def test_usage_errors_exit_2_without_traceback(args):
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def _cell_with(tmp_path: Path, *edits: tuple[str, str]) -> Path:
+    text = CELL_YAML.read_text().replace("run_dir: ../runs", f"run_dir: {ROOT / 'runs'}")
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    p = tmp_path / "cell.yaml"
+    p.write_text(text)
+    return p
+
+
+def test_check_cell_checks_what_run_needs(tmp_path):
+    """Device files present and parsed, a bus interface python-can knows, a Zenoh config file Zenoh reads:
+    a cell that run would refuse is refused by check, every fault listed."""
+    (tmp_path / "text.eds").write_text("root:x:0:0:root:/root:/bin/bash\n")
+    (tmp_path / "z.json5").write_text("{ bogus")
+    cell = _cell_with(tmp_path, ("  - name: j1\n", "  - name: j1\n    eds: missing.eds\n"),
+                      ("  - name: j2\n", "  - name: j2\n    eds: text.eds\n"),
+                      ("interface: socketcan", "interface: bogus"),
+                      ("prefix: ductpaint/cell1", "prefix: ductpaint/cell1\n  config_file: z.json5"))
+    r = ductpaint("check", "--cell", str(cell), "--json")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].endswith("(and 3 more)"), r.stderr
+    problems = json.loads(r.stdout)["problems"]
+    assert [p.split(": ")[1] for p in problems] == ["joints[0].eds", "joints[1].eds", "bus.interface",
+                                                    "zenoh.config_file"], problems
+    assert "missing.eds: cannot read the device file" in problems[0]
+    assert "python-can knows no interface 'bogus'" in problems[2]
+    assert "Zenoh cannot read it" in problems[3] and "\n" not in problems[3]
+
+
+def test_check_cell_refuses_a_device_file_without_the_objects_the_boot_maps(tmp_path):
+    gun_eds = ROOT / "drivers" / "eds" / "ductpaint_gun.eds"
+    cell = _cell_with(tmp_path, ("  - name: j3\n", f"  - name: j3\n    eds: {gun_eds}\n"))
+    r = ductpaint("check", "--cell", str(cell))
+    assert r.returncode == 2
+    assert r.stderr.strip() == (f"ductpaint: {cell}: joints[2].eds: {gun_eds} lacks 0x6040, 0x6041, 0x6064, "
+                                "0x607A: not a device file for this drive"), r.stderr
+
+
+def test_check_cell_does_not_wait_on_a_fifo(tmp_path):
+    os.mkfifo(tmp_path / "fifo.eds")
+    cell = _cell_with(tmp_path, ("  - name: j1\n", "  - name: j1\n    eds: fifo.eds\n"))
+    r = ductpaint("check", "--cell", str(cell))
+    assert r.returncode == 2
+    assert r.stderr.strip().endswith("fifo.eds: the device file is not a regular file (a pipe, socket or device)")
+
+
+def test_check_cell_reads_a_good_zenoh_config_file(tmp_path):
+    cell = _cell_with(tmp_path, ("prefix: ductpaint/cell1",
+                                 f"prefix: ductpaint/cell1\n  config_file: {ROOT / 'config' / 'zenoh-cell.json5'}"))
+    r = ductpaint("check", "--cell", str(cell), "--json")
+    assert r.returncode == 0, r.stderr

@@ -1,13 +1,27 @@
-"""``ductpaint check [PLAN] --cell CELL [--json]``: validate a cell configuration, and a plan against it."""
+"""``ductpaint check [PLAN] --cell CELL [--json]``: validate a cell configuration, and a plan against it.
+
+The cell is checked for all that ``run`` needs before it touches the bus: the file itself, every device
+file (EDS) present, parsed by canopen and carrying the objects the boot maps, the bus interface one python-can
+knows, the Zenoh config file readable by Zenoh, and the bus load within budget. Every fault is reported
+(the first, "(and N more)"; ``--json`` lists them all).
+"""
 
 from __future__ import annotations
 
 import argparse
 
-from cell import load_cell
+from cell import ConfigError, load_cell
+from cell.yamlread import many, read_bytes
 from drivers import DriveFault, bus_load
+from drivers.busload import DRIVE_EDS, GUN_EDS, load_od
 from plans.planfile import load_plan
 from streamer.cli import emit_json
+
+# objects the boot writes or maps (drivers/master.py): a device file without them cannot run
+_DRIVE_OBJECTS = ((0x6040, None), (0x6041, None), (0x6064, None), (0x1400, None), (0x1600, None), (0x1800, None),
+                  (0x1A00, None))
+_DRIVE_TARGETS = ((0x607A, None), (0x60C1, 1))  # one of: CSP target position, or interpolated position data
+_GUN_OBJECTS = ((0x6200, 1), (0x6411, 1), (0x1400, None), (0x1600, None))
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -55,14 +69,75 @@ def plan_summary(plan, cell) -> dict:
     }
 
 
+def _has(od, index: int, sub: int | None) -> bool:
+    if index not in od:
+        return False
+    return sub is None or (hasattr(od[index], "subindices") and sub in od[index])
+
+
+def _device_problems(where: str, eds, node_id: int, gun: bool) -> list[str]:
+    try:
+        read_bytes(eds, ConfigError, "the device file", max_bytes=16 << 20)  # a FIFO or a folder: refused here
+        od = load_od(eds, node_id)
+    except (ConfigError, DriveFault) as exc:
+        return [f"{where}: {' '.join(str(exc).split())}"]
+    if gun:
+        missing = [(i, s) for i, s in _GUN_OBJECTS if not _has(od, i, s)]
+    else:
+        missing = [(i, s) for i, s in _DRIVE_OBJECTS if not _has(od, i, s)]
+        if not any(_has(od, i, s) for i, s in _DRIVE_TARGETS):
+            missing.append(_DRIVE_TARGETS[0])
+    if not missing:
+        return []
+    names = ", ".join(f"0x{i:04X}" + (f":{s:02X}" if s is not None else "") for i, s in missing)
+    return [f"{where}: {eds} lacks {names}: not a device file for this {'gun node' if gun else 'drive'}"]
+
+
+def cell_problems(cell) -> list[str]:
+    """What ``run`` would refuse in a cell file that reads: device files, bus interface, Zenoh config file."""
+    from can.interfaces import VALID_INTERFACES
+
+    src = cell.source
+    problems: list[str] = []
+    for i, j in enumerate(cell.joints):
+        problems += _device_problems(f"{src}: joints[{i}].eds", j.eds or DRIVE_EDS, j.node_id, gun=False)
+    problems += _device_problems(f"{src}: gun.eds", cell.gun.eds or GUN_EDS, cell.gun.node_id, gun=True)
+    if cell.bus.interface not in VALID_INTERFACES:
+        problems.append(f"{src}: bus.interface: python-can knows no interface {cell.bus.interface!r} "
+                        f"(it knows {', '.join(sorted(VALID_INTERFACES))})")
+    if cell.zenoh.config_file is not None:
+        problems += _zenoh_problems(cell)
+    return problems
+
+
+def _zenoh_problems(cell) -> list[str]:
+    import zenoh
+
+    from streamer.zenoh_io import zenoh_config
+
+    where = f"{cell.source}: zenoh.config_file"
+    try:
+        read_bytes(cell.zenoh.config_file, ConfigError, "the Zenoh config file")
+        zenoh_config(cell)  # as run builds it
+    except ConfigError as exc:
+        return [f"{where}: {exc}"]
+    except zenoh.ZError as exc:
+        reason = " ".join(str(exc).split()).split(" at /", 1)[0]  # drop the Rust source location
+        return [f"{where}: {cell.zenoh.config_file}: Zenoh cannot read it: {reason}"]
+    return []
+
+
 def run(args: argparse.Namespace) -> int:
     cell = load_cell(args.cell)
-    load = bus_load(cell)
-    if not load.ok:
+    problems = cell_problems(cell)
+    load = bus_load(cell) if not problems else None  # the bus-load model reads the device files too
+    if load is not None and not load.ok:
         try:
             load.check()
         except DriveFault as exc:
-            raise DriveFault(f"{args.cell}: bus: {exc}") from None
+            problems.append(f"{args.cell}: bus: {exc}")
+    if problems:
+        raise many(ConfigError, problems)
     out: dict = {"ok": True, "cell": cell_summary(cell) | {"bus_load": load.as_dict()}}
     if args.plan:
         out["plan"] = plan_summary(load_plan(args.plan, cell), cell)
