@@ -295,6 +295,28 @@ class Reader:
         sub = type(self)(self.file, v, self._key(key))
         return [check_num(sub, i, x, lo, hi, lo_open) for i, x in enumerate(v)]
 
+    def plain(self, key: str, default: dict | None = None) -> dict:
+        """A free-form mapping (a plan's figures, what made it): any keys and values, but string keys and
+        finite numbers throughout, so that it prints as JSON."""
+        v = self.data.get(key, default)
+        if not isinstance(v, dict):
+            raise self.fail(f"expected a mapping, got {kind_of(v)}", key)
+        stack: list[tuple[Any, str]] = [(v, self._key(key))]
+        while stack:
+            x, at = stack.pop()
+            if isinstance(x, dict):
+                for k, y in x.items():
+                    if not isinstance(k, str):
+                        raise self.error(f"{self.file}: {at}: keys must be strings, got {kind_of(k)}")
+                    stack.append((y, f"{at}.{k}"))
+            elif isinstance(x, list):
+                stack.extend((y, f"{at}[{i}]") for i, y in enumerate(x))
+            elif isinstance(x, float) and not math.isfinite(x):
+                raise self.error(f"{self.file}: {at}: must be finite, got {x}")
+            elif not isinstance(x, (str, int, float, type(None))):  # bool is an int
+                raise self.error(f"{self.file}: {at}: expected plain data, got {kind_of(x)}")
+        return v
+
     def path_or_none(self, key: str, base: Path) -> Path | None:
         """A file path, relative ones resolved against ``base`` (the folder of the file being read)."""
         v = self.data.get(key)

@@ -386,8 +386,7 @@ def load_plan(folder: str | Path, cell: CellConfig | None = None) -> Plan:
         raise m.fail(f"says {duration} s but the trajectory ends at {t[-1]:.6f} s", "duration_s")
     segments = _segments(m, float(t[-1]))
     gun = _gun_events(m, float(t[-1]))
-    made_by, figures = (m.data[k] if isinstance(m.data[k], dict) else _not_mapping(m, k)
-                        for k in ("made_by", "figures"))
+    made_by, figures = m.plain("made_by"), m.plain("figures")
     created = m.data["created"]
     if not isinstance(created, str):
         raise m.fail(f"expected a date and time (a string), got {kind_of(created)}", "created")
@@ -401,10 +400,6 @@ _TOP_KEYS = {"format", "version", "name", "created", "made_by", "duration_s", "j
              "gun_events", "figures"}
 _JOINT_KEYS = {"name", "kind", "unit", "position_min", "position_max", "velocity_max", "acceleration_max",
                "jerk_max"}
-
-
-def _not_mapping(m: Reader, key: str) -> dict:
-    raise m.fail(f"expected a mapping, got {kind_of(m.data[key])}", key)
 
 
 def _joints(m: Reader) -> tuple[JointSpec, ...]:

@@ -426,9 +426,8 @@ def load_tasks(folder: str | Path) -> TaskPlan:
     warnings = m.data.get("warnings", [])
     if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
         raise m.fail(f"expected a list of strings, got {kind_of(warnings)}", "warnings")
-    figures = m.data.get("figures", {})
-    if not isinstance(figures, dict):
-        raise m.fail(f"expected a mapping, got {kind_of(figures)}", "figures")
+    figures = m.plain("figures", {})
+    m.plain("made_by", {})
     return TaskPlan(**arrays, segments=segs, gun_events=tuple(events), process=_process(m.sub("process")),
                     duct_name=m.str("duct"), c=il.num("c", lo=0.0, hi=1.0), d=il.num("d", lo=0.0, hi=1.0),
                     pitch_m=il.num("pitch_m", lo=0.0, lo_open=True, hi=10.0),
