@@ -136,6 +136,11 @@ def parse_yaml(text: str, where: str, error: type[Exception] = ConfigError) -> A
         if exc.context and exc.problem:
             reason = f"{' '.join(exc.context.split())}: {reason}"
         raise error(f"{at}: not valid YAML: {reason}") from None
+    except yaml.reader.ReaderError as exc:  # a character YAML does not allow (a control character, say)
+        line = text.count("\n", 0, exc.position) + 1
+        column = exc.position - (text.rfind("\n", 0, exc.position) + 1) + 1
+        ch = exc.character if isinstance(exc.character, int) else ord(exc.character)
+        raise error(f"{where}:{line}:{column}: not valid YAML: {exc.reason} (character #x{ch:04x})") from None
     except yaml.YAMLError as exc:
         raise error(f"{where}: not valid YAML: {' '.join(str(exc).split())}") from None
     except RecursionError:  # the pure-Python loader composes nested collections recursively

@@ -34,7 +34,7 @@ import yaml
 
 from cell import CellConfig
 from cell.config import UNIT_OF_KIND
-from cell.yamlread import os_reason, short_path
+from cell.yamlread import MAGNITUDE_MAX, os_reason, short_path
 from plans._reader import Reader, kind_of, many, read_bytes, read_yaml
 from plans.errors import PlanError
 
@@ -429,38 +429,40 @@ def _read_arrays(apath: Path, data: bytes, n: int) -> tuple[np.ndarray, np.ndarr
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             missing = [k for k in ("t", "q", "qd") if k not in z.files]
             if missing:
-                raise PlanError(f"{apath}: missing arrays: {', '.join(missing)}")
+                raise PlanError(f"{short_path(apath)}: missing arrays: {', '.join(missing)}")
             t, q, qd = (np.asarray(z[k]) for k in ("t", "q", "qd"))
     except PlanError:
         raise
     except Exception as exc:  # numpy/zipfile raise many kinds for a damaged file
-        raise PlanError(f"{apath}: cannot read the arrays ({type(exc).__name__}: {exc})") from None
+        reason = " ".join(str(exc).split())
+        raise PlanError(f"{short_path(apath)}: cannot read the arrays ({type(exc).__name__}: {reason})") from None
     for name, arr in (("t", t), ("q", q), ("qd", qd)):
         if arr.dtype.kind not in "fi":
-            raise PlanError(f"{apath}: array {name} has dtype {arr.dtype}, expected float64")
+            raise PlanError(f"{short_path(apath)}: array {name} has dtype {arr.dtype}, expected float64")
     if t.ndim != 1 or t.shape[0] < 2:
-        raise PlanError(f"{apath}: t must be a 1-D array of at least 2 samples, got shape {t.shape}")
+        raise PlanError(f"{short_path(apath)}: t must be a 1-D array of at least 2 samples, got shape {t.shape}")
     for name, arr in (("q", q), ("qd", qd)):
         if arr.shape != (t.shape[0], n):
-            raise PlanError(f"{apath}: {name} has shape {arr.shape}, expected ({t.shape[0]}, {n}) "
+            raise PlanError(f"{short_path(apath)}: {name} has shape {arr.shape}, expected ({t.shape[0]}, {n}) "
                             f"for {t.shape[0]} samples of {n} joints")
     t, q, qd = (np.asarray(a, dtype=float) for a in (t, q, qd))
-    for name, arr in (("t", t), ("q", q), ("qd", qd)):
-        bad = ~np.isfinite(arr)
+    for name, arr, bound in (("t", t, DURATION_MAX_S), ("q", q, MAGNITUDE_MAX), ("qd", qd, MAGNITUDE_MAX)):
+        bad = ~(np.abs(arr) <= bound)  # NaN too
         if bad.any():
-            idx = np.argwhere(bad)[0]
-            raise PlanError(f"{apath}: array {name} has a non-finite value at index {tuple(int(i) for i in idx)}")
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            what = "a non-finite value" if not np.isfinite(arr[idx]) else f"{arr[idx]:g}, beyond ±{bound:g},"
+            raise PlanError(f"{short_path(apath)}: array {name} has {what} at index {idx}")
     return t, q, qd
 
 
 def _check_times(apath: Path, t: np.ndarray) -> None:
     if t[0] != 0.0:
-        raise PlanError(f"{apath}: the trajectory must start at t = 0, starts at {t[0]:g} s")
+        raise PlanError(f"{short_path(apath)}: the trajectory must start at t = 0, starts at {t[0]:g} s")
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0.0)
     if bad.size:
         k = int(bad[0])
-        raise PlanError(f"{apath}: times not strictly increasing at sample {k + 1} "
+        raise PlanError(f"{short_path(apath)}: times not strictly increasing at sample {k + 1} "
                         f"(t = {t[k]:.6f} s then {t[k + 1]:.6f} s)")
 
 

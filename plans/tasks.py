@@ -34,7 +34,7 @@ from plans._reader import Reader, kind_of, read_bytes, read_yaml
 from plans.duct import Duct
 from plans.errors import PlanError
 from plans.planfile import ARRAYS_MAX_BYTES, MANIFEST_MAX_BYTES, _atomic_write, _plain
-from plans.process import Process
+from plans.process import Process, parse_process
 from plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
 from plans.speeds import axis_rate_factor, ring_speeds
 
@@ -393,8 +393,10 @@ def load_tasks(folder: str | Path) -> TaskPlan:
     if not isinstance(m.data, dict) or m.data.get("format") != FORMAT:
         raise PlanError(f"{short_path(mpath)}: not a task plan (format {FORMAT!r} expected)")
     m.mapping(_TOP_KEYS, _TOP_KEYS - {"warnings", "figures", "made_by", "created"})
-    if m.data["version"] != VERSION:
-        raise m.fail(f"version {kind_of(m.data['version'])} is not supported (this reads {VERSION})", "version")
+    if m.int("version") != VERSION:
+        raise m.fail(f"version {m.data['version']} is not supported (this reads {VERSION})", "version")
+    if "created" in m.data:
+        m.str("created")
     ar = m.sub("arrays")
     ar.mapping({"file", "sha256", "samples"}, {"sha256", "samples"})
     apath = folder / ARRAYS
@@ -407,7 +409,8 @@ def load_tasks(folder: str | Path) -> TaskPlan:
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             arrays = {k: np.asarray(z[k]) for k in ARRAY_NAMES}
     except Exception as exc:  # numpy and zipfile raise many kinds for a damaged file
-        raise PlanError(f"{short_path(apath)}: cannot read the arrays ({type(exc).__name__}: {exc})") from None
+        reason = " ".join(str(exc).split())
+        raise PlanError(f"{short_path(apath)}: cannot read the arrays ({type(exc).__name__}: {reason})") from None
     n = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
     for k, a in arrays.items():
         if a.ndim == 0 or a.shape[0] != n or a.dtype.kind not in "biuf":
@@ -472,4 +475,20 @@ def _process(r: Reader) -> Process:
             kw[k] = r.opt_num(k)
         else:
             kw[k] = r.num(k)
-    return Process(**kw)
+    p = Process(**kw)
+    # the ranges and relations of a process file, checked by its own parser on the same figures
+    doc = {
+        "spray": {"width_m": p.width_m, "pattern_length_m": p.pattern_length_m, "standoff_m": p.standoff_m,
+                  "flux_l_min": p.flux_l_min, "solids_fraction": p.solids_fraction},
+        "speed": {"base_m_s": p.base_speed_m_s, "min_m_s": p.speed_min_m_s, "max_m_s": p.speed_max_m_s,
+                  "transition_m_s": p.transition_speed_m_s, "axis_rate_max_rad_s": p.axis_rate_max_rad_s},
+        "transfer_efficiency": {"curvature_per_m": list(p.efficiency_curvature_per_m),
+                                "efficiency": list(p.efficiency)},
+        "interlacing": {"enabled": p.interlacing, "overlap_d": "auto" if p.overlap_d is None else p.overlap_d,
+                        "interlacing_c": "auto" if p.interlacing_c is None else p.interlacing_c},
+        "rings": {"method": p.ring_method, "hose_limit_deg": round(math.degrees(p.hose_limit_rad), 9),
+                  "samples_per_ring": p.samples_per_ring, "entry_m": p.entry_m},
+        "coating": {"grid_m": p.coating_grid_m, "edge_band_m": p.edge_band_m, "tolerance": p.tolerance},
+    }
+    parse_process(doc, f"{r.file}: process")
+    return p

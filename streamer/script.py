@@ -25,6 +25,7 @@ from streamer.errors import StreamerError
 from streamer.job import VERBS, Command, Job
 
 SCRIPT_VERBS = tuple(v for v in VERBS if v not in ("load", "status"))
+_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
 MAX_TIME_S = 86_400.0  # a day of job time: no job is longer
 
 
@@ -36,6 +37,10 @@ class Step:
 
 
 def parse_script(text: str, where: str = "<script>") -> list[Step]:
+    bad = _CONTROL.search(text)
+    if bad:  # a script is text: a control character is damage (or a binary file), even in a comment
+        n = text.count("\n", 0, bad.start()) + 1
+        raise StreamerError(f"{where}:{n}: control character #x{ord(bad.group()):04x} in the script")
     stripped = text.strip()
     if re.match(r"(-\s|\[)", stripped):  # a YAML list ("-5 pause" is a text line with a bad time)
         return _from_yaml(stripped, where)
