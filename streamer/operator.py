@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cell.yamlread import read_text
 from streamer.cli import UsageError
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_NO_SERVICE = 0, 1, 2, 3
@@ -51,9 +52,9 @@ def read_credentials(path: str | Path | None) -> Credentials | None:
         if explicit:
             raise UsageError(f"credentials file {p}: does not exist")
         return None
+    text = read_text(p, UsageError, "the credentials file", max_bytes=4096)  # a FIFO is refused, not waited on
     try:
         st = p.stat()
-        text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise UsageError(f"credentials file {p}: cannot read: {exc.strerror or exc}") from None
     if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
