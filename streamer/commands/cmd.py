@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from streamer.operator import (
 
 VERBS = ("enable", "disable", "load", "start", "pause", "resume", "stop", "retract", "speed", "reset", "status")
 DEFAULT_CELL = "/etc/ductpaint/cell.yaml"
+CELL_ENV = "DUCTPAINT_CELL"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,19 +46,38 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def add_connection_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cell", default=DEFAULT_CELL,
-                   help=f"cell configuration: endpoints and key prefix ({DEFAULT_CELL})")
+    p.add_argument("--cell", help=f"cell configuration: endpoints and key prefix (default: ${CELL_ENV}, else "
+                                  f"{DEFAULT_CELL}, else ./config/cell.yaml)")
     p.add_argument("--connect", metavar="ENDPOINT", action="append",
                    help="service endpoint instead of the cell's zenoh.listen (repeatable)")
     p.add_argument("--credentials", metavar="FILE",
                    help="file with one line 'user:password' ($DUCTPAINT_CREDENTIALS, ~/.config/ductpaint/credentials)")
 
 
+def cell_path(given: str | None) -> str:
+    """The cell file that names the local service, looked up as the service is started: ``--cell``, else
+    ``$DUCTPAINT_CELL``, else the installed /etc/ductpaint/cell.yaml, else the checkout's ./config/cell.yaml
+    (what ``ductpaint run --cell config/cell.yaml`` uses; said on stderr, since it is a guess)."""
+    if given:
+        return given
+    if os.environ.get(CELL_ENV):
+        return os.environ[CELL_ENV]
+    if Path(DEFAULT_CELL).exists():
+        return DEFAULT_CELL
+    local = Path("config") / "cell.yaml"
+    if local.is_file():
+        print(f"ductpaint: note: no --cell, ${CELL_ENV} or {DEFAULT_CELL}: using {local}", file=sys.stderr)
+        return str(local)
+    raise UsageError(f"no cell file: pass --cell CELL or set ${CELL_ENV} (neither {DEFAULT_CELL} nor "
+                     f"./{local} exists)")
+
+
 def connection(args: argparse.Namespace) -> tuple[list[str], str]:
-    cell = load_cell(args.cell)
+    path = cell_path(args.cell)
+    cell = load_cell(path)
     connect = list(args.connect or cell.zenoh.listen or cell.zenoh.connect)
     if not connect:
-        raise UsageError(f"{args.cell}: zenoh.listen names no endpoint to connect to; use --connect ENDPOINT")
+        raise UsageError(f"{path}: zenoh.listen names no endpoint to connect to; use --connect ENDPOINT")
     return connect, cell.zenoh.prefix.rstrip("/")
 
 
