@@ -117,7 +117,7 @@ class ScriptFeed:
         self.until_s = until_s
         self.t_start: float | None = None
         self._loaded = False
-        self._until_sent = False
+        self.until_sent = False  # the stop at --until was given
 
     @property
     def finished(self) -> bool:
@@ -137,8 +137,8 @@ class ScriptFeed:
         while self.pending and self.pending[0].t <= jt + 1e-9:
             st = self.pending.pop(0)
             out.append(Command(st.verb, dict(st.args)))
-        if (self.until_s is not None and not self._until_sent and job.ts is not None
+        if (self.until_s is not None and not self.until_sent and job.ts is not None
                 and job.ts.state.s >= self.until_s and job.state in ("running", "resuming", "pausing")):
-            self._until_sent = True
+            self.until_sent = True
             out.append(Command("stop"))
         return out

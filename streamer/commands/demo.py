@@ -107,7 +107,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from streamer.job import prepare_plan
-    from streamer.runner import END_STATES, Streamer, virtual_cell
+    from streamer.runner import Streamer, virtual_cell
     from streamer.runrecord import RunRecord
     from streamer.script import ScriptFeed, load_script
     from streamer.sim_rig import boot_sim
@@ -151,14 +151,7 @@ def run(args: argparse.Namespace) -> int:
                             zenoh=not args.no_zenoh, listen=args.listen, record=record, script=feed)
         wall0 = time.perf_counter()
         try:
-            max_job_s = plan.duration_s * 12 + 60 + (steps[-1].t if steps else 0.0)
-
-            def until(job) -> bool:  # done or fault end the demo; stopped waits for the script (a retract)
-                if job.state in ("done", "fault"):
-                    return feed.t_start is not None
-                return feed.finished and job.state in END_STATES
-
-            _run_with_progress(streamer, plan, until, max_job_s, console)
+            _run_with_progress(streamer, plan, lambda job: demo_ends(job.state, feed), horizon_s(plan), console)
         finally:
             wall = time.perf_counter() - wall0
             summary = streamer.close()
@@ -181,6 +174,26 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print({**summary, "_prismatic": prismatic}, console)
     return 0 if ok else 1
+
+
+HELD_STATES = ("stopped", "idle", "ready", "paused")  # only a command moves the job on from these
+
+
+def horizon_s(plan: Plan) -> float:
+    """The demo's longest job: the whole plan at the lowest speed override (10 %) plus a minute, whatever the
+    script says (a step later than this is not run and is listed in the summary)."""
+    return plan.duration_s * 12 + 60
+
+
+def demo_ends(state: str, feed) -> bool:
+    """Done or fault end the demo; so does the stop that ``--until`` sent, once the job has come to rest; and
+    so does a job held in a state only a command could change (paused, stopped, ...) when the script has
+    no step left. Stopped with steps left (a retract) waits for them, up to :func:`horizon_s`."""
+    if state in ("done", "fault"):
+        return True
+    if feed.t_start is None:
+        return False  # still loading and enabling
+    return state in HELD_STATES and (feed.until_sent or not feed.pending)
 
 
 def _console(args: argparse.Namespace):
@@ -252,7 +265,7 @@ def _print(s: dict[str, Any], console) -> None:
         ("run record", s.get("run_dir", "")),
     ]
     if s.get("script_steps_not_run"):
-        rows.append(("script", "not run (the job had ended): " + ", ".join(s["script_steps_not_run"])))
+        rows.append(("script", "not run (the demo had ended): " + ", ".join(s["script_steps_not_run"])))
     if s.get("realtime"):
         rows.append(("real time", s["realtime"]))
     for k, v in rows:
