@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import zipfile
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +42,9 @@ NO_CYCLES_NOTE = ("this record holds no cycle times (no cycles.npz): the cell se
                   "them at the end of each job, ductpaint demo --realtime does not")
 
 
+SKIPPED_SHOWN = 20  # skipped lines printed in text mode
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="PNG figures of a job's run record (positions, errors, speed, gun, cycle)")
     p.add_argument("run_dir", help="a job's run folder (with state.jsonl, events.jsonl, journal.jsonl)")
@@ -48,38 +53,152 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _lines(path: Path) -> list[dict[str, Any]]:
-    out = []
+BOUND = 1e7  # no time (s), position (m | rad), rate or flux in a record is this large: damage, not data
+
+
+def _num(v: Any) -> bool:
+    """A JSON number within ±BOUND (not a bool, NaN or inf: the figures of the report stay finite)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
     try:
-        text = path.read_text(encoding="utf-8")
+        return abs(float(v)) <= BOUND
+    except OverflowError:
+        return False
+
+
+def _lines(path: Path, skipped: list[str]) -> list[tuple[int, dict[str, Any]]]:
+    """The JSON objects of a JSON-lines file with their line numbers; each other line is named in ``skipped``."""
+    try:
+        data = path.read_bytes()
     except OSError as exc:
         raise UsageError(f"report: {path}: cannot read: {exc.strerror or exc}") from None
-    for line in text.splitlines():
+    out = []
+    for n, raw in enumerate(data.split(b"\n"), 1):
+        if not raw.strip():
+            continue
         try:
-            obj = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a line cut by a crash
-        if isinstance(obj, dict):
-            out.append(obj)
+            obj = json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            skipped.append(f"{path.name}:{n}: not UTF-8 text")
+            continue
+        except (json.JSONDecodeError, RecursionError):
+            skipped.append(f"{path.name}:{n}: not a JSON line (cut by a crash?)")
+            continue
+        if not isinstance(obj, dict):
+            skipped.append(f"{path.name}:{n}: not a JSON object")
+            continue
+        out.append((n, obj))
     return out
 
 
+def _positions(v: Any, n: int) -> bool:
+    return isinstance(v, list) and len(v) == n and all(_num(x) for x in v)
+
+
+def _states(lines: list[tuple[int, dict[str, Any]]], n: int | None, skipped: list[str]) -> list[dict[str, Any]]:
+    """State records with a finite time after the last kept one and ``n`` finite commanded positions (and
+    actual ones, when present); ``n`` is the plan's joint count, else the most common count in the file."""
+    if n is None:
+        counts = Counter(len(s["q_cmd"]) for _, s in lines if isinstance(s.get("q_cmd"), list) and s["q_cmd"])
+        n = counts.most_common(1)[0][0] if counts else 0
+    out: list[dict[str, Any]] = []
+    for k, s in lines:
+        where = f"state.jsonl:{k}"
+        if not _num(s.get("t")):
+            skipped.append(f"{where}: t is not a number of seconds within ±{BOUND:g}")
+        elif out and s["t"] <= out[-1]["t"]:
+            skipped.append(f"{where}: t {s['t']:g} s is not after the previous record's {out[-1]['t']:g} s")
+        elif not _positions(s.get("q_cmd"), n):
+            skipped.append(f"{where}: q_cmd is not {n} numbers within ±{BOUND:g}")
+        elif s.get("q_act") is not None and not _positions(s["q_act"], n):
+            skipped.append(f"{where}: q_act is not {n} numbers within ±{BOUND:g}")
+        elif bad := [f for f in ("plan_time_s", "rate", "speed_percent") if s.get(f) is not None and not _num(s[f])]:
+            skipped.append(f"{where}: {bad[0]} is not a number within ±{BOUND:g}")
+        else:
+            out.append(s)
+    return out
+
+
+_EVENT_FIELDS = {"gun": ("t", "plan_time", "flux_l_min")}
+
+
+def _events(lines: list[tuple[int, dict[str, Any]]], skipped: list[str]) -> list[dict[str, Any]]:
+    """Events whose fields the report reads have the right types (gun times and flux numbers, a ring number)."""
+    out = []
+    for k, e in lines:
+        kind = e.get("kind") if isinstance(e.get("kind"), str) else None
+        if bad := [f for f in _EVENT_FIELDS.get(kind, ()) if e.get(f) is not None and not _num(e[f])]:
+            skipped.append(f"events.jsonl:{k}: {kind} event: {bad[0]} is not a number within ±{BOUND:g}")
+        elif kind == "ring_done" and e.get("complete") and (isinstance(e.get("ring"), bool)
+                                                             or not isinstance(e.get("ring"), int)):
+            skipped.append(f"events.jsonl:{k}: ring_done event: ring is not a ring number")
+        else:
+            out.append(e)
+    return out
+
+
+def _header(folder: Path, skipped: list[str]) -> dict[str, Any]:
+    """The journal's job header, with the fields the report reads checked (a bad one is dropped and named)."""
+    path = folder / JOURNAL
+    if not path.exists():
+        return {}
+    try:
+        journal = read_journal(path)
+    except OSError as exc:
+        skipped.append(f"{JOURNAL}: cannot read: {exc.strerror or exc}")
+        return {}
+    header = dict(journal[0]) if journal and journal[0].get("kind") == "job" else {}
+    for key, ok in (("plan", lambda v: isinstance(v, str)), ("plan_dir", lambda v: isinstance(v, str) and v),
+                    ("mode", lambda v: isinstance(v, str)),
+                    ("valve_delays_s", lambda v: isinstance(v, list) and len(v) == 2 and all(map(_num, v)))):
+        if key in header and not ok(header[key]):
+            skipped.append(f"{JOURNAL}:1: {key} {json.dumps(header.pop(key))[:40]} is not usable: left out")
+    return header
+
+
+def _cycles(path: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """The cycle times of ``cycles.npz`` (compute and lateness in seconds, the period), or why not."""
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        return None, f"cycles.npz cannot be read ({exc})"
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        return None, "cycles.npz is not an .npz archive"
+    try:
+        with z:
+            cyc = {k: np.asarray(z[k]) for k in ("compute_s", "late_s", "period_s")}
+    except (KeyError, OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        return None, f"cycles.npz cannot be read ({exc})"
+    comp, late, period = cyc["compute_s"], cyc["late_s"], cyc["period_s"]
+    if (comp.ndim != 1 or late.shape != comp.shape or period.shape != () or comp.dtype.kind not in "fi"
+            or late.dtype.kind not in "fi" or period.dtype.kind not in "fi"):
+        return None, "cycles.npz does not hold compute_s and late_s of one length and a period_s"
+    if not (np.isfinite(comp).all() and np.isfinite(late).all() and np.isfinite(period) and period > 0):
+        return None, "cycles.npz holds non-finite cycle times or a period <= 0"
+    return cyc, None
+
+
 def load_record(folder: Path) -> dict[str, Any]:
+    """The run record as the report reads it. Lines it cannot use are left out and named in ``skipped``;
+    a folder without two usable state records is refused."""
     if not folder.is_dir():
         raise UsageError(f"report: {folder}: no such run folder")
     for name in ("state.jsonl", "events.jsonl"):
         if not (folder / name).is_file():
-            raise UsageError(f"report: {folder}: not a run folder (no {name})")
-    states = [s for s in _lines(folder / "state.jsonl") if isinstance(s.get("q_cmd"), list)]
+            raise UsageError(f"report: {folder}: not a run folder (no {name} file)")
+    skipped: list[str] = []
+    header = _header(folder, skipped)
+    plan, plan_error = _plan(header)
+    raw_states = _lines(folder / "state.jsonl", skipped)
+    states = _states(raw_states, len(plan.joint_names) if plan is not None else None, skipped)
     if len(states) < 2:
-        raise UsageError(f"report: {folder}/state.jsonl: fewer than 2 state records: nothing to plot")
-    journal = read_journal(folder / JOURNAL)
-    rec = {"folder": folder, "states": states, "events": _lines(folder / "events.jsonl"),
-           "header": journal[0] if journal else {}, "journal": journal}
+        raise UsageError(f"report: {folder}/state.jsonl: fewer than 2 state records: nothing to plot"
+                         + (f" ({len(skipped)} lines skipped, the first {skipped[0]})" if skipped else ""))
+    rec = {"folder": folder, "states": states, "events": _events(_lines(folder / "events.jsonl", skipped), skipped),
+           "header": header, "plan": plan, "plan_error": plan_error, "skipped": skipped}
     cyc = folder / "cycles.npz"
-    if cyc.is_file():
-        with np.load(cyc) as z:
-            rec["cycles"] = {k: z[k] for k in z.files}
+    if cyc.exists():
+        rec["cycles"], rec["cycles_error"] = _cycles(cyc)
     return rec
 
 
@@ -89,9 +208,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else folder / "report"
     try:
         out.mkdir(parents=True, exist_ok=True)
+        result = make_report(rec, out)
     except OSError as exc:
-        raise UsageError(f"report: --out {out}: cannot create: {exc.strerror or exc}") from None
-    result = make_report(rec, out)
+        raise UsageError(f"report: {exc.filename or out}: cannot write: {exc.strerror or exc}") from None
     if args.json:
         emit_json(result)
     else:
@@ -114,19 +233,24 @@ def run(args: argparse.Namespace) -> int:
                       f"{coating.deviation_text(r)}  in tolerance {r['in_tolerance_pct']:.1f} %")
         for note in c.get("notes", []):
             print(f"  note: {note}")
+        skipped = result["skipped"]
+        for line in skipped[:SKIPPED_SHOWN]:
+            print(f"skipped {line}")
+        if len(skipped) > SKIPPED_SHOWN:
+            print(f"skipped {len(skipped) - SKIPPED_SHOWN} more lines (--json lists them all)")
     return 0
 
 
-def _plan(rec: dict[str, Any]):
+def _plan(header: dict[str, Any]):
     from plans.errors import PlanError
     from plans.planfile import load_plan
 
-    plan_dir = rec["header"].get("plan_dir")
+    plan_dir = header.get("plan_dir")
     if not plan_dir:
         return None, "the journal names no plan folder"
     try:
         return load_plan(Path(plan_dir)), None
-    except (PlanError, OSError) as exc:
+    except (PlanError, OSError, ValueError) as exc:
         return None, f"{plan_dir}: {exc}"
 
 
@@ -144,7 +268,7 @@ def make_report(rec: dict[str, Any], out: Path) -> dict[str, Any]:
     rate = np.array([s.get("rate") or 0.0 for s in states])
     speed = np.array([s.get("speed_percent") or 0.0 for s in states])
     n = qc.shape[1]
-    plan, plan_error = _plan(rec)
+    plan, plan_error = rec["plan"], rec["plan_error"]
     names = list(plan.joint_names) if plan is not None else [f"j{i + 1}" for i in range(n)]
     files: list[str] = []
     title = f"{rec['header'].get('plan', '?')} — {rec['folder'].name}"
@@ -217,6 +341,8 @@ def make_report(rec: dict[str, Any], out: Path) -> dict[str, Any]:
     cyc = rec.get("cycles")
     if rec["header"].get("mode") == "virtual":
         figures["cycle_ms"] = {"virtual_time": True, "note": VIRTUAL_TIME_NOTE}
+    elif rec.get("cycles_error"):
+        figures["cycle_ms"] = {"virtual_time": False, "note": rec["cycles_error"]}
     elif cyc is not None and cyc["compute_s"].size:
         comp, late = cyc["compute_s"] * 1e3, cyc["late_s"] * 1e3
         fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -239,8 +365,10 @@ def make_report(rec: dict[str, Any], out: Path) -> dict[str, Any]:
         figures["coating"] = {"skipped": f"no plan: {plan_error}"}
     else:
         figures["coating"] = _coating(rec, plan, out, title, files)
-    result = {"ok": True, "run_dir": str(rec["folder"]), "files": files, "figures": figures}
-    (out / "report.json").write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
+    result = {"ok": True, "run_dir": str(rec["folder"]), "files": files, "figures": figures,
+              "skipped": rec["skipped"]}
+    # the inputs are checked finite on reading: a NaN here is a bug, refused rather than written
+    (out / "report.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n", encoding="utf-8")
     return result
 
 
@@ -339,9 +467,18 @@ def _planned_coating(rec: dict[str, Any]) -> list[dict[str, Any]] | None:
         return None
     try:
         rows = (yaml.safe_load(f.read_text(encoding="utf-8")).get("figures") or {}).get("coating")
-    except (OSError, yaml.YAMLError, AttributeError):
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError, RecursionError):
         return None
-    return rows if isinstance(rows, list) else None
+    return rows if isinstance(rows, list) and _finite_json(rows) else None
+
+
+def _finite_json(obj: Any) -> bool:
+    """Plain JSON data without NaN or inf (what the report may pass on from a file it did not write)."""
+    if isinstance(obj, dict):
+        return all(isinstance(k, str) and _finite_json(v) for k, v in obj.items())
+    if isinstance(obj, list):
+        return all(_finite_json(v) for v in obj)
+    return obj is None or isinstance(obj, (str, bool)) or _num(obj)
 
 
 def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | None, path: Path, title: str,
