@@ -375,9 +375,10 @@ class Service:
         return None, drv
 
     def _load_at_start(self, streamer: Any) -> None:
-        from streamer.zenoh_io import CommandParser
+        from streamer.zenoh_io import PlanReader
 
-        args, error = CommandParser(streamer.cell).parse("load", json.dumps({"plan": self.plan_arg}).encode())
+        # the folder named on the service's own command line: trusted like the cell file (no plans-folder rule)
+        args, error = PlanReader(streamer.cell, None).read(self.plan_arg)
         if error is not None:
             raise StreamerError(f"--plan {self.plan_arg}: {error}")
         streamer.port.post("load", args)

@@ -10,15 +10,25 @@ Keys (``<prefix>`` = the cell's ``zenoh.prefix``, ``ductpaint/<cell>``):
   ``{"ok": bool, "state": str, "error": str|null}`` (``status`` adds ``"status"``: the snapshot);
 - ``<prefix>/alive``: a liveliness token while the streamer runs.
 
+The verb is the last segment of the query's key after ``cmd/``, whatever the segments before it matched
+with: ``ductpaint/*/cmd/stop`` stops every cell that hears it. A payload key the verb does not take is refused,
+naming it.
+
 The session is opened before the control thread raises its priority (threads inherit it), and nothing here
-runs in the cycle: queries are handed from Zenoh's callback to a command thread, which parses, loads plans
-from disk, and waits on the :class:`CommandPort` for the cycle's reply.
+runs in the cycle: queries are handed from Zenoh's callback to a command thread, which parses and waits on
+the :class:`CommandPort` for the cycle's reply. Every failure of a handler becomes the error of its reply; the
+thread goes on. A plan to ``load`` is read by :class:`PlanReader` in a thread of its own, bounded in time,
+after its path was checked (length, NUL bytes) and its files were found to be regular files (a FIFO would
+block the read).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import queue
+import stat
 import threading
 from pathlib import Path
 from typing import Any
@@ -34,6 +44,10 @@ from streamer.mailbox import CommandPort
 
 MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0
+ARG_KEYS = {"load": ("plan",), "speed": ("percent",)}  # the keys a verb's payload may have (others: none)
+MAX_PLAN_PATH = 1024  # bytes of a plan path in a load command (PATH_MAX is 4096: far more than a plan needs)
+MAX_NAME = 255  # bytes of one path component (NAME_MAX)
+PLAN_READ_TIMEOUT_S = 10.0  # a plan that takes longer to read (a hung network file system) is refused
 
 
 def zenoh_config(cell: CellConfig, listen: list[str] | None = None, connect: list[str] | None = None
@@ -53,39 +67,115 @@ def reply_json(ok: bool, state: str, error: str | None, extra: dict[str, Any] | 
     return json.dumps({"ok": ok, "state": state, "error": error, **(extra or {})}, separators=(",", ":"))
 
 
-class CommandParser:
-    """Turns a query (verb + payload bytes) into a command for the cycle, or an error reply.
+def verb_of(key: str) -> str:
+    """The verb of a query's key expression: its last segment, after ``cmd/``, whatever the segments before it
+    were (``ductpaint/*/cmd/stop`` is a stop); "" when the key does not end in ``cmd/<verb>``."""
+    parts = key.split("/")
+    return parts[-1] if len(parts) >= 2 and parts[-2] == "cmd" else ""
 
-    Loading a plan reads and validates it here, outside the cycle; the cycle receives the prepared plan.
-    """
 
-    def __init__(self, cell: CellConfig) -> None:
-        self.cell = cell
+def parse_payload(verb: str, payload: bytes | None) -> tuple[dict[str, Any] | None, str | None]:
+    """The payload of a command as a JSON object with only the keys its verb takes, or an error."""
+    if verb not in VERBS:
+        return None, f"unknown command {verb!r}; commands: {', '.join(VERBS)}"
+    raw = payload or b""
+    if len(raw) > MAX_PAYLOAD:
+        return None, f"payload of {len(raw)} bytes is larger than the {MAX_PAYLOAD} bytes a command may have"
+    args: Any = {}
+    if raw.strip():
+        try:
+            args = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            return None, f"payload is not valid JSON ({exc}); send a JSON object such as {{\"percent\": 50}}"
+        if not isinstance(args, dict):
+            return None, f"payload must be a JSON object, got {type(args).__name__}"
+    allowed = ARG_KEYS.get(verb, ())
+    unknown = [k for k in args if k not in allowed]
+    if unknown:
+        takes = f"takes only {', '.join(repr(k) for k in allowed)}" if allowed else "takes no arguments"
+        return None, f"{verb}: unknown key {unknown[0]!r} in the payload ({verb} {takes})"
+    return args, None
 
-    def parse(self, verb: str, payload: bytes | None) -> tuple[dict[str, Any] | None, str | None]:
-        if verb not in VERBS:
-            return None, f"unknown command {verb!r}; commands: {', '.join(VERBS)}"
-        raw = payload or b""
-        if len(raw) > MAX_PAYLOAD:
-            return None, f"payload of {len(raw)} bytes is larger than the {MAX_PAYLOAD} bytes a command may have"
-        args: Any = {}
-        if raw.strip():
-            try:
-                args = json.loads(raw.decode("utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-                return None, f"payload is not valid JSON ({exc}); send a JSON object such as {{\"percent\": 50}}"
-            if not isinstance(args, dict):
-                return None, f"payload must be a JSON object, got {type(args).__name__}"
-        if verb == "load":
-            path = args.get("plan")
-            if not isinstance(path, str) or not path:
-                return None, "load needs {\"plan\": \"<plan folder>\"}"
-            try:
-                plan = load_plan(Path(path), self.cell)
-            except PlanError as exc:
-                return None, str(exc).replace("\n", "; ")
-            args = {"prepared": prepare_plan(plan, self.cell, source=path), "path": path}
-        return args, None
+
+def plan_path(text: Any, root: Path | None) -> Path:
+    """The plan folder a load names, checked before anything touches the file system: a string of bounded
+    length without NUL bytes; with a plans folder ``root``, relative paths resolve against it and a path that
+    leads out of it (``..``, a symlink) is refused. Raises :class:`PlanError` with the reason."""
+    if not isinstance(text, str) or not text:
+        raise PlanError("load needs {\"plan\": \"<plan folder>\"}")
+    if "\0" in text:
+        raise PlanError("load: the plan path contains a NUL byte")
+    size = len(text.encode("utf-8", "surrogatepass"))
+    if size > MAX_PLAN_PATH:
+        raise PlanError(f"load: the plan path is {size} bytes long; at most {MAX_PLAN_PATH}")
+    if any(len(part.encode("utf-8", "surrogatepass")) > MAX_NAME for part in text.split("/")):
+        raise PlanError(f"load: a name in the plan path is longer than {MAX_NAME} bytes")
+    p = Path(text)
+    if root is None:
+        return p
+    real_root = Path(os.path.realpath(root))
+    full = Path(os.path.realpath(root / p))  # an absolute p replaces root
+    if not full.is_relative_to(real_root):
+        raise PlanError(f"load: {text}: outside the plans folder {root} (plans are loaded only from there)")
+    return full
+
+
+def check_plan_files(folder: Path) -> None:
+    """Every entry of a plan folder is a regular file or a folder: a FIFO or a device would block the read."""
+    try:
+        st = os.stat(folder)
+    except OSError as exc:
+        raise PlanError(f"{folder}: not a plan folder ({exc.strerror or exc})") from None
+    if not stat.S_ISDIR(st.st_mode):
+        raise PlanError(f"{folder}: not a plan folder (not a directory)")
+    try:
+        entries = list(os.scandir(folder))
+    except OSError as exc:
+        raise PlanError(f"{folder}: cannot list: {exc.strerror or exc}") from None
+    for entry in entries:
+        try:
+            mode = os.stat(entry.path).st_mode  # stat never opens: it does not block on a FIFO
+        except OSError:
+            continue  # a dangling link: load_plan says so if the plan needs it
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+            raise PlanError(f"{entry.path}: not a regular file (a FIFO, device or socket): refused")
+
+
+class PlanReader:
+    """Reads and prepares the plan of a ``load`` in a thread of its own, bounded in time: a plan on a hung file
+    system costs that load, never the command thread. One read at a time."""
+
+    def __init__(self, cell: CellConfig, root: Path | None, timeout_s: float = PLAN_READ_TIMEOUT_S) -> None:
+        self.cell, self.root, self.timeout_s = cell, root, timeout_s
+        self._stuck: threading.Thread | None = None
+
+    def read(self, text: Any) -> tuple[dict[str, Any] | None, str | None]:
+        try:
+            path = plan_path(text, self.root)
+        except PlanError as exc:
+            return None, str(exc)
+        if self._stuck is not None and self._stuck.is_alive():
+            return None, "a previous load is still reading its plan; try again later"
+        box: dict[str, Any] = {}
+        th = threading.Thread(target=self._work, args=(path, box), name="ductpaint-planread", daemon=True)
+        th.start()
+        th.join(self.timeout_s)
+        if th.is_alive():
+            self._stuck = th
+            return None, f"reading the plan {path} took longer than {self.timeout_s:g} s: refused"
+        if "error" in box:
+            return None, box["error"]
+        return {"prepared": box["prepared"], "path": str(path)}, None
+
+    def _work(self, path: Path, box: dict[str, Any]) -> None:
+        try:
+            check_plan_files(path)
+            plan = load_plan(path, self.cell)
+            box["prepared"] = prepare_plan(plan, self.cell, source=str(path))
+        except PlanError as exc:
+            box["error"] = str(exc).replace("\n", "; ")
+        except Exception as exc:  # any other failure of the reader is this load's, reported in its reply
+            box["error"] = f"cannot read the plan {path}: {type(exc).__name__}: {exc}"
 
 
 class ZenohIO:
@@ -95,7 +185,7 @@ class ZenohIO:
                  connect: list[str] | None = None) -> None:
         self.prefix = cell.zenoh.prefix.rstrip("/")
         self.port = port
-        self.parser = CommandParser(cell)
+        self.plans = PlanReader(cell, None)
         endpoints = list(listen if listen is not None else cell.zenoh.listen)
         try:
             self.session = zenoh.open(zenoh_config(cell, listen, connect))
@@ -122,12 +212,21 @@ class ZenohIO:
         self.published_events = 0
 
     # --- commands ------------------------------------------------------------------------------------------
+    def _reply(self, query: zenoh.Query, verb: str, text: str) -> None:
+        """Reply on the concrete key of this cell's verb (the query's key may hold wildcards); never raises:
+        a querier that went away costs its reply, not the thread that answers."""
+        key = f"{self.prefix}/cmd/{verb}" if verb in VERBS else query.key_expr
+        with contextlib.suppress(Exception):
+            query.reply(key, text)
+        with contextlib.suppress(Exception):
+            query.drop()
+
     def _on_query(self, query: zenoh.Query) -> None:  # Zenoh's thread: hand over, never wait
         try:
             self._queries.put_nowait(query)
         except queue.Full:
-            query.reply(query.key_expr, reply_json(False, self.port.last_state, "busy: too many queries"))
-            query.drop()
+            self._reply(query, verb_of(str(query.key_expr)),
+                        reply_json(False, self.port.last_state, "busy: too many queries"))
 
     def _serve_commands(self) -> None:
         while not self._stop.is_set():
@@ -135,22 +234,23 @@ class ZenohIO:
                 query = self._queries.get(timeout=0.05)
             except queue.Empty:
                 continue
+            verb = ""
             try:
-                self._answer(query)
-            finally:
-                query.drop()
+                verb = verb_of(str(query.key_expr))
+                text = self._answer(verb, query.payload.to_bytes() if query.payload is not None else None)
+            except Exception as exc:  # a handler's bug is its reply's error, never the end of this thread
+                text = reply_json(False, self.port.last_state,
+                                  f"{verb or 'command'} failed: {type(exc).__name__}: {exc}")
+            self._reply(query, verb, text)
 
-    def _answer(self, query: zenoh.Query) -> None:
-        key = str(query.key_expr)
-        verb = key[len(self.prefix) + len("/cmd/"):]
-        payload = query.payload.to_bytes() if query.payload is not None else None
-        args, error = self.parser.parse(verb, payload)
+    def _answer(self, verb: str, payload: bytes | None) -> str:
+        args, error = parse_payload(verb, payload)
+        if error is None and verb == "load":
+            args, error = self.plans.read(args.get("plan"))
         if error is not None:
-            text = reply_json(False, self.port.last_state, error)
-        else:
-            r = self.port.submit(verb, args, REPLY_TIMEOUT_S)
-            text = reply_json(r.ok, r.state, r.error, r.extra)
-        query.reply(query.key_expr, text)
+            return reply_json(False, self.port.last_state, error)
+        r = self.port.submit(verb, args, REPLY_TIMEOUT_S)
+        return reply_json(r.ok, r.state, r.error, r.extra)
 
     # --- publishing (called from the I/O thread) --------------------------------------------------------------
     def publish_state(self, snap: dict[str, Any]) -> None:
