@@ -128,7 +128,8 @@ def send_command(session: Any, prefix: str, verb: str, args: dict[str, Any], tim
             if not isinstance(obj, dict) or "ok" not in obj:
                 raise NoService(f"the reply to {verb} is not a ductpaint reply: {obj!r:.200}")
             return obj
-        err = r.err.payload.to_string() if r.err is not None else "error"
-        return {"ok": False, "state": None, "error": err}
+        # the service never replies with an error: this one is Zenoh's own (a timeout): no reply came
+        err = r.err.payload.to_string() if r.err is not None else "no reply"
+        raise NoService(f"the service is alive but sent no reply to {verb} within {timeout_s:g} s ({err})")
     raise NoService(f"the service is alive but sent no reply to {verb} within {timeout_s:g} s (a monitor-only "
                     f"identity may not send commands; or the service is busy)")

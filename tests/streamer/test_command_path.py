@@ -139,3 +139,23 @@ def test_plans_only_from_the_plans_folder(tmp_path):
     for bad in ("../outside", str(tmp_path / "outside"), "link", "/etc"):
         with pytest.raises(zenoh_io.PlanError, match="outside the plans folder"):
             plan_path(bad, root)
+
+
+def test_cmd_exits_3_when_the_service_is_alive_but_no_reply_comes(live, monkeypatch, capsys, cell):
+    """README: exit 3 when no reply comes (here: the service answers too late), 1 only when a reply refuses."""
+    from streamer.cli import main
+
+    monkeypatch.setenv("DUCTPAINT_CREDENTIALS", "")
+    argv = ["cmd", "--cell", str(cell.source), "--connect", f"tcp/127.0.0.1:{live.port}", "--json"]
+    assert main([*argv[:1], "stop", *argv[1:]]) == 1  # a reply that refuses (stop in state idle)
+    assert '"ok":false' in capsys.readouterr().out
+    gate = threading.Event()
+    answer = live.streamer.zio._answer
+    monkeypatch.setattr(live.streamer.zio, "_answer", lambda *a: (gate.wait(10), answer(*a))[1])
+    try:
+        rc = main([*argv[:1], "status", *argv[1:], "--timeout", "1"])
+    finally:
+        gate.set()
+    out = capsys.readouterr()
+    assert rc == 3 and "sent no reply to status within 1 s" in out.err, out
+    assert json.loads(out.out)["exit"] == 3
