@@ -5,7 +5,9 @@
   doorbell: the cycle rings it after its hand-over, so the I/O thread runs right after a cycle, in the idle
   time before the next deadline, instead of at a random phase that can hold the GIL when the cycle wakes.
 - :class:`CommandPort`: commands into the cycle through a bounded queue; the cycle takes what is there each
-  cycle (at most :data:`MAX_PER_CYCLE`) and hands back replies, which wake the thread that asked.
+  cycle (at most :data:`MAX_PER_CYCLE`) and hands back replies, which wake the thread that asked. ``stop``,
+  ``pause`` and ``retract`` have a lane of their own (:meth:`CommandPort.urgent`): never full, taken before
+  the others and all at once, the same verb asked again while one waits joins it (a flood of stops is one).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from streamer.job import Command, Reply
 
 MAX_QUEUED = 32
 MAX_PER_CYCLE = 4
+STOP_LANE = ("stop", "pause", "retract")
 
 
 class Mailbox:
@@ -74,20 +77,25 @@ class Outbox:
 
 
 class _Waiter:
-    __slots__ = ("event", "reply")
+    __slots__ = ("event", "queued", "reply", "taken")
 
-    def __init__(self) -> None:
+    def __init__(self, queued: int = 0) -> None:
         self.event = threading.Event()
         self.reply: Reply | None = None
+        self.queued = queued  # the port's cycle count (drains) when the command was queued
+        self.taken: int | None = None  # ... when the cycle took it (and the job acted on it, in that cycle)
 
 
 class CommandPort:
     def __init__(self, maxsize: int = MAX_QUEUED) -> None:
         self._q: queue.Queue[Command] = queue.Queue(maxsize)
         self._tokens = itertools.count(1)
-        self._waiters: dict[int, _Waiter] = {}
+        self._waiters: dict[int, list[_Waiter]] = {}
         self._lock = threading.Lock()
+        self._urgent: deque[Command] = deque()
+        self._urgent_waiters: dict[int, list[_Waiter]] = {}  # waiters of queued urgent commands, for drain
         self.last_state = "idle"
+        self.drains = 0  # one per cycle: the cycle count as the port sees it
 
     # --- the side that asks (Zenoh thread, script, tests) --------------------------------------------------
     def submit(self, verb: str, args: dict[str, Any] | None = None, timeout_s: float = 5.0) -> Reply:
@@ -95,7 +103,7 @@ class CommandPort:
         token = next(self._tokens)
         w = _Waiter()
         with self._lock:
-            self._waiters[token] = w
+            self._waiters[token] = [w]
         try:
             self._q.put_nowait(Command(verb, args or {}, token))
         except queue.Full:
@@ -109,6 +117,29 @@ class CommandPort:
         assert w.reply is not None
         return w.reply
 
+    def urgent(self, verb: str, args: dict[str, Any] | None = None) -> _Waiter:
+        """Queue a command of the stop lane without waiting (never refused); wait on the returned waiter's
+        ``event`` for the reply. The same verb asked again before the cycle took it joins that command."""
+        w = _Waiter(self.drains)
+        with self._lock:  # deliver() takes the lock too: a waiter that joins is there when the reply comes
+            last = self._urgent[-1] if self._urgent else None
+            if last is not None and last.verb == verb and not args and not last.args:
+                self._waiters[last.token].append(w)
+                self._urgent_waiters[last.token].append(w)
+                return w
+            token = next(self._tokens)
+            self._waiters[token] = [w]
+            self._urgent_waiters[token] = [w]
+            self._urgent.append(Command(verb, args or {}, token))
+        return w
+
+    def forget(self, w: _Waiter) -> None:
+        """A waiter that gave up (its reply would come too late)."""
+        with self._lock:
+            for lst in self._waiters.values():
+                if w in lst:
+                    lst.remove(w)
+
     def post(self, verb: str, args: dict[str, Any] | None = None) -> bool:
         """Queue a command without waiting for its reply (False if the queue is full)."""
         try:
@@ -119,7 +150,17 @@ class CommandPort:
 
     # --- the cycle's side ------------------------------------------------------------------------------------
     def drain(self) -> list[Command]:
+        """This cycle's commands: every one of the stop lane first, then at most MAX_PER_CYCLE others."""
+        self.drains += 1
         out: list[Command] = []
+        urgent = self._urgent
+        if urgent:
+            with self._lock:  # brief: held only by urgent(), forget() and deliver(), never across a wait
+                while urgent:
+                    c = urgent.popleft()
+                    for w in self._urgent_waiters.pop(c.token, ()):
+                        w.taken = self.drains
+                    out.append(c)
         if not self._q.queue:  # the usual case, without the lock and the Empty exception; a command queued
             return out         # at this instant is taken in the next cycle
         for _ in range(MAX_PER_CYCLE):
@@ -135,7 +176,7 @@ class CommandPort:
             if r.token == 0:
                 continue
             with self._lock:
-                w = self._waiters.pop(r.token, None)
-            if w is not None:
+                waiting = self._waiters.pop(r.token, ())
+            for w in waiting:
                 w.reply = r
                 w.event.set()

@@ -117,8 +117,12 @@ def service_alive(session: Any, prefix: str, timeout_s: float = 1.0) -> bool:
 
 def send_command(session: Any, prefix: str, verb: str, args: dict[str, Any], timeout_s: float) -> dict[str, Any]:
     """One query on ``<prefix>/cmd/<verb>``; the reply object, or :class:`NoService` when none came."""
+    import zenoh
+
     payload = json.dumps(args) if args else None
-    replies = session.get(f"{prefix}/cmd/{verb}", payload=payload, timeout=timeout_s)
+    # the source info names this session: the service rate-limits commands per session by it
+    replies = session.get(f"{prefix}/cmd/{verb}", payload=payload, timeout=timeout_s,
+                          source_info=zenoh.SourceInfo(session.id, 0))
     for r in replies:
         if r.ok is not None:
             try:

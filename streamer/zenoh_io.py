@@ -30,6 +30,7 @@ import os
 import queue
 import stat
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,7 @@ from plans.errors import PlanError
 from plans.planfile import load_plan
 from streamer.errors import StreamerError
 from streamer.job import VERBS, prepare_plan
-from streamer.mailbox import CommandPort
+from streamer.mailbox import STOP_LANE, CommandPort
 
 MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0
@@ -48,6 +49,47 @@ ARG_KEYS = {"load": ("plan",), "speed": ("percent",)}  # the keys a verb's paylo
 MAX_PLAN_PATH = 1024  # bytes of a plan path in a load command (PATH_MAX is 4096: far more than a plan needs)
 MAX_NAME = 255  # bytes of one path component (NAME_MAX)
 PLAN_READ_TIMEOUT_S = 10.0  # a plan that takes longer to read (a hung network file system) is refused
+# Commands outside the stop lane, per session: a steady rate and a burst. An operator's tool sends a few a
+# second (an HMI polling status: 2-10); a session above this gets "busy" at once, from Zenoh's callback.
+SESSION_RATE_HZ = 20.0
+SESSION_BURST = 40
+MAX_SESSIONS = 256  # sessions tracked; more (spoofed source ids) share one bucket
+ANONYMOUS = "anonymous"  # queries without source info (raw Zenoh gets) share one bucket
+
+
+class RateLimit:
+    """A token bucket per session: ``allow(session)`` is True while the session keeps to the rate."""
+
+    def __init__(self, rate_hz: float = SESSION_RATE_HZ, burst: int = SESSION_BURST,
+                 clock=time.monotonic) -> None:
+        self.rate_hz, self.burst, self._clock = rate_hz, burst, clock
+        self._buckets: dict[str, list[float]] = {}
+        self._lock = threading.Lock()
+
+    def allow(self, session: str) -> bool:
+        now = self._clock()
+        with self._lock:
+            b = self._buckets
+            if session not in b and len(b) >= MAX_SESSIONS:
+                for k in [k for k, (tokens, t) in b.items() if tokens + (now - t) * self.rate_hz >= self.burst]:
+                    del b[k]  # full again: as good as new
+                if len(b) >= MAX_SESSIONS:
+                    session = "others"
+            tokens, t = b.get(session, (float(self.burst), now))
+            tokens = min(float(self.burst), tokens + (now - t) * self.rate_hz)
+            ok = tokens >= 1.0
+            b[session] = [tokens - 1.0 if ok else tokens, now]
+            return ok
+
+
+def session_of(query: Any) -> str:
+    """Who sent a query: the Zenoh id of the querier's session when it sends source info (``ductpaint cmd``
+    does), else :data:`ANONYMOUS`. zenoh-python 1.10 gives a queryable no other trace of the querier."""
+    try:
+        info = query.source_info
+        return str(info.source_id.zid) if info is not None else ANONYMOUS
+    except Exception:
+        return ANONYMOUS
 
 
 def zenoh_config(cell: CellConfig, listen: list[str] | None = None, connect: list[str] | None = None
@@ -202,10 +244,13 @@ class ZenohIO:
                                               congestion_control=zenoh.CongestionControl.BLOCK,
                                               reliability=zenoh.Reliability.RELIABLE)
         self._queries: queue.Queue[Any] = queue.Queue(64)
+        self._stop_replies: queue.SimpleQueue[tuple[Any, str, Any, float]] = queue.SimpleQueue()
+        self.limit = RateLimit()
         self._queryable = s.declare_queryable(f"{self.prefix}/cmd/*", self._on_query)
         self._token = s.liveliness().declare_token(f"{self.prefix}/alive")
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._serve_commands, name="ductpaint-cmd", daemon=True)]
+        self._threads = [threading.Thread(target=self._serve_commands, name="ductpaint-cmd", daemon=True),
+                         threading.Thread(target=self._serve_stop_lane, name="ductpaint-stoplane", daemon=True)]
         for th in self._threads:
             th.start()
         self.published_states = 0
@@ -222,11 +267,51 @@ class ZenohIO:
             query.drop()
 
     def _on_query(self, query: zenoh.Query) -> None:  # Zenoh's thread: hand over, never wait
+        verb = ""
         try:
+            verb = verb_of(str(query.key_expr))
+            if verb in STOP_LANE:
+                self._stop_lane(query, verb)
+                return
+            if not self.limit.allow(session_of(query)):
+                self._reply(query, verb, reply_json(False, self.port.last_state, "busy: more than "
+                            f"{SESSION_RATE_HZ:g} commands a second from this session; try again"))
+                return
             self._queries.put_nowait(query)
         except queue.Full:
-            self._reply(query, verb_of(str(query.key_expr)),
-                        reply_json(False, self.port.last_state, "busy: too many queries"))
+            self._reply(query, verb, reply_json(False, self.port.last_state, "busy: too many queries"))
+        except Exception as exc:
+            self._reply(query, verb, reply_json(False, self.port.last_state,
+                                                f"{verb or 'command'} failed: {type(exc).__name__}: {exc}"))
+
+    def _stop_lane(self, query: zenoh.Query, verb: str) -> None:
+        """Straight from Zenoh's callback into the cycle's stop lane (no thread in between, never refused as
+        busy); the reply goes out from the stop-lane thread once the cycle acted on it."""
+        args, error = parse_payload(verb, query.payload.to_bytes() if query.payload is not None else None)
+        if error is not None:
+            self._reply(query, verb, reply_json(False, self.port.last_state, error))
+            return
+        waiter = self.port.urgent(verb, args)
+        self._stop_replies.put((query, verb, waiter, time.monotonic() + REPLY_TIMEOUT_S))
+
+    def _serve_stop_lane(self) -> None:
+        while not self._stop.is_set():
+            try:
+                query, verb, w, deadline = self._stop_replies.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            try:
+                if w.event.wait(max(0.0, deadline - time.monotonic())) and w.reply is not None:
+                    r = w.reply
+                    lane = {"queued_cycle": w.queued, "taken_cycle": w.taken}
+                    text = reply_json(r.ok, r.state, r.error, {**(r.extra or {}), "stop_lane": lane})
+                else:
+                    self.port.forget(w)
+                    text = reply_json(False, self.port.last_state,
+                                      f"no reply from the control cycle within {REPLY_TIMEOUT_S:g} s")
+            except Exception as exc:
+                text = reply_json(False, self.port.last_state, f"{verb} failed: {type(exc).__name__}: {exc}")
+            self._reply(query, verb, text)
 
     def _serve_commands(self) -> None:
         while not self._stop.is_set():
