@@ -96,6 +96,9 @@ class Cycle:
         self.t0 = 0.0
         self._bus_error: str | None = None
         self._overrun_fault: str | None = None
+        # set from outside the cycle (the service's supervisor: a thread of the service died or stalled); the
+        # job faults on it like on a bus error: it stops along the path and closes the gun
+        self.health_fault: str | None = None
         self.last: Outputs | None = None
         self.frames_sent = 0
 
@@ -123,7 +126,8 @@ class Cycle:
         commands = self.port.drain()
         if self.script is not None:
             commands = self.script(self.job, t_job) + commands
-        inp = Inputs(t=t_job, commands=commands, cycle_fault=self._bus_error or self._overrun_fault)
+        inp = Inputs(t=t_job, commands=commands,
+                     cycle_fault=self._bus_error or self._overrun_fault or self.health_fault)
         if fb is not None:
             inp.positions = fb.positions
             inp.following_error = fb.following_error

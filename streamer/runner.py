@@ -54,11 +54,13 @@ class IoThread:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="ductpaint-io", daemon=True)
         self._seen = 0
+        self.beat_at = time.monotonic()  # the last round of the loop (the service's supervisor watches it)
         self._thread.start()
 
     def _loop(self) -> None:
         last = -1.0
         while not self._stop.is_set():
+            self.beat_at = time.monotonic()
             self.flush()
             now = time.monotonic()
             if now - last >= STATE_PERIOD_S - STATE_SLACK_S and self._publish_state():

@@ -8,9 +8,15 @@ What ``ductpaint run`` does, in order:
    start where the interrupted job's last state record saw the arm);
 3. open the Zenoh session and start the control cycle (real time); restore the interrupted job into it, so
    that ``status`` reports it and ``enable`` + ``resume`` paint on from the first ring not completed;
-4. READY=1 to systemd; then every 0.1 s: WATCHDOG=1 if the cycle count moved, STATUS= when the job state
-   changes;
+4. READY=1 to systemd; then every 0.1 s: WATCHDOG=1 if the cycle count moved and every thread of the service
+   works, STATUS= when the job state changes;
 5. on SIGTERM/SIGINT: stop along the path (the gun closes), wait until at rest, close the records, exit 0.
+
+Every thread (the cycle, the command and stop-lane threads, the I/O thread that publishes and records) is
+watched (``streamer/supervisor.py``). When one dies or stalls, the job faults on it (it stops along the path,
+the gun closes; the state and STATUS= name the thread) and, once the arm is at rest, the service stops
+feeding the watchdog: systemd restarts it, and the interrupted job resumes from its journal. Without a
+watchdog (run from a shell) the service exits with status 1 instead.
 
 Run records (one folder per job under the cell's ``run_dir``) are written from the I/O thread: a job's folder
 opens at its ``start`` (or at the ``rewind`` of a resume) and closes when the job is done; the events before
@@ -42,6 +48,7 @@ from streamer.errors import StreamerError
 from streamer.job import Job, prepare_plan
 from streamer.runrecord import JOURNAL, RunRecord, read_journal
 from streamer.sdnotify import Notifier, Watchdog, watchdog_interval_s
+from streamer.supervisor import Problem, Supervisor
 
 log = logging.getLogger("ductpaint.service")
 TICK_S = 0.1
@@ -259,6 +266,10 @@ class Service:
         self._last_status = ""
         self._ready = False
         self.summary: dict[str, Any] = {}
+        self.supervisor = Supervisor()
+        self.failure: Problem | None = None  # a thread that died or stalled
+        self._failed_since = 0.0
+        self.watchdog_off = False  # set once the arm is at rest after a failure: systemd restarts the service
 
     # --- signals ---------------------------------------------------------------------------------------
     def install_signals(self) -> None:
@@ -311,8 +322,10 @@ class Service:
                                       "reason": self._restore_error})
             if self.plan_arg and restore is None:
                 self._load_at_start(streamer)
+            self._watch_threads(streamer)
             streamer.run(lambda job: self.exit_now, max_job_s=1e12, on_cycle=self._tick)
         finally:
+            self.supervisor.uninstall()
             if streamer is not None:
                 state = streamer.job.state
                 self.records.close(state)
@@ -323,7 +336,16 @@ class Service:
             else:
                 drivers.close()
                 self._bus.shutdown()
-        return 0
+        return 1 if self.failure is not None else 0
+
+    def _watch_threads(self, streamer: Any) -> None:
+        sup = self.supervisor
+        sup.install()
+        sup.watch("ductpaint-cycle", None, lambda: streamer.cycle.k, counter=True)
+        sup.watch("ductpaint-io", streamer.io._thread, lambda: streamer.io.beat_at)
+        zio = streamer.zio
+        for th in zio._threads:
+            sup.watch(th.name, th, lambda name=th.name: zio.beats[name])
 
     _restore_error: str | None = None
 
@@ -389,11 +411,16 @@ class Service:
         if not self._ready and cycle.k > 0:
             self._ready = True
             self.notifier.ready(status_line(None, job))
-        self.watchdog.beat(cycle.k)
+        self._supervise(cycle, job)
+        if not self.watchdog_off:
+            self.watchdog.beat(cycle.k)
         snap = self.streamer.io.last_state
         line = status_line(snap, job)
         if self._restore_error:
             line = f"{line}; interrupted job not restored: {self._restore_error}"
+        if self.failure is not None:
+            then = "watchdog stopped: restart due" if self.watchdog_off else "stopping along the path"
+            line = f"{self.failure.text}; {then}: {line}"
         if self.stop_requested:
             line = f"stopping ({self.stop_requested}): {line}"
         if line != self._last_status:
@@ -401,6 +428,26 @@ class Service:
             self.notifier.status(line)
         if self.stop_requested and not self.exit_now:
             self._stop_step(job)
+
+    def _supervise(self, cycle: Any, job: Job) -> None:
+        """A thread that died or stalled faults the job (along the path, gun closed); once the arm is at rest
+        the watchdog stops, so that systemd restarts the service (without a watchdog: leave, status 1)."""
+        if self.failure is None:
+            problem = self.supervisor.check()
+            if problem is None:
+                return
+            self.failure, self._failed_since = problem, time.monotonic()
+            log.error("%s: the job stops along the path, then the service must restart", problem.text)
+            # a short text without the exception's message: the job reads "bus" in a cycle fault as a bus error
+            cycle.health_fault = f"service thread {problem.thread} {problem.kind}: the service restarts"
+        if self.watchdog_off:
+            return
+        at_rest = job.state == "fault" and job._at_rest() and not job._gun_on
+        if at_rest or time.monotonic() - self._failed_since > STOP_TIMEOUT_S:
+            self.watchdog_off = True
+            log.error("watchdog stopped after %s", self.failure.text)
+            if self.watchdog.interval_s is None:
+                self.exit_now = True  # no systemd watchdog to restart us: leave, so that Restart= does
 
     def _stop_step(self, job: Job) -> None:
         st = job.state

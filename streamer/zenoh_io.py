@@ -249,6 +249,7 @@ class ZenohIO:
         self._queryable = s.declare_queryable(f"{self.prefix}/cmd/*", self._on_query)
         self._token = s.liveliness().declare_token(f"{self.prefix}/alive")
         self._stop = threading.Event()
+        self.beats = {"ductpaint-cmd": time.monotonic(), "ductpaint-stoplane": time.monotonic()}  # last rounds
         self._threads = [threading.Thread(target=self._serve_commands, name="ductpaint-cmd", daemon=True),
                          threading.Thread(target=self._serve_stop_lane, name="ductpaint-stoplane", daemon=True)]
         for th in self._threads:
@@ -296,6 +297,7 @@ class ZenohIO:
 
     def _serve_stop_lane(self) -> None:
         while not self._stop.is_set():
+            self.beats["ductpaint-stoplane"] = time.monotonic()
             try:
                 query, verb, w, deadline = self._stop_replies.get(timeout=0.05)
             except queue.Empty:
@@ -315,6 +317,7 @@ class ZenohIO:
 
     def _serve_commands(self) -> None:
         while not self._stop.is_set():
+            self.beats["ductpaint-cmd"] = time.monotonic()
             try:
                 query = self._queries.get(timeout=0.05)
             except queue.Empty:
