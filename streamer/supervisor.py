@@ -20,9 +20,11 @@ from dataclasses import dataclass
 
 # How long a thread may go without a round before it counts as stalled. The command thread may wait for a
 # plan read (10 s) and then for the cycle's reply (5 s); the stop lane's thread for one reply (5 s); the I/O
-# thread for a journal fsync or a Zenoh publication under congestion; the cycle never, at the least by a tenth
-# of the watchdog interval, but the shared VMs stall for tens of milliseconds: whole seconds are safe.
-STALL_S = {"ductpaint-cycle": 2.0, "ductpaint-cmd": 30.0, "ductpaint-stoplane": 15.0, "ductpaint-io": 10.0}
+# thread for a journal fsync or a Zenoh publication under congestion. The cycle's count moves every few
+# milliseconds once it runs, but its first cycle comes after the real-time setup (mlockall of the whole
+# process), which takes a second or more on a loaded machine; a stalled cycle stops the heartbeat and the
+# drives stop by their consumers long before this bound anyway.
+STALL_S = {"ductpaint-cycle": 5.0, "ductpaint-cmd": 30.0, "ductpaint-stoplane": 15.0, "ductpaint-io": 10.0}
 DEFAULT_STALL_S = 10.0
 
 
