@@ -220,6 +220,23 @@ class Watcher:
         return self.wait(lambda w: w.states and w.states[-1].get("state") in states and w.states[-1],
                          timeout, f"state {states}")
 
+    def mark(self) -> int:
+        """Where the events stand now: pass it to :meth:`wait_entered` to look only at what comes after."""
+        with self._lock:
+            return len(self.events)
+
+    def entered(self, mark: int = 0) -> list[str]:
+        """The states the job entered, in order, from its reliable …/event stream (from event ``mark`` on).
+        The …/state stream is latest-value at 25 Hz: a short state (rewinding, stopping) can be missed there."""
+        with self._lock:
+            return [e["state"] for e in self.events[mark:] if e.get("kind") == "state"]
+
+    def wait_entered(self, state: str, mark: int = 0, timeout: float = 40.0) -> dict[str, Any]:
+        """The event of the job entering ``state`` (from event ``mark`` on)."""
+        def pred(w):
+            return next((e for e in w.events[mark:] if e.get("kind") == "state" and e.get("state") == state), None)
+        return self.wait(pred, timeout, f"the job entering state {state} (…/event)")
+
     def events_of(self, kind: str) -> list[dict[str, Any]]:
         with self._lock:
             return [e for e in self.events if e.get("kind") == kind]

@@ -50,9 +50,11 @@ def test_a_short_job_end_to_end(svc):
     assert _ok(cell.cmd("load", str(cell.plan)))["state"] == "idle"
     _ok(cell.cmd("enable"))
     watch.wait_state("ready")
+    mark = watch.mark()
     _ok(cell.cmd("start"))
-    watch.wait_state("running", timeout=20)
-    done = watch.wait_state("done", timeout=40)
+    watch.wait_entered("running", mark, timeout=20)
+    watch.wait_entered("done", mark, timeout=40)
+    done = watch.wait_state("done", timeout=10)
     assert done["rings_done"] == 3 and done["progress"] == 1.0 and not done["faults"]
     rings = watch.events_of("ring_done")
     assert [r["ring"] for r in rings] == [0, 1, 2] and all(r["complete"] for r in rings)
@@ -106,11 +108,12 @@ def test_pause_and_resume_move_along_the_path(svc):
     assert watch.state["plan_time_s"] == s_paused  # the path stands still
     rc, reply, _ = cell.cmd("start")
     assert rc == 1 and not reply["ok"] and "not possible in state paused" in reply["error"]
-    mark = len(watch.states)
+    mark = watch.mark()
     _ok(cell.cmd("resume"))
-    assert watch.wait_state("done", timeout=40)["rings_done"] == 3
-    after = [x["state"] for x in watch.states[mark:]]
-    assert "resuming" in after and "running" in after  # ramped back up along the path, then ran to the end
+    watch.wait_entered("done", mark, timeout=40)
+    assert watch.wait_state("done", timeout=10)["rings_done"] == 3
+    # ramped back up along the path, then ran to the end (the reliable …/event stream: none skipped)
+    assert watch.entered(mark) == ["resuming", "running", "done"]
     _ok(cell.cmd("speed", "100"))
 
 
@@ -131,16 +134,20 @@ def test_stop_and_retract(svc):
     cell, _proc, watch, _notify = svc
     _ready(cell, watch)
     _ok(cell.cmd("speed", "40"))
+    mark = watch.mark()
     _ok(cell.cmd("start"))
-    watch.wait(lambda w: w.state.get("state") == "running" and w.state.get("segment") == "ring", 30, "a ring")
+    watch.wait(lambda w: any(e.get("kind") == "ring_start" for e in w.events[mark:]), 30, "a ring")
     _ok(cell.cmd("stop"))
-    stopped = watch.wait_state("stopped", timeout=15)
+    watch.wait_entered("stopped", mark, timeout=15)
+    stopped = watch.wait_state("stopped", timeout=10)
     assert not stopped["gun"]["on"] and stopped["plan_time_s"] > 0
     rc, reply, _ = cell.cmd("resume")
     assert rc == 1 and "not possible in state stopped" in reply["error"]
+    mark = watch.mark()
     _ok(cell.cmd("retract"))
-    watch.wait_state("retracting", timeout=10)
-    done = watch.wait_state("done", timeout=30)
+    watch.wait_entered("done", mark, timeout=30)
+    assert watch.entered(mark) == ["retracting", "done"]
+    done = watch.wait_state("done", timeout=10)
     assert done["plan_time_s"] == 0.0 and not done["gun"]["on"]
     assert watch.events_of("job")[-1]["action"] == "retracted"
     assert watch.events_of("ring_incomplete")  # the ring the stop cut short is marked, never counted as painted
@@ -181,12 +188,13 @@ def test_no_service_is_reported_distinctly(tmp_path):
 def test_sigterm_stops_along_the_path_and_exits_cleanly(svc):
     cell, proc, watch, notify = svc
     _ready(cell, watch)
+    mark = watch.mark()
     _ok(cell.cmd("start"))
-    watch.wait(lambda w: w.state.get("state") == "running" and w.state.get("segment") == "ring", 30, "a ring")
+    watch.wait(lambda w: any(e.get("kind") == "ring_start" for e in w.events[mark:]), 30, "a ring")
     proc.kill(signal.SIGTERM)
     assert proc.wait(timeout=30) == 0, proc.output()[-2000:]
-    states = [s["state"] for s in watch.states[-200:]]
-    assert "stopping" in states and states[-1] == "stopped"
+    states = watch.wait(lambda w: (st := w.entered(mark)) and st[-1] == "stopped" and st, 10, "stopped (…/event)")
+    assert "stopping" in states
     assert not watch.states[-1]["gun"]["on"]
     assert "STOPPING=1" in "\n".join(notify.messages)
     # the job did not end: its record has no end record, so the next start offers to resume it

@@ -31,8 +31,8 @@ def _ok(result):
 
 @pytest.mark.slow
 def test_sigkill_mid_ring_then_resume_from_the_interrupted_ring(tmp_path, start_service):
-    cell = Cell(tmp_path)
-    svc, watch = start_service(cell, extra=("--can-log",))
+    cell = Cell(tmp_path, plan_s=24.0)
+    svc, watch = start_service(cell, extra=("--can-log",))  # rings of about 4 s: time to kill inside ring 1
     # a monitor that must survive the service's death and restart
     mon_out = tmp_path / "monitor.jsonl"
     with open(mon_out, "w") as f:
@@ -59,9 +59,9 @@ def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
     _ok(cell.cmd("enable"))
     watch.wait_state("ready")
     _ok(cell.cmd("start"))
-    # ring 0 painted, ring 1 under way: kill the service there
-    watch.wait(lambda w: any(e["ring"] == 1 for e in w.events_of("ring_start"))
-               and w.state.get("segment") == "ring" and w.state.get("ring") == 1, 40, "the middle of ring 1")
+    # ring 0 painted, ring 1 under way: kill the service there (on its reliable ring_start event; the ring
+    # lasts seconds, the 25 Hz state stream could skip past a condition on its samples)
+    watch.wait(lambda w: any(e["ring"] == 1 for e in w.events_of("ring_start")), 40, "ring 1 started")
     svc.kill(signal.SIGKILL)
     assert svc.wait(timeout=10) == -signal.SIGKILL
     painted_before = [e["ring"] for e in watch.events_of("ring_done") if e["complete"]]
@@ -83,10 +83,12 @@ def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
     rc, reply, _ = cell.cmd("start")  # not from the beginning: the job is restored, not ready
     assert rc == 1 and not reply["ok"]
     _ok(cell.cmd("enable"))
-    watch2.wait_state("stopped", timeout=30)  # on the path, where the crash left the arm
+    watch2.wait_entered("stopped", timeout=30)  # on the path, where the crash left the arm
+    mark = watch2.mark()
     _ok(cell.cmd("resume"))
-    watch2.wait_state("rewinding", timeout=10)
-    done = watch2.wait_state("done", timeout=60)
+    watch2.wait_entered("done", mark, timeout=60)
+    assert watch2.entered(mark) == ["rewinding", "resuming", "running", "done"]  # from …/event: none skipped
+    done = watch2.wait_state("done", timeout=10)
     assert not done["faults"], done["faults"]
 
     rewind = watch2.events_of("rewind")

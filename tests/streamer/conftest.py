@@ -152,6 +152,18 @@ class Client:
             time.sleep(0.01)
         raise AssertionError(f"timed out waiting for {what or pred}; last state {self.state()}")
 
+    def wait_event(self, pred, timeout: float = 60.0, what: str = "") -> dict:
+        """Wait (bounded) for an event that satisfies ``pred``: every event comes once, in order, reliably;
+        the 25 Hz states are latest-value and can skip a short state or a narrow window."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self._lock:
+                for e in self.events:
+                    if pred(e):
+                        return e
+            time.sleep(0.01)
+        raise AssertionError(f"timed out waiting for the event {what or pred}; last state {self.state()}")
+
     def alive(self) -> list[str]:
         return [str(r.ok.key_expr) for r in self.session.liveliness().get(f"{self.prefix}/alive", timeout=2.0)
                 if r.ok is not None]

@@ -41,8 +41,8 @@ def test_pause_mid_ring_and_resume(live, short_plan):
     _, plan = short_plan
     ring0 = plan.rings[0]
     assert live.client.cmd("start")["ok"]
-    mid = 0.5 * (ring0.t_start + ring0.t_end)
-    live.client.wait(lambda s: s["state"] == "running" and (s["plan_time_s"] or 0) >= mid - 0.8, 60, "mid ring")
+    # pause as soon as ring 0 has started (its reliable event; the ring lasts seconds of plan time)
+    live.client.wait_event(lambda e: e["kind"] == "ring_start" and e["ring"] == ring0.ring, 60, "ring 0 started")
     r = live.client.cmd("pause")
     assert r["ok"] and r["state"] == "pausing", r
     s = live.client.wait(lambda s: s["state"] == "paused", 30, "paused")
