@@ -136,6 +136,9 @@ class Cycle:
         self.update_failure_cycles = cell.update_failure_cycles
         self.faults: list[dict[str, str]] = []  # the cycle's own faults the job has not taken yet (state)
         self._fault_keys: set[tuple[str, str, str]] = set()
+        # set from outside the cycle (the service's supervisor: a thread of the service died or stalled); the
+        # job faults on it like on a bus error: it stops along the path and closes the gun
+        self.health_fault: str | None = None
         self.last: Outputs | None = None
         self.frames_sent = 0
 
@@ -168,7 +171,7 @@ class Cycle:
         except Exception as exc:
             self._cycle_error = fault_text(self._raise("commands hand-over", exc))
         inp = Inputs(t=t_job, commands=commands,
-                     cycle_fault=self._bus_error or self._overrun_fault or self._cycle_error,
+                     cycle_fault=self._bus_error or self._overrun_fault or self._cycle_error or self.health_fault,
                      job_error=self._job_error)
         if fb is not None:
             inp.positions = fb.positions

@@ -118,8 +118,12 @@ def service_alive(session: Any, prefix: str, timeout_s: float = 1.0) -> bool:
 
 def send_command(session: Any, prefix: str, verb: str, args: dict[str, Any], timeout_s: float) -> dict[str, Any]:
     """One query on ``<prefix>/cmd/<verb>``; the reply object, or :class:`NoService` when none came."""
+    import zenoh
+
     payload = json.dumps(args) if args else None
-    replies = session.get(f"{prefix}/cmd/{verb}", payload=payload, timeout=timeout_s)
+    # the source info names this session: the service rate-limits commands per session by it
+    replies = session.get(f"{prefix}/cmd/{verb}", payload=payload, timeout=timeout_s,
+                          source_info=zenoh.SourceInfo(session.id, 0))
     for r in replies:
         if r.ok is not None:
             try:
@@ -129,7 +133,8 @@ def send_command(session: Any, prefix: str, verb: str, args: dict[str, Any], tim
             if not isinstance(obj, dict) or "ok" not in obj:
                 raise NoService(f"the reply to {verb} is not a ductpaint reply: {obj!r:.200}")
             return obj
-        err = r.err.payload.to_string() if r.err is not None else "error"
-        return {"ok": False, "state": None, "error": err}
+        # the service never replies with an error: this one is Zenoh's own (a timeout): no reply came
+        err = r.err.payload.to_string() if r.err is not None else "no reply"
+        raise NoService(f"the service is alive but sent no reply to {verb} within {timeout_s:g} s ({err})")
     raise NoService(f"the service is alive but sent no reply to {verb} within {timeout_s:g} s (a monitor-only "
                     f"identity may not send commands; or the service is busy)")
