@@ -27,7 +27,7 @@ import numpy as np
 
 from cell import CellConfig
 from plans.planfile import Plan, Segment, Trajectory
-from streamer.freemove import FreeMove
+from streamer.freemove import FreeMove, OutsideLimits
 from streamer.gun import GunTiming
 from streamer.timescale import SPEED_MAX, SPEED_MIN, PathBounds, TimeScale
 
@@ -367,6 +367,7 @@ class Job:
         self._need("ready", "done", verb="start")
         if self.prepared is None or self.ts is None:
             raise Refused("no plan loaded: load one first ({\"plan\": \"<plan folder>\"})")
+        self._plan_approach(self.prepared.traj.position(0.0))  # refused before anything changes
         self.ts.reset(0.0)
         self._ring_idx = -1
         self.rings_done = []
@@ -375,10 +376,20 @@ class Job:
         self.peak_ratio[:] = 0.0
         self.gun_on_s = self.paint_l = 0.0
         self._event("job", action="start", plan=self.prepared.plan.name)
-        self._approach(self.prepared.traj.position(0.0), "running")
+        self._begin_approach("running")
+
+    def _plan_approach(self, target: np.ndarray) -> None:
+        """The free move from the setpoint at rest to ``target``, checked against the position limits."""
+        try:
+            self.free.start(self.q_cmd, np.zeros_like(self.q_cmd), np.zeros_like(self.q_cmd), target)
+        except OutsideLimits as exc:
+            raise Refused(str(exc)) from None
 
     def _approach(self, target: np.ndarray, then: str) -> None:
-        self.free.start(self.q_cmd, np.zeros_like(self.q_cmd), np.zeros_like(self.q_cmd), target)
+        self._plan_approach(target)
+        self._begin_approach(then)
+
+    def _begin_approach(self, then: str) -> None:
         self._after_approach = then
         self._hist[:3] = self.q_cmd  # the move starts from rest
         self._hist_n, self._hist_next = 3, 3
@@ -506,7 +517,11 @@ class Job:
                 if self._after_enable == "stopped" and self._off_path():
                     assert self.prepared is not None and self.ts is not None
                     target = self.prepared.traj.position(self.ts.state.s)
-                    self._approach(target, "stopped")
+                    try:
+                        self._approach(target, "stopped")
+                    except Refused as exc:
+                        self._fault("limit_guard", f"moving back onto the path: {exc}")
+                        return
                     self._event("rejoin", reason="an axis left the path while stopped: moving back onto it")
                 else:
                     self._goto(self._after_enable)

@@ -230,10 +230,10 @@ def test_a_setpoint_beyond_a_position_limit_is_held_and_faults(cell, plan):
     import dataclasses
 
     q3 = plan.q[:, 2]
-    mid = 0.5 * (q3.min() + q3.max())
+    mid = 0.5 * (q3[0] + q3.max())  # above the plan's start: a start outside is refused (test_freemove)
     tight = dataclasses.replace(cell, joints=tuple(
         dataclasses.replace(j, position_max=mid) if i == 2 else j for i, j in enumerate(cell.joints)))
-    assert q3.max() > mid > q3.min()
+    assert q3.max() > mid > q3[0]
     h = Harness(tight, plan)
     h.q = np.clip(h.q, [j.position_min for j in tight.joints], [j.position_max for j in tight.joints])
     h.prepared = prepare_plan(plan, cell)
