@@ -102,6 +102,7 @@ class CellConfig:
     period_s: float
     zenoh: ZenohConfig
     run_dir: Path
+    plans_dir: Path  # the only folder ``load`` over Zenoh takes plans from; relative plan paths resolve here
     source: Path | None = None
 
     @property
@@ -226,7 +227,7 @@ def _zenoh(r: Reader, cell_name: str, base: Path) -> ZenohConfig:
     return ZenohConfig(mode, listen, connect, prefix, r.path_or_none("config_file", base))
 
 
-_TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "run_dir"}
+_TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "run_dir", "plans_dir"}
 
 
 def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> CellConfig:
@@ -258,6 +259,7 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
                      "heartbeat")
     zr = r.sub("zenoh") if r.has("zenoh") else Reader(file, {}, "zenoh")
     run_dir = r.path_or_none("run_dir", base) or (base / "runs")
+    plans_dir = r.path_or_none("plans_dir", base) or (base / "plans")
     return CellConfig(
         name=name,
         joints=joints,
@@ -267,6 +269,7 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
         period_s=period,
         zenoh=_zenoh(zr, name, base),
         run_dir=run_dir,
+        plans_dir=plans_dir,
         source=None,
     )
 

@@ -18,7 +18,8 @@ from drivers import DriveFault
 from plans.errors import PlanError
 from streamer.errors import StreamerError
 
-COMMANDS = ("plan", "interlacing", "check", "demo", "run", "cmd", "monitor", "report")  # the order of the help text
+# the order of the help text
+COMMANDS = ("plan", "interlacing", "check", "demo", "run", "cmd", "monitor", "report", "credentials")
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 

@@ -105,6 +105,29 @@ def zenoh_config(cell: CellConfig, listen: list[str] | None = None, connect: lis
     return conf
 
 
+def open_control(cell: CellConfig) -> str | None:
+    """Why anyone who reaches the cell's endpoints may send commands, or None when the cell's Zenoh config
+    (``zenoh.config_file``) has user/password authentication and access control that denies by default."""
+    f = cell.zenoh.config_file
+    if f is None:
+        return "the cell names no zenoh.config_file: no authentication, no access control"
+    try:
+        conf = zenoh.Config.from_file(str(f))
+    except (zenoh.ZError, OSError, ValueError) as exc:
+        raise StreamerError(f"{f}: not a Zenoh configuration: {str(exc).splitlines()[0]}") from None
+
+    def get(key: str) -> Any:
+        return json.loads(conf.get_json(key))
+
+    if get("access_control/enabled") is not True:
+        return f"{f}: access_control is not enabled"
+    if get("access_control/default_permission") != "deny":
+        return f"{f}: access_control's default_permission is not \"deny\""
+    if not get("transport/auth/usrpwd/dictionary_file"):
+        return f"{f}: no user/password authentication (transport/auth/usrpwd/dictionary_file)"
+    return None
+
+
 def reply_json(ok: bool, state: str, error: str | None, extra: dict[str, Any] | None = None) -> str:
     return json.dumps({"ok": ok, "state": state, "error": error, **(extra or {})}, separators=(",", ":"))
 
@@ -227,7 +250,7 @@ class ZenohIO:
                  connect: list[str] | None = None) -> None:
         self.prefix = cell.zenoh.prefix.rstrip("/")
         self.port = port
-        self.plans = PlanReader(cell, None)
+        self.plans = PlanReader(cell, cell.plans_dir)
         endpoints = list(listen if listen is not None else cell.zenoh.listen)
         try:
             self.session = zenoh.open(zenoh_config(cell, listen, connect))

@@ -63,7 +63,11 @@ def run(args: argparse.Namespace) -> int:
             load.check()
         except DriveFault as exc:
             raise DriveFault(f"{args.cell}: bus: {exc}") from None
-    out: dict = {"ok": True, "cell": cell_summary(cell) | {"bus_load": load.as_dict()}}
+    from streamer.zenoh_io import open_control
+
+    why = open_control(cell)
+    control = {"open": why is not None, "why": why}
+    out: dict = {"ok": True, "cell": cell_summary(cell) | {"bus_load": load.as_dict(), "control": control}}
     if args.plan:
         out["plan"] = plan_summary(load_plan(args.plan, cell), cell)
     if args.json:
@@ -87,6 +91,10 @@ def _print(out: dict) -> None:
                   f"worst-case bits, {b['frames_per_cycle']} frames"
                   f"{', frame sharing' if b['frame_sharing'] else ''} (budget {b['budget']:.0%})",
                   highlight=False)
+    ctl = c["control"]
+    console.print(f"control is [bold]OPEN[/]: {ctl['why']}; ductpaint run refuses it on the bus (ductpaint "
+                  "credentials init writes a configuration with access control)" if ctl["open"] else
+                  "control: user/password authentication and access control (deny by default)", highlight=False)
     p = out.get("plan")
     if not p:
         return

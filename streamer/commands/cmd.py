@@ -1,6 +1,8 @@
 """``ductpaint cmd VERB [ARG] [--json]``: send one command to the cell service over Zenoh.
 
-Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset, status.
+Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset, status. ``load``
+takes a plan folder here (sent as its absolute path) or a name in the service's plans folder (``plans_dir``
+of its cell.yaml; the service loads plans from there only).
 
 Exit status: 0 done; 1 refused (by the job, with its reason; or the session was refused: wrong user or
 password); 2 bad input (unknown verb, missing or malformed argument, unreadable credentials); 3 no service
@@ -68,6 +70,8 @@ def parse_args(verb: str, arg: str | None) -> dict[str, Any]:
         if not arg:
             raise UsageError("cmd load: needs a plan folder: ductpaint cmd load PLAN")
         p = Path(arg).expanduser()
+        if not p.is_absolute() and not p.exists():
+            return {"plan": arg}  # a plan in the service's plans folder (relative paths resolve there)
         if not (p / "manifest.yaml").is_file():
             raise UsageError(f"cmd load: {arg}: not a plan folder (no manifest.yaml)")
         return {"plan": str(p.resolve())}

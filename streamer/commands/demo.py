@@ -118,6 +118,13 @@ def run(args: argparse.Namespace) -> int:
         if not ep.startswith(("tcp/127.", "tcp/localhost:", "udp/127.", "tcp/[::1]")):
             raise UsageError(f"demo: --listen {ep}: the demo listens on loopback only (tcp/127.0.0.1:PORT)")
     cell = load_cell(args.cell or default_cell())
+    if not args.no_zenoh:
+        from streamer.zenoh_io import open_control
+
+        why = open_control(cell)
+        if why is not None:
+            print(f"ductpaint: demo: control is OPEN ({why}): any local process may send commands",
+                  file=sys.stderr)
     steps = load_script(args.script) if args.script else []
     root = (Path(args.run_dir) if args.run_dir else cell.run_dir).resolve()
     try:

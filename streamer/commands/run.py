@@ -2,8 +2,10 @@
 
 Runs until SIGTERM or SIGINT, then stops along the path, closes the gun and exits 0. ``--sim`` attaches the
 simulated drives and gun node in this process on a python-can virtual bus (tests, training); without it the
-service boots the drives on the bus of the cell configuration. Operators talk to it with ``ductpaint cmd``
-and watch it with ``ductpaint monitor``. See docs/service.md.
+service boots the drives on the bus of the cell configuration, and refuses to start when access control is
+off (no ``zenoh.config_file`` with authentication and a deny-by-default access control) unless
+``--insecure-open-control`` says so. Open control is said on stderr whenever it is open. Operators talk to
+it with ``ductpaint cmd`` and watch it with ``ductpaint monitor``. See docs/service.md.
 """
 
 from __future__ import annotations
@@ -28,14 +30,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--can-log", action="store_true",
                    help="write every CAN frame of this service run in candump format to the run folder "
                         "(about 0.45 MB/s at a 4 ms cycle)")
+    p.add_argument("--insecure-open-control", action="store_true",
+                   help="start on the bus although access control is off (anyone who reaches the endpoints "
+                        "may move the arm); without it the service refuses")
     p.add_argument("--json", action="store_true", help="print the last job's summary as one JSON object at exit")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from streamer.service import Service
+    from streamer.zenoh_io import open_control
 
     cell = load_cell(args.cell)
+    why = open_control(cell)
+    if why is not None:
+        eps = ", ".join(args.listen or cell.zenoh.listen) or "the cell's endpoints"
+        if not (args.sim or args.insecure_open_control):
+            raise UsageError(f"run: access control is off ({why}): anyone who reaches {eps} could move the arm; "
+                             f"set zenoh.config_file (ductpaint credentials init writes one), or pass "
+                             f"--insecure-open-control")
+        print(f"ductpaint: run: control is OPEN ({why}): any process that reaches {eps} may send commands",
+              file=sys.stderr)
     if args.plan and not Path(args.plan).is_dir():
         raise UsageError(f"run: --plan {args.plan}: no such plan folder")
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="ductpaint: %(name)s: %(message)s")

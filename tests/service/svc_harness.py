@@ -4,9 +4,10 @@ service listens on a free loopback port; credentials are generated per test in a
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
-import secrets
 import signal
 import socket
 import subprocess
@@ -50,28 +51,23 @@ class Cell:
         self.folder = folder
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        # the secrets as an installer makes them: ductpaint credentials init (random passwords, mode 0600)
+        from streamer.cli import main
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert main(["credentials", "init", "--dir", str(folder), "--json"]) == 0
         creds = folder / "credentials"
-        creds.mkdir(mode=0o700)
-        self.passwords = {"operator": secrets.token_hex(12), "monitor": secrets.token_hex(12)}
-        users = creds / "zenoh-users"
-        users.write_text("".join(f"{u}:{p}\n" for u, p in self.passwords.items()))
-        users.chmod(0o600)
-        self.cred = {}
-        for user, pw in [*self.passwords.items(), ("intruder", "guess")]:
-            f = creds / f"{user}.cred"
-            f.write_text(f"{user}:{pw}\n")
+        self.cred = {u: creds / u for u in ("operator", "monitor")}
+        self.passwords = {u: f.read_text().strip().split(":", 1)[1] for u, f in self.cred.items()}
+        for name, line in (("intruder", "intruder:guess"), ("wrong", "operator:not-the-password")):
+            f = creds / f"{name}.cred"
+            f.write_text(line + "\n")
             f.chmod(0o600)
-            self.cred[user] = f
-        wrong = creds / "wrong.cred"
-        wrong.write_text("operator:not-the-password\n")
-        wrong.chmod(0o600)
-        self.cred["wrong"] = wrong
-        shipped = (ROOT / "config" / "zenoh-cell.json5").read_text()
-        assert "/etc/ductpaint/credentials/zenoh-users" in shipped
-        (folder / "zenoh.json5").write_text(shipped.replace("/etc/ductpaint/credentials/zenoh-users", str(users)))
+            self.cred[name] = f
         data = yaml.safe_load((ROOT / "config" / "cell.yaml").read_text())
-        data["zenoh"] = {"mode": "peer", "listen": [self.endpoint], "connect": [], "config_file": "zenoh.json5"}
+        data["zenoh"] = {"mode": "peer", "listen": [self.endpoint], "connect": [], "config_file": "zenoh-cell.json5"}
         data["run_dir"] = "runs"
+        data["plans_dir"] = "plans"
         self.cell_file = folder / "cell.yaml"
         self.cell_file.write_text(yaml.safe_dump(data))
         self.runs = folder / "runs"
@@ -81,7 +77,7 @@ class Cell:
 
         self.cell = load_cell(self.cell_file)
         self.prefix = self.cell.zenoh.prefix
-        self.plan = folder / "plan"
+        self.plan = folder / "plans" / "short"
         save_plan(synthetic_plan(self.cell, duration_s=plan_s, rings=rings, name="short", fraction=0.12), self.plan)
 
     def cmd(self, verb: str, arg: str | None = None, who: str | None = "operator", timeout: float = 8.0,

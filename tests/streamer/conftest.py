@@ -3,6 +3,7 @@ and a decoder of candump logs that shares no code with the streamer (python-can'
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import socket
@@ -220,7 +221,8 @@ class Live:
 
 
 @pytest.fixture
-def live(cell, tmp_path):
-    lv = Live(cell, tmp_path)
+def live(cell, tmp_path, short_plan):
+    # the service loads plans only from its plans folder: here the folder the short plan was saved in
+    lv = Live(dataclasses.replace(cell, plans_dir=short_plan[0].parent), tmp_path)
     yield lv
     lv.close()

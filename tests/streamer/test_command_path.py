@@ -66,6 +66,10 @@ def test_a_wildcard_stop_stops_a_running_job(live, short_plan):
 
 def test_hostile_plan_paths_are_refused_and_the_thread_lives(live, tmp_path):
     c = live.client
+    r = c.cmd("load", {"plan": str(tmp_path)})  # a folder outside the plans folder
+    assert not r["ok"] and "outside the plans folder" in r["error"], r
+    r = c.cmd("load", {"plan": "../" * 20 + "etc"})
+    assert not r["ok"] and "outside the plans folder" in r["error"], r
     r = c.cmd("load", {"plan": "/" + "a" * 3000})  # the repro: ENAMETOOLONG killed the thread
     assert not r["ok"] and "bytes long" in r["error"], r
     r = c.cmd("load", {"plan": "/tmp/" + "b" * 300 + "/plan"})
@@ -80,7 +84,7 @@ def test_hostile_plan_paths_are_refused_and_the_thread_lives(live, tmp_path):
 
 
 def test_a_fifo_for_a_manifest_does_not_block_the_command_path(live, tmp_path):
-    folder = tmp_path / "fifo-plan"
+    folder = live.rig.cell.plans_dir / f"fifo-plan-{tmp_path.name}"
     folder.mkdir()
     os.mkfifo(folder / "manifest.yaml")
     r = live.client.cmd("load", {"plan": str(folder)})
@@ -103,7 +107,8 @@ def test_a_plan_read_that_hangs_is_refused_and_the_commands_go_on(live, short_pl
     finally:
         release.set()
     live.streamer.zio.plans._stuck.join(10)
-    assert live.client.cmd("load", {"plan": str(folder)})["ok"]  # once the read came back, loads work again
+    assert live.client.cmd("load", {"plan": folder.name})["ok"]  # once the read came back, loads work again
+    assert live.job.prepared.source == str(folder.resolve())  # relative: against the plans folder
 
 
 def test_a_handler_that_raises_becomes_an_error_reply(live, monkeypatch):
