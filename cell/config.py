@@ -148,7 +148,8 @@ def _joint(r: Reader, base: Path) -> JointConfig:
     option = r.data.get("quick_stop_option", 2)
     if isinstance(option, bool) or not isinstance(option, int) or option not in QUICK_STOP_OPTIONS:
         allowed = "; ".join(f"{k} = {v}" for k, v in QUICK_STOP_OPTIONS.items())
-        raise r.fail(f"must be a CiA 402 quick stop option code (0x605A) that stops the axis, got {option!r}; "
+        got = repr(option) if not isinstance(option, int) or abs(option) < 1000 else kind_of(option)
+        raise r.fail(f"must be a CiA 402 quick stop option code (0x605A) that stops the axis, got {got}; "
                      f"allowed: {allowed}", "quick_stop_option")
     return JointConfig(
         name=r.str("name"),

@@ -59,8 +59,10 @@ def kind_of(v: Any) -> str:
         return "nothing"
     if isinstance(v, bool):
         return f"a boolean ({v})"
-    if isinstance(v, (int, float)):
-        return f"a number ({v:.6g})" if isinstance(v, float) else f"a number ({v})"
+    if isinstance(v, float):
+        return f"a number ({v:.6g})"
+    if isinstance(v, int):
+        return f"a number ({_int_text(v)})"
     if isinstance(v, str):
         return f"a string ({v[:40]!r})" if len(v) <= 40 else f"a string ({v[:40]!r}…)"
     if isinstance(v, list):
@@ -68,6 +70,11 @@ def kind_of(v: Any) -> str:
     if isinstance(v, dict):
         return "a mapping"
     return type(v).__name__
+
+
+def _int_text(v: int) -> str:
+    """An integer as a message shows it (one of thousands of digits by its size: str() refuses those)."""
+    return str(v) if abs(v) < 10**15 else f"an integer of about {int(v.bit_length() * 0.30103) + 1} digits"
 
 
 def short_path(path: str | Path) -> str:
@@ -143,6 +150,8 @@ def parse_yaml(text: str, where: str, error: type[Exception] = ConfigError) -> A
         raise error(f"{where}:{line}:{column}: not valid YAML: {exc.reason} (character #x{ch:04x})") from None
     except yaml.YAMLError as exc:
         raise error(f"{where}: not valid YAML: {' '.join(str(exc).split())}") from None
+    except (ValueError, OverflowError) as exc:  # a value its tag cannot hold: 2020-13-45, a 5 000-digit integer
+        raise error(f"{where}: not valid YAML: a value that cannot be read ({' '.join(str(exc).split())})") from None
     except RecursionError:  # the pure-Python loader composes nested collections recursively
         raise error(f"{where}: nested more than {MAX_DEPTH} levels deep") from None
     check_shape(data, where, error)
@@ -268,7 +277,7 @@ class Reader:
         lo = -int(MAGNITUDE_MAX) if lo is None else lo
         hi = int(MAGNITUDE_MAX) if hi is None else hi
         if not lo <= v <= hi:
-            raise self.fail(f"must be in [{lo}, {hi}], got {v if abs(v) < 1e15 else f'{v:.3g}'}", key)
+            raise self.fail(f"must be in [{lo}, {hi}], got {_int_text(v)}", key)
         return v
 
     def opt_int(self, key: str, lo: int | None = None, hi: int | None = None) -> int | None:
@@ -343,7 +352,7 @@ def check_num(r: Reader, key: str | int, v: Any, lo: float | None, hi: float | N
     try:
         v = float(v)
     except OverflowError:  # an integer beyond any float
-        raise r.fail(f"must be within ±{MAGNITUDE_MAX:g}, got an integer of {len(str(v))} digits", key) from None
+        raise r.fail(f"must be within ±{MAGNITUDE_MAX:g}, got {_int_text(v)}", key) from None
     if not math.isfinite(v):
         raise r.fail(f"must be finite, got {v}", key)
     if lo is not None and (v <= lo if lo_open else v < lo):

@@ -146,10 +146,7 @@ def parse_process(data: Any, file: str = "<process>") -> Process:
     g.mapping(_SECTIONS["rings"], set())
     kw["ring_method"] = g.str("method", d.ring_method, choices=RING_METHODS)
     kw["hose_limit_rad"] = math.radians(g.num("hose_limit_deg", 420.0, lo=360.0, hi=1080.0))
-    n = g.data.get("samples_per_ring", d.samples_per_ring)
-    if isinstance(n, bool) or not isinstance(n, int) or not 36 <= n <= 20000:
-        raise g.fail(f"expected an integer in [36, 20000], got {n!r}", "samples_per_ring")
-    kw["samples_per_ring"] = n
+    kw["samples_per_ring"] = g.int("samples_per_ring", d.samples_per_ring, lo=36, hi=20000)
     kw["entry_m"] = g.num("entry_m", d.entry_m, lo=0.0, hi=3.0)
     c = r.sub_or_empty("coating")
     c.mapping(_SECTIONS["coating"], set())

@@ -127,7 +127,7 @@ def _structural(doc: Any, rng: random.Random) -> tuple[Any, str, bool, str | Non
     paths = list(_paths(doc))
     leaves = [p for p in paths if not isinstance(_parent(doc, p)[p[-1]], (dict, list))]
     op = rng.choice(["wrong_type", "wrong_type", "drop_key", "extra_key", "extra_key", "nan_inf", "nan_inf",
-                     "huge", "zero_negative", "deep", "top_level"])
+                     "huge", "zero_negative", "deep", "oddity", "top_level"])
     if op == "wrong_type":
         p = rng.choice(leaves)
         parent = _parent(doc, p)
@@ -181,6 +181,14 @@ def _structural(doc: Any, rng: random.Random) -> tuple[Any, str, bool, str | Non
             _parent(doc, p)[p[-1]] = _DEEP
             return doc, f"deep {_show(p)} x{depth}", True, text
         return _DEEP, f"deep document x{depth}", True, text
+    if op == "oddity":  # YAML that parses into what no input holds, or fails in a value's constructor
+        p = rng.choice(paths) if paths else ()
+        text = rng.choice(["2020-13-45", "9" * 5000, "!!set {1, 2}", "!!binary aGVsbG8=", "2020-01-01",
+                           "&x [*x]", "!!python/object:os.system x", "!!float nan", ".inf", "0x" + "f" * 4400])
+        if p:
+            _parent(doc, p)[p[-1]] = _DEEP
+            return doc, f"oddity {_show(p)}: {text[:20]}", True, text
+        return _DEEP, f"oddity document: {text[:20]}", True, text
     choice = rng.choice([[1, 2], "just a string", 42, None])
     return choice, f"top_level {choice!r}", choice is not None, None
 

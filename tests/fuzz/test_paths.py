@@ -12,6 +12,8 @@ import pytest
 from tests.fuzz.damage import ROOT
 from tests.fuzz.test_loaders import EXIT_REFUSED, ductpaint
 
+pytestmark = pytest.mark.slow  # about 60 subprocesses
+
 CELL = str(ROOT / "config" / "cell.yaml")
 DUCT = str(ROOT / "config" / "duct-s.yaml")
 

@@ -63,7 +63,7 @@ def test_explicit_interlacing_and_table(tmp_path):
     ({"interlacing": {"enabled": "yes"}}, r"interlacing.enabled: expected true or false"),
     ({"rings": {"method": "spiral"}}, r"rings.method: must be one of offset, offset-speed"),
     ({"rings": {"hose_limit_deg": 300}}, r"rings.hose_limit_deg: must be >= 360"),
-    ({"rings": {"samples_per_ring": 10}}, r"rings.samples_per_ring: expected an integer in \[36, 20000\]"),
+    ({"rings": {"samples_per_ring": 10}}, r"rings.samples_per_ring: must be in \[36, 20000\], got 10"),
     ({"rings": {"samples_per_ring": 400.5}}, r"rings.samples_per_ring"),
     ({"coating": {"grid_m": 0.1}}, r"coating.grid_m: must be <= 0.02"),
     ({"speed": {"axis_rate_max_rad_s": 0}}, r"speed.axis_rate_max_rad_s: must be > 0"),
