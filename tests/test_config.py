@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 from dataclasses import FrozenInstanceError
 from pathlib import Path
 
@@ -11,7 +12,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cell import ConfigError, load_cell, parse_cell
+from cell import ConfigError, load_cell, parse_cell, yamlread
+from cell.yamlread import MAX_BYTES, problems_of
 
 
 def _data(text: str) -> dict:
@@ -167,3 +169,61 @@ def test_mutated_configs_raise_only_config_error(cell_yaml_text, data):
         parse_cell(doc, "mutated.yaml")
     except ConfigError as exc:
         assert str(exc).startswith("mutated.yaml: ")
+
+
+# --- the one reader: files that are not what they should be, and documents too deep or too large ----------
+
+
+def test_a_fifo_is_refused_without_waiting(tmp_path):
+    os.mkfifo(tmp_path / "cell.yaml")
+    with pytest.raises(ConfigError, match=r"cell\.yaml: the file is not a regular file \(a pipe, socket or device\)$"):
+        load_cell(tmp_path / "cell.yaml")
+
+
+@pytest.mark.parametrize(("make", "match"), [
+    (lambda p: p.mkdir(), r"cell\.yaml: the file is a folder, not a file$"),
+    (lambda p: p.write_bytes(b"name: caf\xe9\n"), r"cell\.yaml: the file is not UTF-8 text \(byte 9\)$"),
+    (lambda p: p.write_bytes(b"#" * (MAX_BYTES + 1)), r"cell\.yaml: the file is 1048577 bytes, more than the 1048576"),
+    (lambda p: p.write_text("name: a\x07\n"), r"cell\.yaml:1:8: not valid YAML: control characters are not allowed"),
+    (lambda p: p.write_text("a: " + "[" * 20000 + "]" * 20000), r"cell\.yaml:1:\d+: not valid YAML: .*nesting depth"),
+    (lambda p: p.write_text("a: " + "[" * 40 + "]" * 40), r"cell\.yaml: nested more than 32 levels deep$"),
+    (lambda p: p.write_text("a: &x [*x]\n"), r"cell\.yaml: nested more than 32 levels deep$"),
+    (lambda p: p.write_text("a: &a [1,1,1,1,1,1,1,1,1,1]\nb: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a,*a]\n"
+                            "c: &c [*b,*b,*b,*b,*b,*b,*b,*b,*b,*b]\nd: &d [*c,*c,*c,*c,*c,*c,*c,*c,*c,*c]\n"
+                            "e: &e [*d,*d,*d,*d,*d,*d,*d,*d,*d,*d]\nf: &f [*e,*e,*e,*e,*e,*e,*e,*e,*e,*e]\n"
+                            "g: [*f,*f,*f,*f,*f,*f,*f,*f,*f,*f]\n"), r"cell\.yaml: more than 2000000 values"),
+    (lambda p: p.write_text("a: " + "9" * 5000), r"cell\.yaml: not valid YAML: a value that cannot be read"),
+    (lambda p: p.write_text("a: 2020-13-45"), r"cell\.yaml: not valid YAML: a value that cannot be read"),
+])
+def test_files_that_cannot_be_a_cell_are_one_line(tmp_path, make, match):
+    make(tmp_path / "cell.yaml")
+    with pytest.raises(ConfigError, match=match) as err:
+        load_cell(tmp_path / "cell.yaml")
+    assert "\n" not in str(err.value)
+
+
+def test_a_path_too_long_is_one_line(tmp_path):
+    with pytest.raises(ConfigError, match=r"\(3\d{3} characters\): cannot read the file: the path is too long$"):
+        load_cell(tmp_path / ("a" * 3000))
+
+
+def test_deep_nesting_with_the_pure_python_loader(monkeypatch, tmp_path):
+    """Without libyaml, PyYAML composes recursively: a RecursionError becomes the one-line refusal."""
+    monkeypatch.setattr(yamlread, "_LOADER", yaml.SafeLoader)
+    (tmp_path / "cell.yaml").write_text("a: " + "[" * 20000 + "]" * 20000)
+    with pytest.raises(ConfigError, match=r"cell\.yaml: nested more than 32 levels deep$"):
+        load_cell(tmp_path / "cell.yaml")
+
+
+def test_several_faults_are_one_error_listing_them_all(tmp_path, cell_yaml_text):
+    data = _data(cell_yaml_text)
+    data["colour"] = "red"
+    data["perod_s"] = 0.004
+    del data["gun"]
+    with pytest.raises(ConfigError) as err:
+        _load(tmp_path, data)
+    assert str(err.value) == f"{tmp_path / 'cell.yaml'}: colour: unknown key (allowed: bus, gun, heartbeat, joints, " \
+                             "name, period_s, run_dir, zenoh) (and 2 more)"
+    assert [p.split(": ", 1)[1] for p in problems_of(err.value)] == [
+        "colour: unknown key (allowed: bus, gun, heartbeat, joints, name, period_s, run_dir, zenoh)",
+        "perod_s: unknown key (did you mean 'period_s'?)", "gun: missing key"]
