@@ -20,7 +20,6 @@ Several faults found at once make one error, its message the first fault plus "(
 
 from __future__ import annotations
 
-import difflib
 import errno
 import math
 import os
@@ -217,6 +216,8 @@ class Reader:
             if not isinstance(k, str):
                 problems.append(self.message(f"keys must be strings, got {kind_of(k)}"))
             elif k not in allowed:
+                import difflib  # only for a refusal: keeps it off the start-up of every command
+
                 close = difflib.get_close_matches(k, sorted(allowed), n=1)
                 hint = f"did you mean {close[0]!r}?" if close else f"allowed: {', '.join(sorted(allowed))}"
                 problems.append(self.message(f"unknown key ({hint})", k))

@@ -11,6 +11,7 @@ its traceback; ``--debug`` shows the traceback of every error.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
 import sys
@@ -26,6 +27,7 @@ from streamer.errors import StreamerError
 COMMANDS = ("plan", "interlacing", "check", "demo", "run", "cmd", "monitor", "report")  # the order of the help text
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
 
 
 class UsageError(Exception):
@@ -68,9 +70,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as exc:
         return _refuse(args, argv, problems_of(exc))
     except OSError as exc:
-        if exc.filename is None:  # not about a file the user named: a bug or the system, show it whole
-            raise
-        return _refuse(args, argv, [f"{short_path(exc.filename)}: {os_reason(exc)}"])
+        if exc.filename is not None:
+            return _refuse(args, argv, [f"{short_path(exc.filename)}: {os_reason(exc)}"])
+        if exc.errno in _FULL:  # a write that found the disk full names no file, but is never a bug
+            return _refuse(args, argv, [f"cannot write: {os_reason(exc)}"])
+        raise  # not about a file: a bug or the system, show it whole
     except KeyboardInterrupt:
         print("ductpaint: interrupted", file=sys.stderr)
         return 130
