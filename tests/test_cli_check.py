@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from plans.planfile import ARRAYS, save_plan
 from plans.synthetic import synthetic_plan
@@ -167,3 +168,22 @@ def test_check_cell_reads_a_good_zenoh_config_file(tmp_path):
                                  f"prefix: ductpaint/cell1\n  config_file: {ROOT / 'config' / 'zenoh-cell.json5'}"))
     r = ductpaint("check", "--cell", str(cell), "--json")
     assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize(("edit", "reason"), [
+    (lambda m: m.update(segments=[]), "segments: expected at least 1 item, got 0"),
+    (lambda m: m["joints"][0].update(unit="mm"),
+     "joints[0].unit: a prismatic joint is in m, got a string ('mm'): plans are in SI units (m, rad)"),
+])
+def test_check_refuses_a_plan_that_paints_nothing_or_is_in_other_units(tmp_path, plan_dir, edit, reason):
+    """Both passed check once (and demo ran the empty plan for 26 s with the gun spraying)."""
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for f in plan_dir.iterdir():
+        (bad / f.name).write_bytes(f.read_bytes())
+    m = yaml.safe_load((bad / "manifest.yaml").read_text())
+    edit(m)
+    (bad / "manifest.yaml").write_text(yaml.safe_dump(m, sort_keys=False))
+    r = ductpaint("check", str(bad), "--cell", str(CELL_YAML))
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"ductpaint: {bad / 'manifest.yaml'}: {reason}", r.stderr
