@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cell import load_cell  # noqa: E402
-from plans.planfile import ARRAYS, load_plan, save_plan  # noqa: E402
+from plans.planfile import load_plan  # noqa: E402
+from plans.planwrite import arrays_path, save_plan  # noqa: E402
 from plans.synthetic import synthetic_plan  # noqa: E402
 
 
@@ -39,13 +40,13 @@ def main() -> int:
         loads, bare = [], []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            with np.load(folder / ARRAYS) as z:
+            with np.load(arrays_path(folder)) as z:
                 _ = [z[k] for k in z.files]
             bare.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             load_plan(folder, cell)
             loads.append(time.perf_counter() - t0)
-        size = (folder / ARRAYS).stat().st_size
+        size = arrays_path(folder).stat().st_size
     q = statistics.quantiles(loads, n=10)
     result = {
         "samples": int(plan.t.shape[0]),

@@ -26,7 +26,8 @@ from plans.duct import load_duct  # noqa: E402
 from plans.errors import PlanError  # noqa: E402
 from plans.ik import IKSettings  # noqa: E402
 from plans.jointplan import JointPlanSettings, _Planner, plan_joints  # noqa: E402
-from plans.planfile import load_plan, save_plan  # noqa: E402
+from plans.planfile import load_plan  # noqa: E402
+from plans.planwrite import save_plan  # noqa: E402
 from plans.process import load_process  # noqa: E402
 from plans.tasks import plan_tasks  # noqa: E402
 

@@ -12,6 +12,7 @@ INTEGER32 + statusword UNSIGNED16, both synchronous (transmission type 1); gun R
 
 from __future__ import annotations
 
+import contextlib
 import struct
 import threading
 import time
@@ -145,6 +146,7 @@ class Drivers:
         self._gun = cell.gun
         self._hb = cell.heartbeat
         self._log_lock = threading.Lock()
+        self.log_error: str | None = None  # why the CAN log ended early (a full disk)
         try:
             self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
         except OSError as exc:
@@ -207,7 +209,19 @@ class Drivers:
                     msg.timestamp = time.time()
                     msg.is_rx = False
                     msg.channel = self.cell.bus.channel
-                self._log.on_message_received(msg)
+                try:
+                    self._log.on_message_received(msg)
+                except OSError as exc:  # a full disk: the log ends, the job faults (latched), nothing raises
+                    self._log_failed(exc)
+
+    def _log_failed(self, exc: OSError) -> None:
+        text = f"cannot write the CAN log {self._log.file.name}: {exc.strerror or exc}"
+        self.log_error = text
+        log, self._log = self._log, None
+        with contextlib.suppress(OSError):
+            log.stop()
+        self._faults.add("can log")
+        self._event(0, None, "log_error", text, self._last_now or 0.0)
 
     def _send(self, msg: can.Message, now_s: float) -> None:
         try:
@@ -512,7 +526,11 @@ class Drivers:
             n += 1
             if log is not None:
                 with self._log_lock:
-                    log.on_message_received(msg)
+                    try:
+                        log.on_message_received(msg)
+                    except OSError as exc:
+                        self._log_failed(exc)
+                        log = None
             if msg.is_error_frame:
                 self.counters["bus_errors"] += 1
                 text = can_error_text(msg.arbitration_id, bytes(msg.data))
@@ -830,7 +848,10 @@ class Drivers:
         self._booted = False
         with self._log_lock:
             if self._log is not None:
-                self._log.stop()
+                try:
+                    self._log.stop()
+                except OSError as exc:
+                    self.log_error = self.log_error or f"cannot write the CAN log: {exc.strerror or exc}"
                 self._log = None
 
 

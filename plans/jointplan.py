@@ -18,6 +18,7 @@ import concurrent.futures
 import itertools
 import math
 import multiprocessing
+import os
 import pickle
 import sys
 import time
@@ -182,7 +183,22 @@ def _blocks(tp, runup_deg: float) -> list[_Block]:
 _WORKER: dict = {}
 
 
+def _die_with_parent() -> None:
+    """In a worker: end with the planner. A killed ``ductpaint plan`` (SIGKILL: no shutdown runs) would
+    otherwise leave its workers idle for minutes; on Linux the kernel sends SIGKILL on the parent's death."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    parent = multiprocessing.parent_process()
+    if parent is not None and os.getppid() != parent.pid:  # the parent died before the prctl
+        os._exit(1)
+
+
 def _worker_init(duct, behind_m: float, hose_half_rad: float) -> None:
+    _die_with_parent()
     robot = load_robot(duct, behind_m=behind_m, hose_limit_deg=math.degrees(2.0 * hose_half_rad))
     _WORKER["clearance"] = Clearance(robot, duct)
 

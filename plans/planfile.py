@@ -3,11 +3,11 @@
 A plan is a folder::
 
     <plan>/manifest.yaml   human-readable: what made it, joints and limits, segments, gun events, figures
-    <plan>/arrays.npz      t (N,) [s], q (N, n) [m|rad], qd (N, n) [m/s|rad/s]
+    <plan>/arrays-<sha>.npz  t (N,) [s], q (N, n) [m|rad], qd (N, n) [m/s|rad/s] (named by the manifest)
 
-The manifest holds the sha256 of ``arrays.npz``. The joint trajectory is the piecewise cubic Hermite spline
-through (t, q, qd); a planner that writes the knots of a C2 cubic spline with its exact derivatives gets that
-spline back exactly. :class:`Trajectory` samples it at any time.
+The manifest holds the arrays' file name and sha256 (written by :mod:`plans.planwrite`). The joint trajectory
+is the piecewise cubic Hermite spline through (t, q, qd); a planner that writes the knots of a C2 cubic spline
+with its exact derivatives gets that spline back exactly. :class:`Trajectory` samples it at any time.
 
 Loading checks everything a streamer relies on and raises :class:`PlanError` with the file, the joint, the
 time and the value: the format version, the checksum, shapes, finiteness, strictly increasing times, and,
@@ -18,12 +18,9 @@ accelerations and jerks of the trajectory within the cell's limits.
 from __future__ import annotations
 
 import bisect
-import datetime as _dt
 import hashlib
 import io
 import math
-import os
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +39,6 @@ ARRAYS = "arrays.npz"
 SEGMENT_KINDS = ("entry", "ring", "transition", "exit")
 PASSES = ("A", "B")
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml where built: the manifest of a long plan
-_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # has thousands of segments and gun events
 LIMIT_TOLERANCE = 0.01  # a trajectory may touch a limit; 1 % over is refused
 _REL = 1e-9
 
@@ -240,98 +236,6 @@ class Trajectory:
             k = np.argmax(values, axis=0)
             out.append((values[k, cols], times[k, cols]))
         return tuple(out)
-
-
-# --- writing -------------------------------------------------------------------------------------------------
-
-
-def _arrays_bytes(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    # Fixed member order and no compression: the same plan gives the same bytes and checksum.
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
-        for name, arr in (("t", t), ("q", q), ("qd", qd)):
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            member = io.BytesIO()
-            np.lib.format.write_array(member, np.ascontiguousarray(arr, dtype="<f8"), allow_pickle=False)
-            zf.writestr(info, member.getvalue())
-    return buf.getvalue()
-
-
-def save_plan(plan: Plan, folder: str | Path) -> Path:
-    """Write the plan folder (arrays first, manifest last, each atomically)."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    data = _arrays_bytes(plan.t, plan.q, plan.qd)
-    manifest = {
-        "format": FORMAT,
-        "version": VERSION,
-        "name": plan.name,
-        "created": plan.created or _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "made_by": _plain(plan.made_by),
-        "duration_s": float(plan.t[-1]),
-        "joints": [
-            {
-                "name": j.name,
-                "kind": j.kind,
-                "unit": j.unit,
-                "position_min": float(j.position_min),
-                "position_max": float(j.position_max),
-                "velocity_max": float(j.velocity_max),
-                "acceleration_max": float(j.acceleration_max),
-                "jerk_max": float(j.jerk_max),
-            }
-            for j in plan.joints
-        ],
-        "arrays": {
-            "file": ARRAYS,
-            "sha256": hashlib.sha256(data).hexdigest(),
-            "samples": int(plan.t.shape[0]),
-        },
-        "segments": [
-            {
-                "kind": s.kind,
-                "t_start": float(s.t_start),
-                "t_end": float(s.t_end),
-                **({"pass": s.pass_} if s.pass_ is not None else {}),
-                **({"ring": int(s.ring)} if s.ring is not None else {}),
-                **({"nozzle_speed_m_s": float(s.nozzle_speed_m_s)} if s.nozzle_speed_m_s is not None else {}),
-            }
-            for s in plan.segments
-        ],
-        "gun_events": [
-            {"t": float(e.t), "on": bool(e.on), "flux_l_min": float(e.flux_l_min),
-             **({"ring": int(e.ring)} if e.ring is not None else {})}
-            for e in plan.gun_events
-        ],
-        "figures": _plain(plan.figures),
-    }
-    _atomic_write(folder / ARRAYS, data)
-    _atomic_write(folder / MANIFEST, yaml.dump(manifest, Dumper=_DUMPER, sort_keys=False, width=110).encode())
-    return folder
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def _plain(value: Any) -> Any:
-    """numpy scalars and arrays to plain YAML types."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 # --- loading -------------------------------------------------------------------------------------------------

@@ -28,10 +28,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cell.atomic import write_atomic
 from plans import interlacing
 from plans.duct import Duct
 from plans.errors import PlanError
-from plans.planfile import _atomic_write, _plain
+from plans.planwrite import plain
 from plans.process import Process
 from plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
 from plans.speeds import axis_rate_factor, ring_speeds
@@ -376,8 +377,8 @@ def save_tasks(plan: TaskPlan, folder: str | Path, made_by: dict[str, Any] | Non
     for s in manifest["segments"]:
         if "pass_" in s:
             s["pass"] = s.pop("pass_")
-    _atomic_write(folder / ARRAYS, data)
-    _atomic_write(folder / MANIFEST, yaml.safe_dump(_plain(manifest), sort_keys=False, width=110).encode())
+    write_atomic(folder / ARRAYS, data)
+    write_atomic(folder / MANIFEST, yaml.safe_dump(plain(manifest), sort_keys=False, width=110).encode())
     return folder
 
 

@@ -27,6 +27,8 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+from cell.atomic import write_atomic
+
 JOURNAL = "journal.jsonl"
 JOURNAL_VERSION = 1
 TRACE_PERIOD_S = 0.2
@@ -83,22 +85,15 @@ class Journal:
         self._write()
 
     def _write(self) -> None:
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        data = "".join(journal_line(r) for r in self.records).encode()
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
-        fd = os.open(self.path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        write_atomic(self.path, "".join(journal_line(r) for r in self.records).encode())
 
 
 class RunRecord:
-    """The files of one job. Written only from the I/O thread, never from the cycle."""
+    """The files of one job. Written only from the I/O thread, never from the cycle.
+
+    A write that fails (a full disk) is remembered in :attr:`error` and ends the record's writing: the files
+    keep what was written before (the journal its last whole version) and the job is never held up by them;
+    the command that ran the job reports the error in one line at its end."""
 
     def __init__(self, root: str | Path, plan_name: str, header: dict[str, Any], folder: str | Path | None = None
                  ) -> None:
@@ -113,28 +108,55 @@ class RunRecord:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.can_log = self.folder / "can.log"
+        self.error: str | None = None
         self._events = open(self.folder / "events.jsonl", "a", encoding="utf-8")  # noqa: SIM115 - closed in close()
         self._trace = open(self.folder / "state.jsonl", "a", encoding="utf-8")  # noqa: SIM115
         self.journal = Journal(self.folder, header)
         self._next_trace = 0.0
 
+    def _failed(self, exc: OSError, path: Path) -> None:
+        if self.error is None:
+            self.error = f"{exc.filename or path}: cannot write the run record: {exc.strerror or exc}"
+
     def event(self, ev: dict[str, Any]) -> None:
-        self._events.write(json.dumps(ev, separators=(",", ":")) + "\n")
-        if ev.get("kind") == "ring_done":
-            self.journal.append({"kind": "ring", **{k: ev.get(k) for k in (
-                "ring", "pass", "t_start", "t_end", "complete", "reason", "speed", "t")}})
+        if self.error is not None:
+            return
+        try:
+            self._events.write(json.dumps(ev, separators=(",", ":")) + "\n")
+            if ev.get("kind") == "ring_done":
+                self.journal.append({"kind": "ring", **{k: ev.get(k) for k in (
+                    "ring", "pass", "t_start", "t_end", "complete", "reason", "speed", "t")}})
+        except OSError as exc:
+            self._failed(exc, self.folder / "events.jsonl")
 
     def trace(self, snap: dict[str, Any]) -> None:
         t = float(snap.get("t", 0.0))
-        if t + 1e-9 >= self._next_trace:
-            self._trace.write(json.dumps(snap, separators=(",", ":")) + "\n")
+        if self.error is None and t + 1e-9 >= self._next_trace:
+            try:
+                self._trace.write(json.dumps(snap, separators=(",", ":")) + "\n")
+            except OSError as exc:
+                self._failed(exc, self.folder / "state.jsonl")
             self._next_trace = t + TRACE_PERIOD_S
 
     def close(self, summary: dict[str, Any]) -> None:
-        self.journal.append({"kind": "end", "state": summary.get("state"),
-                             "plan_time_s": summary.get("plan_time_s")})
-        (self.folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+        if self.error is None:
+            try:
+                self.journal.append({"kind": "end", "state": summary.get("state"),
+                                     "plan_time_s": summary.get("plan_time_s")})
+                write_atomic(self.folder / "summary.json", (json.dumps(summary, indent=1) + "\n").encode())
+            except OSError as exc:
+                self._failed(exc, self.folder)
+        self._close_files()
+
+    def _close_files(self) -> None:
         for f in (self._events, self._trace):
-            f.flush()
-            os.fsync(f.fileno())
-            f.close()
+            try:
+                f.flush()
+                os.fsync(f.fileno())
+            except OSError as exc:
+                self._failed(exc, Path(f.name))
+            finally:
+                try:
+                    f.close()  # closes the file even when its last flush fails (and raises that again)
+                except OSError as exc:
+                    self._failed(exc, Path(f.name))

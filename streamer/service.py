@@ -36,8 +36,9 @@ from typing import Any
 import numpy as np
 
 from cell import CellConfig
+from cell.atomic import write_atomic
 from plans.errors import PlanError
-from plans.planfile import load_plan
+from plans.planfile import MANIFEST, load_plan
 from streamer.errors import StreamerError
 from streamer.job import Job, prepare_plan
 from streamer.runrecord import JOURNAL, RunRecord, read_journal
@@ -129,12 +130,11 @@ class _Record(RunRecord):
 
     def abandon(self, summary: dict[str, Any]) -> None:
         """Close the files of a job that did not end (no end record: the next start offers to resume it)."""
-        (self.folder / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n",
-                                                  encoding="utf-8")
-        for f in (self._events, self._trace):
-            f.flush()
-            os.fsync(f.fileno())
-            f.close()
+        try:
+            write_atomic(self.folder / "summary.json", (json.dumps(summary, indent=1, default=str) + "\n").encode())
+        except OSError as exc:
+            self._failed(exc, self.folder)
+        self._close_files()
 
 
 class JobRecords:
@@ -175,8 +175,8 @@ class JobRecords:
                   "plan_dir": str(plan_dir) if plan_dir else None,
                   "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                   "t_start": job.t}
-        if plan_dir and (Path(plan_dir) / "arrays.npz").is_file():
-            header["plan_sha256"] = sha256(Path(plan_dir) / "arrays.npz")
+        if plan_dir and (Path(plan_dir) / MANIFEST).is_file():  # the manifest names and hashes the arrays
+            header["plan_sha256"] = sha256(Path(plan_dir) / MANIFEST)
         if resumes is not None:
             header["resumes"] = str(resumes.folder)
         rec = _Record(self.root, plan.name if plan else "job", header)
@@ -335,7 +335,7 @@ class Service:
         p = Path(plan_dir)
         want = it.header.get("plan_sha256")
         try:
-            if want and sha256(p / "arrays.npz") != want:
+            if want and sha256(p / MANIFEST) != want:
                 self._restore_error = f"{p}: the plan changed since the job started (checksum differs)"
                 return None
             plan = load_plan(p, self.cell)

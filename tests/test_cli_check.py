@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from plans.planfile import ARRAYS, save_plan
+from plans.planwrite import arrays_path, save_plan
 from plans.synthetic import synthetic_plan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,8 +64,8 @@ def test_corrupted_plan_is_refused_in_one_line(tmp_path, plan_dir):
     bad.mkdir()
     for f in plan_dir.iterdir():
         (bad / f.name).write_bytes(f.read_bytes())
-    data = (bad / ARRAYS).read_bytes()
-    (bad / ARRAYS).write_bytes(data[: len(data) // 2])
+    data = arrays_path(bad).read_bytes()
+    arrays_path(bad).write_bytes(data[: len(data) // 2])
     r = ductpaint("check", str(bad), "--cell", str(CELL_YAML), "--json")
     assert r.returncode == 2
     assert r.stdout == ""

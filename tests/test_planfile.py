@@ -15,7 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from plans.errors import PlanError
-from plans.planfile import ARRAYS, MANIFEST, GunEvent, Plan, load_plan, save_plan
+from plans.planfile import MANIFEST, GunEvent, Plan, load_plan
+from plans.planwrite import arrays_path, save_plan
 from plans.synthetic import synthetic_plan
 
 
@@ -50,8 +51,8 @@ def test_round_trip(tmp_path, plan, cell):
 
 
 def test_saving_is_reproducible(tmp_path, plan):
-    a = (_save(tmp_path, plan, "a") / ARRAYS).read_bytes()
-    b = (_save(tmp_path, plan, "b") / ARRAYS).read_bytes()
+    a = arrays_path(_save(tmp_path, plan, "a")).read_bytes()
+    b = arrays_path(_save(tmp_path, plan, "b")).read_bytes()
     assert a == b
 
 
@@ -59,7 +60,7 @@ def test_manifest_is_human_readable_with_checksum(tmp_path, plan):
     folder = _save(tmp_path, plan)
     m = yaml.safe_load((folder / MANIFEST).read_text())
     assert m["format"] == "ductpaint-plan" and m["version"] == 1
-    assert m["arrays"]["sha256"] == hashlib.sha256((folder / ARRAYS).read_bytes()).hexdigest()
+    assert m["arrays"]["sha256"] == hashlib.sha256(arrays_path(folder).read_bytes()).hexdigest()
     assert [j["name"] for j in m["joints"]] == list(plan.joint_names)
     assert m["joints"][0]["unit"] == "m" and m["joints"][5]["unit"] == "rad"
 
@@ -94,8 +95,8 @@ def test_missing_folder_and_files(tmp_path, plan):
     with pytest.raises(PlanError, match="not a plan folder"):
         load_plan(tmp_path / "nope")
     folder = _save(tmp_path, plan)
-    (folder / ARRAYS).unlink()
-    with pytest.raises(PlanError, match=r"arrays\.npz: cannot read"):
+    arrays_path(folder).unlink()
+    with pytest.raises(PlanError, match=r"arrays-[0-9a-f]{16}\.npz: cannot read"):
         load_plan(folder)
     (folder / MANIFEST).unlink()
     with pytest.raises(PlanError, match=r"manifest\.yaml: cannot read"):
@@ -104,9 +105,9 @@ def test_missing_folder_and_files(tmp_path, plan):
 
 def test_bad_checksum(tmp_path, plan):
     folder = _save(tmp_path, plan)
-    data = bytearray((folder / ARRAYS).read_bytes())
+    data = bytearray(arrays_path(folder).read_bytes())
     data[len(data) // 2] ^= 0x01
-    (folder / ARRAYS).write_bytes(bytes(data))
+    arrays_path(folder).write_bytes(bytes(data))
     with pytest.raises(PlanError, match="checksum mismatch"):
         load_plan(folder)
 
@@ -277,12 +278,12 @@ def test_mutated_arrays_raise_only_plan_error(tmp_path_factory, small_plan, cell
 @given(cut=st.floats(0.0, 0.999))
 def test_truncated_files_raise_plan_error(tmp_path_factory, small_plan, cut):
     folder = save_plan(small_plan, tmp_path_factory.mktemp("t"))
-    for name in (ARRAYS, MANIFEST):
-        data = (folder / name).read_bytes()
-        (folder / name).write_bytes(data[: int(len(data) * cut)])
+    for path in (arrays_path(folder), folder / MANIFEST):
+        data = path.read_bytes()
+        path.write_bytes(data[: int(len(data) * cut)])
         with pytest.raises(PlanError):
             load_plan(folder)
-        (folder / name).write_bytes(data)
+        path.write_bytes(data)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -19,7 +19,8 @@ from typing import Any
 
 from cell import CellConfig, load_cell
 from plans.errors import PlanError
-from plans.planfile import Plan, load_plan, save_plan
+from plans.planfile import MANIFEST, Plan, load_plan
+from plans.planwrite import save_plan
 from streamer import provenance
 from streamer.cli import UsageError, emit_json
 from streamer.errors import StreamerError
@@ -85,7 +86,11 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
         plan = plan_joints(tasks, duct, cell, process=process, progress=progress, name="reference")
     plan = provenance.stamp(plan, provenance.made_by(duct, process, tasks, cell_path=cell.source))
     plan = dataclasses.replace(plan, made_by={**plan.made_by, "fingerprint": fingerprint})
-    save_plan(plan, cache)
+    try:
+        save_plan(plan, cache)
+    except OSError as exc:
+        raise StreamerError(f"demo: {exc.filename or cache}: cannot write the plan cache: {exc.strerror or exc}"
+                            ) from None
     return load_plan(cache, cell)
 
 
@@ -134,15 +139,19 @@ def run(args: argparse.Namespace) -> int:
               "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
               "mode": "realtime" if args.realtime else "virtual",
               "valve_delays_s": [cell.gun.valve_on_delay_s, cell.gun.valve_off_delay_s]}
-    record = RunRecord(root, plan.name, header)
-    if not args.plan:
-        plan_dir = save_plan(plan, record.folder / "plan")  # saved first, then loaded like any plan
-        plan = load_plan(plan_dir, vcell)
-    header["plan_dir"] = str(plan_dir)
-    header["plan_sha256"] = hashlib.sha256((Path(plan_dir) / "arrays.npz").read_bytes()).hexdigest()
-    record.journal.records[0].update({k: header[k] for k in ("plan_dir", "plan_sha256")})
-    record.journal.append({"kind": "plan", "rings": [r.ring for r in plan.rings],
-                           "duration_s": plan.duration_s})
+    try:
+        record = RunRecord(root, plan.name, header)
+        if not args.plan:
+            plan_dir = save_plan(plan, record.folder / "plan")  # saved first, then loaded like any plan
+            plan = load_plan(plan_dir, vcell)
+        header["plan_dir"] = str(plan_dir)
+        header["plan_sha256"] = hashlib.sha256((Path(plan_dir) / MANIFEST).read_bytes()).hexdigest()
+        record.journal.records[0].update({k: header[k] for k in ("plan_dir", "plan_sha256")})
+        record.journal.append({"kind": "plan", "rings": [r.ring for r in plan.rings],
+                               "duration_s": plan.duration_s})
+    except OSError as exc:
+        raise StreamerError(f"demo: {exc.filename or root}: cannot write the run record: {exc.strerror or exc}"
+                            ) from None
     console = _console(args)
     rig = boot_sim(cell, can_log=record.can_log, realtime=args.realtime)
     try:
@@ -157,6 +166,9 @@ def run(args: argparse.Namespace) -> int:
             summary = streamer.close()
     finally:
         rig.close()
+    if disk := (record.error or rig.drivers.log_error):  # the job has faulted (a CAN log) or ended without it
+        raise StreamerError(f"demo: {disk}; the job ended in state {summary['state']} (the record holds what was "
+                            "written before)")
     summary["wall_s"] = wall
     summary["_prismatic"] = [j.name for j in cell.joints if j.kind == "prismatic"]
     summary["job_s"] = streamer.cycle.k * cell.period_s

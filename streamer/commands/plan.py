@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         plan = None
         if not args.tasks_only:
             from plans.jointplan import plan_joints
-            from plans.planfile import save_plan
+            from plans.planwrite import save_plan
 
             bar.step("joint plan")
             plan = plan_joints(tasks, duct, cell, process=process, progress=bar.task("joint plan"))

@@ -185,7 +185,7 @@ def load_record(folder: Path) -> dict[str, Any]:
         raise UsageError(f"report: {folder}: no such run folder")
     for name in ("state.jsonl", "events.jsonl"):
         if not (folder / name).is_file():
-            raise UsageError(f"report: {folder}: not a run folder (no {name} file)")
+            raise UsageError(f"report: {folder}: not a run folder (no {name})")
     skipped: list[str] = []
     header = _header(folder, skipped)
     plan, plan_error = _plan(header)

@@ -10,7 +10,8 @@ from cell import load_cell
 from plans.errors import PlanError
 from plans.intertwining import Centreline, Intertwining
 from plans.jointplan import plan_joints
-from plans.planfile import load_plan, save_plan
+from plans.planfile import load_plan
+from plans.planwrite import save_plan
 from plans.robot import load_robot
 from tests.plans._p2_ducts import straight_tube, task_plan, waisted_tube
 

@@ -76,7 +76,7 @@ class Cell:
         self.cell_file.write_text(yaml.safe_dump(data))
         self.runs = folder / "runs"
         from cell import load_cell
-        from plans.planfile import save_plan
+        from plans.planwrite import save_plan
         from plans.synthetic import synthetic_plan
 
         self.cell = load_cell(self.cell_file)

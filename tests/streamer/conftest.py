@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from plans.planfile import load_plan, save_plan
+from plans.planfile import load_plan
+from plans.planwrite import save_plan
 from plans.synthetic import synthetic_plan
 
 SHORT_PLAN_S = 14.0

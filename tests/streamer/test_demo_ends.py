@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from cell import load_cell
-from plans.planfile import save_plan
+from plans.planwrite import save_plan
 from plans.synthetic import synthetic_plan
 from streamer.cli import main
 from streamer.commands import demo

@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from cell import load_cell
-from plans.planfile import save_plan
+from plans.planwrite import save_plan
 from plans.synthetic import synthetic_plan
 from streamer.cli import main
 from streamer.runrecord import JOURNAL, journal_line, read_journal
@@ -176,7 +176,7 @@ def test_text_output_names_the_skipped_lines(record, tmp_path, capsys):
 
 @pytest.mark.parametrize(("make", "message"), [
     (lambda f: (f / "state.jsonl").write_bytes(b"\xff\n" * 5), "fewer than 2 state records: nothing to plot (5 lines"),
-    (lambda f: ((f / "state.jsonl").unlink(), (f / "state.jsonl").mkdir()), "not a run folder (no state.jsonl file)"),
+    (lambda f: ((f / "state.jsonl").unlink(), (f / "state.jsonl").mkdir()), "not a run folder (no state.jsonl)"),
     (lambda f: shutil.rmtree(f), "no such run folder"),
 ])
 def test_unusable_records_are_refused_in_one_line(record, tmp_path, capsys, make, message):
