@@ -306,6 +306,10 @@ class Service:
                 self.records.resume_from = interrupted
                 self.records.plan_dir = interrupted.header.get("plan_dir")
                 streamer.outbox.post({"t": 0.0, "kind": "restored", **interrupted.info(), "plan_time": s0})
+                if self.plan_arg:
+                    log.warning("--plan %s not loaded: the interrupted job %s is restored with its own plan %s "
+                                "(stop it, then load the other plan)", self.plan_arg, interrupted.folder,
+                                interrupted.header.get("plan_dir"))
             elif interrupted is not None:
                 streamer.outbox.post({"t": 0.0, "kind": "restore_refused", **interrupted.info(),
                                       "reason": self._restore_error})

@@ -20,7 +20,8 @@ from streamer.cli import UsageError, emit_json
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="the cell service: streamer, Zenoh interface, run records (systemd unit)")
     p.add_argument("--cell", required=True, help="cell configuration (YAML), e.g. /etc/ductpaint/cell.yaml")
-    p.add_argument("--plan", help="plan folder to load at start (ignored when an interrupted job is restored)")
+    p.add_argument("--plan", help="plan folder to load at start (checked; an interrupted job restored at start "
+                                  "keeps its own plan, and the service says so)")
     p.add_argument("--sim", action="store_true", help="simulated drives and gun node in this process")
     p.add_argument("--run-dir", metavar="DIR", help="folder for run records (default: the cell's run_dir)")
     p.add_argument("--listen", metavar="ENDPOINT", action="append",
@@ -36,8 +37,13 @@ def run(args: argparse.Namespace) -> int:
     from streamer.service import Service
 
     cell = load_cell(args.cell)
-    if args.plan and not Path(args.plan).is_dir():
-        raise UsageError(f"run: --plan {args.plan}: no such plan folder")
+    if args.plan:
+        from plans.planfile import load_plan
+
+        if not Path(args.plan).is_dir():
+            raise UsageError(f"run: --plan {args.plan}: no such plan folder")
+        # checked here, before anything boots, even when an interrupted job will be restored instead of it
+        load_plan(args.plan, cell)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="ductpaint: %(name)s: %(message)s")
     logging.getLogger("canopen").setLevel(logging.WARNING)  # every SDO of the boot at INFO
     svc = Service(cell, sim=args.sim, plan=args.plan, run_dir=Path(args.run_dir) if args.run_dir else None,
