@@ -29,7 +29,7 @@ from cell import CellConfig
 from plans.planfile import Plan, Segment, Trajectory
 from streamer.freemove import FreeMove, OutsideLimits
 from streamer.gun import GunTiming
-from streamer.timescale import SPEED_MAX, SPEED_MIN, PathBounds, TimeScale
+from streamer.timescale import LIMIT_KINDS, SPEED_MAX, SPEED_MIN, PathBounds, TimeScale
 
 STATES = ("idle", "enabling", "ready", "approach", "running", "pausing", "paused", "resuming", "stopping",
           "stopped", "retracting", "rewinding", "done", "fault")
@@ -76,6 +76,7 @@ class Sample(NamedTuple):
     faults: tuple[dict[str, Any], ...]
     interrupted: dict[str, Any] | None
     names: Sequence[str]  # the cell's joint names
+    limited: tuple[int, int, float] | None = None  # the override limited: (joint, LIMIT_KINDS index, allowed rate)
 
 
 def _segment(prepared: PreparedPlan | None, s: float | None) -> dict[str, Any] | None:
@@ -113,6 +114,9 @@ def state_dict(x: Sample) -> dict[str, Any]:
         "rings_done": x.rings_done,
         "faults": list(x.faults),
         "interrupted": x.interrupted,
+        "speed_limited": None if x.limited is None else {
+            "joint": x.names[x.limited[0]], "by": LIMIT_KINDS[x.limited[1]],
+            "allowed_percent": round(x.limited[2] * 100, 3)},
     }
 
 
@@ -579,8 +583,7 @@ class Job:
             self._goto("done", "end of plan")
         elif st in ("pausing", "stopping") and ts.at_rest:
             self._goto("paused" if st == "pausing" else "stopped")
-        elif st == "resuming" and abs(r.sd - min(self.speed, ts.bounds.bounds(r.s, self.speed).speed_cap)) < 1e-9 \
-                and abs(r.sdd) < 1e-9:
+        elif st == "resuming" and abs(r.sd - ts.want) < 1e-9 and abs(r.sdd) < 1e-9:
             self._goto("running")
         elif st == "rewinding" and ts.at_rest and ts.goal is not None and abs(r.s - ts.goal) < 1e-9:
             self.interrupted = None
@@ -665,11 +668,15 @@ class Job:
     def sample(self) -> Sample:
         """What the state snapshot says, taken in a microsecond or two (copies of the arrays, references to
         data that does not change): the cycle hands this over and the I/O thread makes the dict of it."""
-        r = self.ts.state if self.ts else None
+        ts = self.ts
+        r = ts.state if ts else None
+        limited = None
+        if ts is not None and ts.limited is not None and self.state in ("running", "resuming"):
+            limited = (*ts.limited, ts.want)
         return Sample(self.t, self.state, self.prepared, r.s if r else None, r.sd if r else None, self.speed,
                       self.q_cmd.copy(), self.q_act.copy() if self.q_act is not None else None, self.fe.copy(),
                       self.fe_max_job, self._gun_on, self._flux, len(self.rings_done), tuple(self.faults),
-                      self.interrupted, self.names)
+                      self.interrupted, self.names, limited)
 
     def snapshot(self) -> dict[str, Any]:
         """The state as plain JSON-able data (the …/state payload, without the cycle figures)."""

@@ -17,13 +17,16 @@ within its limits (v_max, a_max, j_max) if::
 
     u ≤ v_max / V,   u² A + V s̈_max ≤ a_max,   u³ J + 3 u A s̈_max + V s⃛_max ≤ j_max
 
-:class:`PathBounds` solves these for u (the speed cap), s̈_max and s⃛_max, taking the tightest joint. Half
-of the jerk left after u³J goes to the s̈ term, half to s⃛. At ṡ = 1 steady, s̈ = s⃛ = 0: the setpoints are
-the plan's own, so a plan within the cell's limits runs at 100 % unchanged.
+:class:`PathBounds` solves these for s̈_max and s⃛_max, taking the tightest joint, and for the largest
+steady u (the allowed rate), per block of plan time (:data:`BLOCK_S`). Half of the jerk left after u³J goes
+to the s̈ term, half to s⃛. At ṡ = 1 steady, s̈ = s⃛ = 0: the setpoints are the plan's own, so a plan within
+the cell's limits runs at 100 % unchanged.
 
-The peaks are kept per block of plan time (:data:`BLOCK_S`) and the bounds use the blocks within
-:data:`LOOKAHEAD_S` on both sides of s (both sides: retracting runs the path backwards), so a stretch where
-the plan leaves little room slows the motion before it is reached, not after.
+The rate target is the override, or less where the allowed rate profile says so: a per-plan profile made at
+load with a backward pass, so that the rate is down before a stretch where the plan uses its limits fully
+(see :class:`PathBounds`); per cycle it is one lookup. The s̈, s⃛ bounds use the blocks within
+:data:`LOOKAHEAD_S` on both sides of s (both sides: retracting runs the path backwards), each at the rate it
+can have there.
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ SPEED_MIN, SPEED_MAX = 0.10, 1.20  # operator speed override range (10 %–120 %
 SDD_FLOOR = 0.02  # smallest s̈ bound [1/s]: where a plan uses all its acceleration, pausing is slow, not stuck
 SDDD_FLOOR = 0.05  # smallest s⃛ bound [1/s²]
 U_GRID = 100  # the bounds' rate grid (1 %)
+AHEAD_BLOCKS = 2  # the rate target looks this many blocks past the current one (see PathBounds.allowed)
+LIMIT_KINDS = ("velocity", "acceleration", "jerk")
 _TINY = 1e-12
 
 
@@ -55,10 +60,20 @@ class Bounds:
 
 
 class PathBounds:
-    """Per-block peaks of |q'|, |q''|, |q'''| of the plan's cubic Hermite spline, and the rate bounds.
+    """Per-block peaks of |q'|, |q''|, |q'''| of the plan's cubic Hermite spline, the rate bounds, and the
+    largest rate the joint limits allow at each point of the path.
 
     The spline on [t_k, t_k+1] is the one :class:`plans.planfile.Trajectory` documents:
     c1 = qd_k, c2 = (3Δq/h − 2qd_k − qd_k+1)/h, c3 = (qd_k + qd_k+1 − 2Δq/h)/h².
+
+    The allowed rate (precomputed at load, one lookup per cycle): at a steady rate u the joint motion is
+    q'u, q''u², q'''u³, so block k (with its neighbours: a ramp crosses block edges) allows
+    c_k = min over joints of (v_max/V, √(a_max/A), ∛(j_max/J)) — at least 1 for a plan within the limits,
+    so 100 % runs the plan unchanged. Where c drops ahead, the rate has to be down before it gets there:
+    backwards from the end, u_k = min(c_k, SPEED_MAX, u_k+1 + Δu_k), with Δu_k the drop of ṡ the bounds of
+    block k (s̈_max = α, s⃛_max = β, evaluated at the highest rate the block can see) achieve within the
+    block's own duration τ = BLOCK_S / u, ramps in and out included: α(τ − α/β) for τ ≥ 2α/β, else βτ²/4.
+    Every block pays both ramps, so a brake over several blocks is slower in the profile than in fact.
     """
 
     def __init__(self, plan: Plan, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
@@ -95,17 +110,64 @@ class PathBounds:
         self.v_max = np.asarray(v_max, dtype=float) * safety
         self.a_max = np.asarray(a_max, dtype=float) * safety
         self.j_max = np.asarray(j_max, dtype=float) * safety
-        # window maxima per block, precomputed: the bounds at s only look up its block
-        span = math.ceil(LOOKAHEAD_S / BLOCK_S)
-        self._wv, self._wa, self._wj = (np.array([x[max(k - span, 0):k + span + 1].max(axis=0)
-                                                  for k in range(nblocks)]) for x in (self._v, self._a, self._j))
         self._nblocks = nblocks
+        self._span = span = math.ceil(LOOKAHEAD_S / BLOCK_S)
+        # each block with its neighbours: what a cycle (or a ramp) starting in it can meet
+        self._lv, self._la, self._lj = (_window(x, 1).max(axis=-1) for x in (self._v, self._a, self._j))
+        ratios = np.stack([self.v_max / np.maximum(self._lv, _TINY),
+                           np.sqrt(self.a_max / np.maximum(self._la, _TINY)),
+                           np.cbrt(self.j_max / np.maximum(self._lj, _TINY))])  # (kind, block, joint)
+        n = q.shape[1]
+        flat = ratios.transpose(1, 0, 2).reshape(nblocks, 3 * n)
+        which = flat.argmin(axis=1)
+        self._cap = flat[np.arange(nblocks), which]  # the steady rate each block allows
+        # the windows of LOOKAHEAD_S on both sides of each block, as views: (block, window[, joint])
+        self._win_cap = _window(self._cap, span)
+        self._win_v = _window(np.maximum(self._lv, _TINY), span).transpose(0, 2, 1)
+        self._win_a = _window(self._la, span).transpose(0, 2, 1)
+        self._win_j = _window(self._lj, span).transpose(0, 2, 1)
+        self._wcap = self._win_cap.min(axis=1)
         self._cache: dict[tuple[int, int], Bounds] = {}
+        self._allowed, self._why = self._profile(which % n, which // n)
 
-    def peaks(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Largest |q'|, |q''|, |q'''| per joint within the lookahead window around s."""
+    def _profile(self, joint: np.ndarray, kind: np.ndarray) -> tuple[list[float], list[tuple[int, int]]]:
+        """The allowed rate per block, looked ahead (see the class), and what limits it: (joint, kind)."""
+        nb = self._nblocks
+        u = np.minimum(self._cap, SPEED_MAX)
+        # the bounds each block's brake would get (bounds() at the block's highest rate, on its rate grid)
+        al, be = self._rooms(np.arange(nb), np.ceil(u * U_GRID - 1e-9) / U_GRID)
+        tau = BLOCK_S / u
+        drop = np.where(tau >= 2.0 * al / be, al * (tau - al / be), be * tau * tau / 4.0).tolist()
+        why = list(zip(joint.tolist(), kind.tolist(), strict=True))
+        ul = u.tolist()
+        for k in range(nb - 2, -1, -1):
+            if ul[k + 1] + drop[k] < ul[k]:
+                ul[k] = ul[k + 1] + drop[k]
+                why[k] = why[k + 1]  # braking for what limits further on
+        ahead = _window(np.array(ul + [ul[-1]] * AHEAD_BLOCKS), 0, AHEAD_BLOCKS)[:nb]
+        first = ahead.argmin(axis=1)
+        return ahead.min(axis=1).tolist(), [why[min(k + int(i), nb - 1)] for k, i in enumerate(first)]
+
+    def _rooms(self, ks: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """s̈_max and s⃛_max for blocks ``ks`` and rates ``u`` from the room each block of the window leaves at
+        the rate it can have there: u, or its own steady cap where that is lower (the rate is down to it before
+        the block, see :meth:`allowed`; a goto runs at most at ``speed_cap``, the lowest cap of the window)."""
+        V, A, J = self._win_v[ks], self._win_a[ks], self._win_j[ks]
+        uu = np.minimum(u[:, None], self._win_cap[ks])[:, :, None]
+        a_room = self.a_max - A * uu * uu
+        j_room = self.j_max - J * uu**3
+        au = A * uu
+        with np.errstate(divide="ignore"):
+            sdd_j = np.where(au > _TINY, 0.5 * j_room / np.maximum(3.0 * au, _TINY), np.inf)
+        sdd = np.maximum(np.minimum((a_room / V).min(axis=(1, 2)), sdd_j.min(axis=(1, 2))), SDD_FLOOR)
+        sddd = np.maximum(((j_room - 3.0 * au * sdd[:, None, None]) / V).min(axis=(1, 2)), SDDD_FLOOR)
+        return sdd, sddd
+
+    def allowed(self, s: float) -> tuple[float, tuple[int, int]]:
+        """The largest rate the joint limits allow from s on (through the next AHEAD_BLOCKS blocks), and what
+        limits it there: (joint index, index into LIMIT_KINDS)."""
         k = min(max(int(s / BLOCK_S), 0), self._nblocks - 1)
-        return self._wv[k], self._wa[k], self._wj[k]
+        return self._allowed[k], self._why[k]
 
     def bounds(self, s: float, u: float) -> Bounds:
         """Rate bounds around s for a move whose rate stays within [0, u] (u ≥ 0).
@@ -121,20 +183,17 @@ class PathBounds:
         return b
 
     def _bounds(self, k: int, u: float) -> Bounds:
-        V, A, J = self._wv[k], self._wa[k], self._wj[k]
-        V = np.maximum(V, _TINY)
-        cap = float(min(np.min(self.v_max / V),
-                        np.min(np.sqrt(self.a_max / np.maximum(A, _TINY))),
-                        np.min(np.cbrt(self.j_max / np.maximum(J, _TINY)))))
-        u = min(u, cap)
-        a_room = self.a_max - A * u * u
-        j_room = self.j_max - J * u**3
-        sdd = float(np.min(a_room / V))
-        with np.errstate(divide="ignore"):
-            sdd_j = np.where(A * u > _TINY, 0.5 * j_room / np.maximum(3.0 * A * u, _TINY), np.inf)
-        sdd = max(min(sdd, float(np.min(sdd_j))), SDD_FLOOR)
-        sddd = max(float(np.min((j_room - 3.0 * A * u * sdd) / V)), SDDD_FLOOR)
-        return Bounds(cap, sdd, sddd)
+        sdd, sddd = self._rooms(np.array([k]), np.array([u]))
+        return Bounds(float(self._wcap[k]), float(sdd[0]), float(sddd[0]))
+
+
+def _window(x: np.ndarray, before: int, after: int | None = None) -> np.ndarray:
+    """Sliding windows over the first axis, ``before`` rows back and ``after`` (default ``before``) ahead,
+    the ends padded with the edge rows (a min or max over a window is then over the rows that exist): a view of
+    shape (len(x), *x.shape[1:], before + after + 1)."""
+    after = before if after is None else after
+    pad = [(before, after)] + [(0, 0)] * (x.ndim - 1)
+    return np.lib.stride_tricks.sliding_window_view(np.pad(x, pad, mode="edge"), before + after + 1, axis=0)
 
 
 @dataclass
@@ -171,6 +230,8 @@ class TimeScale:
         self.goal: float | None = None  # goto target, None in rate mode
         self.end_s = bounds.duration_s
         self.clamped = 0  # steps where ṡ would have gone below zero in rate mode (see step)
+        self.want = 0.0  # the rate driven to in rate mode: the override, or less where the limits say so
+        self.limited: tuple[int, int] | None = None  # (joint, LIMIT_KINDS index) while they do
         self._latched: Bounds | None = None
         self._latched_target = -1.0
         self._latched_s = 0.0
@@ -208,7 +269,12 @@ class TimeScale:
             # A transition (start, pause, resume, speed change, stop) keeps the bounds it started with: they
             # cover the path within LOOKAHEAD_S, more than it travels. Bounds that change under Ruckig mid-way
             # (looser as ṡ falls, tighter as new blocks enter the window) make it brake late and end below zero.
-            want = min(self.target_rate, self.bounds.bounds(st.s, max(st.sd, self.target_rate)).speed_cap)
+            # the override, or less where the joint limits allow less (looked ahead: the 1-DOF Ruckig brakes
+            # into a binding stretch, see PathBounds)
+            allowed, why = self.bounds.allowed(st.s)
+            want = min(self.target_rate, allowed)
+            self.limited = why if allowed < self.target_rate else None
+            self.want = want
             b = self._latched
             target = want
             if b is None or target != self._latched_target or abs(st.s - self._latched_s) > 0.5 * LOOKAHEAD_S:
@@ -255,6 +321,8 @@ class TimeScale:
         self.state = Rate(min(max(s, 0.0), self.end_s), 0.0, 0.0, 0.0)
         self.target_rate = 0.0
         self.goal = None
+        self.want = 0.0
+        self.limited = None
         self._latched: Bounds | None = None
         self._latched_target = -1.0
         self._latched_s = 0.0

@@ -26,7 +26,7 @@ def start_away(cell, plan):
     return np.clip(plan.q[0] + off, lo, hi)
 
 
-def run_scripted(cell, plan, tmp_path, script=SCRIPT, inject=None, until=None):
+def run_scripted(cell, plan, tmp_path, script=SCRIPT, inject=None, until=None, max_job_s=120.0):
     """A scripted job in lock-step. Every frame after the boot is also taken off the bus by a listener of our
     own (a third virtual-bus node) and written with python-can's candump writer: that log is what we decode."""
     record = RunRecord(tmp_path / "runs", plan.name, {"plan": plan.name})
@@ -45,7 +45,7 @@ def run_scripted(cell, plan, tmp_path, script=SCRIPT, inject=None, until=None):
 
         st = Streamer(rig.cell, rig.drivers, sim=rig.sim, zenoh=False, record=record, script=script_fn)
         st.run(lambda job: feed.finished and job.state in END_STATES and (job.ts is None or job.ts.at_rest),
-               max_job_s=120.0)
+               max_job_s=max_job_s)
         summary = st.close()
         summary["_t0"] = st.cycle.t0
         summary["_gun"] = list(rig.sim.gun.records)
