@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from cell import CellConfig
-from streamer.job import Command, Inputs, Job, Outputs, Reply, state_dict
+from streamer.job import Command, Inputs, Job, Outputs, Reply, Sample, state_dict
 from streamer.mailbox import CommandPort, Mailbox, Outbox
 from streamer.runrecord import TRACE_PERIOD_S
 
@@ -294,7 +294,14 @@ class Cycle:
             self.port.last_state = state
         if k % self._snap_every == 0:
             # the raw sample only: the I/O thread makes the dict (snapshot_dict), outside the cycle
-            sample = self.job.sample()
+            try:
+                sample = self.job.sample()
+            except Exception as exc:  # a job too broken to describe itself: what the cycle knows, as a fault
+                self._raise("job.sample", exc)
+                holding = True
+                n = len(out.positions)
+                sample = Sample(k * self.period_s, "fault", None, None, None, 0.0, np.array(out.positions, float),
+                                None, np.zeros(n), 0.0, False, 0.0, 0, (), None, self.cell.joint_names)
             snap = ((sample, self.stats.brief(), (tuple(self.faults), holding)) if self.faults or holding
                     else (sample, self.stats.brief()))
             self.mailbox.put(snap)

@@ -234,3 +234,26 @@ def test_update_failure_cycles_is_validated(cell_yaml_text, tmp_path, value):
     with pytest.raises(ConfigError, match="update_failure_cycles"):
         load_cell(path)
 
+
+
+def test_a_job_that_cannot_describe_itself_is_still_a_fault_in_the_state(cell, short_plan, tmp_path):
+    """update and sample both raising for good: the state the cycle hands over says fault, gun closed, and names
+    both exceptions; SYNC and heartbeat go on."""
+    _, plan = short_plan
+
+    def arm(ctx):
+        _failing_update(ctx, 10**9)
+        job = ctx["st"].job
+
+        def sample():
+            raise Injected("sample failed (injected)")
+
+        job.sample = sample
+
+    _, dec, st, ctx = run_with(cell, plan, tmp_path, arm, "update", extra_cycles=60)
+    check_frames(cell, dec, st, ctx["k"])
+    state = ctx["state"]
+    assert state["state"] == "fault" and not state["gun"]["on"]
+    assert (np.abs(np.array(state["q_cmd"]) - dec.q[-1]) <= quantum(cell)).all()  # the held setpoints
+    stages = {f["exception"]["stage"] for f in state["faults"]}
+    assert {"job.update", "job.sample"} <= stages, state["faults"]
