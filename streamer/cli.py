@@ -15,7 +15,6 @@ import errno
 import importlib
 import json
 import sys
-import traceback
 from collections.abc import Sequence
 
 from cell import ConfigError
@@ -83,6 +82,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _refuse(args: argparse.Namespace | None, argv: Sequence[str], problems: list[str]) -> int:
     """One line on stderr for a refusal (several faults: the first and how many more); exit status 2."""
     if getattr(args, "debug", False) or (args is None and "--debug" in argv):
+        import traceback  # only here: keeps it off every command's start-up
+
         traceback.print_exc()
     lines = [" ".join(p.split()) or "error" for p in problems]  # one line each, whatever the message held
     first = lines[0] if len(lines) == 1 else f"{lines[0]} (and {len(lines) - 1} more)"
