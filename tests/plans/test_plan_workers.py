@@ -3,6 +3,7 @@ initializer): SIGKILL the planner while it plans the joints, and its worker proc
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import signal
@@ -48,7 +49,5 @@ def test_a_killed_planner_takes_its_workers_with_it(tmp_path):
         p.kill()
         p.wait(timeout=30)
         for w in workers:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.kill(w, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
