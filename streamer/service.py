@@ -254,8 +254,10 @@ class Service:
     """Signal handling, sd_notify and job records around one :class:`streamer.runner.Streamer`."""
 
     def __init__(self, cell: CellConfig, *, sim: bool, plan: str | None, run_dir: Path | None = None,
-                 listen: list[str] | None = None, notifier: Notifier | None = None, can_log: bool = False) -> None:
+                 listen: list[str] | None = None, notifier: Notifier | None = None, can_log: bool = False,
+                 open_control: str | None = None) -> None:
         self.cell, self.sim_mode, self.plan_arg, self.can_log = cell, sim, plan, can_log
+        self.open_control = open_control  # said once the session is open: why anyone may send commands
         self.root = Path(run_dir) if run_dir else cell.run_dir
         self.listen = listen
         self.notifier = notifier or Notifier()
@@ -310,6 +312,8 @@ class Service:
                                 on_event=self.records.on_event, **extra)
             self.records.streamer = streamer
             self.streamer = streamer
+            if self.open_control:
+                log.warning(self.open_control)
             if restore is not None:
                 assert interrupted is not None
                 prepared, s0 = restore

@@ -118,13 +118,6 @@ def run(args: argparse.Namespace) -> int:
         if not ep.startswith(("tcp/127.", "tcp/localhost:", "udp/127.", "tcp/[::1]")):
             raise UsageError(f"demo: --listen {ep}: the demo listens on loopback only (tcp/127.0.0.1:PORT)")
     cell = load_cell(args.cell or default_cell())
-    if not args.no_zenoh:
-        from streamer.zenoh_io import open_control
-
-        why = open_control(cell)
-        if why is not None:
-            print(f"ductpaint: demo: control is OPEN ({why}): any local process may send commands",
-                  file=sys.stderr)
     steps = load_script(args.script) if args.script else []
     root = (Path(args.run_dir) if args.run_dir else cell.run_dir).resolve()
     try:
@@ -156,6 +149,13 @@ def run(args: argparse.Namespace) -> int:
         feed = ScriptFeed(steps, prepare_plan(plan, rig.cell, str(plan_dir)), until_s=args.until)
         streamer = Streamer(rig.cell, rig.drivers, sim=rig.sim, realtime=args.realtime,
                             zenoh=not args.no_zenoh, listen=args.listen, record=record, script=feed)
+        if not args.no_zenoh:  # said once the session is open (an endpoint in use is the one error then)
+            from streamer.zenoh_io import open_control
+
+            why = open_control(cell)
+            if why is not None:
+                print(f"ductpaint: demo: control is OPEN ({why}): any local process may send commands",
+                      file=sys.stderr)
         wall0 = time.perf_counter()
         try:
             max_job_s = plan.duration_s * 12 + 60 + (steps[-1].t if steps else 0.0)

@@ -43,20 +43,18 @@ def run(args: argparse.Namespace) -> int:
 
     cell = load_cell(args.cell)
     why = open_control(cell)
-    if why is not None:
-        eps = ", ".join(args.listen or cell.zenoh.listen) or "the cell's endpoints"
-        if not (args.sim or args.insecure_open_control):
-            raise UsageError(f"run: access control is off ({why}): anyone who reaches {eps} could move the arm; "
-                             f"set zenoh.config_file (ductpaint credentials init writes one), or pass "
-                             f"--insecure-open-control")
-        print(f"ductpaint: run: control is OPEN ({why}): any process that reaches {eps} may send commands",
-              file=sys.stderr)
+    eps = ", ".join(args.listen or cell.zenoh.listen) or "the cell's endpoints"
+    if why is not None and not (args.sim or args.insecure_open_control):
+        raise UsageError(f"run: access control is off ({why}): anyone who reaches {eps} could move the arm; "
+                         f"set zenoh.config_file (ductpaint credentials init writes one), or pass "
+                         f"--insecure-open-control")
     if args.plan and not Path(args.plan).is_dir():
         raise UsageError(f"run: --plan {args.plan}: no such plan folder")
+    open_note = None if why is None else f"control is OPEN ({why}): any process that reaches {eps} may send commands"
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="ductpaint: %(name)s: %(message)s")
     logging.getLogger("canopen").setLevel(logging.WARNING)  # every SDO of the boot at INFO
     svc = Service(cell, sim=args.sim, plan=args.plan, run_dir=Path(args.run_dir) if args.run_dir else None,
-                  listen=args.listen, can_log=args.can_log)
+                  listen=args.listen, can_log=args.can_log, open_control=open_note)
     svc.install_signals()
     status = svc.run()
     if args.json:

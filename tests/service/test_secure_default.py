@@ -7,10 +7,15 @@ from __future__ import annotations
 import json
 import shutil
 import stat
+import subprocess
+import threading
 
 import yaml
-from svc_harness import ROOT, Cell
+from svc_harness import PY, ROOT, Cell, _die_with_parent, env, free_port
 
+from cell import load_cell
+from plans.planfile import save_plan
+from plans.synthetic import synthetic_plan
 from streamer.cli import main
 from streamer.zenoh_io import open_control
 
@@ -50,18 +55,35 @@ def test_run_on_the_bus_refuses_open_control(tmp_path, capsys):
 
 def test_run_sim_and_demo_say_when_control_is_open(tmp_path, capsys):
     f = _open_cell(tmp_path)
-    rc, _out, err = _run(capsys, ["run", "--cell", str(f), "--sim", "--plan", str(tmp_path / "nope")])
-    assert rc == 2 and "run: control is OPEN (the cell names no zenoh.config_file" in err
-    rc, _out, err = _run(capsys, ["demo", "--cell", str(f), "--plan", str(tmp_path / "nope"),
-                                  "--run-dir", str(tmp_path / "runs")])
-    assert rc == 2 and "demo: control is OPEN" in err
-    rc, _out, err = _run(capsys, ["demo", "--cell", str(f), "--plan", str(tmp_path / "nope"), "--no-zenoh",
-                                  "--run-dir", str(tmp_path / "runs")])
-    assert rc == 2 and "control is OPEN" not in err  # no Zenoh, nothing to control
+    data = yaml.safe_load(f.read_text())
+    data["zenoh"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
+    f.write_text(yaml.safe_dump(data))
+    proc = subprocess.Popen([PY, "-m", "streamer", "run", "--cell", str(f), "--sim"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, env=env(), cwd=tmp_path, start_new_session=True,
+                            preexec_fn=_die_with_parent)
+    lines = []
+    guard = threading.Timer(120, proc.kill)  # a service that never says it ends the read (EOF), not the test
+    guard.start()
+    try:
+        for line in proc.stderr:  # the service logs it once its session is open
+            lines.append(line)
+            if "control is OPEN" in line or len(lines) > 50:
+                break
+    finally:
+        guard.cancel()
+        proc.kill()
+        proc.wait(10)
+        proc.stderr.close()
+    assert "control is OPEN (the cell names no zenoh.config_file" in lines[-1], lines
+    plan = save_plan(synthetic_plan(load_cell(f), duration_s=6.0, rings=1, name="tiny"), tmp_path / "tiny")
+    base = ["demo", "--cell", str(f), "--plan", str(plan), "--until", "0.5", "--json", "--run-dir",
+            str(tmp_path / "runs")]
+    rc, _out, err = _run(capsys, [*base, "--listen", f"tcp/127.0.0.1:{free_port()}"])
+    assert rc == 0 and "demo: control is OPEN" in err, err
+    rc, _out, err = _run(capsys, [*base, "--no-zenoh"])
+    assert rc == 0 and "control is OPEN" not in err  # no Zenoh, nothing to control
     cell = Cell(tmp_path / "closed")
     assert open_control(cell.cell) is None  # what credentials init writes holds
-    rc, _out, err = _run(capsys, ["run", "--cell", str(cell.cell_file), "--sim", "--plan", str(tmp_path / "no")])
-    assert rc == 2 and "control is OPEN" not in err
 
 
 def test_check_says_whether_control_is_open(tmp_path, capsys):
