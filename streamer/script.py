@@ -56,8 +56,10 @@ def parse_script(text: str, where: str = "<script>") -> list[Step]:
 def _from_yaml(text: str, where: str) -> list[Step]:
     try:
         data = yaml.safe_load(text)
+    except RecursionError:  # nesting deeper than the parser's stack: no script is like that
+        raise StreamerError(f"{where}: not valid YAML (nested too deeply)") from None
     except yaml.YAMLError as exc:
-        raise StreamerError(f"{where}: not valid YAML ({exc})") from None
+        raise StreamerError(f"{where}: not valid YAML ({' '.join(str(exc).split())})") from None  # one line
     if not isinstance(data, list):
         raise StreamerError(f"{where}: expected a list of {{t: <seconds>, cmd: <command>}}")
     steps = []
