@@ -60,7 +60,7 @@ class Bases:
     def build(cls, folder: Path) -> Bases:
         """Valid inputs of every kind (the task and joint plans are small ones made here, once)."""
         from cell import load_cell
-        from plans.planfile import save_plan
+        from plans.planwrite import save_plan
         from plans.process import Process
         from plans.synthetic import synthetic_plan
         from plans.tasks import plan_tasks, save_tasks

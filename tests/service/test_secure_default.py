@@ -14,7 +14,7 @@ import yaml
 from svc_harness import PY, ROOT, Cell, _die_with_parent, env, free_port
 
 from cell import load_cell
-from plans.planfile import save_plan
+from plans.planwrite import save_plan
 from plans.synthetic import synthetic_plan
 from streamer.cli import main
 from streamer.zenoh_io import open_control
