@@ -84,9 +84,16 @@ class Bases:
 # --- damage ----------------------------------------------------------------------------------------------------
 
 
-def _target(kind: str) -> str:
+def _target(kind: str, files: dict[str, bytes]) -> str:
+    if kind == "arrays":
+        return _arrays_name(files)
     return {"cell": "cell.yaml", "duct": "duct.yaml", "process": "process.yaml", "tasks": "tasks.yaml",
-            "manifest": "manifest.yaml", "arrays": "arrays.npz", "script": "script.yaml"}[kind]
+            "manifest": "manifest.yaml", "script": "script.yaml"}[kind]
+
+
+def _arrays_name(files: dict[str, bytes]) -> str:
+    """The plan's arrays file, as its manifest names it (content-addressed: arrays-<sha>.npz)."""
+    return yaml.safe_load(files["manifest.yaml"])["arrays"]["file"]
 
 
 def _paths(doc: Any, prefix: tuple = ()) -> Iterator[tuple]:
@@ -229,7 +236,8 @@ def _arrays_op(files: dict[str, bytes], rng: random.Random) -> tuple[dict[str, b
     checks of shapes, types, finiteness, times and limits must refuse it."""
     import hashlib
 
-    with np.load(io.BytesIO(files["arrays.npz"])) as z:
+    arrays_name = _arrays_name(files)
+    with np.load(io.BytesIO(files[arrays_name])) as z:
         arrays = {k: np.array(z[k]) for k in z.files}
     op = rng.choice(["nan", "inf", "huge", "shape", "dtype", "missing", "extra_dims", "times", "pickle", "empty"])
     name = rng.choice(["t", "q", "qd"])
@@ -257,7 +265,7 @@ def _arrays_op(files: dict[str, bytes], rng: random.Random) -> tuple[dict[str, b
     data = _npz(arrays, allow_pickle=pickle)
     manifest = yaml.safe_load(files["manifest.yaml"])
     manifest["arrays"]["sha256"] = hashlib.sha256(data).hexdigest()
-    out = dict(files, **{"arrays.npz": data, "manifest.yaml": _dump(manifest)})
+    out = dict(files, **{arrays_name: data, "manifest.yaml": _dump(manifest)})
     return out, f"arrays {op} {name}", op != "huge" or name != "t"  # a huge last time is caught by duration_s
 
 
@@ -269,7 +277,7 @@ def damage(kind: str, bases: Bases, rng: random.Random) -> Case:
         name = "script.txt" if use_text else "script.yaml"
         files = {name: files[name]}
     else:
-        name = _target(kind)
+        name = _target(kind, files)
     if kind == "arrays":
         if rng.random() < 0.5:
             data, op, must = _bytes_op(files[name], rng, text=False)
