@@ -145,8 +145,9 @@ def test_a_hand_over_that_raises_once_is_a_fault_and_the_cycle_goes_on(cell, sho
         mailbox = ctx["st"].mailbox
         real = mailbox.put
 
-        def put(value):
+        def put(value):  # the snapshot goes out every few cycles: the fault is in the cycle that puts one
             mailbox.put = real
+            ctx["k"] = ctx["st"].cycle.k
             raise Injected("mailbox put failed (injected)")
 
         mailbox.put = put
