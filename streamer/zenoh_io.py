@@ -178,8 +178,11 @@ def plan_path(text: Any, root: Path | None) -> Path:
     p = Path(text)
     if root is None:
         return p
-    real_root = Path(os.path.realpath(root))
-    full = Path(os.path.realpath(root / p))  # an absolute p replaces root
+    try:
+        real_root = Path(os.path.realpath(root))
+        full = Path(os.path.realpath(root / p))  # an absolute p replaces root
+    except (OSError, ValueError) as exc:  # a name the file system cannot encode (a lone surrogate), a loop
+        raise PlanError(f"load: {text!r}: not a usable path ({exc})") from None
     if not full.is_relative_to(real_root):
         raise PlanError(f"load: {text}: outside the plans folder {root} (plans are loaded only from there)")
     return full

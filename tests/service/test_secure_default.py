@@ -10,6 +10,7 @@ import stat
 import subprocess
 import threading
 
+import pytest
 import yaml
 from svc_harness import PY, ROOT, Cell, _die_with_parent, env, free_port
 
@@ -157,9 +158,5 @@ def test_plans_dir_in_cell_yaml(tmp_path):
     assert load_cell(f).plans_dir == tmp_path / "../shared-plans"  # relative to the cell file's folder
     data["plans_dir"] = 7
     f.write_text(yaml.safe_dump(data))
-    try:
+    with pytest.raises(ConfigError, match="plans_dir"):
         load_cell(f)
-    except ConfigError as exc:
-        assert "plans_dir" in str(exc)
-    else:
-        raise AssertionError("plans_dir: 7 was accepted")

@@ -144,6 +144,8 @@ def test_plans_only_from_the_plans_folder(tmp_path):
     for bad in ("../outside", str(tmp_path / "outside"), "link", "/etc"):
         with pytest.raises(zenoh_io.PlanError, match="outside the plans folder"):
             plan_path(bad, root)
+    with pytest.raises(zenoh_io.PlanError, match="not a usable path"):
+        plan_path("a\ud800", root)  # JSON can carry a lone surrogate; no file name can
 
 
 def test_cmd_exits_3_when_the_service_is_alive_but_no_reply_comes(live, monkeypatch, capsys, cell):
