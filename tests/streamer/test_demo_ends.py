@@ -48,8 +48,8 @@ def test_a_pause_never_resumed_ends_the_demo(tmp_path, capsys, plan12):
 
 def test_a_step_beyond_the_horizon_is_not_waited_for(tmp_path, capsys, plan12, monkeypatch):
     monkeypatch.setattr(demo, "horizon_s", lambda plan: 8.0)  # the horizon as such is 12 × plan + 60 s
-    rc, s = _demo(tmp_path, capsys, plan12, "2 pause\n1e9 resume\n")
-    assert rc == 1 and s["state"] == "paused" and s["script_steps_not_run"] == ["1e+09 resume"]
+    rc, s = _demo(tmp_path, capsys, plan12, "2 pause\n1000 resume\n")
+    assert rc == 1 and s["state"] == "paused" and s["script_steps_not_run"] == ["1000 resume"]
     assert s["job_s"] == pytest.approx(8.0, abs=0.01)
 
 

@@ -4,6 +4,7 @@ Needs a tiny tmpfs (root, mount allowed); skipped where it cannot be mounted."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 from pathlib import Path
 
@@ -38,7 +39,7 @@ def test_a_full_disk_ends_the_demo_in_one_line(tmp_path, tiny_disk, capsys):
     rc = main(["demo", "--json", "--no-zenoh", "--plan", str(plan), "--run-dir", str(tiny_disk)])
     out, err = capsys.readouterr()
     lines = [x for x in err.splitlines() if x.startswith("ductpaint:")]
-    assert rc == 2 and out == "" and len(lines) == 1 and "Traceback" not in err, err
+    assert rc == 2 and json.loads(out)["ok"] is False and len(lines) == 1 and "Traceback" not in err, err
     assert "No space left on device" in lines[0] and "the job ended in state fault" in lines[0]
     (folder,) = tiny_disk.iterdir()
     assert not [p for p in folder.iterdir() if p.name.endswith(".tmp")]

@@ -65,7 +65,7 @@ def plan6(tmp_path_factory):
 
 @st.composite
 def runnable_script(draw):
-    steps = draw(st.lists(st.tuples(st.sampled_from([0.5, 1, 2, 3, 5, 8, 20, 1e9]), st.sampled_from(SCRIPT_VERBS),
+    steps = draw(st.lists(st.tuples(st.sampled_from([0.5, 1, 2, 3, 5, 8, 20, 86_400]), st.sampled_from(SCRIPT_VERBS),
                                     st.sampled_from([10, 50, 120])), max_size=5))
     return "\n".join(f"{t:g} {v}" + (f" {p}" if v == "speed" else "") for t, v, p in steps)
 

@@ -44,6 +44,12 @@ def no_rendering(monkeypatch):
     monkeypatch.setattr(Figure, "tight_layout", lambda self, **kw: None)
 
 
+def _refusal(out: str) -> bool:
+    """--json on a refusal: one JSON object on stdout saying ok false (the CLI's convention), no report."""
+    (line,) = out.splitlines()
+    return json.loads(line)["ok"] is False
+
+
 def _rewrite_header(folder: Path, **fields) -> None:
     records = read_journal(folder / JOURNAL)
     records[0].update(fields)
@@ -183,7 +189,7 @@ def test_unusable_records_are_refused_in_one_line(record, tmp_path, capsys, make
     folder = _copy(record, tmp_path)
     make(folder)
     rc, out, err = _report(capsys, folder)
-    assert rc == 2 and out == "" and err.count("\n") == 1 and message in err and "Traceback" not in err
+    assert rc == 2 and _refusal(out) and err.count("\n") == 1 and message in err and "Traceback" not in err
 
 
 # --- fuzz: random damage to the record's files ---------------------------------------------------------------
@@ -235,7 +241,7 @@ def test_fuzz_report_never_raises(record, tmp_path, capsys, no_rendering, d):
         json.loads(out)
         json.loads((folder / "report" / "report.json").read_text(), parse_constant=_no_constant)
     else:
-        assert rc == 2 and out == "" and err.count("\n") == 1, err
+        assert rc == 2 and _refusal(out) and err.count("\n") == 1, err
 
 
 def _no_constant(name: str):
