@@ -93,6 +93,17 @@ class ZenohConfig:
 
 
 @dataclass(frozen=True)
+class FixtureConfig:
+    """Where the duct's fixture can hold the inlet relative to the boom (the plan's placement) [m]:
+    the boom base this far behind the inlet, the boom axis this far above / to the right of the inlet axis."""
+
+    behind_m: tuple[float, float] = (1.9, 1.9)
+    height_m: tuple[float, float] = (0.0, 0.0)
+    lateral_m: tuple[float, float] = (0.0, 0.0)
+    nominal_behind_m: float = 1.9  # the placement a plan uses unless told otherwise
+
+
+@dataclass(frozen=True)
 class CellConfig:
     name: str
     joints: tuple[JointConfig, ...]
@@ -103,6 +114,7 @@ class CellConfig:
     zenoh: ZenohConfig
     run_dir: Path
     source: Path | None = None
+    fixture: FixtureConfig = FixtureConfig()
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -226,7 +238,25 @@ def _zenoh(r: Reader, cell_name: str, base: Path) -> ZenohConfig:
     return ZenohConfig(mode, listen, connect, prefix, r.path_or_none("config_file", base))
 
 
-_TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "run_dir"}
+def _fixture(r: Reader) -> FixtureConfig:
+    keys = {"boom_behind_inlet_m", "behind_range_m", "height_range_m", "lateral_range_m"}
+    r.mapping(keys, set())
+    nominal = r.num("boom_behind_inlet_m", 1.9, lo=0.5, hi=5.0)
+    ranges = {}
+    for key, default, lo, hi in (("behind_range_m", (nominal, nominal), 0.5, 5.0),
+                                 ("height_range_m", (0.0, 0.0), -0.5, 0.5),
+                                 ("lateral_range_m", (0.0, 0.0), -0.5, 0.5)):
+        pair = tuple(r.num_list(key, length=2, lo=lo)) if r.has(key) else default
+        if pair[0] > pair[1] or pair[1] > hi:
+            raise r.fail(f"expected [low, high] with low <= high <= {hi:g}, got {list(pair)}", key)
+        ranges[key] = pair
+    b = ranges["behind_range_m"]
+    if not b[0] <= nominal <= b[1]:
+        raise r.fail(f"must lie within behind_range_m {list(b)}, got {nominal:g}", "boom_behind_inlet_m")
+    return FixtureConfig(b, ranges["height_range_m"], ranges["lateral_range_m"], nominal)
+
+
+_TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "run_dir", "fixture"}
 
 
 def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> CellConfig:
@@ -268,6 +298,7 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
         zenoh=_zenoh(zr, name, base),
         run_dir=run_dir,
         source=None,
+        fixture=_fixture(r.sub("fixture")) if r.has("fixture") else FixtureConfig(),
     )
 
 

@@ -148,6 +148,11 @@ gun:
   valve_off_delay_s: 0.024
   flux_min_l_min: 0.05
   flux_max_l_min: 0.30
+fixture:  # where the duct's fixture can hold the inlet relative to the boom (ductpaint plan --place)
+  boom_behind_inlet_m: 1.9          # the boom base behind the inlet, on its axis, unless placed otherwise
+  behind_range_m: [1.8, 2.0]        # the fixture slides the duct along the boom axis within this
+  height_range_m: [-0.10, 0.10]     # ... raises or lowers the inlet axis against the boom axis (boom above: +)
+  lateral_range_m: [-0.10, 0.10]    # ... shifts it sideways (boom to the right, looking downstream: +)
 zenoh:
   mode: peer
   listen: [tcp/127.0.0.1:7447]

@@ -52,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plans import envelope
 from plans._reader import Reader, check_num, kind_of, read_yaml
 from plans.errors import PlanError
 
@@ -143,6 +144,8 @@ class Duct:
         self.name = name
         self.source = source
         self._a, self._lb, self._c, self._h = inlet_straight_m, bend_length_m, outlet_straight_m, offset_m
+        self.inlet_straight_m, self.bend_length_m = inlet_straight_m, bend_length_m  # the file's centreline
+        self.outlet_straight_m, self.offset_m = outlet_straight_m, offset_m
         self.inlet_radius_m = inlet_diameter_m / 2.0
         self.outlet = outlet
         self.morph_start_m, self.morph_end_m = morph_start_m, morph_end_m
@@ -459,11 +462,13 @@ def parse_duct(data, file: str = "<duct>", standoff_m: float = DEFAULT_STANDOFF_
 
 
 def load_duct(path: str | Path, standoff_m: float = DEFAULT_STANDOFF_M) -> Duct:
-    """Read and validate a duct file (see ``config/duct-s.yaml``); raises :class:`PlanError`.
+    """Read and validate a duct file (see ``config/duct-s.yaml``) and check it lies inside the envelope
+    (:mod:`plans.envelope`); raises :class:`PlanError`.
 
     ``standoff_m`` is the gun standoff the sections must leave room for (the process file's value).
     """
     path = Path(path)
     duct = parse_duct(read_yaml(path), str(path), standoff_m)
+    envelope.check(duct, str(path))  # what the arm cannot paint is refused before any planning time
     duct.source = path.resolve()
     return duct

@@ -54,16 +54,18 @@ class JointPlanSettings:
     runup_deg: float = 10.0  # run-up and run-out along each ring, gun off
     off_dt_s: float = 0.02  # knot spacing of time-scaled (gun-off) moves
     relax_steps: int = 40  # null-space steps at each ring's start, holding the pose (arm centred)
-    retries: int = 2  # Step 6: re-tune and solve a colliding ring block again this many times
+    retries: int = 3  # Step 6: re-tune and solve a colliding ring block again this many times (_RETUNES)
     time_margin: float = 1.03  # gun-off moves this much slower than the limits allow
-    behind_m: float = BOOM_BEHIND_INLET_M
+    behind_m: float = BOOM_BEHIND_INLET_M  # placement: the boom base behind the inlet, on its axis …
+    height_m: float = 0.0  # … the boom axis above the inlet axis (the fixture's height adjustment)
+    lateral_m: float = 0.0  # … and to its right (looking downstream: the duct's b)
     check_clearance: bool = True
     workers: int = 1  # processes checking clearance while the IK goes on (0: in this process)
-    # False: a ring that the joint limits cannot follow at its planned speed fails the plan (the issue's
-    # rule). True: such a ring is painted slower by one factor f over the whole ring, with its flux divided
-    # by f so the film stays the same (thickness ∝ flux / speed), refused if that leaves the gun's flux
-    # range.
-    slow_rings: bool = False
+    # True (default): a ring that the joint limits cannot follow at its planned speed is painted slower by
+    # one factor f over the whole ring, its run-up and its run-out, with its flux divided by f so the film
+    # stays the same (thickness ∝ flux / speed); refused if that leaves the gun's flux range. False: such a
+    # ring fails the plan (the film holds either way; only the cycle time differs).
+    slow_rings: bool = True
     # the pattern roll about the spray axis while painting: the IK's roll task weight on the ring blocks (run-up,
     # ring, run-out) and while the arm settles at each ring's start (gun off, time-scaled: there the roll
     # unwinds what it strayed on the free gun-off move). None: the IK settings' roll_weight everywhere.
@@ -121,8 +123,9 @@ def _concat(*paths: _Path) -> _Path:
     return _Path(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("P", "A", "X")))
 
 
-def _robot_for(duct, cell: CellConfig, hose_limit_deg: float, behind_m: float) -> Robot:
-    robot = load_robot(duct, behind_m=behind_m, hose_limit_deg=hose_limit_deg)
+def _robot_for(duct, cell: CellConfig, hose_limit_deg: float, settings: JointPlanSettings) -> Robot:
+    robot = load_robot(duct, behind_m=settings.behind_m, hose_limit_deg=hose_limit_deg,
+                       height_m=settings.height_m, lateral_m=settings.lateral_m)
     if cell.joint_names != JOINTS:
         raise PlanError(f"cell {cell.name!r} has joints {', '.join(cell.joint_names)}; the arm "
                         f"({robot.urdf.name}) has {', '.join(JOINTS)}")
@@ -179,11 +182,20 @@ def _blocks(tp, runup_deg: float) -> list[_Block]:
     return out
 
 
+# Step 6's alternative postures for a ring block whose clearance is short, tried in this order
+_RETUNES = (
+    lambda st: {"lam": min(1.0, st.lam * 2.0)},
+    lambda st: {"lam": min(1.0, st.lam * 2.0), "roll_weight": 0.0},
+    lambda st: {"lam": 1.0, "roll_weight": 0.0, "centring": st.centring * 0.3,
+                "roll_centring": (st.roll_centring or st.centring) * 0.3},
+)
+
 _WORKER: dict = {}
 
 
-def _worker_init(duct, behind_m: float, hose_half_rad: float) -> None:
-    robot = load_robot(duct, behind_m=behind_m, hose_limit_deg=math.degrees(2.0 * hose_half_rad))
+def _worker_init(duct, placement: tuple[float, float, float], hose_half_rad: float) -> None:
+    robot = load_robot(duct, behind_m=placement[0], hose_limit_deg=math.degrees(2.0 * hose_half_rad),
+                       height_m=placement[1], lateral_m=placement[2])
     _WORKER["clearance"] = Clearance(robot, duct)
 
 
@@ -207,7 +219,7 @@ class _Planner:
                  progress: Progress | None) -> None:
         self.tp, self.duct, self.cell, self.s = tp, duct, cell, settings
         self.progress = progress
-        self.robot = _robot_for(duct, cell, hose_limit_deg, settings.behind_m)
+        self.robot = _robot_for(duct, cell, hose_limit_deg, settings)
         self.centreline = Centreline(duct)
         self.G = Intertwining(self.robot, self.centreline, settings.ik.weights)
         self.ik = IKSolver(self.robot, self.G, settings.ik)
@@ -271,14 +283,17 @@ class _Planner:
         return q
 
     def _retune(self, ik: IKSolver, group: list[_Block], bad, attempt: int) -> IKSolver:
-        """Step 6 → Step 2: a stronger pull to the centreline (λ doubled), and the pattern roll let go."""
-        if attempt >= self.s.retries:
+        """Step 6 → Step 2: alternative postures for the ring block, one per attempt (``_RETUNES``): a
+        stronger pull to the centreline (λ doubled) with the pattern roll still held, then with the roll let
+        go, then the strongest pull with the joints' mid-range pull weakened (the posture G alone wants)."""
+        if attempt >= min(self.s.retries, len(_RETUNES)):
             g, res = bad
             self._check_block(g, res, f"ring {g.ring} (pass {g.pass_}, {g.kind})")
-        st = ik.s
-        ik = ik.with_settings(lam=min(1.0, st.lam * 2.0), roll_weight=0.0)
+        kw = _RETUNES[attempt](ik.s)
+        ik = ik.with_settings(**kw)
         self.retunes.append(f"ring {group[1].ring}: clearance {bad[1].min_m.min() * 1000:.1f} mm, solved again "
-                            f"with lambda {ik.s.lam:g}, roll weight {ik.s.roll_weight:g}")
+                            f"with lambda {ik.s.lam:g}, roll weight {ik.s.roll_weight:g}, centring "
+                            f"{ik.s.centring:g}")
         return ik
 
     def solve(self) -> list[_Block]:
@@ -373,7 +388,8 @@ class _Planner:
                 ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
                 self._pool = concurrent.futures.ProcessPoolExecutor(
                     self.s.workers, mp_context=ctx, initializer=_worker_init,
-                    initargs=(self.duct, self.s.behind_m, self.robot.hose_limit_rad))
+                    initargs=(self.duct, (self.s.behind_m, self.s.height_m, self.s.lateral_m),
+                              self.robot.hose_limit_rad))
 
                 self._pool_used = True
 
@@ -404,10 +420,16 @@ class _Planner:
             p = b.path.P[min(k, len(b.path) - 1)]
             what = ("is outside the duct (through the wall)" if res.outside[k] >= 0
                     else f"is {res.min_m[k] * 1000:.1f} mm from the wall")
+            q = b.Q[min(k, len(b.Q) - 1)]
+            stroke = float(np.sum(self.robot.upper[:3]))
+            if float(np.sum(q[:3])) > stroke - 0.01:  # the boom is out: the arm bends to reach, into the wall
+                fix = (f"the boom is at its full stroke ({stroke:.2f} m): the ring is beyond the arm's reach; "
+                       "place the duct nearer the boom base (the fixture's behind_range_m) or shorten the duct")
+            else:
+                fix = "the section is too narrow for the arm there (or lower the minimum clearance)"
             raise PlanError(f"{where}: at sample {k} of {len(b.path)} (nozzle at {p[0]:.3f}, {p[1]:.3f}, "
                             f"{p[2]:.3f} m) link {link} {what}, below the minimum clearance "
-                            f"{self.s.min_clearance_m * 1000:.0f} mm: the section is too narrow for the arm "
-                            "there (or lower the minimum clearance)")
+                            f"{self.s.min_clearance_m * 1000:.0f} mm: {fix}")
 
     # --- timing and the spline (Step 7) -----------------------------------------------------------------
 
@@ -652,6 +674,13 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
                                         if b.stats.get("clearance") is not None),
         "retunes": pl.retunes,
         "slowed_rings": {int(k): round(v, 3) for k, v in sorted(pl.ring_slow.items())},
+        # what slowing cost: the slowed rings' (and their run-ups' and run-outs') time beyond their speed
+        "slowed_extra_s": round(sum((a1 - a0) * (1.0 - 1.0 / pl.ring_slow[b.ring]) for kind, a0, a1, b in spans
+                                    if kind != "off" and b.ring in pl.ring_slow), 3),
+        "ring_flux_l_min": [round(min(e.flux_l_min for e in events if e.on), 4),
+                            round(max(e.flux_l_min for e in events if e.on), 4)],
+        "placement": {"behind_m": settings.behind_m, "height_m": settings.height_m,
+                      "lateral_m": settings.lateral_m},
         "time_ik_s": round(pl.timers["ik_s"], 3),
         "time_clearance_s": round(sum(float(b.stats["clearance"].elapsed_s) for b in pl.blocks
                                       if b.stats.get("clearance") is not None), 3),
@@ -669,7 +698,8 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         made_by={"planner": "plans.jointplan", "robot": robot.urdf.name,
                  "settings": {"lambda": settings.ik.lam, "mode": settings.ik.mode,
                               "min_clearance_m": settings.min_clearance_m, "runup_deg": settings.runup_deg,
-                              "boom_behind_inlet_m": settings.behind_m}},
+                              "boom_behind_inlet_m": settings.behind_m, "boom_height_m": settings.height_m,
+                              "boom_lateral_m": settings.lateral_m, "slow_rings": settings.slow_rings}},
         figures=figures,
     )
     if settings.film and isinstance(duct, Duct) and hasattr(task_plan, "design_thickness_m"):

@@ -197,15 +197,19 @@ def base_in_duct(p0: np.ndarray, t0: np.ndarray, n0: np.ndarray,
 
 
 def load_robot(duct=None, behind_m: float = BOOM_BEHIND_INLET_M, hose_limit_deg: float = HOSE_LIMIT_DEG,
-               start_radial: np.ndarray | None = None, urdf: Path = URDF) -> Robot:
+               start_radial: np.ndarray | None = None, urdf: Path = URDF, height_m: float = 0.0,
+               lateral_m: float = 0.0) -> Robot:
     """The arm, with its base placed for ``duct`` (a :class:`plans.duct.Duct`; None: base at the origin).
 
     ``start_radial`` is the direction from the duct axis to where the rings start and end. The base is
     turned about the boom so that its y axis (where the spray points with every roll at zero) is opposite:
     a ring then sweeps the hose's total roll from −180° to +180° (or back), the middle of its 420°.
+    ``height_m`` and ``lateral_m`` move the boom axis off the inlet axis (up, right: :func:`base_in_duct`).
     """
     if duct is None:
         return Robot(None, urdf, hose_limit_deg)
-    p0, t0, n0, _ = duct.frame(0.0)
+    p0, t0, n0, b0 = duct.frame(0.0)
     y = n0 if start_radial is None else -np.asarray(start_radial, float)
-    return Robot(base_in_duct(p0, t0, y, behind_m), urdf, hose_limit_deg)
+    # the offsets are in the duct's inlet frame (n0 up, b0 right), whatever way the base is turned
+    off = height_m * np.asarray(n0, float) + lateral_m * np.asarray(b0, float)
+    return Robot(base_in_duct(np.asarray(p0, float) + off, t0, y, behind_m), urdf, hose_limit_deg)

@@ -34,6 +34,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--out", required=True, help="output folder (created)")
     p.add_argument("--process", help="process parameters (YAML); default: the paper's figures")
     p.add_argument("--tasks-only", action="store_true", help="stop after the task plan (no joint plan)")
+    p.add_argument("--place", choices=("nominal", "auto"), default="nominal",
+                   help="the duct's placement in the fixture: cell.yaml's nominal, or auto (the most clearance "
+                        "and limit margin within the fixture's range; recorded in the manifest)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -65,11 +68,11 @@ def run(args: argparse.Namespace) -> int:
         interlacing.figure(out / "interlacing.png", chosen=(tasks.c, tasks.d))
         plan = None
         if not args.tasks_only:
-            from plans.jointplan import plan_joints
+            from plans.placement import plan as plan_joints
             from plans.planfile import save_plan
 
             bar.step("joint plan")
-            plan = plan_joints(tasks, duct, cell, process=process, progress=bar.task("joint plan"))
+            plan = plan_joints(tasks, duct, cell, process=process, place=args.place, progress=bar.task("joint plan"))
             plan = provenance.stamp(plan, plan_made_by)
             save_plan(plan, out)
     result = {

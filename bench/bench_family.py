@@ -1,0 +1,140 @@
+"""The duct family: how much of the envelope plans, how well and how fast.
+
+    python bench/bench_family.py [--n N] [--seed S] [--named] [--place nominal|auto] [--jobs J] [--json]
+
+Plans N ducts drawn by ``plans.family.sample(N, S)`` (``--named``: the named members of config/family/
+and the reference instead) as ``ductpaint plan`` does (task plan, then ``plans.placement.plan``), J at a
+time in separate processes (default 2: this machine's cores; each plan checks its clearance in its own
+process, not a pool). Per duct: planned or refused (the reason), planning time, least clearance, the film
+from the joint plan's own FK (+/−, whole wall), the worst velocity/acceleration/jerk ratio to the cell's
+limits, the slowed rings and the extra time they cost. The summary: the planned fraction, how many meet
+the targets (clearance ≥ 25 mm, film within ±6 %), median and worst planning time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from cell import load_cell  # noqa: E402
+from plans import family  # noqa: E402
+from plans.errors import PlanError  # noqa: E402
+
+CELL = ROOT / "config" / "cell.yaml"
+FILM_TARGET, CLEARANCE_TARGET = 0.06, 0.025
+
+
+def worst_ratio(plan, cell) -> dict:
+    """The largest |v|, |a|, |j| over the cell's limit on the plan's spline, with its joint and kind."""
+    from plans.jointplan import _peaks_in
+
+    traj = plan.trajectory()
+    lim = [np.array([getattr(j, k) for j in cell.joints]) for k in ("velocity_max", "acceleration_max", "jerk_max")]
+    _, _, _, _, ratio, joint, limit, _ = _peaks_in(traj, [("all", float(plan.t[0]), float(plan.t[-1]), None)],
+                                                   *lim)[0]
+    return {"ratio": round(ratio, 4), "joint": cell.joints[joint].name, "limit": limit}
+
+
+def plan_one(path: str, place: str) -> dict:
+    from plans.duct import load_duct
+    from plans.jointplan import JointPlanSettings
+    from plans.placement import plan
+    from plans.process import load_process
+    from plans.tasks import check_flux, plan_tasks
+
+    cell = load_cell(CELL)
+    process = load_process(None)
+    t0 = time.perf_counter()
+    row: dict = {"duct": Path(path).stem}
+    try:
+        duct = load_duct(path, standoff_m=process.standoff_m)
+        tasks = plan_tasks(duct, process)
+        check_flux(tasks, cell)
+        p = plan(tasks, duct, cell, process, place=place, settings=JointPlanSettings(workers=0))
+    except PlanError as exc:
+        row.update(planned=False, reason=str(exc), time_s=round(time.perf_counter() - t0, 1))
+        return row
+    f = p.figures
+    film = f.get("film_from_joints", {})
+    row.update(
+        planned=True, time_s=round(time.perf_counter() - t0, 1),
+        min_clearance_mm=round(1000 * f["min_clearance_m"], 1),
+        film_pos_pct=round(100 * film["dev_pos"], 2) if "dev_pos" in film else None,
+        film_neg_pct=round(100 * film["dev_neg"], 2) if "dev_neg" in film else None,
+        worst=worst_ratio(p, cell), slowed_rings=len(f["slowed_rings"]),
+        slowest=max(f["slowed_rings"].values(), default=1.0), extra_s=f["slowed_extra_s"],
+        duration_s=f["duration_s"], attempts=len(f["attempts"]), placement=f["placement"],
+    )
+    row["meets_targets"] = bool(row["min_clearance_mm"] >= 1000 * CLEARANCE_TARGET and row["film_pos_pct"] is not None
+                                and max(row["film_pos_pct"], row["film_neg_pct"]) <= 100 * FILM_TARGET)
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--named", action="store_true", help="the named members and the reference instead")
+    ap.add_argument("--place", choices=("nominal", "auto"), default="nominal")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.named:
+            paths = [str(ROOT / "config" / "duct-s.yaml")] + [str(family.named(n)) for n in family.NAMED]
+        else:
+            docs = family.sample(args.n, args.seed, tmp)
+            paths = [str(Path(tmp) / f"{d['name']}.yaml") for d in docs]
+        t0 = time.perf_counter()
+        rows = []
+        with concurrent.futures.ProcessPoolExecutor(args.jobs) as pool:
+            futs = {pool.submit(plan_one, p, args.place): p for p in paths}
+            for fut in concurrent.futures.as_completed(futs):
+                row = fut.result()
+                rows.append(row)
+                if not args.json:
+                    print(_line(row), flush=True)
+        wall = time.perf_counter() - t0
+    rows.sort(key=lambda r: r["duct"])
+    planned = [r for r in rows if r["planned"]]
+    times = [r["time_s"] for r in rows]
+    summary = {
+        "ducts": len(rows), "planned": len(planned), "planned_fraction": round(len(planned) / len(rows), 3),
+        "meets_targets": sum(bool(r.get("meets_targets")) for r in rows),
+        "median_time_s": round(statistics.median(times), 1), "worst_time_s": max(times),
+        "wall_s": round(wall, 1), "jobs": args.jobs, "place": args.place,
+        "seed": None if args.named else args.seed,
+    }
+    if args.json:
+        print(json.dumps({"rows": rows, "summary": summary}, indent=1))
+    else:
+        print(f"planned {summary['planned']}/{summary['ducts']} ({100 * summary['planned_fraction']:.0f} %), "
+              f"{summary['meets_targets']} meet clearance >= 25 mm and film within ±6 %; planning time median "
+              f"{summary['median_time_s']} s, worst {summary['worst_time_s']} s ({args.jobs} at a time, "
+              f"{summary['wall_s']} s in all)")
+    return 0
+
+
+def _line(r: dict) -> str:
+    if not r["planned"]:
+        return f"{r['duct']:>16}  refused  {r['time_s']:6.1f} s  {r['reason']}"
+    w = r["worst"]
+    return (f"{r['duct']:>16}  planned  {r['time_s']:6.1f} s  clearance {r['min_clearance_mm']:6.1f} mm  film "
+            f"+{r['film_pos_pct']}/-{r['film_neg_pct']} %  worst {w['ratio']:.3f} ({w['joint']} {w['limit']})  "
+            f"slowed {r['slowed_rings']} (up to {r['slowest']:.2f}x, +{r['extra_s']:.1f} s)  "
+            f"attempts {r['attempts']}{'' if r['meets_targets'] else '  MISSES TARGET'}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,106 @@
+"""The duct family (plans.family), the envelope (plans.envelope, from load_duct) and the fixture's placement
+candidates (plans.placement)."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import yaml
+
+from cell import parse_cell
+from cell.errors import ConfigError
+from plans import envelope, family, placement
+from plans.duct import load_duct
+from plans.errors import PlanError
+from tests.plans.p1_ducts import DUCT_YAML, ROOT, reference_doc
+from tests.test_cli_check import ductpaint
+
+CELL_YAML = ROOT / "config" / "cell.yaml"
+
+
+def test_the_named_members_and_the_reference_lie_inside_the_envelope():
+    for path in [DUCT_YAML] + [family.named(n) for n in family.NAMED]:
+        assert envelope.problems(load_duct(path)) == [], path
+
+
+def test_the_issue_ducts_are_written_as_described():
+    s = load_duct(family.named("straight"))
+    assert s.offset_m == 0.0 and s.inlet_radius_m == pytest.approx(0.4)
+    f = envelope.figures(s)
+    assert f["outlet_width_m"] == f["outlet_height_m"] == pytest.approx(0.72) and f["corner_radius_m"] == [0.25] * 4
+    assert f["length_x_m"] == pytest.approx(3.0)
+    st = load_duct(family.named("steep"))
+    assert (st.offset_m, st.bend_length_m, 2 * st.inlet_radius_m) == pytest.approx((0.55, 2.4, 0.85))
+    d = load_duct(family.named("down"))
+    assert (d.offset_m, 2 * d.inlet_radius_m) == pytest.approx((-0.30, 0.75))
+    n = envelope.figures(load_duct(family.named("narrow")))
+    assert (n["inlet_diameter_m"], n["outlet_width_m"], n["outlet_height_m"]) == pytest.approx((0.62, 0.58, 0.48))
+
+
+def test_sample_is_seeded_spread_and_every_member_loads(tmp_path):
+    docs = family.sample(6, seed=3, out_dir=tmp_path)
+    assert docs == family.sample(6, seed=3) and docs[:1] != family.sample(1, seed=4)
+    ducts = [load_duct(tmp_path / f"{d['name']}.yaml") for d in docs]
+    assert len({d.name for d in ducts}) == 6
+    offsets = [d.offset_m for d in ducts]
+    assert min(offsets) < -0.1 and max(offsets) > 0.1  # both signs of the S
+    for key in ("inlet_diameter_m", "length_x_m", "aspect_ratio"):
+        vals = [envelope.figures(d)[key] for d in ducts]
+        b = envelope.BOUNDS[key]
+        assert max(vals) - min(vals) > 0.3 * (b.hi - b.lo), key  # spread over the range, not bunched
+
+
+@pytest.mark.parametrize("edit, key", [
+    (lambda d: d["centreline"].update(offset_m=-0.7, bend_length_m=3.2, inlet_straight_m=0.0,
+                                      outlet_straight_m=0.0), "offset_abs_m"),
+    (lambda d: (d["centreline"].update(offset_m=0.5, bend_length_m=1.8), d["morph"].update(end_m=2.0)),
+     "steepness"),
+    (lambda d: d["centreline"].update(outlet_straight_m=0.6), "outlet_straight_m"),
+    (lambda d: d["inlet"].update(diameter_m=1.1), "inlet_diameter_m"),
+    (lambda d: d["outlet"].update(corner_radii_m=[0.19, 0.22, 0.20, 0.33]), "corner_radius_m"),
+])
+def test_a_duct_outside_the_envelope_is_refused_naming_the_bound(tmp_path, edit, key):
+    doc = copy.deepcopy(reference_doc())
+    edit(doc)
+    p = tmp_path / "d.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    with pytest.raises(PlanError, match=key) as exc:
+        load_duct(p)
+    assert str(p) in str(exc.value) and "envelope" in str(exc.value)
+
+
+def test_plan_refuses_a_duct_outside_the_envelope_at_once(tmp_path):
+    doc = copy.deepcopy(reference_doc())
+    doc["inlet"]["diameter_m"] = 0.55
+    bad = tmp_path / "small.yaml"
+    bad.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    r = ductpaint("plan", "--duct", str(bad), "--cell", str(CELL_YAML), "-o", str(out))
+    assert r.returncode == 2 and "Traceback" not in r.stderr and not out.exists()
+    (line,) = r.stderr.strip().splitlines()
+    assert "small.yaml" in line and "inlet_diameter_m" in line and "link size" in line
+
+
+def test_fixture_ranges_from_the_cell_give_the_placement_candidates():
+    doc = yaml.safe_load(CELL_YAML.read_text())
+    cell = parse_cell(doc, "cell.yaml")
+    f = cell.fixture
+    assert f.nominal_behind_m == 1.9 and f.behind_m[0] < 1.9 < f.behind_m[1]
+    cands = placement.candidates(cell)
+    assert cands[0] == placement.Placement(1.9) and len(cands) == 7
+    assert {c.height_m for c in cands} == {f.height_m[0], 0.0, f.height_m[1]}
+    del doc["fixture"]
+    assert placement.candidates(parse_cell(doc, "cell.yaml")) == [placement.Placement(1.9)]
+
+
+@pytest.mark.parametrize("fixture, key", [
+    ({"behind_range_m": [2.0, 1.8]}, "fixture.behind_range_m"),
+    ({"boom_behind_inlet_m": 2.5, "behind_range_m": [1.8, 2.0]}, "fixture.boom_behind_inlet_m"),
+    ({"height_m": 0.1}, "fixture"),
+])
+def test_bad_fixture_keys_are_refused(fixture, key):
+    doc = yaml.safe_load(CELL_YAML.read_text())
+    doc["fixture"] = fixture
+    with pytest.raises(ConfigError, match=key):
+        parse_cell(doc, "cell.yaml")
