@@ -4,11 +4,13 @@
 
 Plans N ducts drawn by ``plans.family.sample(N, S)`` (``--named``: the named members of config/family/
 and the reference instead) as ``ductpaint plan`` does (task plan, then ``plans.placement.plan``), J at a
-time in separate processes (default 2: this machine's cores; each plan checks its clearance in its own
-process, not a pool). Per duct: planned or refused (the reason), planning time, least clearance, the film
-from the joint plan's own FK (+/−, whole wall), the worst velocity/acceleration/jerk ratio to the cell's
-limits, the slowed rings and the extra time they cost. The summary: the planned fraction, how many meet
-the targets (clearance ≥ 25 mm, film within ±6 %), median and worst planning time.
+time in separate processes (default 2: this machine's cores; each plan then checks its clearance in its
+own process; ``--jobs 1`` plans one duct at a time with the clearance in a second process, as ``ductpaint
+plan`` does: the planning time a user sees). Per duct: planned or refused (the reason), planning time,
+least clearance, the film from the joint plan's own FK (+/−, whole wall), the worst
+velocity/acceleration/jerk ratio to the cell's limits, the slowed rings and the extra time they cost. The
+summary: the planned fraction, how many meet the targets (clearance ≥ 25 mm, film within ±6 %), median and
+worst planning time.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ def worst_ratio(plan, cell) -> dict:
     return {"ratio": round(ratio, 4), "joint": cell.joints[joint].name, "limit": limit}
 
 
-def plan_one(path: str, place: str) -> dict:
+def plan_one(path: str, place: str, workers: int) -> dict:
     from plans.duct import load_duct
     from plans.jointplan import JointPlanSettings
     from plans.placement import plan
@@ -61,7 +63,7 @@ def plan_one(path: str, place: str) -> dict:
         duct = load_duct(path, standoff_m=process.standoff_m)
         tasks = plan_tasks(duct, process)
         check_flux(tasks, cell)
-        p = plan(tasks, duct, cell, process, place=place, settings=JointPlanSettings(workers=0))
+        p = plan(tasks, duct, cell, process, place=place, settings=JointPlanSettings(workers=workers))
     except PlanError as exc:
         row.update(planned=False, reason=str(exc), time_s=round(time.perf_counter() - t0, 1))
         return row
@@ -99,7 +101,8 @@ def main() -> int:
         t0 = time.perf_counter()
         rows = []
         with concurrent.futures.ProcessPoolExecutor(args.jobs) as pool:
-            futs = {pool.submit(plan_one, p, args.place): p for p in paths}
+            # one job at a time: each plan checks clearance in a second process, as `ductpaint plan` does
+            futs = {pool.submit(plan_one, p, args.place, 1 if args.jobs == 1 else 0): p for p in paths}
             for fut in concurrent.futures.as_completed(futs):
                 row = fut.result()
                 rows.append(row)

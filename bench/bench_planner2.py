@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     fig: dict = {"task_plan_s": round(t_tasks, 2), "task_samples": int(tp.t.size), "rings": len(tp.rings)}
     t0 = time.perf_counter()
     try:
-        plan_joints(tp, duct, cell, process)
+        plan_joints(tp, duct, cell, process, settings=JointPlanSettings(slow_rings=False))
         fig["strict_plan"] = "ok"
     except PlanError as exc:
         fig["strict_plan"] = f"refused: {exc}"[:400]

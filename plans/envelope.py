@@ -28,41 +28,42 @@ class Bound:
 
 BOUNDS: dict[str, Bound] = {b.key: b for b in (
     Bound("offset_abs_m", 0.0, 0.55, "m", "S-offset (either sign)",
-          "the boom stays on the inlet axis: past 0.55 m the outlet's rings need the arm bent so far off the "
-          "boom that link4/link5 come within the 25 mm clearance of the inner wall"),
+          "link size against the bends' inner walls: the boom stays on the inlet axis, so the arm bends off it "
+          "by the offset; the steep S (0.55 m) plans with 28 mm least clearance, 3 mm above the 25 mm minimum"),
     Bound("steepness", 0.0, 0.23, "", "S-offset / bend length",
-          "the centreline's steepest slope is 1.875 × this (0.43, 23°): steeper, the bends j5/j7/j9 run out of "
-          "their ±100° with the wrist still inside the section"),
+          "the same clearance: the steep S (0.55 m over 2.4 m, 0.229) is the steepest planned; its centreline's "
+          "steepest slope is 1.875 × this (23°)"),
     Bound("bend_length_m", 0.3, 3.3, "m", "bend length along the inlet axis",
-          "with the straights it must stay within the reach (below); a shorter bend at the same offset is "
-          "steeper (above)"),
-    Bound("inlet_straight_m", 0.0, 0.4, "m", "inlet straight", "part of the reach"),
-    Bound("outlet_straight_m", 0.0, 0.4, "m", "outlet straight", "part of the reach"),
+          "with the straights within the reach (length below); a shorter bend at the same offset is steeper"),
+    Bound("inlet_straight_m", 0.0, 0.4, "m", "inlet straight", "part of the reach (length below)"),
+    Bound("outlet_straight_m", 0.0, 0.4, "m", "outlet straight", "part of the reach (length below)"),
     Bound("length_x_m", 0.3, 3.3, "m", "duct length along the inlet axis",
-          "reach: 3 × 1.25 m of boom stroke from 1.9 m behind the inlet put the straight arm's nozzle at "
-          "most 3.25 m in front of the inlet; the outlet's last ring needs the boom out and the arm bent "
-          "to the wall (the fixture's behind_range_m gives 0.1 m more). Shorter than 0.3 m leaves no "
-          "ring between the film's 12 cm edge bands"),
+          "reach: 3 × 1.25 m of boom stroke from 1.9 m behind the inlet put the straight arm's nozzle 3.25 m "
+          "in front of it; the outlet's rings need the boom out and the arm bent to the wall. The long duct "
+          "(3.3 m) puts link5 through the wall at 1.9 m and plans with the base at 1.8 m (the fixture's "
+          "behind_range_m). Below 0.3 m no ring lies between the film's 12 cm edge bands"),
     Bound("inlet_diameter_m", 0.60, 0.95, "m", "inlet diameter",
-          "link size: below 0.60 m the wrist (link7 r 0.04 m, the gun head 0.12 m across the spray axis) "
-          "does not fit between the nozzle at the 0.16 m standoff and the opposite wall with 25 mm "
-          "clearance; above 0.95 m the nozzle is more than 0.32 m off the boom axis and the bends j4/j5 "
-          "run into their barrier zones"),
+          "link size and standoff: the nozzle stands 0.16 m off the wall and the wrist (links 7–9, the gun "
+          "head 0.12 m across) must turn round inside the rest; the narrow duct (0.62 m) already needs rings "
+          "slowed up to 1.43× for the wrist rolls (the gun's flux range allows 3.4×). Above 0.95 m the nozzle "
+          "stands more than 0.32 m off the boom axis: the wide duct (0.95 m) plans with 129 mm; not tried "
+          "beyond"),
     Bound("outlet_width_m", 0.48, 0.90, "m", "outlet width (across, u)",
-          "the same link-size and reach reasons as the inlet diameter, for the quadrangle's extent"),
+          "as the inlet diameter, for the quadrangle's extent (narrow: 0.58 × 0.48 m, wide: 0.90 × 0.80 m)"),
     Bound("outlet_height_m", 0.48, 0.90, "m", "outlet height (up, v)",
-          "the same link-size and reach reasons as the inlet diameter, for the quadrangle's extent"),
+          "as the inlet diameter, for the quadrangle's extent (narrow: 0.58 × 0.48 m, wide: 0.90 × 0.80 m)"),
     Bound("aspect_ratio", 1.0, 1.30, "", "outlet aspect ratio (longer / shorter side)",
-          "the wrist turns the gun round the ring with the boom on the axis: a flatter section swings "
-          "the nozzle's distance from the axis by more than the bends follow at the sweep speed"),
+          "standoff round the ring: the nozzle's distance from the boom axis swings with the section's "
+          "shape, and the bends follow it at the sweep speed; the reference (1.25) and narrow (1.21) plan, "
+          "flatter sections were not tried"),
     Bound("corner_radius_m", 0.17, 0.30, "m", "outlet fillet radius",
-          "standoff: the nozzle path at 0.16 m cusps below 0.168 m (0.16 / 0.95), and the gun's axis "
-          "swings too fast round a tighter corner; above 0.30 m the corners of the smallest outlet "
-          "overlap"),
-    Bound("wall_slope", 0.0, 0.15, "", "wall slope against the centreline (|dr/ds|: how fast the "
-          "morph changes the section)",
-          "film: a ring plane cannot follow a section that changes faster, its wall pitch errs by more "
-          "than the speed can make up (0.08 in the reference, 0.11 in the steep S; not tried beyond 0.15)"),
+          "standoff: the nozzle path at 0.16 m cusps below 0.168 m (0.16 / 0.95), and the spray axis swings "
+          "round a tight corner faster than the wrist follows at the sweep speed; 0.30 m is the largest that "
+          "fits on the smallest outlet's edges"),
+    Bound("wall_slope", 0.0, 0.15, "", "wall slope against the centreline (|dr/ds|, how fast the morph changes "
+          "the section)",
+          "film: the ring planes and the sweep speed make up the wall pitch of a slowly changing section "
+          "(0.08 in the reference, 0.11 in the steep S); not tried beyond 0.15"),
 )}
 
 

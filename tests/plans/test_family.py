@@ -79,7 +79,7 @@ def test_plan_refuses_a_duct_outside_the_envelope_at_once(tmp_path):
     r = ductpaint("plan", "--duct", str(bad), "--cell", str(CELL_YAML), "-o", str(out))
     assert r.returncode == 2 and "Traceback" not in r.stderr and not out.exists()
     (line,) = r.stderr.strip().splitlines()
-    assert "small.yaml" in line and "inlet_diameter_m" in line and "link size" in line
+    assert "small.yaml" in line and "inlet_diameter_m" in line and "standoff" in line
 
 
 def test_fixture_ranges_from_the_cell_give_the_placement_candidates():

@@ -101,22 +101,27 @@ def _slow_wrist_cell(vmax: float = 0.04):
     return dataclasses.replace(CELL, joints=tuple(joints))
 
 
-def test_a_ring_the_joints_cannot_follow_at_its_speed_fails_naming_ring_and_joint():
-    duct = straight_tube()
-    tp = task_plan(duct, stations=(0.6,), samples=60)
-    with pytest.raises(PlanError, match=r"ring 0 \(pass A\): joint j10 would need [0-9.]+ times its velocity"):
-        plan_joints(tp, duct, _slow_wrist_cell())
-
-
-def test_slowed_rings_keep_the_film_by_scaling_the_flux():
+def test_a_ring_the_joints_cannot_follow_at_its_speed_fails_naming_ring_and_joint_when_strict():
     from plans.jointplan import JointPlanSettings
 
     duct = straight_tube()
     tp = task_plan(duct, stations=(0.6,), samples=60)
+    with pytest.raises(PlanError, match=r"ring 0 \(pass A\): joint j10 would need [0-9.]+ times its velocity"):
+        plan_joints(tp, duct, _slow_wrist_cell(), settings=JointPlanSettings(slow_rings=False))
+
+
+def test_slowed_rings_keep_the_film_by_scaling_the_flux():
+    duct = straight_tube()
+    tp = task_plan(duct, stations=(0.6,), samples=60)
     cell = _slow_wrist_cell(0.08)
-    plan = plan_joints(tp, duct, cell, settings=JointPlanSettings(slow_rings=True))
+    plan = plan_joints(tp, duct, cell)  # slowing is the default
     f = plan.figures["slowed_rings"][0]
     assert f > 1.0
+    ring_s = next(s for s in plan.segments if s.kind == "ring")
+    # the cost is reported: the slowed ring (with its run-up and run-out) took this much longer
+    dur = ring_s.t_end - ring_s.t_start
+    assert dur > plan.figures["slowed_extra_s"] >= dur * (1 - 1 / f) * 0.99
+    assert plan.figures["ring_flux_l_min"][0] == pytest.approx(0.17 / f, rel=2e-3)
     ring = plan.rings[0]
     assert ring.nozzle_speed_m_s == pytest.approx(0.125 / f, rel=0.02)
     on = next(e for e in plan.gun_events if e.on)
@@ -125,7 +130,7 @@ def test_slowed_rings_keep_the_film_by_scaling_the_flux():
     assert vmax[0][9] <= 0.08 * 1.01
     # slowed so far that the flux would leave the gun's range: refused, naming the ring
     with pytest.raises(PlanError, match=r"ring 0: slowed [0-9.]+ times .* flux [0-9.]+ L/min would leave"):
-        plan_joints(tp, duct, _slow_wrist_cell(0.02), settings=JointPlanSettings(slow_rings=True))
+        plan_joints(tp, duct, _slow_wrist_cell(0.02))
 
 
 def test_clearance_in_a_worker_process_gives_the_same_plan():
