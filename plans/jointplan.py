@@ -427,9 +427,11 @@ class _Planner:
                        "place the duct nearer the boom base (the fixture's behind_range_m) or shorten the duct")
             else:
                 fix = "the section is too narrow for the arm there (or lower the minimum clearance)"
-            raise PlanError(f"{where}: at sample {k} of {len(b.path)} (nozzle at {p[0]:.3f}, {p[1]:.3f}, "
+            exc = PlanError(f"{where}: at sample {k} of {len(b.path)} (nozzle at {p[0]:.3f}, {p[1]:.3f}, "
                             f"{p[2]:.3f} m) link {link} {what}, below the minimum clearance "
                             f"{self.s.min_clearance_m * 1000:.0f} mm: {fix}")
+            exc.beyond_reach = fix.startswith("the boom is at its full stroke")  # another posture won't help
+            raise exc
 
     # --- timing and the spline (Step 7) -----------------------------------------------------------------
 
@@ -571,9 +573,12 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         if b.stats.get("pos_err_m", 0.0) > tol_p or b.stats.get("axis_err_rad", 0.0) > tol_a:
             where = (f"ring {b.ring} ({b.kind})" if b.kind != "off" else
                      "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}")
-            raise PlanError(f"{where}: the arm cannot reach the nozzle pose (position error "
+            exc = PlanError(f"{where}: the arm cannot reach the nozzle pose (position error "
                             f"{b.stats['pos_err_m'] * 1000:.2f} mm, spray axis "
-                            f"{math.degrees(b.stats['axis_err_rad']):.2f}°): out of reach or at a joint limit")
+                            f"{math.degrees(b.stats['axis_err_rad']):.2f}°): out of reach or at a joint limit; "
+                            "place the duct nearer the boom base (the fixture's behind_range_m)")
+            exc.beyond_reach = True
+            raise exc
     # timing: gun-off moves slowed until every limit holds on the final spline
     t0 = time.perf_counter()
     for _ in range(12):

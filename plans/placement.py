@@ -152,6 +152,8 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
     tries += [(p, settings, "next placement") for p in order[1:2]]
     attempts, first_error = [], None
     for placement, st, what in tries[:max_attempts]:
+        if what == "alternative posture" and getattr(first_error, "beyond_reach", False):
+            continue  # out of reach: the next placement, not another posture
         try:
             out = plan_joints(tp, duct, cell, process=process, progress=progress,
                               settings=placement.apply(st), name=name)

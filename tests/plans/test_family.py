@@ -104,3 +104,23 @@ def test_bad_fixture_keys_are_refused(fixture, key):
     doc["fixture"] = fixture
     with pytest.raises(ConfigError, match=key):
         parse_cell(doc, "cell.yaml")
+
+
+@pytest.mark.slow
+def test_a_ring_beyond_reach_at_the_nominal_placement_plans_nearer_the_boom(cell):
+    """The fixture stands the duct so far from the boom that ring 0 is out of reach: ductpaint's planner
+    goes to the near end of the fixture's range (no second posture: it cannot help) and records it."""
+    import dataclasses
+
+    from cell.config import FixtureConfig
+    from tests.plans._p2_ducts import straight_tube, task_plan
+
+    far = dataclasses.replace(cell, fixture=FixtureConfig(behind_m=(1.9, 4.9), nominal_behind_m=4.9))
+    duct = straight_tube()
+    tp = task_plan(duct, stations=(0.6,), samples=60)
+    plan = placement.plan(tp, duct, far)
+    assert plan.figures["placement"]["behind_m"] == 1.9
+    what = [a["what"] for a in plan.figures["attempts"]]
+    assert what == ["as planned", "next placement"] and "nearer the boom" in plan.figures["attempts"][0]["refused"]
+    with pytest.raises(PlanError, match=r"nearer the boom base.*also tried"):
+        placement.plan(tp, duct, dataclasses.replace(cell, fixture=FixtureConfig((4.8, 4.9), nominal_behind_m=4.9)))
