@@ -39,10 +39,10 @@ def test_the_issue_ducts_are_written_as_described():
 
 
 def test_sample_is_seeded_spread_and_every_member_loads(tmp_path):
-    docs = family.sample(6, seed=3, out_dir=tmp_path)
-    assert docs == family.sample(6, seed=3) and docs[:1] != family.sample(1, seed=4)
+    docs = family.sample(10, seed=3, out_dir=tmp_path)
+    assert docs == family.sample(10, seed=3) and docs[:1] != family.sample(1, seed=4)
     ducts = [load_duct(tmp_path / f"{d['name']}.yaml") for d in docs]
-    assert len({d.name for d in ducts}) == 6
+    assert len({d.name for d in ducts}) == 10
     offsets = [d.offset_m for d in ducts]
     assert min(offsets) < -0.1 and max(offsets) > 0.1  # both signs of the S
     for key in ("inlet_diameter_m", "length_x_m", "aspect_ratio"):
