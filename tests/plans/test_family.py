@@ -124,3 +124,21 @@ def test_a_ring_beyond_reach_at_the_nominal_placement_plans_nearer_the_boom(cell
     assert what == ["as planned", "next placement"] and "nearer the boom" in plan.figures["attempts"][0]["refused"]
     with pytest.raises(PlanError, match=r"nearer the boom base.*also tried"):
         placement.plan(tp, duct, dataclasses.replace(cell, fixture=FixtureConfig((4.8, 4.9), nominal_behind_m=4.9)))
+
+
+@pytest.mark.slow
+def test_auto_placement_scores_the_fixture_range_and_plans_at_the_best(cell):
+    from tests.plans._p2_ducts import straight_tube, task_plan
+
+    duct = straight_tube()
+    tp = task_plan(duct, stations=(0.6,), samples=60)
+    scored = placement.auto(tp, duct, cell, tp.process)
+    assert {s["placement"] for s in scored} >= set(placement.candidates(cell))
+    assert [s["score"] for s in scored] == sorted((s["score"] for s in scored), reverse=True)
+    best = scored[0]
+    assert best["reached"] and best["min_clearance_m"] > 0.025 and 0.0 < best["limit_margin"] <= 1.0
+    plan = placement.plan(tp, duct, cell, place="auto")
+    p = best["placement"]
+    assert plan.figures["placement"] == {"behind_m": p.behind_m, "height_m": p.height_m, "lateral_m": p.lateral_m}
+    assert plan.made_by["settings"]["boom_behind_inlet_m"] == p.behind_m
+    assert len(plan.figures["placement_scores"]) == len(scored) and plan.figures["place"] == "auto"
