@@ -20,6 +20,7 @@ import datetime as _dt
 import hashlib
 import io
 import math
+import re
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cell.atomic import write_atomic
+from cell.atomic import fsync_dir, write_atomic
 from cell.yamlread import short_path
 from plans import interlacing
 from plans._reader import Reader, kind_of, read_bytes, read_yaml
@@ -43,7 +44,9 @@ from plans.speeds import axis_rate_factor, ring_speeds
 FORMAT = "ductpaint-tasks"
 VERSION = 1
 MANIFEST = "tasks.yaml"
-ARRAYS = "tasks.npz"
+ARRAYS = "tasks.npz"  # the arrays' name before they were named by their content (still read)
+# what a rewrite removes once the new manifest is in: older arrays and what a killed writer left
+_LEFTOVER = re.compile(r"(tasks(-[0-9a-f]{16})?\.npz|tasks\.yaml)(\.tmp)?")
 OFF_MOVE_STEP_M = 0.005  # sample spacing of gun-off moves
 SPEED_COMPENSATED = ("normal-speed", "parallel-speed", "offset-speed")  # sweep speed also follows the local wall pitch
 MIN_OFF_MOVE_S = 0.5  # a gun-off move takes at least this long (pass B repainting pass A's last ring)
@@ -356,12 +359,17 @@ def summary(plan: TaskPlan) -> dict[str, Any]:
 
 
 def save_tasks(plan: TaskPlan, folder: str | Path, made_by: dict[str, Any] | None = None) -> Path:
-    """Write ``tasks.yaml`` + ``tasks.npz`` into ``folder`` (created), atomically, checksummed."""
+    """Write ``tasks.yaml`` + ``tasks-<sha>.npz`` into ``folder`` (created), checksummed, so that the folder
+    holds the old task plan or the new one at every instant: the arrays under their content's name first,
+    then the manifest that names them (one rename), then the old arrays are removed."""
     folder = Path(folder)
+    made = not folder.is_dir()
     folder.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     np.savez(buf, **{k: getattr(plan, k) for k in ARRAY_NAMES})
     data = buf.getvalue()
+    sha = hashlib.sha256(data).hexdigest()
+    arrays = f"tasks-{sha[:16]}.npz"
     proc = {k: v for k, v in asdict(plan.process).items() if k != "source"}
     manifest = {
         "format": FORMAT,
@@ -371,7 +379,7 @@ def save_tasks(plan: TaskPlan, folder: str | Path, made_by: dict[str, Any] | Non
         "made_by": made_by or {},
         "interlacing": {"c": plan.c, "d": plan.d, "pitch_m": plan.pitch_m, "offset_m": plan.offset_m},
         "process": proc,
-        "arrays": {"file": ARRAYS, "sha256": hashlib.sha256(data).hexdigest(), "samples": int(plan.t.size)},
+        "arrays": {"file": arrays, "sha256": sha, "samples": int(plan.t.size)},
         "segments": [{k: v for k, v in asdict(s).items() if v is not None} for s in plan.segments],
         "gun_events": [asdict(e) for e in plan.gun_events],
         "warnings": list(plan.warnings),
@@ -380,8 +388,14 @@ def save_tasks(plan: TaskPlan, folder: str | Path, made_by: dict[str, Any] | Non
     for s in manifest["segments"]:
         if "pass_" in s:
             s["pass"] = s.pop("pass_")
-    write_atomic(folder / ARRAYS, data)
+    write_atomic(folder / arrays, data)
     write_atomic(folder / MANIFEST, yaml.safe_dump(plain(manifest), sort_keys=False, width=110).encode())
+    for old in folder.iterdir():
+        if old.name not in (arrays, MANIFEST) and _LEFTOVER.fullmatch(old.name):
+            old.unlink(missing_ok=True)
+    fsync_dir(folder)
+    if made:
+        fsync_dir(folder.parent)
     return folder
 
 
@@ -401,7 +415,10 @@ def load_tasks(folder: str | Path) -> TaskPlan:
         m.str("created")
     ar = m.sub("arrays")
     ar.mapping({"file", "sha256", "samples"}, {"sha256", "samples"})
-    apath = folder / ARRAYS
+    file = ar.str("file") if "file" in ar.data else ARRAYS
+    if file in ("", ".", "..") or "/" in file or "\0" in file:
+        raise ar.fail(f"must be a file name inside the task plan folder, got {file!r}", "file")
+    apath = folder / file
     data = read_bytes(apath, "the task arrays", ARRAYS_MAX_BYTES)
     sha = hashlib.sha256(data).hexdigest()
     if sha != ar.str("sha256"):

@@ -3,7 +3,7 @@
 Plans the painting task for a duct (paper section 2): ring paths, sweep speeds, gun events, the simulated
 coating and its figures, written into OUT:
 
-    OUT/tasks/tasks.yaml + tasks.npz   the task plan (what the gun does; checksummed)
+    OUT/tasks/tasks.yaml + tasks-<sha>.npz   the task plan (what the gun does; checksummed)
     OUT/coating.png                    the simulated film, unrolled (station × angle)
     OUT/interlacing.png                the (c, d) variance map with the chosen pair (Figure 16)
     OUT/manifest.yaml + arrays.npz     the joint plan, unless --tasks-only (Planner II: plans.jointplan)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 import yaml
@@ -20,10 +21,12 @@ def test_plan_tasks_only_writes_the_task_plan_and_figures(tmp_path):
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["ok"] and res["tasks"]["rings"] == 38
-    assert set(res["files"]) == {"coating.png", "interlacing.png", "tasks/tasks.npz", "tasks/tasks.yaml"}
+    manifest = yaml.safe_load((out / "tasks" / "tasks.yaml").read_text())
+    assert set(res["files"]) == {"coating.png", "interlacing.png", f"tasks/{manifest['arrays']['file']}",
+                                 "tasks/tasks.yaml"}
+    assert re.fullmatch(r"tasks-[0-9a-f]{16}\.npz", manifest["arrays"]["file"])  # named by its content
     whole = next(row for row in res["coating"] if row["region"] == "whole")
     assert max(whole["dev_pos_pct"], whole["dev_neg_pct"]) <= 6.0
-    manifest = yaml.safe_load((out / "tasks" / "tasks.yaml").read_text())
     assert manifest["format"] == "ductpaint-tasks" and len(manifest["gun_events"]) == 2 * 38
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -67,9 +68,10 @@ def test_save_and_load_round_trip(plan, tmp_path):
 
 def test_tampered_arrays_are_refused(plan, tmp_path):
     folder = save_tasks(plan, tmp_path / "t")
-    data = bytearray((folder / ARRAYS).read_bytes())
+    arrays = folder / yaml.safe_load((folder / MANIFEST).read_text())["arrays"]["file"]
+    data = bytearray(arrays.read_bytes())
     data[len(data) // 2] ^= 0xFF
-    (folder / ARRAYS).write_bytes(bytes(data))
+    arrays.write_bytes(bytes(data))
     with pytest.raises(PlanError, match="checksum mismatch"):
         load_tasks(folder)
 
@@ -99,3 +101,81 @@ def test_damaged_manifest_is_one_plan_error(plan, tmp_path, edit, match):
     (folder / MANIFEST).write_text(yaml.safe_dump(m))
     with pytest.raises(PlanError, match=match):
         load_tasks(folder)
+
+
+def test_rewriting_a_task_plan_leaves_one_arrays_file_and_reads_the_old_name(plan, tmp_path):
+    folder = save_tasks(plan, tmp_path / "t")
+    # a task plan written before the arrays were named by their content still loads
+    m = yaml.safe_load((folder / MANIFEST).read_text())
+    (folder / m["arrays"]["file"]).rename(folder / ARRAYS)
+    m["arrays"]["file"] = ARRAYS
+    (folder / MANIFEST).write_text(yaml.safe_dump(m, sort_keys=False))
+    assert load_tasks(folder).segments == plan.segments
+    (folder / f"{MANIFEST}.tmp").write_bytes(b"what a killed writer left")
+    (folder / "notes.txt").write_text("the user's")
+    save_tasks(plan, folder)
+    names = sorted(p.name for p in folder.iterdir())
+    assert [n for n in names if n.endswith((".npz", ".tmp"))] == [yaml.safe_load(
+        (folder / MANIFEST).read_text())["arrays"]["file"]] and "notes.txt" in names
+
+
+def test_a_task_plan_naming_a_file_outside_its_folder_is_refused(plan, tmp_path):
+    folder = save_tasks(plan, tmp_path / "t")
+    m = yaml.safe_load((folder / MANIFEST).read_text())
+    m["arrays"]["file"] = "../elsewhere.npz"
+    (folder / MANIFEST).write_text(yaml.safe_dump(m, sort_keys=False))
+    with pytest.raises(PlanError, match="file name inside the task plan folder"):
+        load_tasks(folder)
+
+
+_CHILD = """
+import os, signal, sys
+from plans.tasks import load_tasks, save_tasks
+
+new = load_tasks(sys.argv[2])
+kill_at, calls = int(sys.argv[3]), 0
+
+def counted(fn):
+    def wrapper(*a, **k):
+        global calls
+        calls += 1
+        if calls == kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return fn(*a, **k)
+    return wrapper
+
+for name in ("open", "write", "fsync", "close", "replace", "unlink"):
+    setattr(os, name, counted(getattr(os, name)))
+save_tasks(new, sys.argv[1])
+print("done", calls)
+"""
+
+
+def test_a_task_writer_killed_at_each_step_leaves_a_whole_task_plan(plan, tmp_path):
+    """SIGKILL before each os call of save_tasks, one run per step, until a run completes: the folder always
+    loads, as the old task plan or the new one (told apart by a warning only the old one carries)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    old = dataclasses.replace(plan, warnings=(*plan.warnings, "the old task plan"))
+    new_dir = save_tasks(plan, tmp_path / "new")
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    seen = set()
+    for k in range(1, 200):
+        folder = save_tasks(old, tmp_path / f"k{k}")
+        p = subprocess.run([sys.executable, "-c", _CHILD, str(folder), str(new_dir), str(k)], env=env,
+                           capture_output=True, text=True, timeout=120)
+        back = load_tasks(folder)
+        assert back.segments == plan.segments and tuple(back.warnings) in (tuple(old.warnings),
+                                                                           tuple(plan.warnings)), k
+        seen.add(tuple(back.warnings) == tuple(old.warnings))
+        if p.returncode == 0:
+            assert p.stdout.startswith("done") and not any(n.name.endswith(".tmp") for n in folder.iterdir())
+            break
+        assert p.returncode == -9, p.stderr
+    else:
+        pytest.fail("the writer never completed")
+    assert seen == {True, False} and k > 5  # killed before and after the swap
