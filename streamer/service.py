@@ -132,8 +132,11 @@ class _Record(RunRecord):
     def trace(self, snap: dict[str, Any]) -> None:
         before = self._next_trace
         super().trace(snap)
-        if self._next_trace != before:
-            self._trace.flush()
+        if self._next_trace != before and self.error is None:
+            try:
+                self._trace.flush()
+            except OSError as exc:  # a full disk: the record ends (the job stops), the I/O thread goes on
+                self._failed(exc, self.folder / "state.jsonl")
 
     def abandon(self, summary: dict[str, Any]) -> None:
         """Close the files of a job that did not end (no end record: the next start offers to resume it)."""
@@ -270,6 +273,7 @@ class Service:
         self.summary: dict[str, Any] = {}
         self.supervisor = Supervisor()
         self.failure: Problem | None = None  # a thread that died or stalled
+        self.record_error: str | None = None  # the run record could not be written (said once)
         self._failed_since = 0.0
         self.watchdog_off = False  # set once the arm is at rest after a failure: systemd restarts the service
 
@@ -420,12 +424,15 @@ class Service:
             self._ready = True
             self.notifier.ready(status_line(None, job))
         self._supervise(cycle, job)
+        self._watch_record(job)
         if not self.watchdog_off:
             self.watchdog.beat(cycle.k)
         snap = self.streamer.io.last_state
         line = status_line(snap, job)
         if self._restore_error:
             line = f"{line}; interrupted job not restored: {self._restore_error}"
+        if self.record_error is not None:
+            line = f"{line}; {self.record_error}"
         if self.failure is not None:
             then = "watchdog stopped: restart due" if self.watchdog_off else "stopping along the path"
             line = f"{self.failure.text}; {then}: {line}"
@@ -436,6 +443,18 @@ class Service:
             self.notifier.status(line)
         if self.stop_requested and not self.exit_now:
             self._stop_step(job)
+
+    def _watch_record(self, job: Job) -> None:
+        """A run record that cannot be written (a full disk) stops the job along the path, gun closed: a job
+        whose journal cannot grow could not be resumed after a crash. Said once, in one line."""
+        rec = self.records.current
+        error = rec.error if rec is not None else None
+        if error is None or error == self.record_error:
+            return
+        self.record_error = error
+        log.error("%s: the job stops along the path; free the disk, then reset and start again", error)
+        if job.state in MOVING_STATES:
+            self.streamer.port.post("stop")
 
     def _supervise(self, cycle: Any, job: Job) -> None:
         """A thread that died or stalled faults the job (along the path, gun closed); once the arm is at rest
