@@ -17,6 +17,7 @@ from plans.planwrite import save_plan
 from plans.synthetic import synthetic_plan
 from streamer.cli import main
 from streamer.runrecord import JOURNAL, journal_line, read_journal
+from tests.fuzz.records import FILES, HOWS, damage_record
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -194,15 +195,14 @@ def test_unusable_records_are_refused_in_one_line(record, tmp_path, capsys, make
 
 # --- fuzz: random damage to the record's files ---------------------------------------------------------------
 
-_FILES = ("state.jsonl", "events.jsonl", JOURNAL, "cycles.npz")
 _VALUES = st.one_of(st.none(), st.booleans(), st.integers(-10**400, 10**400), st.floats(allow_nan=True),
                     st.text(max_size=5), st.lists(st.floats(), max_size=12))
 
 
 @st.composite
 def damage(draw):
-    name = draw(st.sampled_from(_FILES))
-    how = draw(st.sampled_from(("truncate", "flip", "field", "garbage")))
+    name = draw(st.sampled_from(FILES))
+    how = draw(st.sampled_from(HOWS))
     return name, how, draw(st.integers(0, 10**9)), draw(_VALUES), draw(st.binary(max_size=40))
 
 
@@ -210,30 +210,8 @@ def damage(draw):
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(damage())
 def test_fuzz_report_never_raises(record, tmp_path, capsys, no_rendering, d):
-    name, how, pos, value, junk = d
     folder = _copy(record, tmp_path)
-    path = folder / name
-    data = path.read_bytes()
-    if how == "truncate":
-        data = data[: pos % (len(data) + 1)]
-    elif how == "flip":
-        i = pos % len(data)
-        data = data[:i] + bytes([data[i] ^ (1 << (pos % 8))]) + data[i + 1:]
-    elif how == "garbage":
-        i = pos % (len(data) + 1)
-        data = data[:i] + junk + data[i:]
-    elif name.endswith(".jsonl"):
-        lines = data.split(b"\n")
-        i = pos % max(1, len(lines) - 1)
-        try:
-            obj = json.loads(lines[i])
-            key = sorted(obj)[pos % len(obj)]
-            obj[key] = value
-            lines[i] = json.dumps(obj).encode()
-        except (ValueError, ZeroDivisionError):
-            lines[i] = junk
-        data = b"\n".join(lines)
-    path.write_bytes(data)
+    damage_record(folder, *d)
     rc, out, err = _report(capsys, folder)
     assert "Traceback" not in err
     if rc == 0:
