@@ -94,7 +94,8 @@ def main() -> int:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         if args.named:
-            paths = [str(ROOT / "config" / "duct-s.yaml")] + [str(family.named(n)) for n in family.NAMED]
+            paths = [str(ROOT / "config" / "duct-s.yaml")]
+            paths += [str(ROOT / "config" / "family" / f"{n}.yaml") for n in family.NAMED]
         else:
             docs = family.sample(args.n, args.seed, tmp)
             paths = [str(Path(tmp) / f"{d['name']}.yaml") for d in docs]

@@ -18,15 +18,7 @@ import yaml
 
 from plans import envelope
 
-FAMILY_DIR = Path(__file__).resolve().parents[1] / "config" / "family"
 NAMED = ("straight", "down", "steep", "narrow", "wide", "long", "asymmetric")  # config/family/<name>.yaml
-
-
-def named(name: str) -> Path:
-    """The file of a named member (see ``NAMED``)."""
-    if name not in NAMED:
-        raise KeyError(f"no family member {name!r}; the named members are {', '.join(NAMED)}")
-    return FAMILY_DIR / f"{name}.yaml"
 
 
 def _doc(name: str, a: float, lb: float, c: float, h: float, dia: float, corners: np.ndarray,
@@ -99,4 +91,4 @@ def sample(n: int, seed: int = 0, out_dir: str | Path | None = None) -> list[dic
     return docs
 
 
-__all__ = ["FAMILY_DIR", "NAMED", "named", "sample"]
+__all__ = ["NAMED", "sample"]

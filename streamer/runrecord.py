@@ -43,6 +43,10 @@ def journal_line(obj: dict[str, Any]) -> str:
     return _canonical({**body, "crc": zlib.crc32(_canonical(body).encode())}) + "\n"
 
 
+def _not_json(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
 def read_journal(path: str | Path) -> list[dict[str, Any]]:
     """The valid prefix of a journal: every record up to the first damaged or incomplete line."""
     try:
@@ -53,9 +57,9 @@ def read_journal(path: str | Path) -> list[dict[str, Any]]:
     for raw in data.split(b"\n"):
         if not raw:
             break
-        try:
-            obj = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
+        try:  # NaN/Infinity (which our writer never writes), huge numbers and deep nesting are damage too
+            obj = json.loads(raw.decode("utf-8"), parse_constant=_not_json)
+        except (UnicodeDecodeError, ValueError, RecursionError):
             break
         if not isinstance(obj, dict) or "crc" not in obj:
             break

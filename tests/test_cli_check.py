@@ -13,6 +13,7 @@ import yaml
 
 from plans.planwrite import arrays_path, save_plan
 from plans.synthetic import synthetic_plan
+from streamer.commands.credentials import TEMPLATE
 
 ROOT = Path(__file__).resolve().parents[1]
 CELL_YAML = ROOT / "config" / "cell.yaml"
@@ -165,7 +166,7 @@ def test_check_cell_does_not_wait_on_a_fifo(tmp_path):
 
 def test_check_cell_reads_a_good_zenoh_config_file(tmp_path):
     cell = _cell_with(tmp_path, ("prefix: ductpaint/cell1",
-                                 f"prefix: ductpaint/cell1\n  config_file: {ROOT / 'config' / 'zenoh-cell.json5'}"))
+                                 f"prefix: ductpaint/cell1\n  config_file: {TEMPLATE}"))
     r = ductpaint("check", "--cell", str(cell), "--json")
     assert r.returncode == 0, r.stderr
 

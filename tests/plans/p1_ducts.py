@@ -33,3 +33,8 @@ def straight_doc(radius: float = 0.4, length: float = 2.0) -> dict:
 
 def straight(radius: float = 0.4, length: float = 2.0):
     return parse_duct(straight_doc(radius, length), "straight.yaml")
+
+
+def member(name: str) -> Path:
+    """A named member of the duct family (plans.family.NAMED): a file of the repository, like the reference."""
+    return ROOT / "config" / "family" / f"{name}.yaml"

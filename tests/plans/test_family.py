@@ -13,28 +13,28 @@ from cell.errors import ConfigError
 from plans import envelope, family, placement
 from plans.duct import load_duct
 from plans.errors import PlanError
-from tests.plans.p1_ducts import DUCT_YAML, ROOT, reference_doc
+from tests.plans.p1_ducts import DUCT_YAML, ROOT, member, reference_doc
 from tests.test_cli_check import ductpaint
 
 CELL_YAML = ROOT / "config" / "cell.yaml"
 
 
 def test_the_named_members_and_the_reference_lie_inside_the_envelope():
-    for path in [DUCT_YAML] + [family.named(n) for n in family.NAMED]:
+    for path in [DUCT_YAML] + [member(n) for n in family.NAMED]:
         assert envelope.problems(load_duct(path)) == [], path
 
 
 def test_the_issue_ducts_are_written_as_described():
-    s = load_duct(family.named("straight"))
+    s = load_duct(member("straight"))
     assert s.offset_m == 0.0 and s.inlet_radius_m == pytest.approx(0.4)
     f = envelope.figures(s)
     assert f["outlet_width_m"] == f["outlet_height_m"] == pytest.approx(0.72) and f["corner_radius_m"] == [0.25] * 4
     assert f["length_x_m"] == pytest.approx(3.0)
-    st = load_duct(family.named("steep"))
+    st = load_duct(member("steep"))
     assert (st.offset_m, st.bend_length_m, 2 * st.inlet_radius_m) == pytest.approx((0.55, 2.4, 0.85))
-    d = load_duct(family.named("down"))
+    d = load_duct(member("down"))
     assert (d.offset_m, 2 * d.inlet_radius_m) == pytest.approx((-0.30, 0.75))
-    n = envelope.figures(load_duct(family.named("narrow")))
+    n = envelope.figures(load_duct(member("narrow")))
     assert (n["inlet_diameter_m"], n["outlet_width_m"], n["outlet_height_m"]) == pytest.approx((0.62, 0.58, 0.48))
 
 

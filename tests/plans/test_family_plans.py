@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from plans import family
-from tests.plans.p1_ducts import ROOT
+from tests.plans.p1_ducts import ROOT, member
 from tests.test_cli_check import ductpaint
 
 CELL_YAML = ROOT / "config" / "cell.yaml"
@@ -53,7 +53,7 @@ def _meets_bounds(out: Path, res: dict) -> None:
 def test_a_family_member_plans_checks_and_runs_to_done(tmp_path, process_file, name):
     # down: refused before issue 13 (j7 at 4.97× its jerk limit); narrow: j10 at 1.29× its acceleration
     out = tmp_path / "plan"
-    r = _plan(family.named(name), out, process_file)
+    r = _plan(member(name), out, process_file)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     _meets_bounds(out, res)

@@ -18,6 +18,7 @@ from cell import load_cell
 from plans.planwrite import save_plan
 from plans.synthetic import synthetic_plan
 from streamer.cli import main
+from streamer.commands.credentials import TEMPLATE
 from streamer.zenoh_io import open_control
 
 
@@ -120,7 +121,7 @@ def test_credentials_init_writes_private_random_secrets(tmp_path, capsys):
     assert f'dictionary_file: "{users}"' in (d / "zenoh-cell.json5").read_text()
     # the same access-control rules as the shipped template
     assert (d / "zenoh-cell.json5").read_text().replace(str(users), "/etc/ductpaint/credentials/zenoh-users") == \
-        (ROOT / "config" / "zenoh-cell.json5").read_text()
+        TEMPLATE.read_text()
     # an existing installation is kept unless --force
     rc, _out, err = _run(capsys, ["credentials", "init", "--dir", str(d)])
     assert rc == 2 and err.count("\n") == 1 and "exists; --force replaces it" in err

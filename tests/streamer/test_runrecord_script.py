@@ -91,3 +91,14 @@ def test_script_errors_name_the_line(text, where):
 def test_missing_script_file(tmp_path):
     with pytest.raises(StreamerError, match="cannot read the script"):
         load_script(tmp_path / "nope.txt")
+
+
+@pytest.mark.parametrize("bad", [b'{"kind": "ring", "ring": NaN, "crc": 1}', b'{"t": Infinity, "crc": 1}',
+                                 b'{"ring": ' + b"9" * 5000 + b', "crc": 1}', b"[" * 50_000])
+def test_journal_stops_at_a_line_no_writer_of_ours_makes(tmp_path, bad):
+    """NaN, inf, a number too long to read, nesting too deep: damage, read as the end of the valid prefix (the
+    report and a resume after a crash both read the journal; before, NaN raised out of the CRC check)."""
+    j = _journal(tmp_path)
+    lines = j.path.read_bytes().split(b"\n")
+    j.path.write_bytes(b"\n".join([*lines[:2], bad, *lines[2:]]))
+    assert read_journal(j.path) == j.records[:2]
