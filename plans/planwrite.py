@@ -92,15 +92,24 @@ def save_plan(plan: Plan, folder: str | Path) -> Path:
         "figures": plain(plan.figures),
     }
     text = yaml.dump(manifest, Dumper=_DUMPER, sort_keys=False, width=110).encode()
-    write_atomic(folder / arrays, data)
-    write_atomic(folder / MANIFEST, text)  # the swap: from here on the folder holds the new plan
+    swap_in(folder, made, (arrays, data), (MANIFEST, text), _LEFTOVER)
+    return folder
+
+
+def swap_in(folder: Path, made: bool, arrays: tuple[str, bytes], manifest: tuple[str, bytes],
+            leftover: re.Pattern[str]) -> None:
+    """Write a plan-like folder so that it holds the old content or the new at every instant: the arrays under
+    their content's name, then the manifest that names them (the swap: one rename), then what ``leftover``
+    matches besides the two (older arrays, the .tmp a killed writer left) removed; the folder fsynced, and
+    its parent when the folder was ``made`` here."""
+    write_atomic(folder / arrays[0], arrays[1])
+    write_atomic(folder / manifest[0], manifest[1])  # from here on the folder holds the new content
     for old in folder.iterdir():
-        if old.name not in (arrays, MANIFEST) and _LEFTOVER.fullmatch(old.name):
+        if old.name not in (arrays[0], manifest[0]) and leftover.fullmatch(old.name):
             old.unlink(missing_ok=True)
     fsync_dir(folder)
     if made:
         fsync_dir(folder.parent)
-    return folder
 
 
 def arrays_name(sha256: str) -> str:

@@ -29,14 +29,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cell.atomic import fsync_dir, write_atomic
 from cell.yamlread import short_path
 from plans import interlacing
 from plans._reader import Reader, kind_of, read_bytes, read_yaml
 from plans.duct import Duct
 from plans.errors import PlanError
 from plans.planfile import ARRAYS_MAX_BYTES, MANIFEST_MAX_BYTES
-from plans.planwrite import plain
+from plans.planwrite import plain, swap_in
 from plans.process import Process, parse_process
 from plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
 from plans.speeds import axis_rate_factor, ring_speeds
@@ -388,14 +387,8 @@ def save_tasks(plan: TaskPlan, folder: str | Path, made_by: dict[str, Any] | Non
     for s in manifest["segments"]:
         if "pass_" in s:
             s["pass"] = s.pop("pass_")
-    write_atomic(folder / arrays, data)
-    write_atomic(folder / MANIFEST, yaml.safe_dump(plain(manifest), sort_keys=False, width=110).encode())
-    for old in folder.iterdir():
-        if old.name not in (arrays, MANIFEST) and _LEFTOVER.fullmatch(old.name):
-            old.unlink(missing_ok=True)
-    fsync_dir(folder)
-    if made:
-        fsync_dir(folder.parent)
+    text = yaml.safe_dump(plain(manifest), sort_keys=False, width=110).encode()
+    swap_in(folder, made, (arrays, data), (MANIFEST, text), _LEFTOVER)
     return folder
 
 
