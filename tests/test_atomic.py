@@ -7,7 +7,6 @@ import errno
 import os
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ from cell.atomic import write_atomic
 from plans.planfile import MANIFEST, load_plan
 from plans.planwrite import save_plan
 from plans.synthetic import synthetic_plan
+from tests.killpoints import KILL_BEFORE_OS_CALL
 
 ROOT = Path(__file__).resolve().parents[1]
 CELL = ROOT / "config" / "cell.yaml"
@@ -78,30 +78,18 @@ def test_rewriting_leaves_one_arrays_file_and_no_leftovers(tmp_path, plans):
     assert "notes.txt" in names and load_plan(folder).name == "new"
 
 
-_CHILD = textwrap.dedent("""
-    import os, signal, sys
-    from cell import load_cell
-    from plans.synthetic import synthetic_plan
-    from plans.planwrite import save_plan
+_CHILD = """
+import sys
+from cell import load_cell
+from plans.synthetic import synthetic_plan
+from plans.planwrite import save_plan
 
-    kill_at = int(sys.argv[2])
-    plan = synthetic_plan(load_cell(sys.argv[3]), duration_s=4.0, rings=1, name="new")
-    calls = 0
-
-    def counted(fn):
-        def wrapper(*a, **k):
-            global calls
-            calls += 1
-            if calls == kill_at:
-                os.kill(os.getpid(), signal.SIGKILL)
-            return fn(*a, **k)
-        return wrapper
-
-    for name in ("open", "write", "fsync", "close", "replace", "unlink"):
-        setattr(os, name, counted(getattr(os, name)))
-    save_plan(plan, sys.argv[1])
-    print("done", calls)
-""")
+kill_at = int(sys.argv[2])
+plan = synthetic_plan(load_cell(sys.argv[3]), duration_s=4.0, rings=1, name="new")
+""" + KILL_BEFORE_OS_CALL + """
+save_plan(plan, sys.argv[1])
+print("done", calls)
+"""
 
 
 def test_a_writer_killed_at_each_step_leaves_a_whole_plan(tmp_path, plans):

@@ -12,6 +12,7 @@ import yaml
 from plans.errors import PlanError
 from plans.process import Process
 from plans.tasks import ARRAYS, MANIFEST, load_tasks, plan_tasks, save_tasks
+from tests.killpoints import KILL_BEFORE_OS_CALL
 from tests.plans.p1_ducts import straight
 
 
@@ -129,23 +130,12 @@ def test_a_task_plan_naming_a_file_outside_its_folder_is_refused(plan, tmp_path)
 
 
 _CHILD = """
-import os, signal, sys
+import sys
 from plans.tasks import load_tasks, save_tasks
 
 new = load_tasks(sys.argv[2])
-kill_at, calls = int(sys.argv[3]), 0
-
-def counted(fn):
-    def wrapper(*a, **k):
-        global calls
-        calls += 1
-        if calls == kill_at:
-            os.kill(os.getpid(), signal.SIGKILL)
-        return fn(*a, **k)
-    return wrapper
-
-for name in ("open", "write", "fsync", "close", "replace", "unlink"):
-    setattr(os, name, counted(getattr(os, name)))
+kill_at = int(sys.argv[3])
+""" + KILL_BEFORE_OS_CALL + """
 save_tasks(new, sys.argv[1])
 print("done", calls)
 """
