@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-from canopen.emcy import EmcyError
-from canopen.sdo.exceptions import SdoAbortedError
-
 
 class DriveFault(RuntimeError):
     """The bus, a node or a drive cannot do what was asked. The message names the node, joint and object."""
@@ -63,6 +60,8 @@ _REGISTER_BITS = (
 def emcy_text(code: int, register: int, data: bytes = b"") -> str:
     """``0x8611 following error (class Monitoring), register 0x21: generic, device profile``."""
     name = _EMCY_CODES.get(code)
+    from canopen.emcy import EmcyError  # here, not at the top: the CLI imports DriveFault without canopen
+
     cls = EmcyError(code, register, data, 0.0).get_desc() or _CLASSES.get(code >> 12, "")
     what = (
         f"{name} (class {cls})" if name and cls else (name or (f"(class {cls})" if cls else "unknown code"))
@@ -78,6 +77,8 @@ def emcy_text(code: int, register: int, data: bytes = b"") -> str:
 
 def abort_text(code: int) -> str:
     """The CiA 301 text of an SDO abort code, from canopen's table."""
+    from canopen.sdo.exceptions import SdoAbortedError
+
     text = str(SdoAbortedError(code))
     _, _, desc = text.partition(", ")
     return desc or "unknown abort code"

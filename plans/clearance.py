@@ -20,10 +20,8 @@ from dataclasses import dataclass
 
 import coal
 import numpy as np
-
-from plans.errors import PlanError
-from plans.intertwining import Centreline
-from plans.robot import Robot
+from ductpaint.plans.intertwining import Centreline
+from ductpaint.plans.robot import Robot
 
 DEFAULT_MINIMUM_M = 0.025  # the paper's cell measured 18 mm; we want more
 
@@ -209,18 +207,3 @@ class Clearance:
         mins[hit] = 0.0
         link[hit] = out[hit]
         return ClearanceResult(mins, link, out, self.queries - q0, time.perf_counter() - t0)
-
-    def require(self, result: ClearanceResult, t: np.ndarray, minimum_m: float, where: str) -> None:
-        """Raise :class:`PlanError` at the first configuration below ``minimum_m`` (or outside the duct)."""
-        bad = np.flatnonzero((result.min_m < minimum_m) | (result.outside >= 0))
-        if not bad.size:
-            return
-        k = int(bad[0])
-        name = self.robot.capsules[int(result.link[k])].name
-        if result.outside[k] >= 0:
-            name = self.robot.capsules[int(result.outside[k])].name
-            raise PlanError(f"{where}: at t = {t[k]:.3f} s link {name} is outside the duct (through the wall); "
-                            "the section is too narrow for the arm here")
-        raise PlanError(f"{where}: at t = {t[k]:.3f} s link {name} is {result.min_m[k] * 1000:.1f} mm from the "
-                        f"wall, below the minimum clearance of {minimum_m * 1000:.0f} mm; the section is too "
-                        "narrow for the arm here (or lower min_clearance_m)")

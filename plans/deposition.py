@@ -34,24 +34,9 @@ def profile(X, width_m: float, h_max: float = 1.0) -> np.ndarray:
     return h_max * h(np.asarray(X, float) / width_m)
 
 
-def stroke_peak(flux_m3_s, solids, efficiency, width_m, speed_m_s) -> np.ndarray:
-    """H_max [m] of a stroke: 1.5 · Q ζ η / (W V) (mass conservation on eq. 1)."""
-    return 1.5 * np.asarray(flux_m3_s) * solids * np.asarray(efficiency) / (width_m * np.asarray(speed_m_s))
-
-
-def mean_thickness(flux_m3_s, solids, efficiency, pitch_m, speed_m_s) -> np.ndarray:
-    """Mean film H̄ [m] of one set of strokes at pitch P: Q ζ η / (P V) (eq. 17 with P for W)."""
-    return np.asarray(flux_m3_s) * solids * np.asarray(efficiency) / (pitch_m * np.asarray(speed_m_s))
 
 
 def semicircle_cdf(u) -> np.ndarray:
     """Share of a semicircle law on [−1, 1] below u: ½ + (u √(1 − u²) + arcsin u) / π (clipped)."""
     u = np.clip(np.asarray(u, float), -1.0, 1.0)
     return 0.5 + (u * np.sqrt(1.0 - u * u) + np.arcsin(u)) / np.pi
-
-
-def effective_width(width_m, length_m, angle_rad) -> np.ndarray:
-    """Width across the stroke of an elliptical pattern (W × L) whose long axis is ``angle_rad`` off the
-    across-stroke direction: 2 √((W/2 · cos α)² + (L/2 · sin α)²); the profile stays parabolic."""
-    a = np.asarray(angle_rad, float)
-    return np.sqrt((width_m * np.cos(a)) ** 2 + (length_m * np.sin(a)) ** 2)

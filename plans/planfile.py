@@ -5,7 +5,7 @@ A plan is a folder::
     <plan>/manifest.yaml   human-readable: what made it, joints and limits, segments, gun events, figures
     <plan>/arrays-<sha>.npz  t (N,) [s], q (N, n) [m|rad], qd (N, n) [m/s|rad/s] (named by the manifest)
 
-The manifest holds the arrays' file name and sha256 (written by :mod:`plans.planwrite`). The joint trajectory
+The manifest holds the arrays' file name and sha256 (written by :mod:`ductpaint.plans.planwrite`). The joint trajectory
 is the piecewise cubic Hermite spline through (t, q, qd); a planner that writes the knots of a C2 cubic spline
 with its exact derivatives gets that spline back exactly. :class:`Trajectory` samples it at any time.
 
@@ -27,12 +27,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from cell import CellConfig
-from cell.config import UNIT_OF_KIND
-from cell.yamlread import MAGNITUDE_MAX, os_reason, short_path
-from plans._reader import Reader, kind_of, many, read_bytes, read_yaml
-from plans.errors import PlanError
+from ductpaint.cell import CellConfig
+from ductpaint.cell.config import UNIT_OF_KIND
+from ductpaint.cell.yamlread import MAGNITUDE_MAX, os_reason, short_path
+from ductpaint.plans import spline
+from ductpaint.plans._reader import Reader, kind_of, many, read_bytes, read_yaml
+from ductpaint.plans.errors import PlanError
 
 FORMAT = "ductpaint-plan"
 VERSION = 1
@@ -132,22 +132,13 @@ def _gun_intervals(events: Sequence[GunEvent]) -> list[tuple[GunEvent, GunEvent]
 
 
 class Trajectory:
-    """Piecewise cubic Hermite spline through (t, q, qd), sampled with derivatives up to jerk.
-
-    On [t_k, t_k+1] with h = t_k+1 - t_k and u = (t - t_k)/h the polynomial is
-    q(t) = c0 + c1 (t-t_k) + c2 (t-t_k)^2 + c3 (t-t_k)^3 with c0 = q_k, c1 = qd_k,
-    c2 = (3 Δq/h - 2 qd_k - qd_k+1)/h, c3 = (qd_k + qd_k+1 - 2 Δq/h)/h^2.
-    """
+    """Piecewise cubic Hermite spline through (t, q, qd) (:mod:`ductpaint.plans.spline`), sampled with
+    derivatives up to jerk."""
 
     def __init__(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
         self.t = np.ascontiguousarray(t, dtype=float)
-        h = np.diff(self.t)[:, None]
-        dq = np.diff(q, axis=0)
-        slope = dq / h
-        self._c0 = np.ascontiguousarray(q[:-1], dtype=float)
-        self._c1 = np.ascontiguousarray(qd[:-1], dtype=float)
-        self._c2 = (3.0 * slope - 2.0 * qd[:-1] - qd[1:]) / h
-        self._c3 = (qd[:-1] + qd[1:] - 2.0 * slope) / (h * h)
+        self._qd = np.asarray(qd, dtype=float)
+        self._c0, self._c1, self._c2, self._c3 = spline.coefficients(self.t, q, qd)
         self._end_q = np.array(q[-1], dtype=float)
         self._end_qd = np.array(qd[-1], dtype=float)
         self._hint = 0
@@ -215,28 +206,17 @@ class Trajectory:
         a = 2.0 * c2 + 6.0 * x * c3
         return q, v, a
 
-    def peaks(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-        """Per joint, the largest |velocity|, |acceleration| and |jerk| of the spline and the time of each.
+    def interval_peaks(self) -> spline.IntervalPeaks:
+        """Per knot interval and joint: the largest |velocity|, |acceleration| and |jerk|."""
+        return spline.interval_peaks(self.t, self._qd, spline.Coefficients(self._c0, self._c1, self._c2, self._c3))
 
-        Velocity is quadratic per segment (extreme at a segment end or where the acceleration is zero),
-        acceleration linear (extreme at a segment end), jerk constant.
-        """
-        h = np.diff(self.t)[:, None]
-        t0 = self.t[:-1, None]
-        a0 = 2.0 * self._c2
-        a1 = a0 + 6.0 * h * self._c3
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_star = np.where(self._c3 != 0.0, -self._c2 / (3.0 * self._c3), 0.0)
-        x_star = np.where((x_star > 0.0) & (x_star < h), x_star, 0.0)
-        v_star = np.abs(self._c1 + x_star * (2.0 * self._c2 + 3.0 * x_star * self._c3))
-        v_all = np.vstack([np.maximum(np.abs(self._c1), v_star), np.abs(self._end_qd)[None, :]])
-        t_v = np.vstack([t0 + x_star, np.full((1, self.n_joints), self.t[-1])])
-        a_all = np.maximum(np.abs(a0), np.abs(a1))
-        j_all = np.abs(6.0 * self._c3)
+    def peaks(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """Per joint, the largest |velocity|, |acceleration| and |jerk| of the spline and the time of each."""
+        pk = self.interval_peaks()
+        t0 = np.broadcast_to(self.t[:-1, None], pk.velocity.shape)
         cols = np.arange(self.n_joints)
         out = []
-        for values, times in ((v_all, t_v), (a_all, np.broadcast_to(t0, a_all.shape)),
-                              (j_all, np.broadcast_to(t0, j_all.shape))):
+        for values, times in ((pk.velocity, t0 + pk.x_velocity), (pk.acceleration, t0), (pk.jerk, t0)):
             k = np.argmax(values, axis=0)
             out.append((values[k, cols], times[k, cols]))
         return tuple(out)

@@ -33,11 +33,6 @@ def septic(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     return p, d1, d2, d3
 
 
-def septic_inverse(u: np.ndarray) -> np.ndarray:
-    """τ with P(τ) = u (P is increasing on [0, 1])."""
-    grid = np.linspace(0.0, 1.0, 20001)
-    return np.interp(np.clip(u, 0.0, 1.0), septic(grid)[0], grid)
-
 
 def path_spline(u: np.ndarray, Q: np.ndarray) -> CubicSpline:
     """C2 spline q(u) through joint samples Q (N, n) at increasing parameters u (not-a-knot ends)."""
@@ -65,10 +60,6 @@ def runup_distance(tau: np.ndarray) -> np.ndarray:
     x = np.clip(tau, 0.0, 1.0)
     return 2.0 * x**4 * (2.5 - 3.0 * x + x * x)
 
-
-def runup_inverse(share: np.ndarray) -> np.ndarray:
-    grid = np.linspace(0.0, 1.0, 20001)
-    return np.interp(np.clip(share, 0.0, 1.0), runup_distance(grid), grid)
 
 
 def c2_spline(t: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -42,9 +42,6 @@ class RealClock:
 
     virtual = False
 
-    def __init__(self) -> None:
-        self.absolute_sleep = _NANOSLEEP is not None
-
     def now(self) -> float:
         return time.monotonic_ns() * 1e-9
 

@@ -18,7 +18,7 @@ import threading
 from collections import deque
 from typing import Any
 
-from streamer.job import Command, Reply
+from ductpaint.streamer.job import Command, Reply
 
 MAX_QUEUED = 32
 MAX_PER_CYCLE = 4
@@ -43,13 +43,11 @@ class Mailbox:
 class Outbox:
     def __init__(self, maxlen: int = 100_000) -> None:
         self._q: deque[Any] = deque(maxlen=maxlen)
-        self.posted = 0
         self._bell: queue.SimpleQueue[None] = queue.SimpleQueue()  # C: put never waits
         self._rung = False
 
     def post(self, item: Any) -> None:
         self._q.append(item)
-        self.posted += 1
 
     def ring(self) -> None:
         """Wake the reader (never waits; at most one ring pending)."""

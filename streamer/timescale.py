@@ -35,9 +35,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from ductpaint.plans import spline
+from ductpaint.plans.planfile import Plan
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
-
-from plans.planfile import Plan
 
 BLOCK_S = 0.25  # plan time per block of precomputed peaks [s]
 LOOKAHEAD_S = 4.0  # window of path the bounds cover on each side of s [s of plan time]; > any stopping distance
@@ -63,8 +63,7 @@ class PathBounds:
     """Per-block peaks of |q'|, |q''|, |q'''| of the plan's cubic Hermite spline, the rate bounds, and the
     largest rate the joint limits allow at each point of the path.
 
-    The spline on [t_k, t_k+1] is the one :class:`plans.planfile.Trajectory` documents:
-    c1 = qd_k, c2 = (3Δq/h − 2qd_k − qd_k+1)/h, c3 = (qd_k + qd_k+1 − 2Δq/h)/h².
+    The spline is the plan's (:mod:`ductpaint.plans.spline`), and so are its peaks per knot interval.
 
     The allowed rate (precomputed at load, one lookup per cycle): at a steady rate u the joint motion is
     q'u, q''u², q'''u³, so block k (with its neighbours: a ramp crosses block edges) allows
@@ -79,18 +78,7 @@ class PathBounds:
     def __init__(self, plan: Plan, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
                  safety: float = 0.995) -> None:
         t, q, qd = plan.t, plan.q, plan.qd
-        h = np.diff(t)[:, None]
-        slope = np.diff(q, axis=0) / h
-        c1 = qd[:-1]
-        c2 = (3.0 * slope - 2.0 * qd[:-1] - qd[1:]) / h
-        c3 = (qd[:-1] + qd[1:] - 2.0 * slope) / (h * h)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xs = np.where(c3 != 0.0, -c2 / (3.0 * c3), 0.0)
-        xs = np.where((xs > 0.0) & (xs < h), xs, 0.0)
-        v = np.maximum.reduce([np.abs(c1), np.abs(qd[1:]), np.abs(c1 + xs * (2.0 * c2 + 3.0 * xs * c3))])
-        a0 = 2.0 * c2
-        a = np.maximum(np.abs(a0), np.abs(a0 + 6.0 * h * c3))
-        j = np.abs(6.0 * c3)
+        v, a, j, _ = spline.interval_peaks(t, qd, spline.coefficients(t, q, qd))
         self.duration_s = float(t[-1])
         nblocks = max(1, math.ceil(self.duration_s / BLOCK_S))
         block = np.minimum((t[:-1] / BLOCK_S).astype(int), nblocks - 1)
@@ -111,7 +99,7 @@ class PathBounds:
         self.a_max = np.asarray(a_max, dtype=float) * safety
         self.j_max = np.asarray(j_max, dtype=float) * safety
         self._nblocks = nblocks
-        self._span = span = math.ceil(LOOKAHEAD_S / BLOCK_S)
+        span = math.ceil(LOOKAHEAD_S / BLOCK_S)
         # each block with its neighbours: what a cycle (or a ramp) starting in it can meet
         self._lv, self._la, self._lj = (_window(x, 1).max(axis=-1) for x in (self._v, self._a, self._j))
         ratios = np.stack([self.v_max / np.maximum(self._lv, _TINY),

@@ -6,8 +6,7 @@ from __future__ import annotations
 import uuid
 
 import can
-
-from drivers.bus import FastVirtualBus, virtual_bus
+from ductpaint.drivers.bus import FastVirtualBus, virtual_bus
 
 
 def _channel() -> str:

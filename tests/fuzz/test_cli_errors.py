@@ -5,9 +5,8 @@ from __future__ import annotations
 import errno
 
 import pytest
-
-from streamer import cli
-from streamer.commands import check
+from ductpaint import cli
+from ductpaint.cli import check
 
 
 def _main_with(monkeypatch, exc: BaseException, *argv: str) -> int:

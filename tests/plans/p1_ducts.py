@@ -6,8 +6,7 @@ import copy
 from pathlib import Path
 
 import yaml
-
-from plans.duct import parse_duct
+from ductpaint.plans.duct import parse_duct
 
 ROOT = Path(__file__).resolve().parents[2]
 DUCT_YAML = ROOT / "config" / "duct-s.yaml"

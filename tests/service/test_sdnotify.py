@@ -6,8 +6,7 @@ import os
 import socket
 
 import pytest
-
-from streamer.sdnotify import Notifier, Watchdog, watchdog_interval_s
+from ductpaint.service.sdnotify import Notifier, Watchdog, watchdog_interval_s
 
 
 def _receiver(addr: str) -> socket.socket:

@@ -8,8 +8,7 @@ import struct
 import threading
 
 import pytest
-
-from streamer import rt
+from ductpaint.streamer import rt
 
 DEVICE = rt.CPU_LATENCY_DEVICE
 

@@ -17,16 +17,23 @@ import threading
 import time
 from typing import Any
 
-from streamer.cli import UsageError, emit_json
-from streamer.commands.cmd import add_connection_args, connection
-from streamer.operator import EXIT_NO_SERVICE, EXIT_OK, NoService, SessionRefused, open_session, read_credentials
+from ductpaint.cli import COMMANDS, UsageError, emit_json
+from ductpaint.cli.cmd import add_connection_args, connection
+from ductpaint.service.operator import (
+    EXIT_NO_SERVICE,
+    EXIT_OK,
+    NoService,
+    SessionRefused,
+    open_session,
+    read_credentials,
+)
 
 STALE_S = 2.0  # no state for this long: the service is gone (it publishes at 25 Hz)
 REOPEN_S = 1.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("monitor", help="live view of the cell service (survives its restarts)")
+    p = sub.add_parser("monitor", help=COMMANDS["monitor"])
     add_connection_args(p)
     p.add_argument("--once", action="store_true", help="show one state and exit")
     p.add_argument("--duration", type=float, metavar="S", help="exit after this many seconds")

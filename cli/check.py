@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import argparse
 
-from cell import ConfigError, load_cell
-from cell.yamlread import many, read_bytes
-from drivers import DriveFault, bus_load
-from drivers.busload import DRIVE_EDS, GUN_EDS, load_od
-from plans.planfile import load_plan
-from streamer.cli import emit_json
+from ductpaint.cell import ConfigError, load_cell
+from ductpaint.cell.yamlread import many, read_bytes
+from ductpaint.cli import COMMANDS, emit_json
+from ductpaint.drivers import DriveFault, bus_load
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, load_od
+from ductpaint.plans.planfile import load_plan
 
 # objects the boot writes or maps (drivers/master.py): a device file without them cannot run
 _DRIVE_OBJECTS = ((0x6040, None), (0x6041, None), (0x6064, None), (0x1400, None), (0x1600, None), (0x1800, None),
@@ -25,7 +25,7 @@ _GUN_OBJECTS = ((0x6200, 1), (0x6411, 1), (0x1400, None), (0x1600, None))
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("check", help="validate a cell configuration and optionally a plan against it")
+    p = sub.add_parser("check", help=COMMANDS["check"])
     p.add_argument("plan", nargs="?", help="plan folder (manifest.yaml + arrays.npz)")
     p.add_argument("--cell", required=True, help="cell configuration (YAML)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -112,8 +112,7 @@ def cell_problems(cell) -> list[str]:
 
 def _zenoh_problems(cell) -> list[str]:
     import zenoh
-
-    from streamer.zenoh_io import zenoh_config
+    from ductpaint.service.zenoh_io import zenoh_config
 
     where = f"{cell.source}: zenoh.config_file"
     try:
@@ -138,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
             problems.append(f"{args.cell}: bus: {exc}")
     if problems:
         raise many(ConfigError, problems)
-    from streamer.zenoh_io import open_control
+    from ductpaint.service.zenoh_io import open_control
 
     why = open_control(cell)
     control = {"open": why is not None, "why": why}

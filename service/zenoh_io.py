@@ -35,13 +35,12 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-
-from cell import CellConfig
-from plans.errors import PlanError
-from plans.planfile import load_plan
-from streamer.errors import StreamerError
-from streamer.job import VERBS, prepare_plan
-from streamer.mailbox import STOP_LANE, CommandPort
+from ductpaint.cell import CellConfig
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import load_plan
+from ductpaint.streamer.errors import StreamerError
+from ductpaint.streamer.job import VERBS, prepare_plan
+from ductpaint.streamer.mailbox import STOP_LANE, CommandPort
 
 MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0
@@ -280,8 +279,6 @@ class ZenohIO:
                          threading.Thread(target=self._serve_stop_lane, name="ductpaint-stoplane", daemon=True)]
         for th in self._threads:
             th.start()
-        self.published_states = 0
-        self.published_events = 0
 
     # --- commands ------------------------------------------------------------------------------------------
     def _reply(self, query: zenoh.Query, verb: str, text: str) -> None:
@@ -369,11 +366,9 @@ class ZenohIO:
     # --- publishing (called from the I/O thread) --------------------------------------------------------------
     def publish_state(self, snap: dict[str, Any]) -> None:
         self._pub_state.put(json.dumps(snap, separators=(",", ":")))
-        self.published_states += 1
 
     def publish_event(self, ev: dict[str, Any]) -> None:
         self._pub_event.put(json.dumps(ev, separators=(",", ":")))
-        self.published_events += 1
 
     def close(self) -> None:
         self._stop.set()

@@ -27,11 +27,11 @@ import zlib
 from pathlib import Path
 from typing import Any
 
-from cell.atomic import write_atomic
+from ductpaint.cell.atomic import write_atomic
+from ductpaint.streamer.cycle import TRACE_PERIOD_S
 
 JOURNAL = "journal.jsonl"
 JOURNAL_VERSION = 1
-TRACE_PERIOD_S = 0.2
 
 
 def _canonical(obj: dict[str, Any]) -> str:

@@ -1,6 +1,6 @@
 """The ``ductpaint`` command line: one console script, a subcommand per job.
 
-Each subcommand lives in ``streamer/commands/<name>.py`` with ``add_parser(subparsers)`` and ``run(args)``.
+Each subcommand lives in ``cli/<name>.py`` with ``add_parser(subparsers)`` and ``run(args)``.
 ``run`` returns the exit status. Bad input raises one of the project's error families, and a file that cannot
 be read or written raises an ``OSError`` naming it; here either becomes one line on stderr and exit status 2,
 never a traceback (several faults: the first and "(and N more)"; with ``--json`` stdout also gets
@@ -17,14 +17,24 @@ import json
 import sys
 from collections.abc import Sequence
 
-from cell import ConfigError
-from cell.yamlread import os_reason, problems_of, short_path
-from drivers import DriveFault
-from plans.errors import PlanError
-from streamer.errors import StreamerError
+from ductpaint.cell import ConfigError
+from ductpaint.cell.yamlread import os_reason, problems_of, short_path
+from ductpaint.drivers.errors import DriveFault
+from ductpaint.plans.errors import PlanError
+from ductpaint.streamer.errors import StreamerError
 
-# the order of the help text
-COMMANDS = ("plan", "interlacing", "check", "demo", "run", "cmd", "monitor", "report", "credentials")
+# every subcommand and its one-line help, in the order of the help text (one home: the modules use these)
+COMMANDS = {
+    "plan": "plan the painting of a duct: rings, speeds, coating, joint plan",
+    "interlacing": "variance of interlaced painting v(c, d), or its optimum regions",
+    "check": "validate a cell configuration and optionally a plan against it",
+    "demo": "run the reference plan on a simulated cell (virtual time by default)",
+    "run": "the cell service: streamer, Zenoh interface, run records (systemd unit)",
+    "cmd": "send a command to the cell service (enable, load PLAN, start, ...)",
+    "monitor": "live view of the cell service (survives its restarts)",
+    "report": "PNG figures of a job's run record (positions, errors, speed, gun, cycle)",
+    "credentials": "write the Zenoh user dictionary and access-control configuration",
+}
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 _FULL = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
@@ -43,12 +53,21 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{where}: {message}" if where else message)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
+    """The parser; only the subcommand named in ``argv`` is imported (``cmd status`` loads no pinocchio, no canopen).
+
+    The others get a parser with their help line only, enough for ``ductpaint --help`` and for argparse's
+    "invalid choice" list.
+    """
+    chosen = next((a for a in argv if not a.startswith("-")), None)
     parser = _Parser(prog="ductpaint", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show the traceback of any error")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for name in COMMANDS:
-        importlib.import_module(f"streamer.commands.{name}").add_parser(sub)
+    for name, help_line in COMMANDS.items():
+        if name == chosen:
+            importlib.import_module(f"ductpaint.cli.{name}").add_parser(sub)
+        else:
+            sub.add_parser(name, help=help_line)
     for p in sub.choices.values():  # also after the subcommand (SUPPRESS: absent there keeps the top's value)
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show the traceback of any error")
@@ -65,7 +84,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = None
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(argv).parse_args(argv)
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:
         return _refuse(args, argv, problems_of(exc))

@@ -18,9 +18,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from cell import load_cell
-from streamer.cli import UsageError, emit_json
-from streamer.operator import (
+from ductpaint.cell import load_cell
+from ductpaint.cli import COMMANDS, UsageError, emit_json
+from ductpaint.service.operator import (
     EXIT_NO_SERVICE,
     EXIT_OK,
     EXIT_REFUSED,
@@ -38,7 +38,7 @@ CELL_ENV = "DUCTPAINT_CELL"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("cmd", help="send a command to the cell service (enable, load PLAN, start, ...)")
+    p = sub.add_parser("cmd", help=COMMANDS["cmd"])
     p.add_argument("verb", help=f"one of: {', '.join(VERBS)}")
     p.add_argument("arg", nargs="?", help="load: plan folder; speed: percent (10-120)")
     add_connection_args(p)

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cell.yamlread import read_text
-from streamer.cli import UsageError
+from ductpaint.cell import ConfigError
+from ductpaint.cell.yamlread import read_text
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_NO_SERVICE = 0, 1, 2, 3
 DEFAULT_CREDENTIALS = Path("~/.config/ductpaint/credentials")
@@ -50,19 +50,19 @@ def read_credentials(path: str | Path | None) -> Credentials | None:
     p = Path(path or os.environ.get(CREDENTIALS_ENV) or DEFAULT_CREDENTIALS).expanduser()
     if not p.exists():
         if explicit:
-            raise UsageError(f"credentials file {p}: does not exist")
+            raise ConfigError(f"credentials file {p}: does not exist")
         return None
-    text = read_text(p, UsageError, "the credentials file", max_bytes=4096)  # a FIFO is refused, not waited on
+    text = read_text(p, ConfigError, "the credentials file", max_bytes=4096)  # a FIFO is refused, not waited on
     try:
         st = p.stat()
     except OSError as exc:
-        raise UsageError(f"credentials file {p}: cannot read: {exc.strerror or exc}") from None
+        raise ConfigError(f"credentials file {p}: cannot read: {exc.strerror or exc}") from None
     if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise UsageError(f"credentials file {p}: readable by others (mode {stat.S_IMODE(st.st_mode):04o}); "
+        raise ConfigError(f"credentials file {p}: readable by others (mode {stat.S_IMODE(st.st_mode):04o}); "
                          f"chmod 600 {p}")
     lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
     if len(lines) != 1 or ":" not in lines[0] or lines[0].startswith(":") or lines[0].endswith(":"):
-        raise UsageError(f"credentials file {p}: expected one line 'user:password'")
+        raise ConfigError(f"credentials file {p}: expected one line 'user:password'")
     user, password = lines[0].split(":", 1)
     return Credentials(user, password, p)
 

@@ -10,13 +10,12 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-
-from plans import interlacing
-from streamer.cli import UsageError, emit_json
+from ductpaint.cli import COMMANDS, UsageError, emit_json
+from ductpaint.plans import interlacing
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("interlacing", help="variance of interlaced painting v(c, d), or its optimum regions")
+    p = sub.add_parser("interlacing", help=COMMANDS["interlacing"])
     p.add_argument("--c", type=float, help="interlacing distance C / W, in [0, 1 - d]")
     p.add_argument("--d", type=float, help="overlap D / W, in [0, 0.5]")
     p.add_argument("--figure", metavar="PNG", help="write the (c, d) map of Figure 16 here")
