@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 import can  # noqa: E402
 import canopen  # noqa: E402
+
 from ductpaint.cell import load_cell  # noqa: E402
 from ductpaint.drivers import Drivers, bus_load, open_bus  # noqa: E402
 from ductpaint.drivers.bus import virtual_bus  # noqa: E402

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
 from ductpaint.cell.errors import ConfigError
 
 MAX_BYTES = 1 << 20  # a configuration file or a script (the plan manifest and arrays pass their own limits)

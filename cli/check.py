@@ -112,6 +112,7 @@ def cell_problems(cell) -> list[str]:
 
 def _zenoh_problems(cell) -> list[str]:
     import zenoh
+
     from ductpaint.service.zenoh_io import zenoh_config
 
     where = f"{cell.source}: zenoh.config_file"

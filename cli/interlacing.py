@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+
 from ductpaint.cli import COMMANDS, UsageError, emit_json
 from ductpaint.plans import interlacing
 

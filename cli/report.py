@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from ductpaint.cli import COMMANDS, UsageError, emit_json
 from ductpaint.service.runrecord import JOURNAL, read_journal
 
@@ -485,6 +486,7 @@ def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | 
     """The unrolled film (station × angle) over 1 ± span, with the Table-1 statistics below it."""
 
     import matplotlib.pyplot as plt
+
     from ductpaint.plans.coating import draw_map
 
     fig, (ax, axt) = plt.subplots(2, 1, figsize=(12, 7.2), height_ratios=[3, 1.6])

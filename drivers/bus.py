@@ -10,6 +10,7 @@ import time
 
 import can
 from can.interfaces.virtual import VirtualBus, channels_lock
+
 from ductpaint.cell import BusConfig
 from ductpaint.drivers.errors import DriveFault
 

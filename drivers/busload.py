@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import canopen
+
 from ductpaint.cell import CellConfig
 from ductpaint.drivers.errors import DriveFault
 

@@ -24,6 +24,7 @@ import canopen
 import numpy as np
 from canopen.network import MessageListener
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
 from ductpaint.cell import CellConfig, JointConfig
 from ductpaint.drivers import cia402, gun
 from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, bus_load, load_od, share_pairs

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import coal
 import numpy as np
+
 from ductpaint.plans.intertwining import Centreline
 from ductpaint.plans.robot import Robot
 

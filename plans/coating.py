@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from ductpaint.plans.deposition import semicircle_cdf
 from ductpaint.plans.duct import TWO_PI, Duct
 from ductpaint.plans.errors import PlanError

@@ -51,6 +51,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from ductpaint.plans import envelope
 from ductpaint.plans._reader import Reader, check_num, kind_of, read_yaml
 from ductpaint.plans.errors import PlanError

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
 from ductpaint.plans import envelope
 
 NAMED = ("straight", "down", "steep", "narrow", "wide", "long", "asymmetric")  # config/family/<name>.yaml

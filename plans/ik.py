@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.intertwining import Intertwining, Weights
 from ductpaint.plans.robot import ROLLS, Robot

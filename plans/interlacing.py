@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from ductpaint.plans.deposition import PROFILE_AREA, h
 from ductpaint.plans.errors import PlanError
 

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from ductpaint.cell import CellConfig
 from ductpaint.plans.clearance import DEFAULT_MINIMUM_M, Clearance
 from ductpaint.plans.duct import Duct

@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
 from ductpaint.plans.clearance import Clearance
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.jointplan import JointPlanSettings, _blocks, _Planner, _seed, plan_joints

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from ductpaint.cell import CellConfig
 from ductpaint.cell.config import UNIT_OF_KIND
 from ductpaint.cell.yamlread import MAGNITUDE_MAX, os_reason, short_path

@@ -11,6 +11,7 @@ themselves, with the plan's gun events (times and flux).
 from __future__ import annotations
 
 import numpy as np
+
 from ductpaint.plans.coating import Coating, SprayRecord, WallGrid, simulate
 from ductpaint.plans.errors import PlanError
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+
 from ductpaint.cell.atomic import fsync_dir, write_atomic
 from ductpaint.plans.planfile import FORMAT, MANIFEST, VERSION, Plan
 

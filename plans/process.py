@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from ductpaint.plans._reader import Reader, read_yaml
 from ductpaint.plans.errors import PlanError
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
 from ductpaint.plans.duct import Duct, parse_duct
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.process import Process

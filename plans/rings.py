@@ -42,6 +42,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from ductpaint.plans.duct import TWO_PI, Duct
 from ductpaint.plans.errors import PlanError
 

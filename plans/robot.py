@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+
 from ductpaint.plans.errors import PlanError
 
 URDF = Path(__file__).with_name("robot") / "ductpaint_arm.urdf"

@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from ductpaint.plans.duct import Duct
 from ductpaint.plans.process import Process
 from ductpaint.plans.rings import RingPath

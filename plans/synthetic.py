@@ -10,6 +10,7 @@ with the gun on.
 from __future__ import annotations
 
 import numpy as np
+
 from ductpaint.cell import CellConfig
 from ductpaint.plans.planfile import GunEvent, JointSpec, Plan, Segment
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+
 from ductpaint.cell.yamlread import short_path
 from ductpaint.plans import interlacing
 from ductpaint.plans._reader import Reader, kind_of, read_bytes, read_yaml

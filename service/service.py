@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from ductpaint.cell import CellConfig
 from ductpaint.cell.atomic import write_atomic
 from ductpaint.plans.errors import PlanError

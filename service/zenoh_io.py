@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+
 from ductpaint.cell import CellConfig
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.planfile import load_plan

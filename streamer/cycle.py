@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from ductpaint.cell import CellConfig
 from ductpaint.streamer.job import Command, Inputs, Job, Outputs, Reply, Sample, state_dict
 from ductpaint.streamer.mailbox import CommandPort, Mailbox, Outbox

@@ -14,9 +14,10 @@ then taken from that same trajectory (``at_time``), so what was checked is what 
 from __future__ import annotations
 
 import numpy as np
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
+
 from ductpaint.cell import CellConfig
 from ductpaint.streamer.errors import StreamerError
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
 SAFETY = 0.99  # plan free moves a little inside the limits
 LIMIT_TOL = 1e-9  # [m|rad] a move may end exactly at a limit

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
+
 from ductpaint.cell import CellConfig
 from ductpaint.plans.planfile import Plan, Segment, Trajectory
 from ductpaint.streamer.freemove import FreeMove, OutsideLimits

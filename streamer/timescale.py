@@ -35,9 +35,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+
 from ductpaint.plans import spline
 from ductpaint.plans.planfile import Plan
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
 
 BLOCK_S = 0.25  # plan time per block of precomputed peaks [s]
 LOOKAHEAD_S = 4.0  # window of path the bounds cover on each side of s [s of plan time]; > any stopping distance

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from ductpaint.cell import load_cell
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from ductpaint.cell import load_cell
 from ductpaint.cell.atomic import write_atomic
 from ductpaint.plans.planfile import MANIFEST, load_plan
 from ductpaint.plans.planwrite import save_plan
 from ductpaint.plans.synthetic import synthetic_plan
-
 from tests.killpoints import KILL_BEFORE_OS_CALL
 
 ROOT = Path(__file__).resolve().parents[1]

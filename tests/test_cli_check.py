@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+
 from ductpaint.cli.credentials import TEMPLATE
 from ductpaint.plans.planwrite import arrays_path, save_plan
 from ductpaint.plans.synthetic import synthetic_plan

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ductpaint.cell import ConfigError, load_cell, parse_cell, yamlread
-from ductpaint.cell.yamlread import MAX_BYTES, problems_of
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from ductpaint.cell import ConfigError, load_cell, parse_cell, yamlread
+from ductpaint.cell.yamlread import MAX_BYTES, problems_of
 
 
 def _data(text: str) -> dict:

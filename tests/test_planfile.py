@@ -11,13 +11,14 @@ import re
 import numpy as np
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from ductpaint.cell.yamlread import problems_of
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.planfile import MANIFEST, GunEvent, Plan, load_plan
 from ductpaint.plans.planwrite import arrays_path, save_plan
 from ductpaint.plans.synthetic import synthetic_plan
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import can
+
 from ductpaint.cell import CellConfig
 from ductpaint.drivers.bus import virtual_bus
 from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS

@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 from canopen.sdo.exceptions import SdoAbortedError
+
 from ductpaint.drivers import cia402
 from ductpaint.drivers.sim.node import ABORT_VALUE_RANGE, SimNode
 

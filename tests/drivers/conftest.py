@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from ductpaint.drivers import Drivers, open_bus
 from ductpaint.drivers.sim import SimCell
 

@@ -6,6 +6,7 @@ import dataclasses
 from pathlib import Path
 
 import pytest
+
 from ductpaint.drivers import DriveFault
 from ductpaint.drivers.sim.node import NMT_OPERATIONAL, NMT_PRE_OPERATIONAL
 

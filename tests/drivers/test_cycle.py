@@ -9,6 +9,7 @@ import time
 import can
 import numpy as np
 import pytest
+
 from ductpaint.cell import load_cell
 from ductpaint.drivers import DriveFault, bus_load
 from ductpaint.plans.synthetic import synthetic_plan

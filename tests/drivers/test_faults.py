@@ -5,9 +5,10 @@ from __future__ import annotations
 import can
 import numpy as np
 import pytest
-from ductpaint.drivers.sim.node import NMT_PRE_OPERATIONAL
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from ductpaint.drivers.sim.node import NMT_PRE_OPERATIONAL
 
 
 @pytest.fixture

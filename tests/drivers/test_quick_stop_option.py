@@ -9,6 +9,7 @@ import struct
 import can
 import numpy as np
 import pytest
+
 from ductpaint.drivers import DriveFault
 from ductpaint.drivers.sim.node import NMT_PRE_OPERATIONAL
 

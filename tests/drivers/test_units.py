@@ -11,13 +11,14 @@ from pathlib import Path
 
 import canopen
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
 from ductpaint.drivers import DriveFault, bus_load, frame_bits, open_bus
 from ductpaint.drivers import cia402 as c4
 from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, share_pairs
 from ductpaint.drivers.errors import emcy_text
 from ductpaint.drivers.scaling import Scaling
-from hypothesis import given
-from hypothesis import strategies as st
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "eds"
 CIA402_SLAVE, PRBT = DATA / "cia402_slave.eds", DATA / "prbt_0_1.dcf"

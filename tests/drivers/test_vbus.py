@@ -6,6 +6,7 @@ from __future__ import annotations
 import uuid
 
 import can
+
 from ductpaint.drivers.bus import FastVirtualBus, virtual_bus
 
 

@@ -64,7 +64,6 @@ class Bases:
         from ductpaint.plans.process import Process
         from ductpaint.plans.synthetic import synthetic_plan
         from ductpaint.plans.tasks import plan_tasks, save_tasks
-
         from tests.plans.p1_ducts import straight
 
         cell = load_cell(ROOT / "config" / "cell.yaml")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 
 import pytest
+
 from ductpaint import cli
 from ductpaint.cli import check
 

@@ -6,6 +6,7 @@ import copy
 from pathlib import Path
 
 import yaml
+
 from ductpaint.plans.duct import parse_duct
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
+
 from ductpaint.plans.clearance import Clearance
 from ductpaint.plans.robot import load_robot
-
 from tests.plans._p2_ducts import straight_tube
 
 

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 import yaml
-from ductpaint.plans.duct import TWO_PI, load_duct, parse_duct
-from ductpaint.plans.errors import PlanError
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ductpaint.plans.duct import TWO_PI, load_duct, parse_duct
+from ductpaint.plans.errors import PlanError
 from tests.plans.p1_ducts import DUCT_YAML, reference_doc, straight
 
 

@@ -8,12 +8,12 @@ import copy
 
 import pytest
 import yaml
+
 from ductpaint.cell import parse_cell
 from ductpaint.cell.errors import ConfigError
 from ductpaint.plans import envelope, family, placement
 from ductpaint.plans.duct import load_duct
 from ductpaint.plans.errors import PlanError
-
 from tests.plans.p1_ducts import DUCT_YAML, ROOT, member, reference_doc
 from tests.test_cli_check import ductpaint
 
@@ -114,7 +114,6 @@ def test_a_ring_beyond_reach_at_the_nominal_placement_plans_nearer_the_boom(cell
     import dataclasses
 
     from ductpaint.cell.config import FixtureConfig
-
     from tests.plans._p2_ducts import straight_tube, task_plan
 
     far = dataclasses.replace(cell, fixture=FixtureConfig(behind_m=(1.9, 4.9), nominal_behind_m=4.9))

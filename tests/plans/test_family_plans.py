@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ductpaint.plans import family
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ductpaint.plans import family
 from tests.plans.p1_ducts import ROOT, member
 from tests.test_cli_check import ductpaint
 

@@ -4,10 +4,10 @@ import math
 
 import numpy as np
 import pytest
+
 from ductpaint.plans.ik import IKSettings, IKSolver, Target
 from ductpaint.plans.intertwining import Centreline, Intertwining, Weights
 from ductpaint.plans.robot import load_robot
-
 from tests.plans._p2_ducts import s_duct, straight_tube
 
 

@@ -6,12 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from ductpaint.plans import interlacing
-from ductpaint.plans.deposition import h
-from ductpaint.plans.errors import PlanError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
+
+from ductpaint.plans import interlacing
+from ductpaint.plans.deposition import h
+from ductpaint.plans.errors import PlanError
 
 
 def brute_force_v(c: float, d: float) -> float:

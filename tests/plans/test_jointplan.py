@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+
 from ductpaint.cell import load_cell
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.intertwining import Centreline, Intertwining
@@ -12,7 +13,6 @@ from ductpaint.plans.jointplan import plan_joints
 from ductpaint.plans.planfile import load_plan
 from ductpaint.plans.planwrite import save_plan
 from ductpaint.plans.robot import load_robot
-
 from tests.plans._p2_ducts import straight_tube, task_plan, waisted_tube
 
 CELL = load_cell("config/cell.yaml")
@@ -138,7 +138,6 @@ def test_clearance_in_a_worker_process_gives_the_same_plan():
     from ductpaint.plans.jointplan import JointPlanSettings
     from ductpaint.plans.process import Process
     from ductpaint.plans.tasks import plan_tasks
-
     from tests.plans.p1_ducts import straight
 
     duct = straight(0.4, 1.0)  # Planner I's duct: can be sent to a worker process
@@ -177,7 +176,6 @@ def _ring_roll_deg(plan, tp, duct) -> float:
 
 def test_the_pattern_roll_is_held_on_rings_in_the_bend():
     from ductpaint.plans.jointplan import JointPlanSettings
-
     from tests.plans._p2_ducts import s_duct
 
     duct = s_duct()

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from ductpaint.cell import load_cell
 from ductpaint.plans import coating
 from ductpaint.plans.errors import PlanError
@@ -14,7 +15,6 @@ from ductpaint.plans.planfilm import film_figures, predicted_film, spray_record_
 from ductpaint.plans.process import load_process
 from ductpaint.plans.robot import load_robot
 from ductpaint.plans.tasks import plan_tasks
-
 from tests.plans.p1_ducts import PROCESS_YAML, straight
 
 CELL = load_cell("config/cell.yaml")

@@ -6,11 +6,11 @@ import math
 
 import pytest
 import yaml
-from ductpaint.plans.errors import PlanError
-from ductpaint.plans.process import Process, load_process, parse_process
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process, load_process, parse_process
 from tests.plans.p1_ducts import PROCESS_YAML
 
 

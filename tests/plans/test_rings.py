@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 import pytest
+
 from ductpaint.plans.duct import load_duct
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.process import Process
 from ductpaint.plans.rings import ring_path, ring_planes, ring_span, wall_pitch_ratio
 from ductpaint.plans.tasks import plan_tasks
-
 from tests.plans.p1_ducts import DUCT_YAML, straight
 
 

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from ductpaint.cell import load_cell
 from ductpaint.plans.robot import JOINTS, URDF, load_robot
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from ductpaint.cell import load_cell
 from ductpaint.plans import coating
 from ductpaint.plans.duct import load_duct
@@ -12,7 +13,6 @@ from ductpaint.plans.process import Process
 from ductpaint.plans.rings import normal_plane, ring_path
 from ductpaint.plans.speeds import ring_speeds
 from ductpaint.plans.tasks import check_flux, plan_tasks
-
 from tests.plans.p1_ducts import DUCT_YAML, ROOT, straight
 
 

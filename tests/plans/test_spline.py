@@ -1,10 +1,11 @@
 """The one spline module (ductpaint.plans.spline): the peaks per interval are those of the sampled spline."""
 
 import numpy as np
-from ductpaint.plans import spline
-from ductpaint.plans.planfile import Trajectory
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ductpaint.plans import spline
+from ductpaint.plans.planfile import Trajectory
 
 
 @settings(max_examples=40, deadline=None)

@@ -8,10 +8,10 @@ import itertools
 import numpy as np
 import pytest
 import yaml
+
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.process import Process
 from ductpaint.plans.tasks import ARRAYS, MANIFEST, load_tasks, plan_tasks, save_tasks
-
 from tests.killpoints import KILL_BEFORE_OS_CALL
 from tests.plans.p1_ducts import straight
 

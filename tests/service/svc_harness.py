@@ -167,6 +167,7 @@ class Watcher:
 
     def __init__(self, cell: Cell, who: str = "monitor") -> None:
         import zenoh
+
         from ductpaint.service.operator import Credentials, client_config
 
         creds = Credentials(who, cell.passwords[who], cell.cred[who])

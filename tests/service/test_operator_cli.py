@@ -4,8 +4,9 @@ nothing sent (these fail before any session is opened; nothing listens on the ce
 from __future__ import annotations
 
 import pytest
-from ductpaint.cli import main
 from svc_harness import Cell
+
+from ductpaint.cli import main
 
 
 @pytest.fixture

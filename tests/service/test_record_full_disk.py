@@ -8,10 +8,11 @@ import errno
 import logging
 import threading
 
+from svc_harness import Cell, NotifySocket, Watcher
+
 from ductpaint.service.operator import Credentials, open_session, send_command
 from ductpaint.service.sdnotify import Notifier
 from ductpaint.service.service import Service
-from svc_harness import Cell, NotifySocket, Watcher
 
 
 class _FullDisk:

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 import yaml
+
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.process import Process, load_process
 from ductpaint.plans.provenance import process_data, process_from_data, rebuild
-
 from tests.plans.p1_ducts import straight_doc
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -5,12 +5,13 @@ test_service_resume.py."""
 from __future__ import annotations
 
 import numpy as np
+from svc_harness import ROOT
+
 from ductpaint.cell import load_cell
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.runner import Streamer
 from ductpaint.service.sim_rig import boot_sim
 from ductpaint.streamer.job import Command, prepare_plan
-from svc_harness import ROOT
 
 
 def _run(cell, plan, script, until, initial=None, restore=None, max_s=120.0):

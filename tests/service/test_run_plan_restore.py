@@ -8,9 +8,10 @@ import subprocess
 import time
 
 import pytest
+from svc_harness import PY, Cell, ServiceProcess, env
+
 from ductpaint.plans.planfile import MANIFEST
 from ductpaint.service.runrecord import Journal
-from svc_harness import PY, Cell, ServiceProcess, env
 
 
 @pytest.fixture

@@ -6,6 +6,7 @@ import os
 import socket
 
 import pytest
+
 from ductpaint.service.sdnotify import Notifier, Watchdog, watchdog_interval_s
 
 

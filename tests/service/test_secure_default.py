@@ -12,13 +12,14 @@ import threading
 
 import pytest
 import yaml
+from svc_harness import PY, ROOT, Cell, _die_with_parent, env, free_port
+
 from ductpaint.cell import load_cell
 from ductpaint.cli import main
 from ductpaint.cli.credentials import TEMPLATE
 from ductpaint.plans.planwrite import save_plan
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.zenoh_io import open_control
-from svc_harness import PY, ROOT, Cell, _die_with_parent, env, free_port
 
 
 def _run(capsys, argv):

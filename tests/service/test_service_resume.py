@@ -14,12 +14,13 @@ from pathlib import Path
 
 import can
 import pytest
-from ductpaint.plans.planfile import load_plan
-from ductpaint.service.runrecord import Journal, read_journal
-from ductpaint.service.service import find_interrupted
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from svc_harness import PY, Cell, _die_with_parent, env
+
+from ductpaint.plans.planfile import load_plan
+from ductpaint.service.runrecord import Journal, read_journal
+from ductpaint.service.service import find_interrupted
 
 
 def _ok(result):

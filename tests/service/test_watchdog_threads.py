@@ -9,12 +9,13 @@ import threading
 import time
 
 import pytest
+from svc_harness import Cell, NotifySocket, Watcher
+
 from ductpaint.service import supervisor
 from ductpaint.service.operator import Credentials, NoService, open_session, send_command
 from ductpaint.service.sdnotify import Notifier
 from ductpaint.service.service import Service, find_interrupted
 from ductpaint.service.supervisor import Supervisor
-from svc_harness import Cell, NotifySocket, Watcher
 
 
 class _Die(BaseException):

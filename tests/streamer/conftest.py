@@ -17,6 +17,7 @@ import can
 import numpy as np
 import pytest
 import zenoh
+
 from ductpaint.plans.planfile import load_plan
 from ductpaint.plans.planwrite import save_plan
 from ductpaint.plans.synthetic import synthetic_plan

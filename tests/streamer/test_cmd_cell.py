@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+
 from ductpaint.cli import cmd, main
 
 ROOT = Path(__file__).resolve().parents[2]

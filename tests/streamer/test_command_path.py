@@ -8,6 +8,7 @@ import os
 import threading
 
 import pytest
+
 from ductpaint.service import zenoh_io
 from ductpaint.service.zenoh_io import parse_payload, plan_path, verb_of
 from ductpaint.streamer.job import VERBS

@@ -8,13 +8,13 @@ from __future__ import annotations
 import can
 import numpy as np
 import pytest
+
 from ductpaint.service.runner import Streamer
 from ductpaint.service.runrecord import RunRecord
 from ductpaint.service.script import ScriptFeed
 from ductpaint.service.sim_rig import boot_sim
 from ductpaint.streamer.cycle import snapshot_dict
 from ductpaint.streamer.job import prepare_plan
-
 from tests.streamer.conftest import decode_log, quantum
 
 HB_ID = 0x77F
@@ -225,6 +225,7 @@ def test_commands_taken_by_a_failing_update_are_answered(cell, short_plan, tmp_p
 @pytest.mark.parametrize("value", [0, -1, 1.5, "x", True, 100_000])
 def test_update_failure_cycles_is_validated(cell_yaml_text, tmp_path, value):
     import yaml
+
     from ductpaint.cell import ConfigError, load_cell
 
     data = yaml.safe_load(cell_yaml_text)

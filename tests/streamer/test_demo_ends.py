@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
+
 from ductpaint.cell import load_cell
 from ductpaint.cli import demo, main
 from ductpaint.plans.planwrite import save_plan

@@ -9,6 +9,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+
 from ductpaint.cell import load_cell
 from ductpaint.cli import main
 from ductpaint.plans.planwrite import save_plan

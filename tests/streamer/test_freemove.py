@@ -7,11 +7,11 @@ import dataclasses
 
 import numpy as np
 import pytest
-from ductpaint.streamer.freemove import FreeMove, OutsideLimits
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from ruckig import InputParameter, Ruckig, Trajectory
 
+from ductpaint.streamer.freemove import FreeMove, OutsideLimits
 from tests.streamer.test_job import Harness
 
 

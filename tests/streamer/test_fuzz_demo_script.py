@@ -7,14 +7,15 @@ import json
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
 from ductpaint.cell import load_cell
 from ductpaint.cli import demo, main
 from ductpaint.plans.planwrite import save_plan
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.script import SCRIPT_VERBS, parse_script
 from ductpaint.streamer.errors import StreamerError
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.streamer.gun import GunTiming
 from ductpaint.streamer.job import Command, Inputs, Job, prepare_plan

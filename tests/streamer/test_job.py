@@ -6,10 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from ductpaint.plans.synthetic import synthetic_plan
-from ductpaint.streamer.job import STATES, VERBS, Command, Inputs, Job, prepare_plan
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.streamer.job import STATES, VERBS, Command, Inputs, Job, prepare_plan
 
 
 @dataclass

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+
 from ductpaint.service.runner import IoThread
 from ductpaint.streamer.cycle import snapshot_dict
 from ductpaint.streamer.job import Job

@@ -9,14 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
 from ductpaint.cell import load_cell
 from ductpaint.cli import main
 from ductpaint.plans.planwrite import save_plan
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.runrecord import JOURNAL, journal_line, read_journal
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
-
 from tests.fuzz.records import FILES, HOWS, damage_record
 
 ROOT = Path(__file__).resolve().parents[2]

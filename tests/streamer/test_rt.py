@@ -8,6 +8,7 @@ import struct
 import threading
 
 import pytest
+
 from ductpaint.streamer import rt
 
 DEVICE = rt.CPU_LATENCY_DEVICE

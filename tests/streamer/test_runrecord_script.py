@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+
 from ductpaint.service.runrecord import Journal, completed_rings, journal_line, read_journal
 from ductpaint.service.script import load_script, parse_script
 from ductpaint.streamer.errors import StreamerError

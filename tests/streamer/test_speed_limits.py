@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.streamer.timescale import AHEAD_BLOCKS, SPEED_MAX, PathBounds, TimeScale, joint_motion
-
 from tests.streamer.conftest import quantum
 from tests.streamer.test_job import Harness
 

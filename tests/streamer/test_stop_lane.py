@@ -9,6 +9,7 @@ import threading
 import time
 
 import zenoh
+
 from ductpaint.service.zenoh_io import SESSION_BURST, RateLimit
 from ductpaint.streamer.job import Command
 from ductpaint.streamer.mailbox import MAX_QUEUED, CommandPort

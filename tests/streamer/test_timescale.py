@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ductpaint.plans.synthetic import synthetic_plan
-from ductpaint.streamer.timescale import PathBounds, TimeScale, joint_motion
 from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
+
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.streamer.timescale import PathBounds, TimeScale, joint_motion
 
 DT = 0.004
 
