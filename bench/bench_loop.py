@@ -40,7 +40,9 @@ from ductpaint.service.runner import END_STATES, Streamer
 from ductpaint.service.script import ScriptFeed
 from ductpaint.service.sim_rig import boot_sim
 from ductpaint.streamer.clock import RealClock
-from ductpaint.streamer.job import Command, Inputs, Job, prepare_plan
+from ductpaint.streamer.interface import Command, Inputs
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.prepared import prepare_plan
 from ductpaint.streamer.rt import GcPaused, make_realtime, undo_realtime
 
 CELL = Path(__file__).resolve().parents[1] / "config" / "cell.yaml"

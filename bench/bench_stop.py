@@ -33,7 +33,7 @@ from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.runner import Streamer
 from ductpaint.service.service import SIM_FE_WINDOW_SCALE, SIM_HEARTBEAT_TIMEOUT_S, SIM_OVERRUN_LIMIT
 from ductpaint.service.sim_rig import boot_sim
-from ductpaint.streamer.job import prepare_plan
+from ductpaint.streamer.prepared import prepare_plan
 
 CELL = Path(__file__).resolve().parents[1] / "config" / "cell.yaml"
 

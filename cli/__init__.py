@@ -36,7 +36,8 @@ COMMANDS = {
     "credentials": "write the Zenoh user dictionary and access-control configuration",
 }
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+# exit statuses: 1 a reply that refuses (cmd), 2 bad input, 3 no reply (cmd, monitor)
+EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_NO_SERVICE = 0, 1, 2, 3
 _FULL = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
 
 

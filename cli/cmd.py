@@ -19,11 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from ductpaint.cell import load_cell
-from ductpaint.cli import COMMANDS, UsageError, emit_json
+from ductpaint.cli import COMMANDS, EXIT_NO_SERVICE, EXIT_OK, EXIT_REFUSED, UsageError, emit_json
 from ductpaint.service.operator import (
-    EXIT_NO_SERVICE,
-    EXIT_OK,
-    EXIT_REFUSED,
     NoService,
     SessionRefused,
     open_session,
@@ -31,8 +28,8 @@ from ductpaint.service.operator import (
     send_command,
     service_alive,
 )
+from ductpaint.streamer.interface import VERBS
 
-VERBS = ("enable", "disable", "load", "start", "pause", "resume", "stop", "retract", "speed", "reset", "status")
 DEFAULT_CELL = "/etc/ductpaint/cell.yaml"
 CELL_ENV = "DUCTPAINT_CELL"
 

@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     from ductpaint.service.runrecord import RunRecord
     from ductpaint.service.script import ScriptFeed, load_script
     from ductpaint.service.sim_rig import boot_sim
-    from ductpaint.streamer.job import prepare_plan
+    from ductpaint.streamer.prepared import prepare_plan
 
     if args.until is not None and not args.until > 0:
         raise UsageError(f"demo: --until {args.until:g}: must be a positive number of seconds of plan time")
@@ -237,7 +237,7 @@ def _run_with_progress(streamer, plan: Plan, until, max_job_s: float, console) -
                 ring = f"ring {seg['ring']} {seg['pass']}"
             else:
                 ring = (seg or {}).get("kind", "")
-            gun = "gun on" if job._gun_on else ""
+            gun = "gun on" if job.gun_on else ""
             bar.update(task, completed=s, state=job.state, extra=f"{ring:<10} {gun}")
 
         streamer.run(until, max_job_s, on_cycle, every=50)

@@ -17,11 +17,9 @@ import threading
 import time
 from typing import Any
 
-from ductpaint.cli import COMMANDS, UsageError, emit_json
+from ductpaint.cli import COMMANDS, EXIT_NO_SERVICE, EXIT_OK, UsageError, emit_json
 from ductpaint.cli.cmd import add_connection_args, connection
 from ductpaint.service.operator import (
-    EXIT_NO_SERVICE,
-    EXIT_OK,
     NoService,
     SessionRefused,
     open_session,

@@ -20,7 +20,6 @@ from typing import Any
 from ductpaint.cell import ConfigError
 from ductpaint.cell.yamlread import read_text
 
-EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_NO_SERVICE = 0, 1, 2, 3
 DEFAULT_CREDENTIALS = Path("~/.config/ductpaint/credentials")
 CREDENTIALS_ENV = "DUCTPAINT_CREDENTIALS"
 

@@ -49,7 +49,9 @@ from ductpaint.service.runrecord import JOURNAL, RunRecord, read_journal
 from ductpaint.service.sdnotify import Notifier, Watchdog, watchdog_interval_s
 from ductpaint.service.supervisor import Problem, Supervisor
 from ductpaint.streamer.errors import StreamerError
-from ductpaint.streamer.job import Job, prepare_plan
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.prepared import prepare_plan
+from ductpaint.streamer.snapshot import Sample
 
 log = logging.getLogger("ductpaint.service")
 # Overruns in a row that fault the job: the cycle's default on the bus; with --sim the simulated drives do not
@@ -235,7 +237,10 @@ class JobRecords:
             self._close(abandon=job_state != "done")
 
 
-def status_line(snap: dict[str, Any] | None, job: Job) -> str:
+def status_line(snap: dict[str, Any] | None, job: Sample | None) -> str:
+    """The one-line STATUS= of sd_notify, from the cycle's latest sample (and its JSON, for progress and ring)."""
+    if job is None:
+        return "idle"
     st = job.state
     parts = [st]
     if job.prepared is not None:
@@ -418,7 +423,7 @@ class Service:
 
     # --- every 0.1 s, in the main thread ------------------------------------------------------------------
     def _tick(self, cycle: Any) -> None:
-        job = cycle.job
+        job = self._sample()
         if not self._ready and cycle.k > 0:
             self._ready = True
             self.notifier.ready(status_line(None, job))
@@ -443,7 +448,12 @@ class Service:
         if self.stop_requested and not self.exit_now:
             self._stop_step(job)
 
-    def _watch_record(self, job: Job) -> None:
+    def _sample(self) -> Sample | None:
+        """The job as the cycle last handed it over (the mailbox): this thread reads no field of the job."""
+        snap, _ = self.streamer.mailbox.take(-1)
+        return snap[0] if snap else None
+
+    def _watch_record(self, job: Sample | None) -> None:
         """A run record that cannot be written (a full disk) stops the job along the path, gun closed: a job
         whose journal cannot grow could not be resumed after a crash. Said once, in one line."""
         rec = self.records.current
@@ -452,10 +462,10 @@ class Service:
             return
         self.record_error = error
         log.error("%s: the job stops along the path; free the disk, then reset and start again", error)
-        if job.state in MOVING_STATES:
+        if job is not None and job.state in MOVING_STATES:
             self.streamer.port.post("stop")
 
-    def _supervise(self, cycle: Any, job: Job) -> None:
+    def _supervise(self, cycle: Any, job: Sample | None) -> None:
         """A thread that died or stalled faults the job (along the path, gun closed); once the arm is at rest
         the watchdog stops, so that systemd restarts the service (without a watchdog: leave, status 1)."""
         if self.failure is None:
@@ -468,18 +478,18 @@ class Service:
             cycle.health_fault = f"service thread {problem.thread} {problem.kind}: the service restarts"
         if self.watchdog_off:
             return
-        at_rest = job.state == "fault" and job._at_rest() and not job._gun_on
+        at_rest = job is not None and job.state == "fault" and job.at_rest and not job.gun_on
         if at_rest or time.monotonic() - self._failed_since > STOP_TIMEOUT_S:
             self.watchdog_off = True
             log.error("watchdog stopped after %s", self.failure.text)
             if self.watchdog.interval_s is None:
                 self.exit_now = True  # no systemd watchdog to restart us: leave, so that Restart= does
 
-    def _stop_step(self, job: Job) -> None:
-        st = job.state
+    def _stop_step(self, job: Sample | None) -> None:
+        st = job.state if job is not None else "idle"
         if st in ("running", "pausing", "resuming", "retracting", "rewinding", "approach"):
             self.streamer.port.post("stop")  # along the path; the gun closes
-        elif st in AT_REST_STATES and (job.ts is None or job.ts.at_rest) and not job._gun_on:
+        elif st in AT_REST_STATES and (job is None or (job.at_rest and not job.gun_on)):
             self.exit_now = True
         if time.monotonic() - self._stop_since > STOP_TIMEOUT_S:
             log.error("the arm did not come to rest within %g s of %s: leaving", STOP_TIMEOUT_S,

@@ -32,8 +32,10 @@ from typing import Any
 import numpy as np
 
 from ductpaint.cell import CellConfig
-from ductpaint.streamer.job import Command, Inputs, Job, Outputs, Reply, Sample, state_dict
+from ductpaint.streamer.interface import Command, Hardware, Inputs, Outputs, Reply, send_request
+from ductpaint.streamer.job import Job
 from ductpaint.streamer.mailbox import CommandPort, Mailbox, Outbox
+from ductpaint.streamer.snapshot import Sample, state_dict
 
 SNAPSHOT_PERIOD_S = 0.04  # 25 Hz state
 TRACE_PERIOD_S = 0.2  # the run record's decimated state trace
@@ -115,7 +117,7 @@ def fault_text(d: dict[str, str]) -> str:
 class Cycle:
     """Runs a :class:`Job` against the drivers on a clock."""
 
-    def __init__(self, cell: CellConfig, drivers: Any, job: Job, clock: Any, port: CommandPort,
+    def __init__(self, cell: CellConfig, drivers: Hardware, job: Job, clock: Any, port: CommandPort,
                  mailbox: Mailbox, outbox: Outbox, sim: Any = None, overrun_limit: int = OVERRUN_LIMIT,
                  script: Callable[[Job, float], list[Command]] | None = None) -> None:
         self.cell, self.drv, self.job, self.clock, self.sim = cell, drivers, job, clock, sim
@@ -198,10 +200,7 @@ class Cycle:
         failed = []
         for req, joints in out.requests:
             try:
-                if req == "quick_stop":
-                    self.drv.quick_stop(joints=list(joints) if joints else None)
-                else:
-                    getattr(self.drv, req)()
+                send_request(self.drv, req, joints)
             except Exception as exc:
                 failed.append(f"{req} request failed: {fault_text(self._raise(f'{req} request', exc))}")
         try:

@@ -18,11 +18,11 @@ import threading
 from collections import deque
 from typing import Any
 
-from ductpaint.streamer.job import Command, Reply
+from ductpaint.streamer.interface import STOP_VERBS, Command, Reply
 
 MAX_QUEUED = 32
 MAX_PER_CYCLE = 4
-STOP_LANE = ("stop", "pause", "retract")
+STOP_LANE = STOP_VERBS
 
 
 class Mailbox:

@@ -11,7 +11,8 @@ from ductpaint.cell import load_cell
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.runner import Streamer
 from ductpaint.service.sim_rig import boot_sim
-from ductpaint.streamer.job import Command, prepare_plan
+from ductpaint.streamer.interface import Command
+from ductpaint.streamer.prepared import prepare_plan
 
 
 def _run(cell, plan, script, until, initial=None, restore=None, max_s=120.0):
@@ -24,7 +25,7 @@ def _run(cell, plan, script, until, initial=None, restore=None, max_s=120.0):
             st.job.restore(prepare_plan(plan, rig.cell), *restore)
 
         def watch(job):
-            trace.append((job.state, job.ts.state.s if job.ts else 0.0, job._gun_on))
+            trace.append((job.state, job.ts.state.s if job.ts else 0.0, job.gun_on))
             return until(job)
 
         st.run(watch, max_job_s=max_s)

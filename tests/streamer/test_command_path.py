@@ -11,7 +11,7 @@ import pytest
 
 from ductpaint.service import zenoh_io
 from ductpaint.service.zenoh_io import parse_payload, plan_path, verb_of
-from ductpaint.streamer.job import VERBS
+from ductpaint.streamer.interface import VERBS
 
 
 def _get(live, key: str, payload: str | bytes | None = None, timeout: float = 10.0) -> dict:

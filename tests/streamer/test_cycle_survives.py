@@ -14,7 +14,7 @@ from ductpaint.service.runrecord import RunRecord
 from ductpaint.service.script import ScriptFeed
 from ductpaint.service.sim_rig import boot_sim
 from ductpaint.streamer.cycle import snapshot_dict
-from ductpaint.streamer.job import prepare_plan
+from ductpaint.streamer.prepared import prepare_plan
 from tests.streamer.conftest import decode_log, quantum
 
 HB_ID = 0x77F
@@ -49,7 +49,7 @@ class Faulty:
 
 
 def painting(job) -> bool:
-    return job.state == "running" and job._gun_on and job.ts.state.s > 1.5
+    return job.state == "running" and job.gun_on and job.ts.state.s > 1.5
 
 
 def run_with(cell, plan, tmp_path, arm, stage: str, extra_cycles: int = 150, wrap=None, until=None):

@@ -114,7 +114,7 @@ def test_overrun_streak_is_a_fault(cell, short_plan, tmp_path):
     from ductpaint.service.runner import Streamer
     from ductpaint.service.script import ScriptFeed
     from ductpaint.service.sim_rig import boot_sim
-    from ductpaint.streamer.job import prepare_plan
+    from ductpaint.streamer.prepared import prepare_plan
 
     _, plan = short_plan
     rig = boot_sim(cell, realtime=True)
@@ -170,7 +170,7 @@ def test_a_failing_drive_request_still_syncs_and_faults_the_job(cell, short_plan
     from ductpaint.service.runner import Streamer
     from ductpaint.service.script import ScriptFeed
     from ductpaint.service.sim_rig import boot_sim
-    from ductpaint.streamer.job import prepare_plan
+    from ductpaint.streamer.prepared import prepare_plan
 
     class RefusingEnable:
         """The real drivers, except that enable() raises."""

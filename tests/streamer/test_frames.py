@@ -11,7 +11,7 @@ from ductpaint.service.runner import END_STATES, Streamer
 from ductpaint.service.runrecord import RunRecord
 from ductpaint.service.script import ScriptFeed, parse_script
 from ductpaint.service.sim_rig import boot_sim
-from ductpaint.streamer.job import prepare_plan
+from ductpaint.streamer.prepared import prepare_plan
 from tests.streamer.conftest import check_log, decode_log, quantum
 
 # pause in ring 0, resume, slow to 50 %, speed up to 120 %, stop, retract to the entry

@@ -9,7 +9,9 @@ import pytest
 
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.streamer.gun import GunTiming
-from ductpaint.streamer.job import Command, Inputs, Job, prepare_plan
+from ductpaint.streamer.interface import Command, Inputs
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.prepared import prepare_plan
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ductpaint.plans.synthetic import synthetic_plan
-from ductpaint.streamer.job import STATES, VERBS, Command, Inputs, Job, prepare_plan
+from ductpaint.streamer.interface import VERBS, Command, Inputs, State
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.prepared import prepare_plan
 
 
 @dataclass
@@ -143,7 +145,7 @@ def test_a_whole_job_passes_every_working_state(cell, plan):
     assert h.cmd("start").ok
     h.run_until("done")
     seen = {e["state"] for o in h.outs for e in o.events if e["kind"] == "state"}
-    assert seen >= set(STATES) - {"fault", "idle", "rewinding"}  # rewinding: only after a restore (service)
+    assert seen >= set(State) - {"fault", "idle", "rewinding"}  # rewinding: only after a restore (service)
 
 
 def test_a_fault_closes_the_gun_at_once_and_stops_along_the_path(cell, plan):
@@ -207,7 +209,7 @@ def test_any_command_sequence_keeps_the_machine_consistent(cell, plan, verbs, ga
             assert r.state == before or h.job.state == before
         for _ in range(gap // 40):
             out = h.step()
-        assert h.job.state in STATES
+        assert h.job.state in set(State)
         if h.job.state not in ("running", "pausing", "resuming", "stopping"):
             assert not out.gun_on
         assert (out.positions >= lo - 1e-12).all() and (out.positions <= hi + 1e-12).all()

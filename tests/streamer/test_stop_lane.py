@@ -11,7 +11,7 @@ import time
 import zenoh
 
 from ductpaint.service.zenoh_io import SESSION_BURST, RateLimit
-from ductpaint.streamer.job import Command
+from ductpaint.streamer.interface import Command
 from ductpaint.streamer.mailbox import MAX_QUEUED, CommandPort
 
 
@@ -146,7 +146,7 @@ def test_the_stop_lane_is_never_full_and_goes_first():
 
 
 def _reply(c: Command):
-    from ductpaint.streamer.job import Reply
+    from ductpaint.streamer.interface import Reply
 
     return Reply(c.token, True, "stopping", None)
 

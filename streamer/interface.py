@@ -1,0 +1,198 @@
+"""What crosses the real-time core's seams: the job's vocabulary and plain data, and what the cycle needs from
+the drivers.
+
+- Enums for the job's states, the operator's verbs, the requests the job makes of the drives and the kinds of
+  event it reports. They are ``StrEnum``: each member *is* its string, so the JSON on Zenoh and in the run
+  records is unchanged, and a client compares ``state == "running"`` as before.
+- ``Command``/``Reply``/``Inputs``/``Outputs``: one cycle's input and output of :meth:`Job.update` (plain data
+  in, plain data out, as Ruckig's ``update(input, output)``).
+- ``Hardware``: the ``typing.Protocol`` for the drivers as the cycle uses them (read → update → write → sync,
+  the requests, the lifecycle). ``ductpaint.drivers.Drivers`` satisfies it, on a real bus or on the simulated
+  cell's virtual bus alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+if TYPE_CHECKING:  # annotations only: the CLI's `cmd` reads the verbs without loading numpy
+    import numpy as np
+
+
+class State(StrEnum):
+    IDLE = "idle"
+    ENABLING = "enabling"
+    READY = "ready"
+    APPROACH = "approach"
+    RUNNING = "running"
+    PAUSING = "pausing"
+    PAUSED = "paused"
+    RESUMING = "resuming"
+    STOPPING = "stopping"
+    STOPPED = "stopped"
+    RETRACTING = "retracting"
+    REWINDING = "rewinding"
+    DONE = "done"
+    FAULT = "fault"
+
+
+class Verb(StrEnum):
+    ENABLE = "enable"
+    DISABLE = "disable"
+    LOAD = "load"
+    START = "start"
+    PAUSE = "pause"
+    RESUME = "resume"
+    STOP = "stop"
+    RETRACT = "retract"
+    SPEED = "speed"
+    RESET = "reset"
+    STATUS = "status"
+
+
+VERBS = tuple(Verb)
+# the verbs that stop the arm: a lane of their own on the command path, never refused as busy
+STOP_VERBS = (Verb.STOP, Verb.PAUSE, Verb.RETRACT)
+
+
+class Request(StrEnum):
+    """What the job asks of the drives this cycle (with the joints it concerns, or all)."""
+
+    ENABLE = "enable"
+    DISABLE = "disable"
+    QUICK_STOP = "quick_stop"
+    FAULT_RESET = "fault_reset"
+
+
+class EventKind(StrEnum):
+    """The ``kind`` of every event the job reports (…/event and events.jsonl)."""
+
+    STATE = "state"
+    COMMAND = "command"
+    PLAN = "plan"
+    JOB = "job"
+    REWIND = "rewind"
+    REJOIN = "rejoin"
+    SPEED = "speed"
+    FAULT = "fault"
+    DRIVE = "drive"
+    GUN = "gun"
+    RING_START = "ring_start"
+    RING_DONE = "ring_done"
+    RING_INCOMPLETE = "ring_incomplete"
+    LIMIT = "limit"
+
+
+@dataclass(frozen=True)
+class Command:
+    verb: str  # a Verb; any other string is refused by the job with the list of verbs
+    args: dict[str, Any] = field(default_factory=dict)
+    token: int = 0  # routes the reply back to whoever asked
+
+
+@dataclass(frozen=True)
+class Reply:
+    token: int
+    ok: bool
+    state: State
+    error: str | None
+    extra: dict[str, Any] | None = None
+
+
+class DriveEventLike(Protocol):
+    """A drive event as the job reads it (``ductpaint.drivers.DriveEvent``)."""
+
+    node: int | None
+    joint: str | None
+    kind: str
+    text: str
+
+
+@dataclass
+class Inputs:
+    """One cycle's input: time [s], feedback from the drives, commands, the cycle's own health."""
+
+    t: float
+    positions: np.ndarray | None = None  # actual joint positions (SI); None before the first feedback
+    following_error: np.ndarray | None = None
+    enabled: bool = False
+    faulted: bool = False
+    drive_events: Sequence[DriveEventLike] = ()
+    commands: Sequence[Command] = ()
+    cycle_fault: str | None = None  # overrun streak, bus error: set by the cycle
+    job_error: str | None = None  # an earlier update raised (the cycle held the last setpoints): set by the cycle
+
+
+@dataclass
+class Outputs:
+    positions: np.ndarray
+    gun_on: bool
+    flux_l_min: float
+    requests: list[tuple[Request, tuple[str, ...] | None]]  # (Request.ENABLE, None), (QUICK_STOP, ("j4",)), …
+    replies: list[Reply]
+    events: list[dict[str, Any]]
+
+
+class Refused(Exception):
+    """A command that does not fit: the reason goes back in the reply."""
+
+
+class FeedbackLike(Protocol):
+    """What :meth:`Hardware.read` returns (``ductpaint.drivers.Feedback``)."""
+
+    positions: np.ndarray
+    following_error: np.ndarray
+    enabled: bool
+    faulted: bool
+    events: Sequence[DriveEventLike]
+
+
+@runtime_checkable
+class Hardware(Protocol):
+    """The drivers as the cycle needs them: ros2_control's hardware interface, in CANopen terms.
+
+    Lifecycle: ``boot`` configures every node (NMT, SDO configuration read back, PDO mapping) and starts the
+    cycle's traffic; ``enable``/``disable`` activate and deactivate the axes (CiA 402 operation enabled / switched
+    on); ``close`` releases the bus. Each cycle: ``read`` the feedback that arrived since the last SYNC, the job
+    updates, ``write`` the setpoints and the gun output, ``sync``. ``quick_stop`` and ``fault_reset`` are the
+    job's other requests.
+    """
+
+    def boot(self, timeout_s: float = ...) -> Any: ...
+
+    def read(self, now_s: float) -> FeedbackLike: ...
+
+    def write(self, positions: np.ndarray, gun_on: bool, flux_l_min: float) -> None: ...
+
+    def sync(self, now_s: float) -> None: ...
+
+    def enable(self, joints: Sequence[str] | None = None) -> None: ...
+
+    def disable(self, joints: Sequence[str] | None = None) -> None: ...
+
+    def quick_stop(self, joints: Sequence[str] | None = None) -> None: ...
+
+    def fault_reset(self) -> None: ...
+
+    @property
+    def positions(self) -> np.ndarray: ...
+
+    def close(self) -> None: ...
+
+
+def send_request(hw: Hardware, request: Request, joints: tuple[str, ...] | None) -> None:
+    """One of the job's requests to the drives: a method of the Protocol each, no dispatch by name."""
+    request = Request(request)  # ValueError for a request the drives do not have
+    if request is Request.ENABLE:
+        hw.enable(list(joints) if joints else None)
+    elif request is Request.DISABLE:
+        hw.disable(list(joints) if joints else None)
+    elif request is Request.QUICK_STOP:
+        hw.quick_stop(joints=list(joints) if joints else None)
+    elif request is Request.FAULT_RESET:
+        hw.fault_reset()
+    else:  # a member added to Request without a branch here
+        raise ValueError(f"no branch for request {request!r}")
