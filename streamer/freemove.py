@@ -48,6 +48,7 @@ class FreeMove:
         self.v = np.zeros(n)
         self.a = np.zeros(n)
         self.finished = True
+        self._checked = False
         self.duration_s = 0.0
         self._k = 0
 
@@ -83,6 +84,7 @@ class FreeMove:
                         f"free move: joint {name} would reach {over:.6g} on the way, outside its limits "
                         f"[{lo:g}, {hi:g}]: not started")
         self._traj = traj
+        self._checked = target is not None
         self.q, self.v, self.a = np.array(q, float), np.array(v, float), np.array(a, float)
         self.finished = False
         self.duration_s = float(traj.duration)
@@ -96,11 +98,18 @@ class FreeMove:
         t = self._k * self.period_s
         if t >= self.duration_s:
             q, _, _ = self._traj.at_time(self.duration_s)
-            self.q = np.array(q)
+            self.q = self._within(q)
             self.v[:] = 0.0
             self.a[:] = 0.0
             self.finished = True
             return self.q
         q, v, a = self._traj.at_time(t)
-        self.q, self.v, self.a = np.array(q), np.array(v), np.array(a)
+        self.q, self.v, self.a = self._within(q), np.array(v), np.array(a)
         return self.q
+
+    def _within(self, q: list[float]) -> np.ndarray:
+        """A checked move's sample, held within the limits: its extrema were within LIMIT_TOL of them, but a
+        sample of a move that ends at a limit can lie a rounding error beyond (found by the property test),
+        which the job's limit guard would fault. A brake is not held: beyond a limit it is the guard's."""
+        x = np.array(q)
+        return np.clip(x, self.q_min, self.q_max) if self._checked else x

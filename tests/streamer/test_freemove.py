@@ -76,6 +76,24 @@ def test_a_free_move_that_starts_stays_within_the_limits(cell, data):
     assert free.finished and np.allclose(free.q, target, atol=1e-9)
 
 
+def test_a_move_that_ends_at_the_limits_never_samples_beyond_them(cell):
+    """Found by the property test above: from the top of j1 and every other joint at its lower limit, moving up
+    at half speed, to the lower limits. Ruckig's samples of that move lay up to a few 1e-9 beyond the limits,
+    which the job's limit guard faults; a checked move's samples are held within them."""
+    lo, hi = _limits(cell)
+    vmax = np.array([j.velocity_max for j in cell.joints])
+    q = lo.copy()
+    q[0] = hi[0]
+    v = np.full(len(lo), 0.5) * vmax
+    v[0], v[8] = -0.5 * vmax[0], 0.25 * vmax[8]
+    free = FreeMove(cell, cell.period_s)
+    free.start(q, v, np.zeros(len(q)), lo)
+    while not free.finished:
+        x = free.step()
+        assert (x >= lo).all() and (x <= hi).all()
+    assert np.allclose(free.q, lo, atol=1e-9)
+
+
 def test_start_of_a_plan_outside_the_limits_is_refused_and_changes_nothing(cell, plan):
     """The plan starts where the cell does not allow: start is refused naming the joint; still ready."""
     j1 = cell.joints[0]
