@@ -50,6 +50,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run_dir", help="a job's run folder (with state.jsonl, events.jsonl, journal.jsonl)")
     p.add_argument("--out", metavar="DIR", help="where to write the figures (default: RUN_DIR/report)")
     p.add_argument("--json", action="store_true", help="print one JSON object (files and figures)")
+    p.add_argument("--mcap", metavar="OUT.mcap", help="write the record as an MCAP file instead of the figures "
+                   "(for Foxglove, PlotJuggler; see docs/service.md)")
     p.set_defaults(func=run)
 
 
@@ -204,6 +206,8 @@ def load_record(folder: Path) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     folder = Path(args.run_dir)
+    if args.mcap:
+        return _mcap(folder, Path(args.mcap), args.json)
     rec = load_record(folder)
     out = Path(args.out) if args.out else folder / "report"
     try:
@@ -238,6 +242,28 @@ def run(args: argparse.Namespace) -> int:
             print(f"skipped {line}")
         if len(skipped) > SKIPPED_SHOWN:
             print(f"skipped {len(skipped) - SKIPPED_SHOWN} more lines (--json lists them all)")
+    return 0
+
+
+def _mcap(folder: Path, out: Path, as_json: bool) -> int:
+    from ductpaint.service.mcaprecord import NotARunRecord, write_mcap
+
+    try:
+        result = write_mcap(folder, out)
+    except NotARunRecord as exc:
+        raise UsageError(f"report: {exc}") from None
+    if as_json:
+        emit_json({"ok": True, **result})
+        return 0
+    print(result["file"])
+    for topic, n in result["channels"].items():
+        print(f"{topic}: {n} messages")
+    for line in result["notes"]:
+        print(f"note: {line}")
+    for line in result["skipped"][:SKIPPED_SHOWN]:
+        print(f"skipped {line}")
+    if len(result["skipped"]) > SKIPPED_SHOWN:
+        print(f"skipped {len(result['skipped']) - SKIPPED_SHOWN} more lines (--json lists them all)")
     return 0
 
 
