@@ -32,7 +32,7 @@ COMMANDS = {
     "run": "the cell service: streamer, Zenoh interface, run records (systemd unit)",
     "cmd": "send a command to the cell service (enable, load PLAN, start, ...)",
     "monitor": "live view of the cell service (survives its restarts)",
-    "report": "PNG figures of a job's run record (positions, errors, speed, gun, cycle)",
+    "report": "PNG figures of a job's run record (positions, errors, speed, gun, cycle), or an MCAP file",
     "credentials": "write the Zenoh user dictionary and access-control configuration",
 }
 

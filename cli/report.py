@@ -1,5 +1,7 @@
 """``ductpaint report RUN_DIR [--out DIR] [--json]``: figures of one job's run record, as PNG files.
 
+With ``--mcap OUT.mcap`` it writes the record as an MCAP file instead (:mod:`ductpaint.service.mcaprecord`).
+
 From the record's ``state.jsonl`` (the decimated state trace), ``events.jsonl``, ``cycles.npz`` and the plan
 named in its journal:
 
