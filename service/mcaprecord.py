@@ -54,7 +54,7 @@ from ductpaint.streamer.cycle import TRACE_PERIOD_S
 TOPICS = ("/ductpaint/state", "/ductpaint/events", "/ductpaint/joints", "/ductpaint/gun", "/ductpaint/can",
           "/ductpaint/plan")
 BOUND = 1e7  # no time (s) or position (m | rad) in a record is this large: damage, not data (as the report)
-CAN_STAMP_MAX = 1e11  # seconds since the epoch (year 5138): a larger candump stamp is damage
+EPOCH_MAX_S = 1e10  # seconds since the epoch (year 2286; MCAP's unsigned 64-bit ns end in 2554): later is damage
 _NS = 1_000_000_000
 
 
@@ -126,7 +126,7 @@ def can_frames(file: BinaryIO, skipped: list[str]) -> Iterator[can.Message]:
     while True:
         try:
             for msg in can.CanutilsLogReader(lines):
-                if not (math.isfinite(msg.timestamp) and 0 <= msg.timestamp <= CAN_STAMP_MAX):
+                if not (math.isfinite(msg.timestamp) and 0 <= msg.timestamp <= EPOCH_MAX_S):
                     skipped.append(f"can.log:{lines.n}: time stamp {msg.timestamp!r} is not a time")
                     continue
                 yield msg
@@ -223,8 +223,8 @@ def _start_ns(header: dict[str, Any], notes: list[str]) -> int:
     started = header.get("started")
     try:
         when = _dt.datetime.fromisoformat(started)
-        if when.tzinfo is None:
-            raise ValueError("no time zone")
+        if when.tzinfo is None or not 0 <= when.timestamp() <= EPOCH_MAX_S:
+            raise ValueError("no time zone, or not a time of this record")
         return int(when.timestamp()) * _NS
     except (TypeError, ValueError, OverflowError, OSError):
         notes.append("the journal header has no usable start time: job time is logged from the epoch")

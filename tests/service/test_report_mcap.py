@@ -22,7 +22,7 @@ from ductpaint.plans.planfile import load_plan
 from ductpaint.plans.planwrite import save_plan
 from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.mcaprecord import TOPICS
-from ductpaint.service.runrecord import JOURNAL, read_journal
+from ductpaint.service.runrecord import JOURNAL, journal_line, read_journal
 from tests.fuzz.records import FILES, HOWS, damage_record
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -159,6 +159,23 @@ def test_a_damaged_record_gives_what_could_be_read_and_names_the_rest(small_reco
 
     rc, o, _ = _mcap(capsys, folder, out)  # and the text output says so
     assert rc == 0 and "skipped can.log:6: not a candump line" in " ".join(o.splitlines())
+
+
+def test_times_outside_what_mcap_can_hold_are_damage(small_record, tmp_path, capsys):
+    folder = tmp_path / "run"
+    shutil.copytree(small_record, folder)
+    records = read_journal(folder / JOURNAL)
+    records[0]["started"] = "9999-12-31T23:59:59+00:00"  # past MCAP's unsigned 64-bit nanoseconds (2554)
+    (folder / JOURNAL).write_text("".join(journal_line(r) for r in records))
+    lines = (folder / "can.log").read_bytes().split(b"\n")
+    (folder / "can.log").write_bytes(b"\n".join([*lines[:2], b"(99999999999.000000) can0 080# T", *lines[2:]]))
+    rc, o, err = _mcap(capsys, folder, tmp_path / "run.mcap", "--json")
+    assert rc == 0, err
+    result = json.loads(o)
+    assert result["skipped"] == ["can.log:3: time stamp 99999999999.0 is not a time"]
+    assert result["notes"] == ["the journal header has no usable start time: job time is logged from the epoch"]
+    _, messages, _ = _read(tmp_path / "run.mcap")
+    assert [t for t, _ in messages["/ductpaint/state"]] == [round(s["t"] * 1e9) for s in _lines(folder / "state.jsonl")]
 
 
 @given(name=st.sampled_from((*FILES, "can.log")), how=st.sampled_from(HOWS), pos=st.integers(0, 10**6),
