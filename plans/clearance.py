@@ -94,24 +94,49 @@ class Clearance:
         self.queries = 0
 
     def _bounds(self, pts: np.ndarray, s: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """Lower bounds of each capsule's wall distance; +inf for capsules wholly outside the duct's length."""
+        """Lower bounds (N, m) of each capsule's wall distance from its axis points (N·3m, 3) and their stations
+        and centres; +inf for capsules wholly outside the duct's length."""
         rho = np.linalg.norm(pts - c, axis=1)
         L = self.centreline.length_m
         r = np.interp(np.clip(s, 0.0, L), self._rs, self._rmin)
         b = (r - rho).reshape(-1, 3)
         sr = s.reshape(-1, 3)
         b = np.where((sr < -self.reach_m) | (sr > L + self.reach_m), np.inf, b)
-        return b.min(axis=1) - self._radii
+        return b.min(axis=1).reshape(-1, len(self._caps)) - self._radii
 
-    def distance(self, index: int, pose, s_lo: float, s_hi: float) -> float:
-        """coal distance [m] of capsule ``index`` at ``pose`` (pinocchio SE3) to the wall near it.
+    def _geometry(self, Q: np.ndarray, chunk: int = 8) -> tuple[np.ndarray, ...]:
+        """Per configuration (rows of Q): capsule frames (N, m, 4, 4), axis segments (N, m, 2, 3), axis points
+        (N, 3m, 3: ends and middle), their stations (N, 3m) and the capsules' lower bounds (N, m).
+
+        The stations and bounds of ``chunk`` configurations are found in one vectorised step (per configuration
+        they cost more than the few coal queries the bounds leave; larger chunks fall out of the cache).
+        """
+        r = self.robot
+        n, m = len(Q), len(self._caps)
+        F = np.empty((n, m, 4, 4))
+        for k in range(n):
+            r.update(Q[k])
+            F[k] = r.capsule_frames()
+        seg = r.capsule_segments(frames=F)
+        pts = np.concatenate([seg, seg.mean(axis=2, keepdims=True)], axis=2).reshape(n, 3 * m, 3)
+        s = np.empty((n, 3 * m))
+        bounds = np.empty((n, m))
+        for a in range(0, n, chunk):
+            flat = pts[a:a + chunk].reshape(-1, 3)
+            sk, ck, _ = self.centreline.project(flat, normals=False)
+            s[a:a + chunk] = sk.reshape(-1, 3 * m)
+            bounds[a:a + chunk] = self._bounds(flat, sk, ck)
+        return F, seg, pts, s, bounds
+
+    def distance(self, index: int, pose: np.ndarray, s_lo: float, s_hi: float) -> float:
+        """coal distance [m] of capsule ``index`` at ``pose`` (4 x 4, duct frame) to the wall near it.
 
         First the pieces its station range [s_lo, s_hi] overlaps; then those within 1.25 times the distance
         found (the nearest wall point is no farther along the duct than that, up to the bend's compression
         of the stations on the inner wall), at most ``reach_m``.
         """
         lo, hi = self._piece_lo, self._piece_hi
-        tf = coal.Transform3s(pose.rotation, pose.translation)
+        tf = coal.Transform3s(pose[:3, :3], pose[:3, 3])
         done = np.zeros(len(self.pieces), dtype=bool)
         best = math.inf
         reach = 0.0
@@ -127,17 +152,15 @@ class Clearance:
             reach = min(self.reach_m, 1.25 * best + 0.02) if math.isfinite(best) else self.reach_m
         return best
 
-    def _measure(self, seg: np.ndarray, poses: list, all_links: bool, memory: dict | None = None
-                 ) -> tuple[float, int, np.ndarray, np.ndarray]:
-        """Least distance and its capsule, per-capsule distances, and the axis points (3 per capsule).
+    def _measure(self, seg: np.ndarray, poses: np.ndarray, s: np.ndarray, bounds: np.ndarray, all_links: bool,
+                 memory: dict | None = None) -> tuple[float, int, np.ndarray]:
+        """Least distance and its capsule, and per-capsule distances, of one configuration (from
+        :meth:`_geometry`).
 
         ``memory`` carries each capsule's last measured distance and axis from one configuration to the
         next: a rigid segment's points move no more than its end points do, so the last distance minus that
         motion is a second lower bound, and a capsule far from the wall is not measured again for a while.
         """
-        pts = np.concatenate([seg, seg.mean(axis=1, keepdims=True)], axis=1).reshape(-1, 3)
-        s, c, _, _, _ = self.centreline.project(pts)
-        bounds = self._bounds(pts, s, c)
         if memory is not None and "d" in memory:
             moved = np.linalg.norm(seg - memory["seg"], axis=2).max(axis=1)
             bounds = np.maximum(bounds, memory["d"] - moved)
@@ -158,7 +181,7 @@ class Clearance:
             fresh = np.isfinite(dist)
             memory["d"][fresh] = dist[fresh]
             memory["seg"][fresh] = seg[fresh]
-        return best, who, dist, pts
+        return best, who, dist
 
     def _outside(self, pts: np.ndarray) -> np.ndarray:
         """Capsule index of the first axis point outside the duct per configuration (−1: all inside).
@@ -182,10 +205,9 @@ class Clearance:
         Per-capsule distances are exact for the measured capsules and ``inf`` for those skipped by the bound
         (all are measured with ``all_links``). A capsule outside the duct counts as clearance 0.
         """
-        r = self.robot
-        r.update(q)
-        best, who, dist, pts = self._measure(r.capsule_segments(), r.capsule_poses(), all_links)
-        outside = int(self._outside(pts[None])[0])
+        F, seg, pts, s, bounds = self._geometry(np.asarray(q, float)[None])
+        best, who, dist = self._measure(seg[0], F[0], s[0], bounds[0], all_links)
+        outside = int(self._outside(pts)[0])
         if outside >= 0:
             best, who = 0.0, outside
         return best, who, outside, dist
@@ -196,14 +218,11 @@ class Clearance:
         t0 = time.perf_counter()
         mins = np.empty(n)
         link = np.empty(n, dtype=np.int64)
-        allpts = np.empty((n, 3 * len(self._caps), 3))
         q0 = self.queries
-        r = self.robot
+        F, seg, allpts, s, bounds = self._geometry(Q)
         memory: dict = {}
         for k in range(n):
-            r.update(Q[k])
-            mins[k], link[k], _, allpts[k] = self._measure(r.capsule_segments(), r.capsule_poses(), False,
-                                                           memory)
+            mins[k], link[k], _ = self._measure(seg[k], F[k], s[k], bounds[k], False, memory)
         out = self._outside(allpts)
         hit = out >= 0
         mins[hit] = 0.0

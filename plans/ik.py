@@ -86,6 +86,11 @@ class TrackResult:
     G: np.ndarray  # (N,) eq. 25 at the solution
 
 
+def _norm(v: np.ndarray) -> float:
+    """|v| of a short vector (np.linalg.norm's checks cost more than the sum, per IK step)."""
+    return math.sqrt(float(v @ v))
+
+
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.array([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
 
@@ -94,14 +99,14 @@ def _perp_basis(a: np.ndarray) -> np.ndarray:
     """Two unit vectors across ``a`` (rows)."""
     h = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     u = _cross(a, h)
-    u /= np.linalg.norm(u)
+    u /= _norm(u)
     return np.array([u, _cross(a, u)])
 
 
 def axis_error(a: np.ndarray, a_d: np.ndarray) -> np.ndarray:
     """Rotation vector (world) that turns axis ``a`` onto ``a_d`` along the shortest arc [rad]."""
     c = _cross(a, a_d)
-    s = np.linalg.norm(c)
+    s = _norm(c)
     ang = math.atan2(s, float(np.dot(a, a_d)))
     if s < 1e-12:
         if ang < 1.0:
@@ -113,7 +118,7 @@ def axis_error(a: np.ndarray, a_d: np.ndarray) -> np.ndarray:
 def roll_error(a: np.ndarray, x: np.ndarray, x_d: np.ndarray) -> float:
     """Angle [rad] about ``a`` from the pattern axis ``x`` to the planned one ``x_d`` (projected across a)."""
     xd = x_d - np.dot(x_d, a) * a
-    n = np.linalg.norm(xd)
+    n = _norm(xd)
     if n < 1e-9:
         return 0.0
     xd /= n
@@ -154,7 +159,7 @@ class IKSolver:
         xi1 = np.concatenate([ep, B @ ea])
         J2 = (a @ J[3:])[None, :]
         xi2 = roll_error(a, x, target.x) if target.x is not None else 0.0
-        return J1, xi1, np.linalg.norm(ep), float(np.linalg.norm(ea)), J2, xi2
+        return J1, xi1, _norm(ep), _norm(ea), J2, xi2
 
     def _pinv(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Damped pseudo-inverse (n x m) and the exact null-space basis complement (rows of Vᵀ in range)."""
@@ -180,10 +185,9 @@ class IKSolver:
         u = (q - self._mid) / self._half
         c = self._centring
         g0 = c * u / self._half  # weak pull to mid-range: shares motions G is blind to
-        H0 = np.diag(c / self._half**2)
         over = np.maximum(np.abs(q - self._mid) - (1.0 - self.s.limit_margin) * self._half, 0.0)
         g = g0 + k * over**3 * np.sign(q - self._mid)
-        H = H0 + np.diag(3.0 * k * over**2)
+        H = np.diag(c / self._half**2 + 3.0 * k * over**2)
         lim = self.robot.hose_limit_rad
         tw = self.robot.hose_twist(q)
         over = abs(tw) - (lim - self.s.hose_margin_rad)
@@ -197,10 +201,11 @@ class IKSolver:
         """Gradient and Gauss-Newton Hessian of the null-space objective of the mode (without barriers)."""
         mode = self.s.mode
         if mode == "intertwining":
-            pts = self.robot.keypoints()
-            d, K = self.G.offsets(pts)
+            act = self.G.active  # key points of weight 0 (the boom's) add nothing to G, ∇G or its Hessian
+            pts = self.robot.keypoints()[act]
+            d, K = self.G.offsets(pts, act)
             Kd = np.einsum("kij,kj->ki", K, d)
-            J = self.robot.keypoint_jacobians(pts)
+            J = self.robot.keypoint_jacobians(pts, act)
             self.last_G = float(np.einsum("ki,ki->", d, Kd))
             grad = 2.0 * np.einsum("kin,ki->n", J, Kd)  # ∇G, eq. 25
             KJ = np.matmul(K, J)
@@ -278,7 +283,7 @@ class IKSolver:
                 e = r / math.sqrt(rn)
                 h = e.copy()
                 h[0] += math.copysign(1.0, e[0])
-                h /= np.linalg.norm(h)
+                h /= _norm(h)
                 Z = (Z - 2.0 * np.outer(Z @ h, h))[:, 1:]  # Householder: columns 2.. span r⊥
         # E of eq. 24: a step down H = G + barriers within what the tasks leave free. The paper's
         # −λ(I − J⁺J)∇G is this with the identity for ZᵀHZ; the Gauss-Newton metric makes λ a share of the
@@ -314,7 +319,7 @@ class IKSolver:
 
     def _errors(self, target: Target) -> tuple[float, float]:
         T = self.robot.data.oMf[self.robot.nozzle_id]
-        ep = float(np.linalg.norm(target.p - T.translation))
+        ep = _norm(target.p - T.translation)
         ea = math.acos(float(np.clip(np.dot(T.rotation[:, 2], target.a), -1.0, 1.0)))
         return ep, ea
 

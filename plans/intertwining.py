@@ -69,14 +69,17 @@ class Centreline:
         self._n = np.array([f[2] for f in fr], float)
         self._b = np.array([f[3] for f in fr], float)
         self._ct = np.einsum("mj,mj->m", self._c, self._t)
+        self._cc = np.einsum("mj,mj->m", self._c[:-1], self._c[:-1])
+        self._tab = np.column_stack([self._c, self._t, self._n, self._s])  # interpolated in one step
 
     def check(self, points: np.ndarray) -> float:
         """Largest difference [m] between this table's stations and ``duct.locate`` for points inside."""
         points = np.atleast_2d(points)
         return float(np.max(np.abs(self.locate(points) - np.asarray(self.duct.locate(points), float))))
 
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Station s (k,) of each point (k, 3) and the centre, tangent, normal, binormal there (k, 3) each.
+    def project(self, points: np.ndarray, normals: bool = True) -> tuple[np.ndarray, ...]:
+        """Station s (k,) of each point (k, 3) and the centre, tangent, normal, binormal there (k, 3) each;
+        without ``normals`` only s, c, t (the IK's and the clearance's hot paths need no more).
 
         Beyond the ends s is the signed distance along the end axis and the frame continues straight.
         """
@@ -87,7 +90,7 @@ class Centreline:
         rows = np.arange(k)
         if cross.any():
             # nearest crossing: squared distance to the station's centre (|p|² dropped: same per row)
-            d2 = -2.0 * (points @ self._c[:-1].T) + np.einsum("mj,mj->m", self._c[:-1], self._c[:-1])
+            d2 = self._cc - 2.0 * (points @ self._c[:-1].T)
             j = np.argmin(np.where(cross, d2, np.inf), axis=1)
             found = cross[rows, j]
         else:
@@ -99,22 +102,24 @@ class Centreline:
         after = ~found & ~before
         jj = np.where(after, len(self._s) - 2, j)
         u = np.where(after, 1.0, u)[:, None]
-        t = self._t[jj] * (1.0 - u) + self._t[jj + 1] * u
+        X = self._tab[jj] * (1.0 - u) + self._tab[jj + 1] * u
+        t = X[:, 3:6]
         t /= np.linalg.norm(t, axis=1, keepdims=True)
-        n = self._n[jj] * (1.0 - u) + self._n[jj + 1] * u
+        ext = np.where(before, g[:, 0], np.where(after, g[:, -1], 0.0))  # beyond an end: along its axis
+        c = X[:, 0:3] + ext[:, None] * t
+        s = X[:, 9] + ext
+        if not normals:
+            return s, c, t
+        n = X[:, 6:9]
         n -= np.einsum("kj,kj->k", n, t)[:, None] * t
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         b = np.column_stack([t[:, 1] * n[:, 2] - t[:, 2] * n[:, 1], t[:, 2] * n[:, 0] - t[:, 0] * n[:, 2],
                              t[:, 0] * n[:, 1] - t[:, 1] * n[:, 0]])
-        c = self._c[jj] * (1.0 - u) + self._c[jj + 1] * u
-        s = self._s[jj] + u[:, 0] * (self._s[jj + 1] - self._s[jj])
-        ext = np.where(before, g[:, 0], np.where(after, g[:, -1], 0.0))  # beyond an end: along its axis
-        c = c + ext[:, None] * t
-        return s + ext, c, t, n, b
+        return s, c, t, n, b
 
     def locate(self, points: np.ndarray) -> np.ndarray:
         """Station s [m] of each point (k, 3); beyond the ends, the signed distance along the end axis."""
-        return self.project(points)[0]
+        return self.project(points, normals=False)[0]
 
     def frames(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Centre, tangent, normal, binormal (each (k, 3)) at stations ``s`` (extended beyond the ends)."""
@@ -149,14 +154,22 @@ class Intertwining:
         self.point_weights = np.asarray(point_weights, float)
         if self.point_weights.shape != (k,):
             raise ValueError(f"point_weights: expected {k} values, got {self.point_weights.shape}")
+        self.active = np.flatnonzero(self.point_weights != 0.0)  # the key points that G sees (the IK's subset)
 
-    def offsets(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """d_i = p_i − c_i (k, 3) and the weight matrices K_i (k, 3, 3) of eq. 25 for key points p_i."""
-        _, c, t, n, b = self.centreline.project(points)
+    def offsets(self, points: np.ndarray, index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """d_i = p_i − c_i (k, 3) and the weight matrices K_i (k, 3, 3) of eq. 25 for key points p_i (the
+        key points numbered ``index``, default all)."""
+        pw = self.point_weights if index is None else self.point_weights[index]
         w = self.weights
+        if w.k_y == w.k_z:  # t tᵀ + n nᵀ + b bᵀ = I: no need for n and b
+            _, c, t = self.centreline.project(points, normals=False)
+            K = w.k_y * np.eye(3) + (w.k_x - w.k_y) * t[:, :, None] * t[:, None, :]
+            K *= pw[:, None, None]
+            return points - c, K
+        _, c, t, n, b = self.centreline.project(points)
         K = (w.k_x * t[:, :, None] * t[:, None, :] + w.k_y * n[:, :, None] * n[:, None, :]
              + w.k_z * b[:, :, None] * b[:, None, :])
-        K *= self.point_weights[:, None, None]
+        K *= pw[:, None, None]
         return points - c, K
 
     def value(self, q: np.ndarray) -> float:

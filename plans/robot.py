@@ -95,6 +95,14 @@ class Robot:
         # which joints move each key point (the chain is serial: joints 1..j carry joint j)
         self._kp_support = np.array([[1.0 if v <= self.capsules[ci].joint else 0.0
                                       for v in range(1, model.nv + 1)] for ci in self.keypoint_link])
+        # the same points and the capsules as arrays in their joints' frames: read from the joint placements in
+        # one vectorised step (pinocchio's per-frame Python access is the IK's costliest part otherwise)
+        self._kp_joint = np.array([self.capsules[ci].joint for ci in self.keypoint_link])
+        self._kp_local = np.array([model.frames[i].placement.translation for i in self.keypoint_ids])
+        self._cap_joint = np.array([c.joint for c in self.capsules])
+        self._cap_local = np.array([c.placement.homogeneous for c in self.capsules])
+        self._half = np.array([c.half_length for c in self.capsules])
+        self._H: np.ndarray | None = None  # joint placements (njoints, 4, 4) at the last update, read lazily
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.velocity_max = model.velocityLimit.copy()
@@ -110,6 +118,13 @@ class Robot:
         else:
             pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
+        self._H = None
+
+    def _joint_placements(self) -> np.ndarray:
+        """(njoints, 4, 4) joint placements in the duct frame at the last :meth:`update`."""
+        if self._H is None:
+            self._H = np.array([M.homogeneous for M in self.data.oMi])
+        return self._H
 
     def nozzle(self, q: np.ndarray | None = None) -> pin.SE3:
         """The nozzle frame in the duct frame (after :meth:`update`, or at ``q``)."""
@@ -125,38 +140,39 @@ class Robot:
         """(k, 3) key points in the duct frame (after :meth:`update`, or at ``q``)."""
         if q is not None:
             self.update(q)
-        return np.array([self.data.oMf[i].translation for i in self.keypoint_ids])
+        H = self._joint_placements()[self._kp_joint]
+        return np.einsum("kij,kj->ki", H[:, :3, :3], self._kp_local) + H[:, :3, 3]
 
-    def keypoint_jacobians(self, points: np.ndarray | None = None) -> np.ndarray:
+    def keypoint_jacobians(self, points: np.ndarray | None = None, index: np.ndarray | None = None) -> np.ndarray:
         """(k, 3, n) translational Jacobians of the key points, after ``update(q, jacobians=True)``.
 
         From pinocchio's world-frame joint Jacobians (``data.J``, spatial velocities at the world origin):
         a point p on joint j moves with v = v_O + ω × p over the joints that carry j; the same as
-        ``getFrameJacobian(..., LOCAL_WORLD_ALIGNED)`` per frame (tested), in one vectorised step.
+        ``getFrameJacobian(..., LOCAL_WORLD_ALIGNED)`` per frame (tested), in one vectorised step. With
+        ``index``: of those key points only (``points`` then holds just them).
         """
         pts = self.keypoints() if points is None else points
+        support = self._kp_support if index is None else self._kp_support[index]
         J = self.data.J
         Jv, Jw = J[:3], J[3:]
         # ω × p for every column: −p × ω
         cross = np.stack([pts[:, 1, None] * Jw[2] - pts[:, 2, None] * Jw[1],
                           pts[:, 2, None] * Jw[0] - pts[:, 0, None] * Jw[2],
                           pts[:, 0, None] * Jw[1] - pts[:, 1, None] * Jw[0]], axis=1)  # p × ω (k, 3, n)
-        return (Jv[None] - cross) * self._kp_support[:, None, :]
+        return (Jv[None] - cross) * support[:, None, :]
 
-    def capsule_poses(self) -> list[pin.SE3]:
-        """Each capsule's frame in the duct frame (z along its axis), after :meth:`update`."""
-        return [self.data.oMi[c.joint] * c.placement for c in self.capsules]
+    def capsule_frames(self) -> np.ndarray:
+        """(m, 4, 4) each capsule's frame in the duct frame (z along its axis), after :meth:`update`."""
+        return np.matmul(self._joint_placements()[self._cap_joint], self._cap_local)
 
-    def capsule_segments(self, q: np.ndarray | None = None) -> np.ndarray:
-        """(m, 2, 3) end points of every capsule axis in the duct frame."""
+    def capsule_segments(self, q: np.ndarray | None = None, frames: np.ndarray | None = None) -> np.ndarray:
+        """(m, 2, 3) end points of every capsule axis in the duct frame; from ``frames`` (…, m, 4, 4), as
+        :meth:`capsule_frames` gives them (of one or many configurations), (…, m, 2, 3)."""
         if q is not None:
             self.update(q)
-        out = np.empty((len(self.capsules), 2, 3))
-        for i, (c, pose) in enumerate(zip(self.capsules, self.capsule_poses(), strict=True)):
-            axis = pose.rotation[:, 2] * c.half_length
-            out[i, 0] = pose.translation - axis
-            out[i, 1] = pose.translation + axis
-        return out
+        F = self.capsule_frames() if frames is None else frames
+        axis = F[..., :3, 2] * self._half[:, None]
+        return np.stack([F[..., :3, 3] - axis, F[..., :3, 3] + axis], axis=-2)
 
     # --- limits -----------------------------------------------------------------------------------------
 

@@ -47,6 +47,21 @@ def test_gradient_of_G_matches_finite_differences(bend, weights):
         assert g0 == pytest.approx(G.value(q))
 
 
+@pytest.mark.parametrize("weights", [Weights(), Weights(1.0, 2.0, 0.5, boom=0.3)])
+def test_the_ik_objective_is_G_over_the_key_points_it_sees(bend, weights):
+    """The IK takes G's gradient over the weighted key points only: the same ∇G as over all of them."""
+    _, robot, cl = bend
+    G = Intertwining(robot, cl, weights)
+    ik = IKSolver(robot, G)
+    q = _inside_config(robot, np.random.default_rng(3))
+    g0, grad = G.value_and_gradient(q)
+    robot.update(q, jacobians=True)
+    go, Ho = ik._objective(q)
+    assert np.allclose(go, grad, atol=1e-12) and ik.last_G == pytest.approx(g0, abs=1e-12)
+    assert np.allclose(Ho, Ho.T) and np.linalg.eigvalsh(Ho).min() > -1e-12
+    assert len(G.active) == (len(robot.keypoint_ids) if weights.boom else len(robot.keypoint_ids) - 9)
+
+
 def test_null_space_motion_leaves_the_nozzle_pose_unchanged_to_first_order(bend):
     _, robot, cl = bend
     ik = IKSolver(robot, Intertwining(robot, cl))

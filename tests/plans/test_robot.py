@@ -122,3 +122,18 @@ def test_hose_limit_is_reported(robot):
     assert len(problems) == 1 and "hose" in problems[0] and "t = 1.000 s" in problems[0]
     q[2, 3] = 2.0  # j4 beyond 100°
     assert any("joint j4 at t = 2.000 s" in p for p in robot.limit_problems(q, t=np.array([0.0, 1.0, 2.0])))
+
+
+def test_vectorised_key_points_and_capsule_frames_are_pinocchios(robot):
+    """The key points and capsule frames read in one step from the joint placements are pinocchio's frames."""
+    for seed in range(3):
+        q = np.random.default_rng(seed).uniform(robot.lower, robot.upper)
+        robot.update(q)
+        assert np.allclose(robot.keypoints(), [robot.data.oMf[i].translation for i in robot.keypoint_ids],
+                           atol=1e-12)
+        F = robot.capsule_frames()
+        ref = [(robot.data.oMi[c.joint] * c.placement).homogeneous for c in robot.capsules]
+        assert np.allclose(F, ref, atol=1e-12)
+        batch = robot.capsule_segments(frames=np.stack([F, F]))
+        assert batch.shape == (2, len(robot.capsules), 2, 3)
+        assert np.allclose(batch[1], robot.capsule_segments(q))
