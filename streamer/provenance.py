@@ -2,7 +2,8 @@
 
 ``ductpaint plan`` records (:func:`made_by`): the duct file (path, sha256 and its YAML text, so a plan copied
 to another machine still carries its duct), every process parameter, the design film and ring pitch of the
-task plan, and the robot model (URDF file name and sha256, the boom base's ``behind_m``).
+task plan, and the robot model (URDF file name and sha256, the boom base's placement: ``behind_m``,
+``height_m``, ``lateral_m``, as planned, ``--place auto`` included).
 ``ductpaint report`` rebuilds the duct, process and robot from that (:func:`rebuild`) to predict the
 coating of an executed run.
 """
@@ -106,7 +107,12 @@ def rebuild(rec: dict[str, Any]):
     if behind is None:
         behind = BOOM_BEHIND_INLET_M
         notes.append(f"the plan records no boom base placement: assumed behind_m = {behind:g} m")
-    robot = load_robot(duct, behind_m=float(behind), hose_limit_deg=math.degrees(process.hose_limit_rad))
+    place = {"behind_m": behind, "height_m": r.get("height_m", 0.0), "lateral_m": r.get("lateral_m", 0.0)}
+    for k, v in place.items():
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise PlanError(f"made_by.robot.{k}: expected a number of metres, got {v!r}")
+    robot = load_robot(duct, behind_m=float(place["behind_m"]), hose_limit_deg=math.degrees(process.hose_limit_rad),
+                       height_m=float(place["height_m"]), lateral_m=float(place["lateral_m"]))
     design = rec.get("design_film_m")
     if design is None:
         raise PlanError("the plan records no design film (made_by.design_film_m)")
@@ -119,8 +125,10 @@ def stamp(plan, rec: dict):
     from plans.robot import BOOM_BEHIND_INLET_M, URDF
 
     planner = dict(plan.made_by or {})
-    behind = (planner.get("settings") or {}).get("boom_behind_inlet_m", BOOM_BEHIND_INLET_M)
+    settings = planner.get("settings") or {}
     urdf = URDF.with_name(planner["robot"]) if isinstance(planner.get("robot"), str) else URDF
     robot = {"urdf": urdf.name, "sha256": sha256_file(urdf) if urdf.is_file() else None,
-             "behind_m": float(behind)}
+             "behind_m": float(settings.get("boom_behind_inlet_m", BOOM_BEHIND_INLET_M)),
+             "height_m": float(settings.get("boom_height_m", 0.0)),
+             "lateral_m": float(settings.get("boom_lateral_m", 0.0))}
     return dataclasses.replace(plan, made_by={**planner, **rec, "robot": robot})
