@@ -10,7 +10,7 @@ plan`` does: the planning time a user sees). Per duct: planned or refused (the r
 least clearance, the film from the joint plan's own FK (+/−, whole wall), the worst
 velocity/acceleration/jerk ratio to the cell's limits, the slowed rings and the extra time they cost. The
 summary: the planned fraction, how many meet the targets (clearance ≥ 25 mm, film within ±6 %), median and
-worst planning time.
+worst planning time. With ``--json`` each duct's row also goes to stderr (one JSON line) as it is done.
 """
 
 from __future__ import annotations
@@ -109,6 +109,8 @@ def main() -> int:
                 rows.append(row)
                 if not args.json:
                     print(_line(row), flush=True)
+                else:  # progress: each duct's row as it is done (a long run stopped early keeps its rows)
+                    print(json.dumps(row), file=sys.stderr, flush=True)
         wall = time.perf_counter() - t0
     rows.sort(key=lambda r: r["duct"])
     planned = [r for r in rows if r["planned"]]

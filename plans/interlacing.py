@@ -149,6 +149,45 @@ def choose(d_target: float = 0.3, d_window: float = 0.02, lower_branch: bool = T
     return float(cf[j] * (1.0 - d[i])), float(d[i])
 
 
+def worst_relative_std(c: float, d: float, r_lo: float, r_hi: float, n: int = 7) -> float:
+    """The largest relative ripple √v / f̄ of the pair (c, d) where the local wall pitch is r times the
+    nominal, r ∈ [r_lo, r_hi]: there the overlap is d_r = 1 − r(1 − d) and the interlacing distance r·c.
+
+    A duct's rings keep their wall pitch only to a few per cent where their planes tilt against the wall
+    (a steep S, planes parallel to the inlet): the sweep speed restores the mean film but the ripple follows
+    d_r, and the optimum near d = 0.3 is sharp (±0.02 in d).
+    """
+    cf = c / (1.0 - d)  # the same share of the local pitch at every r
+    worst = 0.0
+    for r in np.linspace(r_lo, r_hi, n):
+        dr = 1.0 - r * (1.0 - d)
+        if not 0.0 <= dr <= 0.5:
+            return math.inf
+        worst = max(worst, float(variance_map([cf], [dr], samples=1200)[0, 0]) / mean(dr) ** 2)
+    return math.sqrt(worst)
+
+
+def choose_robust(r_lo: float, r_hi: float, d_min: float, budget: float, n: int = 7) -> tuple[float, float, float]:
+    """(c, d, worst ripple): the least d ≥ ``d_min`` whose best c keeps :func:`worst_relative_std` over the
+    wall-pitch ratios [r_lo, r_hi] within ``budget`` (else the pair with the least worst ripple), c on the
+    lower branch. More overlap means more rings: the least d that holds the film is taken."""
+    cf = np.linspace(0.0, 0.5, 101)  # c/(1 − d): whole samples of 1200, so the FFT path of variance_map
+    best = (math.inf, 0.0, d_min)
+    for d in np.arange(d_min, 0.5 + 1e-9, 0.005):
+        rs = np.linspace(r_lo, r_hi, n)
+        drs = 1.0 - rs * (1.0 - d)
+        if drs.min() < 0.0 or drs.max() > 0.5:
+            continue
+        rel = np.array([variance_map(cf, [dr], samples=1200)[0] / mean(dr) ** 2 for dr in drs]).max(axis=0)
+        j = int(np.argmin(rel))
+        w = math.sqrt(float(rel[j]))
+        if w < best[0]:
+            best = (w, float(cf[j] * (1.0 - d)), float(d))
+        if w <= budget:
+            break
+    return best[1], best[2], best[0]
+
+
 def figure(path, grid=None, regions: list[Region] | None = None, chosen: tuple[float, float] | None = None):
     """Figure 16: v over (d, c/(1 − d)) as a PNG at ``path`` (log colours, low-variance regions boxed)."""
     import matplotlib

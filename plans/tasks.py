@@ -48,6 +48,9 @@ ARRAYS = "tasks.npz"  # the arrays' name before they were named by their content
 _LEFTOVER = re.compile(r"(tasks(-[0-9a-f]{16})?\.npz|tasks\.yaml)(\.tmp)?")
 OFF_MOVE_STEP_M = 0.005  # sample spacing of gun-off moves
 SPEED_COMPENSATED = ("normal-speed", "parallel-speed", "offset-speed")  # sweep speed also follows the local wall pitch
+# the interlaced film's largest relative ripple (√v / f̄) allowed over a duct's range of local wall pitch before
+# the overlap is raised (plan_tasks): the reference duct's pair is at 2.3 %, which gives its ±4.6 % film
+RIPPLE_BUDGET = 0.025
 MIN_OFF_MOVE_S = 0.5  # a gun-off move takes at least this long (pass B repainting pass A's last ring)
 ARRAY_NAMES = ("t", "nozzle", "axis", "pattern", "spot", "spot_speed", "gun_on", "flux", "ring", "segment",
                "roll", "s")
@@ -218,6 +221,20 @@ def plan_tasks(duct: Duct, process: Process,
     planes_a, planes_b = ring_planes(duct, pitch, offset, process.ring_method)
     if not planes_a:
         raise PlanError(f"{duct.name}: no ring fits in the duct (length {duct.length_m:.3f} m)")
+    robust = None
+    if process.interlacing and process.overlap_d is None and process.interlacing_c is None and len(planes_a) > 1:
+        # the pair near d = 0.3 is sharp: where this duct's rings keep their wall pitch only to a few per cent
+        # (planes tilted against a steep wall) its ripple grows; take the least overlap that holds it
+        lo, hi = _pitch_ratio_range(duct, planes_a, pitch)
+        worst = interlacing.worst_relative_std(c, d, lo, hi)
+        robust = {"pitch_ratio": [round(lo, 4), round(hi, 4)], "ripple_pct": round(100 * worst, 2)}
+        if worst > RIPPLE_BUDGET:
+            c2, d2, w2 = interlacing.choose_robust(lo, hi, d, RIPPLE_BUDGET)
+            if w2 < worst:
+                c, d = c2, d2
+                pitch, offset = W * (1.0 - d), W * c
+                planes_a, planes_b = ring_planes(duct, pitch, offset, process.ring_method)
+                robust.update(chosen_for_ripple_pct=round(100 * w2, 2))
     order: list[tuple[str, int, RingPlane, RingPlane | None, RingPlane | None]] = []
     for name, planes, ks in (("A", planes_a, range(len(planes_a))),
                              ("B", planes_b, range(len(planes_b) - 1, -1, -1))):
@@ -316,7 +333,20 @@ def plan_tasks(duct: Duct, process: Process,
     plan = TaskPlan(**arr, segments=tuple(fixed), gun_events=tuple(events), process=process,
                     duct_name=duct.name, c=c, d=d, pitch_m=pitch, offset_m=offset, warnings=tuple(warnings))
     plan.figures.update(summary(plan))
+    if robust is not None:
+        plan.figures["interlacing_robustness"] = robust
     return plan
+
+
+def _pitch_ratio_range(duct: Duct, planes: list[RingPlane], pitch: float, samples: int = 72) -> tuple[float, float]:
+    """Least and largest local wall pitch / nominal over the rings ``planes`` (one pass)."""
+    lo, hi = math.inf, -math.inf
+    for k, plane in enumerate(planes):
+        path = ring_path(duct, plane, samples, 1)
+        r = wall_pitch_ratio(duct, path, pitch, planes[k - 1] if k > 0 else None,
+                             planes[k + 1] if k + 1 < len(planes) else None)
+        lo, hi = min(lo, float(r.min())), max(hi, float(r.max()))
+    return lo, hi
 
 
 def check_flux(plan: TaskPlan, cell) -> None:

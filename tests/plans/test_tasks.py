@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 import yaml
 
+from plans import coating, interlacing
+from plans.duct import load_duct
 from plans.errors import PlanError
 from plans.process import Process
 from plans.tasks import ARRAYS, MANIFEST, load_tasks, plan_tasks, save_tasks
 from tests.killpoints import KILL_BEFORE_OS_CALL
-from tests.plans.p1_ducts import straight
+from tests.plans.p1_ducts import ROOT, member, straight
 
 
 @pytest.fixture(scope="module")
@@ -169,3 +171,19 @@ def test_a_task_writer_killed_at_each_step_leaves_a_whole_task_plan(plan, tmp_pa
     else:
         pytest.fail("the writer never completed")
     assert seen == {True, False} and k > 5  # killed before and after the swap
+
+
+def test_a_steep_s_gets_an_overlap_whose_film_holds_its_wall_pitch_range():
+    """The steep S's ring planes keep the wall pitch only within −6/+7 %: the pair near d = 0.3 would ripple
+    ±13 % there, so the overlap is raised until the film holds (issue 13); the reference keeps the paper's."""
+    process = Process()
+    duct = load_duct(member("steep"), standoff_m=process.standoff_m)
+    tp = plan_tasks(duct, process)
+    rob = tp.figures["interlacing_robustness"]
+    assert rob["pitch_ratio"][0] < 0.96 and rob["pitch_ratio"][1] > 1.05
+    assert rob["ripple_pct"] > 2.5 and rob["chosen_for_ripple_pct"] <= 2.5 and tp.d > 0.4
+    whole = {r["region"]: r for r in coating.table(coating.simulate_tasks(duct, tp))}["whole"]
+    assert max(whole["dev_pos_pct"], whole["dev_neg_pct"]) < 6.0
+    ref = plan_tasks(load_duct(ROOT / "config" / "duct-s.yaml", standoff_m=process.standoff_m), process)
+    assert (ref.c, ref.d) == interlacing.choose()
+    assert "chosen_for_ripple_pct" not in ref.figures["interlacing_robustness"]
