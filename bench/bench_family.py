@@ -1,6 +1,7 @@
 """The duct family: how much of the envelope plans, how well and how fast.
 
     python bench/bench_family.py [--n N] [--seed S] [--named] [--place nominal|auto] [--jobs J] [--json]
+    python bench/bench_family.py --ducts config/duct-s.yaml --repeat 3 --jobs 1   # one duct's planning time
 
 Plans N ducts drawn by ``plans.family.sample(N, S)`` (``--named``: the named members of config/family/
 and the reference instead) as ``ductpaint plan`` does (task plan, then ``plans.placement.plan``), J at a
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -88,17 +90,23 @@ def main() -> int:
     ap.add_argument("--n", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--named", action="store_true", help="the named members and the reference instead")
+    ap.add_argument("--ducts", nargs="+", help="these duct files instead")
+    ap.add_argument("--repeat", type=int, default=1, help="plan every duct this many times (times: median)")
     ap.add_argument("--place", choices=("nominal", "auto"), default="nominal")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        if args.named:
+        if args.ducts:
+            paths = [str(Path(p).resolve()) for p in args.ducts]
+        elif args.named:
             paths = [str(ROOT / "config" / "duct-s.yaml")]
             paths += [str(ROOT / "config" / "family" / f"{n}.yaml") for n in family.NAMED]
         else:
             docs = family.sample(args.n, args.seed, tmp)
             paths = [str(Path(tmp) / f"{d['name']}.yaml") for d in docs]
+        paths = [p for p in paths for _ in range(args.repeat)]
+        load0 = os.getloadavg()
         t0 = time.perf_counter()
         rows = []
         with concurrent.futures.ProcessPoolExecutor(args.jobs) as pool:
@@ -112,6 +120,7 @@ def main() -> int:
                 else:  # progress: each duct's row as it is done (a long run stopped early keeps its rows)
                     print(json.dumps(row), file=sys.stderr, flush=True)
         wall = time.perf_counter() - t0
+        load1 = os.getloadavg()
     rows.sort(key=lambda r: r["duct"])
     planned = [r for r in rows if r["planned"]]
     times = [r["time_s"] for r in rows]
@@ -120,15 +129,22 @@ def main() -> int:
         "meets_targets": sum(bool(r.get("meets_targets")) for r in rows),
         "median_time_s": round(statistics.median(times), 1), "worst_time_s": max(times),
         "wall_s": round(wall, 1), "jobs": args.jobs, "place": args.place,
-        "seed": None if args.named else args.seed,
+        "seed": None if args.named or args.ducts else args.seed,
+        "load_average_1min": [round(load0[0], 2), round(load1[0], 2)],
     }
+    if args.repeat > 1:
+        summary["time_s_by_duct"] = {d: sorted(r["time_s"] for r in rows if r["duct"] == d)
+                                     for d in sorted({r["duct"] for r in rows})}
     if args.json:
         print(json.dumps({"rows": rows, "summary": summary}, indent=1))
     else:
         print(f"planned {summary['planned']}/{summary['ducts']} ({100 * summary['planned_fraction']:.0f} %), "
               f"{summary['meets_targets']} meet clearance >= 25 mm and film within ±6 %; planning time median "
               f"{summary['median_time_s']} s, worst {summary['worst_time_s']} s ({args.jobs} at a time, "
-              f"{summary['wall_s']} s in all)")
+              f"{summary['wall_s']} s in all; load average {summary['load_average_1min'][0]} at the start, "
+              f"{summary['load_average_1min'][1]} at the end)")
+        for d, ts in summary.get("time_s_by_duct", {}).items():
+            print(f"{d}: planning time median {statistics.median(ts)} s of {ts}")
     return 0
 
 
