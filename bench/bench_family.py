@@ -20,6 +20,7 @@ import argparse
 import concurrent.futures
 import json
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -50,6 +51,11 @@ def worst_ratio(plan, cell) -> dict:
     return {"ratio": round(ratio, 4), "joint": cell.joints[joint].name, "limit": limit}
 
 
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)  # the clearance workers, once they have ended
+    return ru.ru_utime + ru.ru_stime
+
+
 def plan_one(path: str, place: str, workers: int) -> dict:
     from plans.duct import load_duct
     from plans.jointplan import JointPlanSettings
@@ -59,7 +65,7 @@ def plan_one(path: str, place: str, workers: int) -> dict:
 
     cell = load_cell(CELL)
     process = load_process(None)
-    t0 = time.perf_counter()
+    t0, c0, k0 = time.perf_counter(), time.process_time(), _children_cpu()
     row: dict = {"duct": Path(path).stem}
     try:
         duct = load_duct(path, standoff_m=process.standoff_m)
@@ -67,12 +73,15 @@ def plan_one(path: str, place: str, workers: int) -> dict:
         check_flux(tasks, cell)
         p = plan(tasks, duct, cell, process, place=place, settings=JointPlanSettings(workers=workers))
     except PlanError as exc:
-        row.update(planned=False, reason=str(exc), time_s=round(time.perf_counter() - t0, 1))
+        row.update(planned=False, reason=str(exc), time_s=round(time.perf_counter() - t0, 1),
+                   cpu_s=round(time.process_time() - c0 + _children_cpu() - k0, 1))
         return row
     f = p.figures
     film = f.get("film_from_joints", {})
     row.update(
         planned=True, time_s=round(time.perf_counter() - t0, 1),
+        # CPU seconds of the plan and its clearance process: what the load of a shared machine does not change
+        cpu_s=round(time.process_time() - c0 + _children_cpu() - k0, 1),
         min_clearance_mm=round(1000 * f["min_clearance_m"], 1),
         film_pos_pct=round(100 * film["dev_pos"], 2) if "dev_pos" in film else None,
         film_neg_pct=round(100 * film["dev_neg"], 2) if "dev_neg" in film else None,
@@ -135,6 +144,8 @@ def main() -> int:
     if args.repeat > 1:
         summary["time_s_by_duct"] = {d: sorted(r["time_s"] for r in rows if r["duct"] == d)
                                      for d in sorted({r["duct"] for r in rows})}
+        summary["cpu_s_by_duct"] = {d: sorted(r["cpu_s"] for r in rows if r["duct"] == d)
+                                    for d in sorted({r["duct"] for r in rows})}
     if args.json:
         print(json.dumps({"rows": rows, "summary": summary}, indent=1))
     else:
@@ -144,7 +155,9 @@ def main() -> int:
               f"{summary['wall_s']} s in all; load average {summary['load_average_1min'][0]} at the start, "
               f"{summary['load_average_1min'][1]} at the end)")
         for d, ts in summary.get("time_s_by_duct", {}).items():
-            print(f"{d}: planning time median {statistics.median(ts)} s of {ts}")
+            cpu = summary["cpu_s_by_duct"][d]
+            print(f"{d}: planning time median {statistics.median(ts)} s of {ts}; CPU median "
+                  f"{statistics.median(cpu)} s of {cpu}")
     return 0
 
 
@@ -152,7 +165,8 @@ def _line(r: dict) -> str:
     if not r["planned"]:
         return f"{r['duct']:>16}  refused  {r['time_s']:6.1f} s  {r['reason']}"
     w = r["worst"]
-    return (f"{r['duct']:>16}  planned  {r['time_s']:6.1f} s  clearance {r['min_clearance_mm']:6.1f} mm  film "
+    return (f"{r['duct']:>16}  planned  {r['time_s']:6.1f} s (CPU {r['cpu_s']:.1f} s)  "
+            f"clearance {r['min_clearance_mm']:6.1f} mm  film "
             f"+{r['film_pos_pct']}/-{r['film_neg_pct']} %  worst {w['ratio']:.3f} ({w['joint']} {w['limit']})  "
             f"slowed {r['slowed_rings']} (up to {r['slowest']:.2f}x, +{r['extra_s']:.1f} s)  "
             f"attempts {r['attempts']}{'' if r['meets_targets'] else '  MISSES TARGET'}")
