@@ -173,17 +173,22 @@ def test_a_task_writer_killed_at_each_step_leaves_a_whole_task_plan(plan, tmp_pa
     assert seen == {True, False} and k > 5  # killed before and after the swap
 
 
-def test_a_steep_s_gets_an_overlap_whose_film_holds_its_wall_pitch_range():
-    """The steep S's ring planes keep the wall pitch only within −6/+7 %: the pair near d = 0.3 would ripple
-    ±13 % there, so the overlap is raised until the film holds (issue 13); the reference keeps the paper's."""
+def test_a_steep_s_is_told_the_overlap_whose_film_holds_its_wall_pitch_range():
+    """The steep S's ring planes keep the wall pitch only within −6/+7 %: the pair near d = 0.3 ripples ±13 %
+    there. The task plan reports the range and the least overlap that holds the film; planned with it (as a
+    process file sets it) the film holds; the reference's pair needs nothing."""
     process = Process()
     duct = load_duct(member("steep"), standoff_m=process.standoff_m)
     tp = plan_tasks(duct, process)
+    assert (tp.c, tp.d) == interlacing.choose()
     rob = tp.figures["interlacing_robustness"]
-    assert rob["pitch_ratio"][0] < 0.96 and rob["pitch_ratio"][1] > 1.05
-    assert rob["ripple_pct"] > 2.5 and rob["chosen_for_ripple_pct"] <= 2.5 and tp.d > 0.4
-    whole = {r["region"]: r for r in coating.table(coating.simulate_tasks(duct, tp))}["whole"]
+    assert rob["pitch_ratio"][0] < 0.96 and rob["pitch_ratio"][1] > 1.05 and rob["ripple_pct"] > 2.5
+    sug = rob["suggested"]
+    assert sug["ripple_pct"] <= 2.5 and sug["overlap_d"] > 0.4
+    set_ = dataclasses.replace(process, overlap_d=sug["overlap_d"], interlacing_c=sug["interlacing_c"])
+    tp2 = plan_tasks(duct, set_)
+    assert tp2.d == sug["overlap_d"] and "interlacing_robustness" not in tp2.figures
+    whole = {r["region"]: r for r in coating.table(coating.simulate_tasks(duct, tp2))}["whole"]
     assert max(whole["dev_pos_pct"], whole["dev_neg_pct"]) < 6.0
     ref = plan_tasks(load_duct(ROOT / "config" / "duct-s.yaml", standoff_m=process.standoff_m), process)
-    assert (ref.c, ref.d) == interlacing.choose()
-    assert "chosen_for_ripple_pct" not in ref.figures["interlacing_robustness"]
+    assert "suggested" not in ref.figures["interlacing_robustness"]
