@@ -8,13 +8,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cell import load_cell
-from plans.duct import load_duct
-from plans.errors import PlanError
-from plans.process import Process
-from plans.robot import load_robot
-from plans.synthetic import synthetic_plan
-from streamer.provenance import process_data, rebuild, stamp
+from ductpaint.cell import load_cell
+from ductpaint.plans.duct import load_duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process
+from ductpaint.plans.provenance import process_data, rebuild, stamp
+from ductpaint.plans.robot import load_robot
+from ductpaint.plans.synthetic import synthetic_plan
 from tests.plans.p1_ducts import ROOT, member
 
 
