@@ -53,6 +53,7 @@ PLAN_READ_TIMEOUT_S = 10.0  # a plan that takes longer to read (a hung network f
 # second (an HMI polling status: 2-10); a session above this gets "busy" at once, from Zenoh's callback.
 SESSION_RATE_HZ = 20.0
 SESSION_BURST = 40
+BUSY = f"busy: more than {SESSION_RATE_HZ:g} commands a second from this session; try again"
 MAX_SESSIONS = 256  # sessions tracked; more (spoofed source ids) share one bucket
 ANONYMOUS = "anonymous"  # queries without source info (raw Zenoh gets) share one bucket
 
@@ -135,8 +136,8 @@ def reply_json(ok: bool, state: str, error: str | None, extra: dict[str, Any] | 
 def verb_of(key: str) -> str:
     """The verb of a query's key expression: its last segment, after ``cmd/``, whatever the segments before it
     were (``ductpaint/*/cmd/stop`` is a stop); "" when the key does not end in ``cmd/<verb>``."""
-    parts = key.split("/")
-    return parts[-1] if len(parts) >= 2 and parts[-2] == "cmd" else ""
+    head, _, verb = key.rpartition("/")  # cheaper than split: every query of a flood comes through here
+    return verb if head == "cmd" or head.endswith("/cmd") else ""
 
 
 def parse_payload(verb: str, payload: bytes | None) -> tuple[dict[str, Any] | None, str | None]:
@@ -272,6 +273,8 @@ class ZenohIO:
         self._queries: queue.Queue[Any] = queue.Queue(64)
         self._stop_replies: queue.SimpleQueue[tuple[Any, str, Any, float]] = queue.SimpleQueue()
         self.limit = RateLimit()
+        self._keys = {v: f"{self.prefix}/cmd/{v}" for v in VERBS}  # reply keys, made once
+        self._busy_replies: dict[str, bytes] = {}  # the rate limit's refusal per job state, made once each
         self._queryable = s.declare_queryable(f"{self.prefix}/cmd/*", self._on_query)
         self._token = s.liveliness().declare_token(f"{self.prefix}/alive")
         self._stop = threading.Event()
@@ -287,13 +290,16 @@ class ZenohIO:
     def _reply(self, query: zenoh.Query, verb: str, text: str) -> None:
         """Reply on the concrete key of this cell's verb (the query's key may hold wildcards); never raises:
         a querier that went away costs its reply, not the thread that answers."""
-        key = f"{self.prefix}/cmd/{verb}" if verb in VERBS else query.key_expr
+        key = self._keys.get(verb) or query.key_expr
         with contextlib.suppress(Exception):
             query.reply(key, text)
         with contextlib.suppress(Exception):
             query.drop()
 
     def _on_query(self, query: zenoh.Query) -> None:  # Zenoh's thread: hand over, never wait
+        """Every query comes through here, holding the GIL the cycle needs: a stop-lane verb goes to the cycle at
+        once; a query over its session's rate is refused right here with a reply made once per job state (no
+        JSON work, no lock the cycle takes), so a flood costs as little Python as a reply can."""
         verb = ""
         try:
             verb = verb_of(str(query.key_expr))
@@ -301,8 +307,14 @@ class ZenohIO:
                 self._stop_lane(query, verb)
                 return
             if not self.limit.allow(session_of(query)):
-                self._reply(query, verb, reply_json(False, self.port.last_state, "busy: more than "
-                            f"{SESSION_RATE_HZ:g} commands a second from this session; try again"))
+                state = self.port.last_state
+                text = self._busy_replies.get(state)
+                if text is None:
+                    text = self._busy_replies[state] = reply_json(False, state, BUSY).encode()
+                try:
+                    query.reply(self._keys.get(verb) or query.key_expr, text)
+                finally:
+                    query.drop()
                 return
             self._queries.put_nowait(query)
         except queue.Full:

@@ -30,6 +30,7 @@ def _still_answers(live) -> None:
     ("ductpaint/cell1/cmd/stop", "stop"), ("ductpaint/*/cmd/stop", "stop"), ("ductpaint/*/cmd/status", "status"),
     ("*/*/cmd/load", "load"), ("**/cmd/speed", "speed"), ("ductpaint/cell1/cmd/*", "*"),
     ("ductpaint/cell1/cmd", ""), ("ductpaint/**", ""), ("ductpaint/cell1/cmdx/stop", ""),
+    ("cmd/pause", "pause"), ("ductpaint/xcmd/stop", ""),
 ])
 def test_the_verb_is_the_last_segment_after_cmd(key, verb):
     assert verb_of(key) == verb

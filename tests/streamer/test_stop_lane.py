@@ -12,7 +12,7 @@ import zenoh
 
 from streamer.job import Command
 from streamer.mailbox import MAX_QUEUED, CommandPort
-from streamer.zenoh_io import SESSION_BURST, RateLimit
+from streamer.zenoh_io import BUSY, SESSION_BURST, RateLimit, ZenohIO
 
 
 class Flooder:
@@ -159,3 +159,43 @@ def test_rate_limit_per_session():
     assert lim.allow("b")  # another session is not
     now[0] = 0.5
     assert sum(lim.allow("a") for _ in range(10)) == 5  # 10 per second again
+
+
+class _Query:
+    """What ZenohIO's callback reads of a query, and what it replies."""
+
+    def __init__(self, key: str) -> None:
+        self.key_expr, self.source_info, self.payload = zenoh.KeyExpr(key), None, None
+        self.replies: list[tuple[str, bytes]] = []
+        self.dropped = False
+
+    def reply(self, key, payload) -> None:
+        self.replies.append((str(key), bytes(payload)))
+
+    def drop(self) -> None:
+        self.dropped = True
+
+
+def test_a_rate_limited_query_is_refused_in_the_callback_with_the_current_state(cell):
+    from tests.streamer.conftest import free_port
+
+    port = CommandPort()
+    zio = ZenohIO(cell, port, listen=[f"tcp/127.0.0.1:{free_port()}"])
+    try:
+        zio.limit = RateLimit(rate_hz=1e-9, burst=1)  # one query, then refused
+        first = _Query("ductpaint/*/cmd/status")
+        zio._on_query(first)
+        assert not first.replies and zio._queries.qsize() == 1  # handed to the command thread
+        for state in ("idle", "running", "idle"):
+            port.last_state = state
+            q = _Query("ductpaint/*/cmd/status")
+            zio._on_query(q)
+            assert q.dropped and len(q.replies) == 1
+            key, body = q.replies[0]
+            assert key == f"{cell.zenoh.prefix}/cmd/status"  # the concrete key, not the wildcard
+            assert json.loads(body) == {"ok": False, "state": state, "error": BUSY}
+        stop = _Query("ductpaint/*/cmd/stop")  # the stop lane has no rate limit
+        zio._on_query(stop)
+        assert [c.verb for c in port.drain()] == ["stop"]
+    finally:
+        zio.close()
