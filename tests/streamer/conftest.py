@@ -10,6 +10,7 @@ import socket
 import struct
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from plans.planwrite import save_plan
 from plans.synthetic import synthetic_plan
 
 SHORT_PLAN_S = 14.0
+WALL_FACTOR = 10  # a wait gives up on a streamer that does not move after this many times its timeout
 
 
 def free_port() -> int:
@@ -115,6 +117,8 @@ class Client:
         conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
         self.prefix = prefix
         self.session = zenoh.open(conf)
+        self.job_clock: Callable[[], float] | None = None  # the job's seconds (set by Live): deadlines scale
+        self.pace = 1.0
         self.states: list[dict] = []
         self.events: list[dict] = []
         self._lock = threading.Lock()
@@ -143,28 +147,59 @@ class Client:
         with self._lock:
             return self.states[-1] if self.states else {}
 
+    def mark(self) -> int:
+        """Where the events stand now: pass it to :meth:`wait_entered` to look only at what comes after."""
+        with self._lock:
+            return len(self.events)
+
+    def _waiting(self, timeout: float):
+        """A deadline that scales with the work: ``timeout`` is wall seconds at the streamer's nominal pace, so
+        it runs out once the job's clock moved ``timeout * pace`` seconds, however slowly a busy machine made it
+        move; a streamer that does not move at all is given up on after WALL_FACTOR times ``timeout``."""
+        wall_end = time.monotonic() + timeout * WALL_FACTOR
+        job0 = self.job_clock() if self.job_clock is not None else None
+
+        def more() -> bool:
+            if time.monotonic() > wall_end:
+                return False
+            if job0 is None:
+                return time.monotonic() < wall_end - timeout * (WALL_FACTOR - 1)
+            return self.job_clock() - job0 < timeout * self.pace
+        return more
+
     def wait(self, pred, timeout: float = 60.0, what: str = "") -> dict:
-        """Wait (bounded) for a state snapshot that satisfies ``pred``."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        """Wait for a state snapshot that satisfies ``pred``: every snapshot received from the latest one at the
+        call on is looked at (a test thread that a busy machine holds back misses none of them). The …/state
+        stream is latest-value, so use it for conditions that last (a state the job stays in, a rate it holds);
+        for a state the job enters, :meth:`wait_entered` (…/event)."""
+        with self._lock:
+            i = max(0, len(self.states) - 1)
+        more = self._waiting(timeout)
+        while more():
             with self._lock:
-                for s in reversed(self.states[-5:]):
+                for s in self.states[i:]:
                     if pred(s):
                         return s
+                i = max(i, len(self.states))
             time.sleep(0.01)
         raise AssertionError(f"timed out waiting for {what or pred}; last state {self.state()}")
 
-    def wait_event(self, pred, timeout: float = 60.0, what: str = "") -> dict:
-        """Wait (bounded) for an event that satisfies ``pred``: every event comes once, in order, reliably;
-        the 25 Hz states are latest-value and can skip a short state or a narrow window."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+    def wait_event(self, pred, timeout: float = 60.0, what: str = "", mark: int = 0) -> dict:
+        """Wait for an event (from event ``mark`` on) that satisfies ``pred``: every event comes once, in order,
+        reliably; the 25 Hz states are latest-value and can skip a short state or a narrow window."""
+        more = self._waiting(timeout)
+        while more():
             with self._lock:
-                for e in self.events:
+                for e in self.events[mark:]:
                     if pred(e):
                         return e
             time.sleep(0.01)
         raise AssertionError(f"timed out waiting for the event {what or pred}; last state {self.state()}")
+
+    def wait_entered(self, state: str, mark: int = 0, timeout: float = 60.0) -> dict:
+        """The event of the job entering ``state`` (from event ``mark`` on)."""
+        return self.wait_event(lambda e: e["kind"] == "state" and e["state"] == state, timeout,
+                               f"the job entering {state}", mark)
 
     def alive(self) -> list[str]:
         return [str(r.ok.key_expr) for r in self.session.liveliness().get(f"{self.prefix}/alive", timeout=2.0)
@@ -195,6 +230,8 @@ class Live:
         self.summary: dict | None = None
         self._thread.start()
         self.client = Client(self.rig.cell.zenoh.prefix, self.port)
+        cycle = self.streamer.cycle
+        self.client.job_clock, self.client.pace = (lambda: cycle.k * cycle.period_s), pace
         self.client.wait(lambda s: s.get("state") == "idle", 20, "the first state")
 
     def _run(self) -> None:

@@ -49,6 +49,9 @@ def test_every_verb_through_a_wildcard_reaches_the_job(live, short_plan):
         else:
             # the job answered this verb: accepted, or refused by the job with the verb's own reason
             assert r["ok"] or r["error"].startswith(f"{verb} "), (verb, r)
+    # the replies can come before the events (another stream): wait for the last verb's event
+    live.client.wait_event(lambda e: e["kind"] == "command" and e["verb"] == VERBS[-1 if VERBS[-1] != "status"
+                                                                                      else -2], 20, "the events")
     seen = {e["verb"] for e in live.client.events if e["kind"] == "command"}
     assert seen == set(VERBS) - {"status"}
 
@@ -57,12 +60,12 @@ def test_a_wildcard_stop_stops_a_running_job(live, short_plan):
     folder, _ = short_plan
     assert live.client.cmd("load", {"plan": str(folder)})["ok"]
     assert live.client.cmd("enable")["ok"]
-    live.client.wait(lambda s: s["state"] == "ready", 20, "ready")
+    live.client.wait_entered("ready", 0, 20)
     assert live.client.cmd("start")["ok"]
-    live.client.wait(lambda s: s["state"] == "running", 60, "running")
+    live.client.wait_entered("running", 0, 60)
     r = _get(live, "ductpaint/*/cmd/stop")
     assert r["ok"] and r["state"] == "stopping", r
-    live.client.wait(lambda s: s["state"] == "stopped", 30, "stopped")
+    live.client.wait_entered("stopped", 0, 30)
 
 
 def test_hostile_plan_paths_are_refused_and_the_thread_lives(live, tmp_path):

@@ -11,17 +11,19 @@ def _painting(live, short_plan) -> None:
     c = live.client
     assert c.cmd("load", {"plan": str(folder)})["ok"]
     assert c.cmd("enable")["ok"]
-    c.wait(lambda s: s["state"] == "ready", 20, "ready")
+    c.wait_entered("ready", 0, 20)
+    mark = c.mark()
     assert c.cmd("start")["ok"]
-    c.wait(lambda s: s["state"] == "running" and s["gun"]["on"], 60, "painting")
+    c.wait_event(lambda e: e["kind"] == "gun" and e["on"], 60, "painting (the gun open)", mark)
 
 
 def _fault_checks(live, source: str | tuple[str, ...], joint: str | None) -> dict:
     c = live.client
     sources = (source,) if isinstance(source, str) else source
-    s = c.wait(lambda s: s["state"] == "fault", 20, f"fault ({source})")
-    c.wait(lambda s: s["rate"] == 0.0, 20, "at rest along the path")
-    ev = [e for e in c.events if e["kind"] == "fault"]
+    c.wait_entered("fault", 0, 20)
+    s = c.wait(lambda s: s["state"] == "fault" and s["rate"] == 0.0, 20, "at rest along the path")
+    with c._lock:
+        ev = [e for e in c.events if e["kind"] == "fault"]
     assert ev and ev[0]["source"] in sources, ev
     if joint is not None:
         assert ev[0]["joint"] == joint

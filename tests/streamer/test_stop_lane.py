@@ -60,19 +60,11 @@ class Flooder:
 
 def _state_event(live, state: str, mark: int = 0, timeout: float = 60.0) -> dict:
     """The first event of the job entering ``state`` among the events from index ``mark`` on."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        with live.client._lock:
-            for e in live.client.events[mark:]:
-                if e["kind"] == "state" and e["state"] == state:
-                    return e
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for state {state}; last state {live.client.state()}")
+    return live.client.wait_entered(state, mark, timeout)
 
 
 def _mark(live) -> int:
-    with live.client._lock:
-        return len(live.client.events)
+    return live.client.mark()
 
 
 def _named_session(port: int) -> zenoh.Session:

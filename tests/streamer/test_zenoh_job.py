@@ -14,7 +14,8 @@ def _load_enable(live, short_plan) -> None:
     assert r == {"ok": True, "state": "idle", "error": None}
     r = live.client.cmd("enable")
     assert r["ok"], r
-    live.client.wait(lambda s: s["state"] == "ready", 20, "ready")
+    live.client.wait_entered("ready", 0, 20)
+    live.client.wait(lambda s: s["state"] == "ready", 20, "a ready state")  # ... and its snapshots
 
 
 def test_whole_short_job(live, short_plan):
@@ -64,12 +65,15 @@ def test_stop_and_retract(live, short_plan):
     assert s["gun"]["on"] is False
     r = live.client.cmd("start")
     assert not r["ok"] and r["state"] == "stopped" and "start is not possible in state stopped" in r["error"]
+    mark = live.client.mark()
     assert live.client.cmd("retract")["ok"]
     s = live.client.wait(lambda s: s["state"] == "done", 60, "retracted")
     assert s["plan_time_s"] == 0.0
     live.close()
-    retract = [x for x in live.client.states if x["state"] == "retracting"]
-    assert retract and not any(x["gun"]["on"] for x in retract)
+    # from the reliable events (a state sample may miss a short retract): retracting, then done, gun shut
+    after = live.client.events[mark:]
+    assert [e["state"] for e in after if e["kind"] == "state"] == ["retracting", "done"]
+    assert not any(e["kind"] == "gun" and e["on"] for e in after)
 
 
 def test_speed_changes(live, short_plan):
