@@ -141,6 +141,16 @@ def test_stop_and_retract(svc):
     watch.wait_entered("stopped", mark, timeout=15)
     stopped = watch.wait_state("stopped", timeout=10)
     assert not stopped["gun"]["on"] and stopped["plan_time_s"] > 0
+    # the ring the stop cut short is marked, never counted as painted. On a busy machine the `cmd` process
+    # can start so late that the stop lands between rings: then no ring was cut, and none may be marked
+    with watch._lock:
+        job = watch.events[mark:]
+    at_stop = next(i for i, e in enumerate(job) if e.get("kind") == "state" and e.get("state") == "stopping")
+    cut = ({e["ring"] for e in job if e["kind"] == "ring_start"} - {e["ring"] for e in job if e["kind"] == "ring_done"})
+    marked = {e["ring"] for e in job if e["kind"] == "ring_incomplete"}
+    assert marked <= cut, (marked, cut)
+    if [e["on"] for e in job[:at_stop] if e["kind"] == "gun"][-1:] == [True]:  # stopped while painting
+        assert marked == cut and marked, (marked, cut)
     rc, reply, _ = cell.cmd("resume")
     assert rc == 1 and "not possible in state stopped" in reply["error"]
     mark = watch.mark()
@@ -150,7 +160,6 @@ def test_stop_and_retract(svc):
     done = watch.wait_state("done", timeout=10)
     assert done["plan_time_s"] == 0.0 and not done["gun"]["on"]
     assert watch.events_of("job")[-1]["action"] == "retracted"
-    assert watch.events_of("ring_incomplete")  # the ring the stop cut short is marked, never counted as painted
     _ok(cell.cmd("speed", "100"))
 
 

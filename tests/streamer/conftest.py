@@ -41,6 +41,13 @@ def short_plan(cell, tmp_path_factory):
     return folder, load_plan(folder, cell)
 
 
+@pytest.fixture(scope="session")
+def reference_runs(tmp_path_factory):
+    """One run folder for every test that needs the reference duct's plan: the demo plans it there once (about
+    25 s) and caches it in ``reference-plan``; the others take the cache."""
+    return tmp_path_factory.mktemp("reference-runs")
+
+
 # --- candump decoding, independent of the streamer -------------------------------------------------------------
 
 @dataclass

@@ -111,6 +111,8 @@ def test_a_plan_read_that_hangs_is_refused_and_the_commands_go_on(live, short_pl
     finally:
         release.set()
     live.streamer.zio.plans._stuck.join(10)
+    # the real bound again: reading and preparing the plan takes longer than 0.2 s on a busy machine
+    monkeypatch.setattr(live.streamer.zio.plans, "timeout_s", zenoh_io.PLAN_READ_TIMEOUT_S)
     assert live.client.cmd("load", {"plan": folder.name})["ok"]  # once the read came back, loads work again
     assert live.job.prepared.source == str(folder.resolve())  # relative: against the plans folder
 

@@ -24,8 +24,8 @@ def short_plan(tmp_path_factory):
     return str(save_plan(synthetic_plan(cell, duration_s=12.0, rings=2), tmp_path_factory.mktemp("p") / "plan"))
 
 
-def test_demo_plans_the_reference_duct_once_and_runs_it(tmp_path, capsys):
-    runs = tmp_path / "runs"
+def test_demo_plans_the_reference_duct_once_and_runs_it(reference_runs, capsys):
+    runs = reference_runs  # shared: the session's other reference-plan tests take the plan cached here
     argv = ["demo", "--json", "--until", "3", "--run-dir", str(runs), "--listen", f"tcp/127.0.0.1:{free_port()}"]
     assert main(argv) == 0
     first = json.loads(capsys.readouterr().out)

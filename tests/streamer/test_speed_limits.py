@@ -97,11 +97,11 @@ def test_the_state_says_when_and_by_which_joint_the_override_is_limited(tight):
 
 
 @pytest.fixture(scope="module")
-def reference(cell, tmp_path_factory):
+def reference(cell, reference_runs):
     from streamer.commands.demo import reference_plan
     from streamer.runner import virtual_cell
 
-    return reference_plan(virtual_cell(cell), tmp_path_factory.mktemp("ref"))
+    return reference_plan(virtual_cell(cell), reference_runs)  # the demo test's cached plan, or planned here
 
 
 @pytest.mark.slow
