@@ -54,6 +54,7 @@ PLAN_READ_TIMEOUT_S = 10.0  # a plan that takes longer to read (a hung network f
 SESSION_RATE_HZ = 20.0
 SESSION_BURST = 40
 BUSY = f"busy: more than {SESSION_RATE_HZ:g} commands a second from this session; try again"
+MAX_QUEUED_PER_SESSION = 8  # of the command thread's queue: one session's flood cannot fill it for the others
 MAX_SESSIONS = 256  # sessions tracked; more (spoofed source ids) share one bucket
 ANONYMOUS = "anonymous"  # queries without source info (raw Zenoh gets) share one bucket
 
@@ -270,7 +271,9 @@ class ZenohIO:
         self._pub_event = s.declare_publisher(f"{self.prefix}/event", encoding=zenoh.Encoding.APPLICATION_JSON,
                                               congestion_control=zenoh.CongestionControl.BLOCK,
                                               reliability=zenoh.Reliability.RELIABLE)
-        self._queries: queue.Queue[Any] = queue.Queue(64)
+        self._queries: queue.Queue[tuple[Any, str]] = queue.Queue(64)
+        self._queued: dict[str, int] = {}  # queries in that queue per session (only the callback adds)
+        self._queued_lock = threading.Lock()
         self._stop_replies: queue.SimpleQueue[tuple[Any, str, Any, float]] = queue.SimpleQueue()
         self.limit = RateLimit()
         self._keys = {v: f"{self.prefix}/cmd/{v}" for v in VERBS}  # reply keys, made once
@@ -306,7 +309,8 @@ class ZenohIO:
             if verb in STOP_LANE:
                 self._stop_lane(query, verb)
                 return
-            if not self.limit.allow(session_of(query)):
+            who = session_of(query)
+            if not self.limit.allow(who) or self._queued.get(who, 0) >= MAX_QUEUED_PER_SESSION:
                 state = self.port.last_state
                 text = self._busy_replies.get(state)
                 if text is None:
@@ -316,7 +320,13 @@ class ZenohIO:
                 finally:
                     query.drop()
                 return
-            self._queries.put_nowait(query)
+            with self._queued_lock:
+                self._queued[who] = self._queued.get(who, 0) + 1
+            try:
+                self._queries.put_nowait((query, who))
+            except queue.Full:
+                self._done_with(who)
+                raise
         except queue.Full:
             self._reply(query, verb, reply_json(False, self.port.last_state, "busy: too many queries"))
         except Exception as exc:
@@ -357,9 +367,10 @@ class ZenohIO:
         while not self._stop.is_set():
             self.beats["ductpaint-cmd"] = time.monotonic()
             try:
-                query = self._queries.get(timeout=0.05)
+                query, who = self._queries.get(timeout=0.05)
             except queue.Empty:
                 continue
+            self._done_with(who)
             verb = ""
             try:
                 verb = verb_of(str(query.key_expr))
@@ -368,6 +379,14 @@ class ZenohIO:
                 text = reply_json(False, self.port.last_state,
                                   f"{verb or 'command'} failed: {type(exc).__name__}: {exc}")
             self._reply(query, verb, text)
+
+    def _done_with(self, who: str) -> None:
+        with self._queued_lock:
+            n = self._queued.get(who, 1) - 1
+            if n > 0:
+                self._queued[who] = n
+            else:
+                self._queued.pop(who, None)
 
     def _answer(self, verb: str, payload: bytes | None) -> str:
         args, error = parse_payload(verb, payload)

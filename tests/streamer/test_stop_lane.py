@@ -12,7 +12,7 @@ import zenoh
 
 from streamer.job import Command
 from streamer.mailbox import MAX_QUEUED, CommandPort
-from streamer.zenoh_io import BUSY, SESSION_BURST, RateLimit, ZenohIO
+from streamer.zenoh_io import BUSY, MAX_QUEUED_PER_SESSION, SESSION_BURST, RateLimit, ZenohIO
 
 
 class Flooder:
@@ -189,5 +189,27 @@ def test_a_rate_limited_query_is_refused_in_the_callback_with_the_current_state(
         stop = _Query("ductpaint/*/cmd/stop")  # the stop lane has no rate limit
         zio._on_query(stop)
         assert [c.verb for c in port.drain()] == ["stop"]
+    finally:
+        zio.close()
+
+
+def test_one_sessions_queries_cannot_fill_the_command_queue_for_the_others(cell):
+    """Under the rate limit a flooding session still has at most MAX_QUEUED_PER_SESSION queries waiting for
+    the command thread; another session's command is queued, not refused as busy."""
+    from types import SimpleNamespace
+
+    from tests.streamer.conftest import free_port
+
+    zio = ZenohIO(cell, CommandPort(), listen=[f"tcp/127.0.0.1:{free_port()}"])
+    try:
+        flood = [_Query("ductpaint/cell1/cmd/status") for _ in range(MAX_QUEUED_PER_SESSION + 2)]
+        for q in flood:  # no cycle runs: the command thread waits on the first, the others stay queued
+            zio._on_query(q)
+        refused = [json.loads(q.replies[0][1]) for q in flood if q.replies]
+        assert refused and all(r["error"] == BUSY for r in refused)
+        op = _Query("ductpaint/cell1/cmd/resume")
+        op.source_info = SimpleNamespace(source_id=SimpleNamespace(zid="operator"))
+        zio._on_query(op)
+        assert not op.replies and zio._queued["operator"] == 1  # queued for the command thread
     finally:
         zio.close()
