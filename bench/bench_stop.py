@@ -249,12 +249,12 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
-    from cell import load_cell
-    from plans.synthetic import synthetic_plan
-    from streamer.job import prepare_plan
-    from streamer.runner import Streamer
-    from streamer.service import SIM_FE_WINDOW_SCALE, SIM_HEARTBEAT_TIMEOUT_S, SIM_OVERRUN_LIMIT
-    from streamer.sim_rig import boot_sim
+    from ductpaint.cell import load_cell
+    from ductpaint.plans.synthetic import synthetic_plan
+    from ductpaint.service.runner import Streamer
+    from ductpaint.service.service import SIM_FE_WINDOW_SCALE, SIM_HEARTBEAT_TIMEOUT_S, SIM_OVERRUN_LIMIT
+    from ductpaint.service.sim_rig import boot_sim
+    from ductpaint.streamer.prepared import prepare_plan
 
     base = load_cell(CELL)
     hb = base.heartbeat
@@ -335,7 +335,7 @@ def main() -> int:
         rig.close()
     errors = [v for ph, v, *_ in got if ph == "error"]
     if errors:
-        raise RuntimeError(f"operator: {errors[0]}; the job's faults: {streamer.job.faults}")
+        raise RuntimeError(f"operator: {errors[0]}; the job's faults: {ductpaint.streamer.job.faults}")
     flood_main = _flood_figures(counts, args.flooders)
     bare = _bare_phase(ctx, args.rate, args.flooders, n_echo)
 
