@@ -10,7 +10,7 @@ import time
 
 import zenoh
 
-from ductpaint.service.zenoh_io import SESSION_BURST, RateLimit
+from ductpaint.service.zenoh_io import BUSY, MAX_QUEUED_PER_SESSION, SESSION_BURST, RateLimit, ZenohIO
 from ductpaint.streamer.interface import Command
 from ductpaint.streamer.mailbox import MAX_QUEUED, CommandPort
 
@@ -60,19 +60,11 @@ class Flooder:
 
 def _state_event(live, state: str, mark: int = 0, timeout: float = 60.0) -> dict:
     """The first event of the job entering ``state`` among the events from index ``mark`` on."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        with live.client._lock:
-            for e in live.client.events[mark:]:
-                if e["kind"] == "state" and e["state"] == state:
-                    return e
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for state {state}; last state {live.client.state()}")
+    return live.client.wait_entered(state, mark, timeout)
 
 
 def _mark(live) -> int:
-    with live.client._lock:
-        return len(live.client.events)
+    return live.client.mark()
 
 
 def _named_session(port: int) -> zenoh.Session:
@@ -159,3 +151,65 @@ def test_rate_limit_per_session():
     assert lim.allow("b")  # another session is not
     now[0] = 0.5
     assert sum(lim.allow("a") for _ in range(10)) == 5  # 10 per second again
+
+
+class _Query:
+    """What ZenohIO's callback reads of a query, and what it replies."""
+
+    def __init__(self, key: str) -> None:
+        self.key_expr, self.source_info, self.payload = zenoh.KeyExpr(key), None, None
+        self.replies: list[tuple[str, bytes]] = []
+        self.dropped = False
+
+    def reply(self, key, payload) -> None:
+        self.replies.append((str(key), bytes(payload)))
+
+    def drop(self) -> None:
+        self.dropped = True
+
+
+def test_a_rate_limited_query_is_refused_in_the_callback_with_the_current_state(cell):
+    from tests.streamer.conftest import free_port
+
+    port = CommandPort()
+    zio = ZenohIO(cell, port, listen=[f"tcp/127.0.0.1:{free_port()}"])
+    try:
+        zio.limit = RateLimit(rate_hz=1e-9, burst=1)  # one query, then refused
+        first = _Query("ductpaint/*/cmd/status")
+        zio._on_query(first)
+        assert not first.replies and zio._queries.qsize() == 1  # handed to the command thread
+        for state in ("idle", "running", "idle"):
+            port.last_state = state
+            q = _Query("ductpaint/*/cmd/status")
+            zio._on_query(q)
+            assert q.dropped and len(q.replies) == 1
+            key, body = q.replies[0]
+            assert key == f"{cell.zenoh.prefix}/cmd/status"  # the concrete key, not the wildcard
+            assert json.loads(body) == {"ok": False, "state": state, "error": BUSY}
+        stop = _Query("ductpaint/*/cmd/stop")  # the stop lane has no rate limit
+        zio._on_query(stop)
+        assert [c.verb for c in port.drain()] == ["stop"]
+    finally:
+        zio.close()
+
+
+def test_one_sessions_queries_cannot_fill_the_command_queue_for_the_others(cell):
+    """Under the rate limit a flooding session still has at most MAX_QUEUED_PER_SESSION queries waiting for
+    the command thread; another session's command is queued, not refused as busy."""
+    from types import SimpleNamespace
+
+    from tests.streamer.conftest import free_port
+
+    zio = ZenohIO(cell, CommandPort(), listen=[f"tcp/127.0.0.1:{free_port()}"])
+    try:
+        flood = [_Query("ductpaint/cell1/cmd/status") for _ in range(MAX_QUEUED_PER_SESSION + 2)]
+        for q in flood:  # no cycle runs: the command thread waits on the first, the others stay queued
+            zio._on_query(q)
+        refused = [json.loads(q.replies[0][1]) for q in flood if q.replies]
+        assert refused and all(r["error"] == BUSY for r in refused)
+        op = _Query("ductpaint/cell1/cmd/resume")
+        op.source_info = SimpleNamespace(source_id=SimpleNamespace(zid="operator"))
+        zio._on_query(op)
+        assert not op.replies and zio._queued["operator"] == 1  # queued for the command thread
+    finally:
+        zio.close()
