@@ -335,7 +335,7 @@ def main() -> int:
         rig.close()
     errors = [v for ph, v, *_ in got if ph == "error"]
     if errors:
-        raise RuntimeError(f"operator: {errors[0]}; the job's faults: {ductpaint.streamer.job.faults}")
+        raise RuntimeError(f"operator: {errors[0]}; the job's faults: {streamer.job.faults}")
     flood_main = _flood_figures(counts, args.flooders)
     bare = _bare_phase(ctx, args.rate, args.flooders, n_echo)
 

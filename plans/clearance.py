@@ -21,7 +21,6 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
-from ductpaint.plans.errors import PlanError
 from ductpaint.plans.intertwining import Centreline
 from ductpaint.plans.robot import Robot
 

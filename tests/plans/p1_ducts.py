@@ -36,5 +36,5 @@ def straight(radius: float = 0.4, length: float = 2.0):
 
 
 def member(name: str) -> Path:
-    """A named member of the duct family (ductpaint.plans.family.NAMED): a file of the repository, like the reference."""
+    """A named member of the duct family (plans.family.NAMED): a file of the repository, like the reference."""
     return ROOT / "config" / "family" / f"{name}.yaml"
