@@ -33,7 +33,7 @@ import numpy as np
 
 from cell import CellConfig
 from streamer.job import Command, Inputs, Job, Outputs, Reply, Sample, state_dict
-from streamer.mailbox import CommandPort, Mailbox, Outbox
+from streamer.mailbox import CommandPort, Mailbox, Outbox, Tape
 from streamer.runrecord import TRACE_PERIOD_S
 
 SNAPSHOT_PERIOD_S = 0.04  # 25 Hz state
@@ -117,8 +117,9 @@ class Cycle:
 
     def __init__(self, cell: CellConfig, drivers: Any, job: Job, clock: Any, port: CommandPort,
                  mailbox: Mailbox, outbox: Outbox, sim: Any = None, overrun_limit: int = OVERRUN_LIMIT,
-                 script: Callable[[Job, float], list[Command]] | None = None) -> None:
+                 script: Callable[[Job, float], list[Command]] | None = None, tape: Tape | None = None) -> None:
         self.cell, self.drv, self.job, self.clock, self.sim = cell, drivers, job, clock, sim
+        self.tape = tape
         self.port, self.mailbox, self.outbox = port, mailbox, outbox
         self.period_s = cell.period_s
         self.overrun_limit = overrun_limit
@@ -289,6 +290,8 @@ class Cycle:
         outbox = self.outbox
         for ev in out.events:
             outbox.post(ev)
+        if self.tape is not None:  # the full-rate joint log: numbers into preallocated arrays
+            self.tape.put(k * self.period_s, out.positions, self.job.q_act, out.gun_on, out.flux_l_min)
         holding = self.update_failures > 0
         state = "fault" if holding else self.job.state
         if out.replies:

@@ -4,6 +4,10 @@
 - :class:`Outbox`: events in order (a deque: append and popleft are atomic in CPython and never wait), and a
   doorbell: the cycle rings it after its hand-over, so the I/O thread runs right after a cycle, in the idle
   time before the next deadline, instead of at a random phase that can hold the GIL when the cycle wakes.
+- :class:`Tape`: one row a cycle (job time, commanded and actual positions, gun) into a preallocated ring
+  the I/O thread empties into the run record's full-rate joint log; the cycle only writes numbers into
+  arrays and moves an index (never waits, no lock); a reader that falls a whole ring behind loses
+  the oldest rows and is told how many.
 - :class:`CommandPort`: commands into the cycle through a bounded queue; the cycle takes what is there each
   cycle (at most :data:`MAX_PER_CYCLE`) and hands back replies, which wake the thread that asked. ``stop``,
   ``pause`` and ``retract`` have a lane of their own (:meth:`CommandPort.urgent`): never full, taken before
@@ -17,6 +21,8 @@ import queue
 import threading
 from collections import deque
 from typing import Any
+
+import numpy as np
 
 from streamer.job import Command, Reply
 
@@ -38,6 +44,56 @@ class Mailbox:
         """The latest value and its sequence number, or (None, seen) if nothing new since ``seen``."""
         seq, value = self._seq, self._value
         return (value, seq) if seq != seen else (None, seen)
+
+
+TAPE_ROWS = 65_536  # 262 s of cycles at 4 ms: the I/O thread empties it every few cycles
+
+
+class Tape:
+    """The cycle's positions at full rate: a ring of rows written by the cycle, read by the I/O thread.
+
+    Single writer, single reader: the writer fills row ``written % rows`` and then counts it; the reader
+    copies the rows it has not seen. A row is never read while it is written: the reader stops at the count
+    it read first, and the writer is a whole ring ahead only if the reader stalled (those rows are lost)."""
+
+    def __init__(self, n_joints: int, rows: int = TAPE_ROWS) -> None:
+        self.rows = rows
+        self.t = np.zeros(rows)
+        self.q_cmd = np.zeros((rows, n_joints))
+        self.q_act = np.full((rows, n_joints), np.nan)
+        self.gun = np.zeros(rows, bool)
+        self.flux = np.zeros(rows)
+        self.written = 0
+        self._read = 0
+
+    def put(self, t: float, q_cmd, q_act, gun_on: bool, flux_l_min: float) -> None:
+        i = self.written % self.rows
+        self.t[i] = t
+        self.q_cmd[i] = q_cmd
+        if q_act is None:
+            self.q_act[i] = np.nan
+        else:
+            self.q_act[i] = q_act
+        self.gun[i] = gun_on
+        self.flux[i] = flux_l_min
+        self.written += 1
+
+    def take(self) -> tuple[dict[str, np.ndarray] | None, int]:
+        """The rows written since the last take (copies) and how many were lost before them."""
+        end = self.written
+        start = max(self._read, end - self.rows + 1)  # the row being overwritten next is not safe to read
+        lost = start - self._read
+        self._read = end
+        if end <= start:
+            return None, lost
+        idx = np.arange(start, end) % self.rows
+        rows = {"t": self.t[idx], "q_cmd": self.q_cmd[idx], "q_act": self.q_act[idx], "gun": self.gun[idx],
+                "flux": self.flux[idx]}
+        torn = self.written - self.rows + 1 - start  # rows the writer may have overwritten while they were copied
+        if torn > 0:
+            rows = {k: v[torn:] for k, v in rows.items()}
+            lost += min(torn, end - start)
+        return (rows if rows["t"].size else None), lost
 
 
 class Outbox:

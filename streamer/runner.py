@@ -19,7 +19,7 @@ from cell import CellConfig
 from streamer.clock import RealClock, VirtualClock
 from streamer.cycle import Cycle, snapshot_dict
 from streamer.job import Job
-from streamer.mailbox import CommandPort, Mailbox, Outbox
+from streamer.mailbox import CommandPort, Mailbox, Outbox, Tape
 from streamer.rt import GcPaused, make_realtime, undo_realtime
 from streamer.runrecord import RunRecord
 
@@ -47,8 +47,10 @@ class IoThread:
     """
 
     def __init__(self, outbox: Outbox, mailbox: Mailbox, record: RunRecord | None = None, zio: Any = None,
-                 on_event: Callable[[dict[str, Any]], None] | None = None) -> None:
+                 on_event: Callable[[dict[str, Any]], None] | None = None, tape: Tape | None = None,
+                 period_s: float | None = None, names: list[str] | None = None) -> None:
         self.outbox, self.mailbox, self.record, self.zio, self.on_event = outbox, mailbox, record, zio, on_event
+        self.tape, self._tape_info = tape, (period_s, names)
         self.events: list[dict[str, Any]] = []
         self.last_state: dict[str, Any] | None = None
         self._stop = threading.Event()
@@ -77,6 +79,9 @@ class IoThread:
         return True
 
     def flush(self) -> None:
+        if self.tape is not None and self.record is not None:
+            rows, lost = self.tape.take()
+            self.record.joints(rows, lost, *self._tape_info)
         for ev in self.outbox.drain():
             if ev.get("kind") == "_trace":
                 if self.record is not None:
@@ -114,11 +119,14 @@ class Streamer:
 
             self.zio = ZenohIO(cell, self.port, listen, connect)
         self.record = record
-        self.io = IoThread(self.outbox, self.mailbox, record, self.zio, on_event)
+        # the full-rate joint log only when there is a record to keep it
+        tape = Tape(len(cell.joints)) if record is not None else None
+        self.io = IoThread(self.outbox, self.mailbox, record, self.zio, on_event, tape, cell.period_s,
+                           list(cell.joint_names))
         self.job = Job(cell)
         clock = RealClock() if realtime else VirtualClock(pace=pace)
         self.cycle = Cycle(cell, drivers, self.job, clock, self.port, self.mailbox, self.outbox,
-                           sim=None if realtime else sim, overrun_limit=overrun_limit, script=script)
+                           sim=None if realtime else sim, overrun_limit=overrun_limit, script=script, tape=tape)
         self.rt_report: str | None = None
         self.error: BaseException | None = None
 

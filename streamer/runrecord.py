@@ -4,6 +4,9 @@ A run folder (``<run_dir>/<UTC time>-<plan>/``) holds::
 
     events.jsonl     every event once, one JSON object a line (the same objects as on …/event)
     state.jsonl      the state snapshot every TRACE_PERIOD_S of job time (decimated from the 25 Hz stream)
+    joints.bin       the full-rate joint log: one row every cycle (job time, commanded and actual positions,
+                     gun on and flux), raw little-endian rows of JOINT_LOG_DTYPE, appended in chunks by the
+                     I/O thread from the cycle's Tape; joints.json says the row layout and counts lost rows
     can.log          every CAN frame in candump format (written by the drivers through python-can)
     journal.jsonl    the journal: the job and every ring that was finished, crash-safe
     summary.json     the job summary (written at the end)
@@ -27,9 +30,39 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from cell.atomic import write_atomic
 
 JOURNAL = "journal.jsonl"
+JOINT_LOG = "joints.bin"
+JOINT_LOG_META = "joints.json"
+JOINT_LOG_VERSION = 1
+
+
+def joint_log_dtype(n_joints: int) -> np.dtype:
+    """One row of the joint log: job time [s], positions [rad | m] as float32 (0.3 µm at 3 m), gun, flux."""
+    return np.dtype([("t", "<f8"), ("q_cmd", "<f4", (n_joints,)), ("q_act", "<f4", (n_joints,)),
+                     ("gun", "u1"), ("flux", "<f4")])
+
+
+def read_joint_log(folder: str | Path) -> tuple[np.ndarray, dict[str, Any]] | None:
+    """The joint log's rows (a structured array; a row cut by a crash is dropped) and its metadata, or None
+    when the record has none. Raises ValueError for a log that does not match its metadata."""
+    folder = Path(folder)
+    try:
+        meta = json.loads((folder / JOINT_LOG_META).read_text(encoding="utf-8"))
+        data = (folder / JOINT_LOG).read_bytes()
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{JOINT_LOG_META}: unreadable ({exc})") from None
+    n = meta.get("n_joints") if isinstance(meta, dict) else None
+    if meta.get("version") != JOINT_LOG_VERSION or not isinstance(n, int) or isinstance(n, bool) or not 0 < n <= 64:
+        raise ValueError(f"{JOINT_LOG_META}: not a version-{JOINT_LOG_VERSION} joint log with 1..64 joints")
+    dt = joint_log_dtype(n)
+    rows = np.frombuffer(data[:len(data) - len(data) % dt.itemsize], dt)
+    return rows, meta
 JOURNAL_VERSION = 1
 TRACE_PERIOD_S = 0.2
 
@@ -117,6 +150,34 @@ class RunRecord:
         self._trace = open(self.folder / "state.jsonl", "a", encoding="utf-8")  # noqa: SIM115
         self.journal = Journal(self.folder, header)
         self._next_trace = 0.0
+        self._joints = None
+        self._joint_meta: dict[str, Any] = {}
+
+    def joints(self, rows: dict[str, np.ndarray] | None, lost: int = 0, period_s: float | None = None,
+               names: list[str] | None = None) -> None:
+        """Append rows of the cycle's :class:`streamer.mailbox.Tape` to the full-rate joint log (the I/O
+        thread, in chunks); ``lost``: rows the tape dropped before these (counted in joints.json)."""
+        if self.error is not None or (rows is None and not lost):
+            return
+        try:
+            if self._joints is None:
+                n = rows["q_cmd"].shape[1] if rows is not None else 0
+                if n == 0:
+                    return
+                self._joint_meta = {"version": JOINT_LOG_VERSION, "n_joints": n, "period_s": period_s,
+                                    "joints": names, "rows_lost": 0, "layout": "little-endian rows of t f8, "
+                                    "q_cmd f4[n], q_act f4[n] (NaN: no feedback), gun u1, flux_l_min f4"}
+                write_atomic(self.folder / JOINT_LOG_META, (json.dumps(self._joint_meta) + "\n").encode())
+                self._joints = open(self.folder / JOINT_LOG, "ab")  # noqa: SIM115 - closed in _close_files
+            if lost:
+                self._joint_meta["rows_lost"] += int(lost)
+            if rows is not None:
+                out = np.empty(rows["t"].size, joint_log_dtype(self._joint_meta["n_joints"]))
+                for k in ("t", "q_cmd", "q_act", "gun", "flux"):
+                    out[k] = rows[k]
+                self._joints.write(out.tobytes())
+        except OSError as exc:
+            self._failed(exc, self.folder / JOINT_LOG)
 
     def _failed(self, exc: OSError, path: Path) -> None:
         if self.error is None:
@@ -153,7 +214,12 @@ class RunRecord:
         self._close_files()
 
     def _close_files(self) -> None:
-        for f in (self._events, self._trace):
+        if self._joints is not None and self.error is None and self._joint_meta.get("rows_lost"):
+            try:
+                write_atomic(self.folder / JOINT_LOG_META, (json.dumps(self._joint_meta) + "\n").encode())
+            except OSError as exc:
+                self._failed(exc, self.folder / JOINT_LOG_META)
+        for f in (self._events, self._trace, *([self._joints] if self._joints is not None else [])):
             try:
                 f.flush()
                 os.fsync(f.fileno())

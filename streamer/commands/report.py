@@ -12,13 +12,15 @@ named in its journal:
   for a run in virtual time, or a record without ``cycles.npz``, ``cycle_ms`` says in a note why there are
   none: ``{"virtual_time": true, "note": "..."}``).
 
-- ``coating.png``: the coating predicted from the executed run (Planner I's ``plans.coating.simulate``) with
-  the Table-1 statistics per region, the whole duct and the painted band.
+- ``coating.png``: the coating predicted from the executed run with the Table-1 statistics per region, the
+  whole duct and the painted band.
 
 The coating prediction rebuilds the duct, process and arm from the plan's ``made_by`` (written by
-``ductpaint plan``, see :mod:`streamer.provenance`), runs the arm's FK on the actual joint positions of the
-state trace (one sample every ``TRACE_PERIOD_S``, joint positions linear in between) and takes the gun from
-the gun events (the valve commands) shifted by the cell's valve delays. A plan without that record (a
+``ductpaint plan``, see :mod:`streamer.provenance`), runs the arm's FK on the actual joint positions of
+every cycle (the full-rate joint log ``joints.bin``) through the 3-D spray model (:mod:`plans.spray3d`) and
+takes the gun from the gun events (the valve commands) shifted by the cell's valve delays. A record without
+a joint log (made before it existed) gets Planner I's stroke model on the state trace (one sample every
+``TRACE_PERIOD_S``, joint positions linear in between), and says so. A plan without that record (a
 synthetic plan) gets no coating figure, and the report says why in one line.
 """
 
@@ -34,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from streamer.cli import UsageError, emit_json
-from streamer.runrecord import JOURNAL, read_journal
+from streamer.runrecord import JOINT_LOG, JOURNAL, read_joint_log, read_journal
 
 VIRTUAL_TIME_NOTE = ("the run was in virtual time (lock-step with the simulated cell): cycle compute time and "
                      "wake-up lateness are measured only in real time")
@@ -199,6 +201,11 @@ def load_record(folder: Path) -> dict[str, Any]:
     cyc = folder / "cycles.npz"
     if cyc.exists():
         rec["cycles"], rec["cycles_error"] = _cycles(cyc)
+    try:
+        rec["joint_log"] = read_joint_log(folder)
+    except ValueError as exc:
+        rec["joint_log"] = None
+        skipped.append(f"{JOINT_LOG}: {exc}")
     return rec
 
 
@@ -231,6 +238,9 @@ def run(args: argparse.Namespace) -> int:
             for r in c["table"] + ([{"region": "painted", **c["painted"]}] if c.get("painted") else []):
                 print(f"  {r['region']:<13} min {r['min']:.3f}  max {r['max']:.3f}  mean {r['mean']:.3f}  "
                       f"{coating.deviation_text(r)}  in tolerance {r['in_tolerance_pct']:.1f} %")
+            for name, spot in c.get("spots", {}).items():
+                print(f"  {name}: s {spot['s_m']:.3f} m, θ {spot['theta_deg']:.1f}°, "
+                      f"{spot['film_vs_mean']:.4f} of the mean")
         for note in c.get("notes", []):
             print(f"  note: {note}")
         skipped = result["skipped"]
@@ -426,9 +436,39 @@ def spray_record(rec: dict[str, Any], robot):
     return SprayRecord(ts, nozzle, axis, on, flux, pattern), notes, resolution
 
 
+def executed_poses(rec: dict[str, Any], robot, n_joints: int):
+    """The nozzle at every cycle of the run from the full-rate joint log: FK of the actual positions (the
+    commanded ones where a row has no feedback) with the valve record. Returns (Poses, notes) or None when
+    the record has no usable joint log."""
+    from plans import spray3d
+
+    log = rec.get("joint_log")
+    if log is None:
+        return None
+    rows, meta = log
+    period = meta.get("period_s")
+    if rows.size < 2 or rows["q_cmd"].shape[1] != n_joints or not _num(period) or period <= 0:
+        return None
+    keep = np.isfinite(rows["t"]) & np.all(np.isfinite(rows["q_cmd"]), axis=1)
+    rows = rows[keep]
+    act = rows["q_act"].astype(float)
+    no_fb = ~np.all(np.isfinite(act), axis=1)
+    q = np.where(no_fb[:, None], rows["q_cmd"].astype(float), act)
+    notes = []
+    if no_fb.any():
+        notes.append(f"{int(no_fb.sum())} of {rows.size} cycles have no actual positions: the commanded ones "
+                     "are used there")
+    if meta.get("rows_lost"):
+        notes.append(f"the joint log lost {meta['rows_lost']} cycles (the I/O thread fell a whole buffer behind)")
+    valve, vnotes = _valve_record(rec)
+    return spray3d.poses_from_joints(robot, rows["t"], q, valve, float(period)), notes + vnotes
+
+
 def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str]) -> dict[str, Any]:
-    """Planner I's coating simulation of the executed motion and gun record: coating.png + Table-1 rows."""
-    from plans import coating
+    """The film of the executed run and gun record: the 3-D model (plans.spray3d) on every cycle's positions
+    from the full-rate joint log; a record without one gets Planner I's stroke model on the decimated state
+    trace. coating.png + Table-1 rows."""
+    from plans import coating, spray3d
     from plans.errors import PlanError
     from streamer.provenance import rebuild
 
@@ -437,24 +477,44 @@ def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str])
     except PlanError as exc:
         return {"skipped": f"no coating prediction: {exc}"}
     try:
-        record, more, resolution = spray_record(rec, robot)
-        if not record.gun_on.any():
-            return {"skipped": "no coating prediction: the gun never sprayed in this run", "notes": notes + more}
-        coat = coating.simulate(duct, record, process, design_m)
+        full = executed_poses(rec, robot, len(plan.joint_names))
+        if full is not None:
+            poses, more = full
+            if poses.t.size == 0:
+                return {"skipped": "no coating prediction: the gun never sprayed in this run",
+                        "notes": notes + more}
+            coat = spray3d.simulate(spray3d.Wall.for_duct(duct, process), poses, process, design_m)
+            spots = poses.origin + process.standoff_m * poses.rotation[:, :, 2]
+            model = "3-D"
+            resolution = float(rec["joint_log"][1]["period_s"])
+            what = (f"3-D spray model on every cycle's actual joint positions (full-rate joint log, one sample "
+                    f"every {resolution:g} s)")
+        else:
+            record, more, resolution = spray_record(rec, robot)
+            if not record.gun_on.any():
+                return {"skipped": "no coating prediction: the gun never sprayed in this run",
+                        "notes": notes + more}
+            coat = coating.simulate(duct, record, process, design_m)
+            on = np.asarray(record.gun_on, bool)
+            spots = record.nozzle[on] + process.standoff_m * record.axis[on]
+            model = "1-D"
+            what = (f"1-D stroke model on the decimated state trace (no full-rate joint log): one sample every "
+                    f"{resolution:g} s of job time (plus every valve change), joint positions linear in between")
     except PlanError as exc:
         return {"skipped": f"no coating prediction: {exc}", "notes": notes}
     rows = coating.table(coat)
-    painted = _painted_stats(coat, record, duct, process)
+    painted = _painted_stats(coat, spots, duct, process)
     path = out / "coating.png"
     _coating_figure(coat, rows, painted, path, f"coating predicted from the executed run: {title}",
-                    f"trace every {resolution:g} s")
+                    f"{model} model, a sample every {resolution:g} s")
     files.append(str(path))
-    return {"duct": duct.name, "design_film_um": round(design_m * 1e6, 3),
-            "resolution_s": round(resolution, 6), "samples": int(record.t.size),
-            "resolution": f"motion from the decimated state trace: one sample every {resolution:g} s of job time "
-                          f"(plus every valve change), joint positions linear in between",
-            "table": rows, **({"painted": painted} if painted else {}),
-            **({"planned": planned} if (planned := _planned_coating(rec)) else {}), "notes": notes + more}
+    result = {"duct": duct.name, "design_film_um": round(design_m * 1e6, 3), "model": model,
+              "resolution_s": round(resolution, 6), "samples": int(spots.shape[0]), "resolution": what,
+              "table": rows, **({"painted": painted} if painted else {}),
+              **({"planned": planned} if (planned := _planned_coating(rec)) else {}), "notes": notes + more}
+    if model == "3-D":
+        result["spots"] = spray3d.film_spots(coat, duct.length_m, process.edge_band_m)
+    return result
 
 
 def _planned_coating(rec: dict[str, Any]) -> list[dict[str, Any]] | None:
@@ -508,16 +568,15 @@ def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | 
     plt.close(fig)
 
 
-def _painted_stats(coat, record, duct, process) -> dict[str, Any] | None:
+def _painted_stats(coat, spots: np.ndarray, duct, process) -> dict[str, Any] | None:
     """Statistics over the stations the run painted (between the first and last spray-centre station with
-    the gun open, less half a pattern width at each end): what a partial run is judged by."""
+    the gun open, ``spots``, less half a pattern width at each end): what a partial run is judged by."""
     from plans import coating
     from plans.coating import statistics
 
-    on = np.asarray(record.gun_on, bool)
-    if not on.any():
+    if spots.shape[0] == 0:
         return None
-    spot_s = duct.locate(record.nozzle[on] + process.standoff_m * record.axis[on])
+    spot_s = duct.locate(spots)
     lo = max(float(np.min(spot_s)) + process.width_m / 2, process.edge_band_m)
     hi = min(float(np.max(spot_s)) - process.width_m / 2, duct.length_m - process.edge_band_m)
     if hi <= lo:

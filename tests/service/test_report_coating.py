@@ -1,5 +1,5 @@
-"""``ductpaint report``: the coating predicted from an executed run (Planner I's simulation of the actual
-joint positions through the arm's FK and the valve record), from what ``ductpaint plan`` recorded."""
+"""``ductpaint report``: the coating predicted from an executed run (the 3-D spray model on every cycle's
+actual joint positions through the arm's FK and the valve record), from what ``ductpaint plan`` recorded."""
 
 from __future__ import annotations
 
@@ -77,7 +77,9 @@ def test_report_of_a_planned_run_predicts_the_coating(tmp_path):
     assert (run / "report" / "coating.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     c = rep["figures"]["coating"]
     assert "skipped" not in c, c
-    assert c["resolution_s"] == pytest.approx(0.2) and "0.2 s" in c["resolution"]
+    # every cycle's positions (the full-rate joint log) through the 3-D spray model
+    assert c["model"] == "3-D" and c["resolution_s"] == pytest.approx(0.004) and "every cycle" in c["resolution"]
+    assert set(c["spots"]) == {"thinnest", "thickest"}
     rows = {r["region"]: r for r in c["table"]}
     assert set(rows) == {"front_bottom", "front_top", "back", "whole"}
     # both passes run: the whole duct as planned (the ends taper), the painted band near the design
