@@ -205,9 +205,12 @@ def _off_move(b: _Builder, path_pts: np.ndarray, axis0, axis1, pattern0, pattern
 
 
 def plan_tasks(duct: Duct, process: Process,
-               progress: Callable[[int, int, str], None] | None = None) -> TaskPlan:
+               progress: Callable[[int, int, str], None] | None = None,
+               speed_factor: list[np.ndarray] | None = None) -> TaskPlan:
     """Rings, speeds, transitions, gun events for ``duct`` with ``process``. ``progress(done, total, what)``
-    is called as rings are made. Raises :class:`PlanError` (sections too small, hose limit too tight)."""
+    is called as rings are made. ``speed_factor``: per ring in painting order, a factor on the sweep speed at
+    each of its samples (the curvature compensation of :mod:`plans.flux_follow`; clamped to the speed
+    limits). Raises :class:`PlanError` (sections too small, hose limit too tight)."""
     duct.check_standoff(process.standoff_m, str(duct.source or duct.name))
     if process.hose_limit_rad < 2 * math.pi - 1e-9:
         raise PlanError(f"hose limit {math.degrees(process.hose_limit_rad):.0f}° is less than one turn: "
@@ -241,10 +244,13 @@ def plan_tasks(duct: Duct, process: Process,
         sp = ring_speeds(duct, path, process, i, ratio)
         if sp.warning:
             warnings.append(sp.warning)
-        k_slow, warn = axis_rate_factor(path, sp.speed_m_s, process, i)
+        v = sp.speed_m_s
+        if speed_factor is not None:
+            v = np.clip(v * speed_factor[i], process.speed_min_m_s, process.speed_max_m_s)
+        k_slow, warn = axis_rate_factor(path, v, process, i)
         if warn:
             warnings.append(warn)
-        paths.append((path, sp.speed_m_s * k_slow, process.flux_l_min * k_slow))
+        paths.append((path, v * k_slow, process.flux_l_min * k_slow))
         if progress:
             progress(i + 1, total, f"ring {i} (pass {pass_})")
     # entry: along the centreline from outside the inlet to the first ring's station, then out to the nozzle
