@@ -81,4 +81,17 @@ def compensate(duct: Duct, process: Process, rounds: int = 2, damping: float = 0
     return best, history
 
 
-__all__ = ["Round", "compensate", "stroke_film"]
+def plan_tasks_followed(duct: Duct, process: Process, progress=None) -> TaskPlan:
+    """The task plan as ``ductpaint plan`` makes it: with ``process.flux_following_rounds`` rounds of
+    compensation (the figures ``flux_following``: every round's +/−), or :func:`plans.tasks.plan_tasks` at 0."""
+    if process.flux_following_rounds <= 0:
+        return plan_tasks(duct, process, progress)
+    if progress:
+        progress(0, 1, f"flux following ({process.flux_following_rounds} rounds, 3-D film)")
+    tp, history = compensate(duct, process, process.flux_following_rounds)
+    tp.figures["flux_following"] = [{"dev_pos": round(r.dev_pos, 5), "dev_neg": round(r.dev_neg, 5)}
+                                    for r in history]
+    return tp
+
+
+__all__ = ["Round", "compensate", "plan_tasks_followed", "stroke_film"]

@@ -41,6 +41,7 @@ class Process:
     speed_min_m_s: float = 0.05  # paint sags below this
     speed_max_m_s: float = 0.20  # the gun vibrates above this
     axis_rate_max_rad_s: float | None = None  # slow a ring (and its flux) where the spray axis turns faster
+    flux_following_rounds: int = 0  # rounds of curvature compensation judged by the 3-D film (plans.flux_follow)
     efficiency_curvature_per_m: tuple[float, ...] = (0.0, 2.5, 5.0, 10.0)
     efficiency: tuple[float, ...] = (0.60, 0.62, 0.645, 0.68)
     overlap_d: float | None = None  # D / W; None: chosen by the interlacing search near 0.3
@@ -80,7 +81,7 @@ class Process:
 
 _SECTIONS: dict[str, set[str]] = {
     "spray": {"width_m", "pattern_length_m", "standoff_m", "flux_l_min", "solids_fraction"},
-    "speed": {"base_m_s", "min_m_s", "max_m_s", "transition_m_s", "axis_rate_max_rad_s"},
+    "speed": {"base_m_s", "min_m_s", "max_m_s", "transition_m_s", "axis_rate_max_rad_s", "flux_following_rounds"},
     "transfer_efficiency": {"curvature_per_m", "efficiency"},
     "interlacing": {"enabled", "overlap_d", "interlacing_c"},
     "rings": {"method", "hose_limit_deg", "samples_per_ring", "entry_m"},
@@ -109,6 +110,7 @@ def parse_process(data: Any, file: str = "<process>") -> Process:
     kw["transition_speed_m_s"] = v.num("transition_m_s", d.transition_speed_m_s, lo=0.0, lo_open=True, hi=2.0)
     kw["axis_rate_max_rad_s"] = (None if v.data.get("axis_rate_max_rad_s") is None
                                  else v.num("axis_rate_max_rad_s", lo=0.0, lo_open=True, hi=20.0))
+    kw["flux_following_rounds"] = v.int("flux_following_rounds", d.flux_following_rounds, lo=0, hi=5)
     if kw["speed_max_m_s"] <= kw["speed_min_m_s"]:
         raise v.fail(f"must be greater than min_m_s ({kw['speed_min_m_s']:g})", "max_m_s")
     if not kw["speed_min_m_s"] <= kw["base_speed_m_s"] <= kw["speed_max_m_s"]:

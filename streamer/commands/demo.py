@@ -46,9 +46,10 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
     import plans as plans_pkg
     from plans import __version__ as planner_version
     from plans.duct import load_duct
+    from plans.flux_follow import plan_tasks_followed
     from plans.jointplan import plan_joints
     from plans.process import check_against_cell, load_process
-    from plans.tasks import check_flux, plan_tasks
+    from plans.tasks import check_flux
 
     folder = cell.source.parent if cell.source else _CHECKOUT_CELL.parent
     duct_file, process_file = folder / "duct-s.yaml", folder / "process.yaml"
@@ -81,7 +82,7 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
         def progress(done: int, total: int, what: str) -> None:
             bar.update(tid, completed=done, total=total, description=f"joint plan: {what}")
 
-        tasks = plan_tasks(duct, process)
+        tasks = plan_tasks_followed(duct, process)
         check_flux(tasks, cell)
         plan = plan_joints(tasks, duct, cell, process=process, progress=progress, name="reference")
     plan = provenance.stamp(plan, provenance.made_by(duct, process, tasks, cell_path=cell.source))

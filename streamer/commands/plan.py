@@ -21,8 +21,9 @@ from pathlib import Path
 from cell import load_cell
 from plans import coating, interlacing
 from plans.duct import load_duct
+from plans.flux_follow import plan_tasks_followed
 from plans.process import check_against_cell, load_process
-from plans.tasks import check_flux, plan_tasks, save_tasks
+from plans.tasks import check_flux, save_tasks
 from streamer import provenance
 from streamer.cli import UsageError, emit_json
 
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     show = not args.json and sys.stderr.isatty()
     t0 = time.perf_counter()
     with _Bar(show) as bar:
-        tasks = plan_tasks(duct, process, progress=bar.task("task plan"))
+        tasks = plan_tasks_followed(duct, process, progress=bar.task("task plan"))
         check_flux(tasks, cell)
         t_tasks = time.perf_counter() - t0
         bar.step("coating simulation")

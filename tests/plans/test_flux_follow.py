@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from plans import spray3d
-from plans.flux_follow import compensate, stroke_film
-from plans.process import load_process
+from plans.errors import PlanError
+from plans.flux_follow import plan_tasks_followed, stroke_film
+from plans.process import load_process, parse_process
 from plans.tasks import plan_tasks
 from tests.plans.p1_ducts import PROCESS_YAML, straight
 
@@ -45,9 +46,16 @@ def test_the_film_under_a_stroke_sees_a_thin_band(short):
 
 
 def test_compensation_keeps_the_best_round_by_the_3d_film(short):
-    duct, proc, _, wall = short
-    best, hist = compensate(duct, proc, rounds=1, wall=wall)
-    assert len(hist) == 2 and all(h.dev_neg > 0 for h in hist)
-    assert min(h.worst for h in hist) == pytest.approx(
-        max(spray3d.simulate(wall, spray3d.poses_from_tasks(best), proc, best.design_thickness_m())
-            .stats["whole"][k] for k in ("dev_pos", "dev_neg")), abs=1e-9)
+    duct, proc, tp, wall = short
+    assert plan_tasks_followed(duct, proc).t.tolist() == tp.t.tolist()  # 0 rounds: the plain task plan
+    best = plan_tasks_followed(duct, proc.with_(flux_following_rounds=1))
+    hist = best.figures["flux_following"]
+    assert len(hist) == 2 and all(h["dev_neg"] > 0 for h in hist)
+    film = spray3d.simulate(wall, spray3d.poses_from_tasks(best), proc, best.design_thickness_m()).stats["whole"]
+    assert min(max(h.values()) for h in hist) == pytest.approx(max(film["dev_pos"], film["dev_neg"]), abs=1e-5)
+
+
+def test_the_process_file_sets_the_rounds():
+    assert parse_process({"speed": {"flux_following_rounds": 2}}).flux_following_rounds == 2
+    with pytest.raises(PlanError, match=r"speed.flux_following_rounds: must be in \[0, 5\]"):
+        parse_process({"speed": {"flux_following_rounds": 9}})
