@@ -104,15 +104,19 @@ class _Axis:
 class _Network(canopen.Network):
     """canopen's network with every sent frame also recorded (the candump log holds both directions)."""
 
-    def __init__(self, bus: can.BusABC, record) -> None:
+    def __init__(self, bus: can.BusABC, record, log_lock) -> None:
         super().__init__(bus)
         self._record = record
+        self._log_lock = log_lock
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_remote_frame=remote)
-        with self.send_lock:
+        # causal order in the log: stamped before it goes out, and logged before the Notifier thread can log
+        # the reply it causes (that thread records under the same lock)
+        stamp = time.time()
+        with self.send_lock, self._log_lock:
             self.bus.send(msg)
-        self._record(msg, False)
+            self._record(msg, False, stamp)
 
 
 def _period_code(period_s: float) -> tuple[int, int]:
@@ -145,7 +149,7 @@ class Drivers:
         self._names = cell.joint_names
         self._gun = cell.gun
         self._hb = cell.heartbeat
-        self._log_lock = threading.Lock()
+        self._log_lock = threading.RLock()  # _Network.send_message holds it around the send and the record
         self.log_error: str | None = None  # why the CAN log ended early (a full disk)
         try:
             self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
@@ -202,13 +206,13 @@ class Drivers:
 
     # --- frames -------------------------------------------------------------------------------------------
 
-    def _record(self, msg: can.Message, rx: bool) -> None:
+    def _record(self, msg: can.Message, rx: bool, stamp: float | None = None) -> None:
         # during boot the Notifier thread records received frames while this thread records sent ones
         with self._log_lock:
             self.counters["frames_rx" if rx else "frames_tx"] += 1
             if self._log is not None:
                 if not rx:  # our own frame (sent, the bus has its copies): stamp it and write it as it is
-                    msg.timestamp = time.time()
+                    msg.timestamp = time.time() if stamp is None else stamp
                     msg.is_rx = False
                     msg.channel = self.cell.bus.channel
                 try:
@@ -226,6 +230,7 @@ class Drivers:
         self._event(0, None, "log_error", text, self._last_now or 0.0)
 
     def _send(self, msg: can.Message, now_s: float) -> None:
+        stamp = time.time()  # before it goes out: a reply is never stamped ahead of its request
         try:
             self.bus.send(msg)
         except can.CanError as exc:
@@ -248,7 +253,7 @@ class Drivers:
         if self._log is None:
             self.counters["frames_tx"] += 1
         else:
-            self._record(msg, False)
+            self._record(msg, False, stamp)
 
     def _event(self, node: int, joint: str | None, kind: str, text: str, now_s: float) -> None:
         self._events.append(DriveEvent(node, joint, kind, text, now_s))
@@ -296,7 +301,7 @@ class Drivers:
         t0 = time.monotonic()
         self._booted = False
         bus_load(self.cell).check()  # refused before a single frame goes out
-        network = _Network(self.bus, self._record)
+        network = _Network(self.bus, self._record, self._log_lock)
         self._network = network
         seen: dict[int, int] = {}
         expected = set(self._node_names)
@@ -308,7 +313,8 @@ class Drivers:
                 if nid in expected and msg.dlc >= 1 and not msg.is_remote_frame:
                     seen[nid] = msg.data[0] & 0x7F
 
-        notifier = can.Notifier(self.bus, [MessageListener(network), _Watch()], timeout=0.005)
+        # the frame is logged before canopen hands it on: a request the boot sends in answer to it is logged after
+        notifier = can.Notifier(self.bus, [_Watch(), MessageListener(network)], timeout=0.005)
         report = BootReport([], {}, 0.0)
         try:
             def command_and_wait(nmt: int, state: int, wait_s: float, what: str, hint: str) -> None:
