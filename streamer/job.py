@@ -689,7 +689,9 @@ class Job:
             "plan": plan.name if plan else None,
             "plan_time_s": self.ts.state.s if self.ts else None,
             "rings_painted": sum(1 for d in self.rings_done if d["complete"]),
-            "rings_incomplete": sum(1 for d in self.rings_done if not d["complete"]),
+            # a ring the job ended in (a stop mid-ring) is as incomplete as one a pause interrupted
+            "rings_incomplete": sum(1 for d in self.rings_done if not d["complete"])
+            + (1 if self._ring_idx >= 0 and self.state not in GUN_STATES else 0),
             "rings_planned": len(plan.rings) if plan else 0,
             "gun_on_s": self.gun_on_s,
             "paint_l": self.paint_l,

@@ -62,3 +62,4 @@ def test_the_report_takes_the_executed_motion_from_the_joint_log(cell, run):
     k = int(np.searchsorted(rows["t"], poses.t[len(poses.t) // 2]))
     m = robot.nozzle(rows["q_act"][k].astype(float))
     assert np.allclose(poses.origin[len(poses.t) // 2], m.translation, atol=1e-6)
+
