@@ -104,17 +104,18 @@ class _Axis:
 class _Network(canopen.Network):
     """canopen's network with every sent frame also recorded (the candump log holds both directions)."""
 
-    def __init__(self, bus: can.BusABC, record, log_lock) -> None:
+    def __init__(self, bus: can.BusABC, record, log_lock, stamp) -> None:
         super().__init__(bus)
         self._record = record
         self._log_lock = log_lock
+        self._stamp = stamp
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_remote_frame=remote)
         # causal order in the log: stamped before it goes out, and logged before the Notifier thread can log
         # the reply it causes (that thread records under the same lock)
-        stamp = time.time()
         with self.send_lock, self._log_lock:
+            stamp = self._stamp()
             self.bus.send(msg)
             self._record(msg, False, stamp)
 
@@ -151,6 +152,9 @@ class Drivers:
         self._hb = cell.heartbeat
         self._log_lock = threading.RLock()  # _Network.send_message holds it around the send and the record
         self.log_error: str | None = None  # why the CAN log ended early (a full disk)
+        # a virtual-time run sets this (the cycle, at its start): frames are then stamped log_epoch + the
+        # cycle's time, so the log shows the cadence the job ran at and replays at it; None: the wall clock
+        self.log_epoch: float | None = None
         try:
             self._log = can.CanutilsLogWriter(str(can_log), channel=cell.bus.channel) if can_log else None
         except OSError as exc:
@@ -211,8 +215,9 @@ class Drivers:
         with self._log_lock:
             self.counters["frames_rx" if rx else "frames_tx"] += 1
             if self._log is not None:
-                if not rx:  # our own frame (sent, the bus has its copies): stamp it and write it as it is
-                    msg.timestamp = time.time() if stamp is None else stamp
+                # stamped as a sniffer would: when it is logged (received), or just before it went out (sent)
+                msg.timestamp = self._stamp() if stamp is None else stamp
+                if not rx:  # our own frame (sent, the bus has its copies): write it as it is
                     msg.is_rx = False
                     msg.channel = self.cell.bus.channel
                 try:
@@ -229,8 +234,14 @@ class Drivers:
         self._faults.add("can log")
         self._event(0, None, "log_error", text, self._last_now or 0.0)
 
+    def _stamp(self, now_s: float | None = None) -> float:
+        """A log timestamp: the wall clock, or in a virtual-time run the cycle's time (the last one outside it)."""
+        if self.log_epoch is None:
+            return time.time()
+        return self.log_epoch + (now_s if now_s is not None else (self._last_now or 0.0))
+
     def _send(self, msg: can.Message, now_s: float) -> None:
-        stamp = time.time()  # before it goes out: a reply is never stamped ahead of its request
+        stamp = self._stamp(now_s)  # before it goes out: a reply is never stamped ahead of its request
         try:
             self.bus.send(msg)
         except can.CanError as exc:
@@ -301,7 +312,7 @@ class Drivers:
         t0 = time.monotonic()
         self._booted = False
         bus_load(self.cell).check()  # refused before a single frame goes out
-        network = _Network(self.bus, self._record, self._log_lock)
+        network = _Network(self.bus, self._record, self._log_lock, self._stamp)
         self._network = network
         seen: dict[int, int] = {}
         expected = set(self._node_names)
@@ -536,6 +547,7 @@ class Drivers:
                 break
             n += 1
             if log is not None:
+                msg.timestamp = self._stamp(now_s)  # taken off the bus now: a sniffer's stamp
                 with self._log_lock:
                     try:
                         log.on_message_received(msg)

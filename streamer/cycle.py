@@ -146,6 +146,9 @@ class Cycle:
     def start(self) -> None:
         self.t0 = self.clock.now() + self.period_s
         self.k = 0
+        if self.clock.virtual and hasattr(self.drv, "log_epoch"):
+            # the CAN log in the virtual clock from here on, continuing from the boot's wall-clock stamps
+            self.drv.log_epoch = time.time() - self.t0
 
     def deadline(self, k: int) -> float:
         return self.t0 + k * self.period_s

@@ -4,6 +4,7 @@ before the request that caused it, and the timestamps never go backwards."""
 from __future__ import annotations
 
 import can
+import numpy as np
 
 from streamer.sim_rig import boot_sim
 
@@ -19,7 +20,10 @@ def test_no_sdo_reply_precedes_its_request_over_a_whole_boot_and_job_log(cell, t
             rig.sim.step(k * cell.period_s)
     finally:
         rig.close()
-    msgs = list(can.CanutilsLogReader(str(log)))
+    check_causal(list(can.CanutilsLogReader(str(log))))
+
+
+def check_causal(msgs: list[can.Message]) -> None:
     assert len(msgs) > 200
     requests: dict[int, int] = {}
     replies: dict[int, int] = {}
@@ -33,4 +37,5 @@ def test_no_sdo_reply_precedes_its_request_over_a_whole_boot_and_job_log(cell, t
             assert replies[node] <= requests.get(node, 0), f"line {n + 1}: node {node}'s SDO reply before its request"
     assert sum(replies.values()) > 20 and replies.keys() == requests.keys()
     stamps = [m.timestamp for m in msgs]
-    assert all(b >= a for a, b in zip(stamps, stamps[1:])), "timestamps go backwards"
+    assert np.all(np.diff(stamps) >= 0), "timestamps go backwards"
+
