@@ -20,9 +20,11 @@ F · cos(incidence) / r². So the pattern grows as a cone with the distance (W �
 1/λ², and an oblique wall gets cos(incidence) of it — the three effects the 1-D model approximates by scaling
 the stroke. η is the process file's transfer-efficiency table at the cell's own peripheral wall curvature.
 
-Implementation: for each cycle a rectangle of cells around the spray centre (sized by the footprint's extent
-along the grid's two directions) is cut from the wall's per-cell data, the rate evaluated in float32, and the
-rectangle added into the film; chunks of cycles bound the memory (about 0.1 GB).
+Implementation: each cycle's footprint lies in a rectangle of cells round its spray centre (the cone's edge
+rays met with the wall's tangent plane there). Up to GROUP consecutive cycles whose spray centres lie within
+SPREAD cells share one window: one gather of the cells' data, one product of each cycle's affine map with it
+(nozzle-frame coordinates and −d·n), the rate in float32, one add into the film. Chunks of CHUNK_ELEMENTS
+cell evaluations bound the memory (~20 MB).
 """
 
 from __future__ import annotations
