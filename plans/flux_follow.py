@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plans import spray3d
+from plans.coating import region_masks
 from plans.deposition import h
 from plans.duct import TWO_PI, Duct
 from plans.process import Process
@@ -40,9 +41,11 @@ class Round:
         return max(self.dev_pos, self.dev_neg)
 
 
-def stroke_film(tp: TaskPlan, duct: Duct, film: np.ndarray, grid) -> list[np.ndarray]:
+def stroke_film(tp: TaskPlan, duct: Duct, film: np.ndarray, grid, valid: np.ndarray | None = None
+                ) -> list[np.ndarray]:
     """Per ring (painting order), the film under the stroke at each sample: the parabola-weighted mean of the
-    film over the pattern width along the across direction (nearest grid cell)."""
+    film over the pattern width along the across direction (nearest grid cell), over the ``valid`` cells only
+    (the statistics' region: the film tapers in the edge bands by design); 1 where none is valid."""
     x = np.linspace(-0.5, 0.5, ACROSS_POINTS + 2)[1:-1]
     w = h(x)
     w = w / w.sum()
@@ -54,7 +57,11 @@ def stroke_film(tp: TaskPlan, duct: Duct, film: np.ndarray, grid) -> list[np.nda
         s, th, _ = duct.wall_coords(pts.reshape(-1, 3))
         i = np.clip(np.rint((s - grid.s[0]) / grid.ds).astype(int), 0, grid.s.size - 1)
         j = np.mod(np.rint(th / (TWO_PI / grid.theta.size)).astype(int), grid.theta.size)
-        out.append((film[i, j].reshape(-1, ACROSS_POINTS) * w).sum(axis=1))
+        ok = (np.ones(i.shape, bool) if valid is None else valid[i, j]).reshape(-1, ACROSS_POINTS)
+        ww = w * ok
+        num = (film[i, j].reshape(-1, ACROSS_POINTS) * ww).sum(axis=1)
+        den = ww.sum(axis=1)
+        out.append(np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0))
     return out
 
 
@@ -67,6 +74,7 @@ def compensate(duct: Duct, process: Process, rounds: int = 2, damping: float = 0
     design = tp.design_thickness_m()
     factors = [np.ones(seg.i_end - seg.i_start + 1) for seg in tp.rings]
     best, history = tp, []
+    valid = region_masks(wall.grid, duct.length_m, process.edge_band_m)["whole"]
     for r in range(rounds + 1):
         c = spray3d.simulate(wall, spray3d.poses_from_tasks(tp), process, design)
         st = c.stats["whole"]
@@ -75,7 +83,7 @@ def compensate(duct: Duct, process: Process, rounds: int = 2, damping: float = 0
             best = tp
         if r == rounds:
             break
-        under = stroke_film(tp, duct, c.film / st["mean"], wall.grid)
+        under = stroke_film(tp, duct, c.film / st["mean"], wall.grid, valid)
         factors = [f * u ** damping for f, u in zip(factors, under, strict=True)]
         tp = plan_tasks(duct, process, speed_factor=factors)
     return best, history
