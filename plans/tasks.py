@@ -484,7 +484,7 @@ def _process(r: Reader) -> Process:
         if isinstance(default, bool):
             kw[k] = r.bool(k)
         elif isinstance(default, int):
-            kw[k] = r.int(k, lo=1)
+            kw[k] = r.int(k, lo=0)  # the ranges: parse_process below
         elif isinstance(default, str):
             kw[k] = r.str(k)
         elif isinstance(default, tuple):
@@ -499,7 +499,8 @@ def _process(r: Reader) -> Process:
         "spray": {"width_m": p.width_m, "pattern_length_m": p.pattern_length_m, "standoff_m": p.standoff_m,
                   "flux_l_min": p.flux_l_min, "solids_fraction": p.solids_fraction},
         "speed": {"base_m_s": p.base_speed_m_s, "min_m_s": p.speed_min_m_s, "max_m_s": p.speed_max_m_s,
-                  "transition_m_s": p.transition_speed_m_s, "axis_rate_max_rad_s": p.axis_rate_max_rad_s},
+                  "transition_m_s": p.transition_speed_m_s, "axis_rate_max_rad_s": p.axis_rate_max_rad_s,
+                  "flux_following_rounds": p.flux_following_rounds},
         "transfer_efficiency": {"curvature_per_m": list(p.efficiency_curvature_per_m),
                                 "efficiency": list(p.efficiency)},
         "interlacing": {"enabled": p.interlacing, "overlap_d": "auto" if p.overlap_d is None else p.overlap_d,
