@@ -6,8 +6,8 @@ few family ducts.
 Per duct: ``ductpaint plan`` (cached in ``DIR/<duct>/plan`` with a fingerprint of the duct, process and cell
 files and the planner's source: planning takes about a minute a duct), then
 
-- from the plan: the 1-D stroke model on the joint plan's FK at the knots (``plans.planfilm``, what the plan's
-  ``film_from_joints`` says) and the 3-D model (``plans.spray3d``) on the spline every 4 ms cycle;
+- from the plan: the 1-D stroke model on the joint plan's FK at the knots (``ductpaint.plans.planfilm``, what the plan's
+  ``film_from_joints`` says) and the 3-D model (``ductpaint.plans.spray3d``) on the spline every 4 ms cycle;
 - from ``ductpaint demo --plan`` (virtual time, the whole job): the 1-D model on the 0.2 s state trace (what
   ``ductpaint report`` computed before the joint log), the 1-D model on every cycle's actual positions, and
   the 3-D model on every cycle's actual positions (what ``ductpaint report`` computes now);
@@ -35,12 +35,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plans import coating, planfilm, spray3d  # noqa: E402
-from plans.coating import SprayRecord, region_masks  # noqa: E402
-from plans.planfile import load_plan  # noqa: E402
-from streamer.cli import main as ductpaint  # noqa: E402
-from streamer.commands.report import _valve_record, executed_poses, load_record, spray_record  # noqa: E402
-from streamer.provenance import rebuild  # noqa: E402
+from ductpaint.cli import main as ductpaint  # noqa: E402
+from ductpaint.cli.report import _valve_record, executed_poses, load_record, spray_record  # noqa: E402
+from ductpaint.plans import coating, planfilm, spray3d  # noqa: E402
+from ductpaint.plans.coating import SprayRecord, region_masks  # noqa: E402
+from ductpaint.plans.planfile import load_plan  # noqa: E402
+from ductpaint.plans.provenance import rebuild  # noqa: E402
 
 CELL = ROOT / "config" / "cell.yaml"
 PROCESS = ROOT / "config" / "process.yaml"

@@ -3,13 +3,13 @@
 Where a ring's spray-centre path curves within the wall (geodesic curvature), the inner edge of its stroke is
 swept more slowly than the centre and the outer edge faster; the 1-D stroke model the speeds come from does
 not see it (docs/planner1.md). This module measures the task plan's film with the 3-D model
-(:mod:`plans.spray3d`, the nozzle every 4 ms as planned), and at every ring sample takes the film across the
+(:mod:`ductpaint.plans.spray3d`, the nozzle every 4 ms as planned), and at every ring sample takes the film across the
 stroke there (the parabola's weights over the pattern width, along the across direction); where that is thin
 the ring slows down and where it is thick it speeds up:
 
     V_new = V · (f / f̄)^γ      f: the film under the stroke at that sample, f̄ the whole duct's mean
 
-(γ the damping, the film ∝ 1/V). The speeds are re-planned with :func:`plans.tasks.plan_tasks`'s
+(γ the damping, the film ∝ 1/V). The speeds are re-planned with :func:`ductpaint.plans.tasks.plan_tasks`'s
 ``speed_factor`` and measured again; the best of the rounds is kept (the round-0 plan if none improves it).
 """
 
@@ -19,12 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plans import spray3d
-from plans.coating import region_masks
-from plans.deposition import h
-from plans.duct import TWO_PI, Duct
-from plans.process import Process
-from plans.tasks import TaskPlan, plan_tasks
+from ductpaint.plans import spray3d
+from ductpaint.plans.coating import region_masks
+from ductpaint.plans.deposition import h
+from ductpaint.plans.duct import TWO_PI, Duct
+from ductpaint.plans.process import Process
+from ductpaint.plans.tasks import TaskPlan, plan_tasks
 
 ACROSS_POINTS = 15  # film samples across the stroke for its weighted film
 
@@ -91,7 +91,7 @@ def compensate(duct: Duct, process: Process, rounds: int = 2, damping: float = 0
 
 def plan_tasks_followed(duct: Duct, process: Process, progress=None) -> TaskPlan:
     """The task plan as ``ductpaint plan`` makes it: with ``process.flux_following_rounds`` rounds of
-    compensation (the figures ``flux_following``: every round's +/−), or :func:`plans.tasks.plan_tasks` at 0."""
+    compensation (the figures ``flux_following``: every round's +/−), or :func:`ductpaint.plans.tasks.plan_tasks` at 0."""
     if process.flux_following_rounds <= 0:
         return plan_tasks(duct, process, progress)
     if progress:

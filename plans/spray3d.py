@@ -1,6 +1,6 @@
 """The 3-D deposition model: a spray cone from the nozzle pose, integrated every control cycle on the wall.
 
-The 1-D stroke model (:mod:`plans.coating`) treats each stroke as straight within the wall. This model makes
+The 1-D stroke model (:mod:`ductpaint.plans.coating`) treats each stroke as straight within the wall. This model makes
 no assumption about strokes: at every cycle (4 ms) the nozzle frame (FK of the joints: origin, pattern long
 axis x, short axis y, spray axis z) sprays a point-source cone, and every wall cell in its reach gets
 
@@ -34,10 +34,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plans.coating import Coating, WallGrid, _ray_to_wall, region_masks, statistics
-from plans.duct import TWO_PI, Duct
-from plans.errors import PlanError
-from plans.process import Process
+from ductpaint.plans.coating import Coating, WallGrid, _ray_to_wall, region_masks, statistics
+from ductpaint.plans.duct import TWO_PI, Duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process
 
 CYCLE_S = 0.004  # the streamer's control period: the default time step
 GRID_M = 0.003  # wall grid spacing (≤ 3 mm in both directions)
@@ -253,7 +253,7 @@ def deposit(wall: Wall, poses: Poses, process: Process, chunk_elements: int = CH
 
 def simulate(wall: Wall, poses: Poses, process: Process, design_m: float, length_m: float | None = None
              ) -> Coating:
-    """The 3-D film as a :class:`plans.coating.Coating` with the Table-1 statistics (regions as the 1-D
+    """The 3-D film as a :class:`ductpaint.plans.coating.Coating` with the Table-1 statistics (regions as the 1-D
     model's: the duct's length, the process's edge bands and tolerance)."""
     h = deposit(wall, poses, process)
     c = Coating(wall.grid, h, design_m)
@@ -320,7 +320,7 @@ def poses_from_joints(robot, t: np.ndarray, q: np.ndarray, valve: list[tuple[flo
 
 
 def plan_valve(plan) -> list[tuple[float, bool, float]]:
-    """The valve changes of a :class:`plans.planfile.Plan` (its gun events, in plan time)."""
+    """The valve changes of a :class:`ductpaint.plans.planfile.Plan` (its gun events, in plan time)."""
     return [(float(e.t), bool(e.on), float(e.flux_l_min)) for e in plan.gun_events]
 
 
@@ -336,7 +336,7 @@ def poses_from_plan(plan, robot, dt: float = CYCLE_S) -> Poses:
 
 
 def poses_from_tasks(plan, dt: float = CYCLE_S) -> Poses:
-    """The nozzle at every cycle of a :class:`plans.tasks.TaskPlan` as planned (its nominal times; nozzle,
+    """The nozzle at every cycle of a :class:`ductpaint.plans.tasks.TaskPlan` as planned (its nominal times; nozzle,
     spray axis and pattern axis linear between task samples), while its gun is on."""
     t = np.arange(float(plan.t[0]), float(plan.t[-1]), dt)
     on = np.asarray(plan.gun_on, bool)

@@ -29,16 +29,16 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cell.yamlread import short_path
-from plans import interlacing
-from plans._reader import Reader, kind_of, read_bytes, read_yaml
-from plans.duct import Duct
-from plans.errors import PlanError
-from plans.planfile import ARRAYS_MAX_BYTES, MANIFEST_MAX_BYTES
-from plans.planwrite import plain, swap_in
-from plans.process import Process, parse_process
-from plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
-from plans.speeds import axis_rate_factor, ring_speeds
+from ductpaint.cell.yamlread import short_path
+from ductpaint.plans import interlacing
+from ductpaint.plans._reader import Reader, kind_of, read_bytes, read_yaml
+from ductpaint.plans.duct import Duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import ARRAYS_MAX_BYTES, MANIFEST_MAX_BYTES
+from ductpaint.plans.planwrite import plain, swap_in
+from ductpaint.plans.process import Process, parse_process
+from ductpaint.plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
+from ductpaint.plans.speeds import axis_rate_factor, ring_speeds
 
 FORMAT = "ductpaint-tasks"
 VERSION = 1
@@ -209,7 +209,7 @@ def plan_tasks(duct: Duct, process: Process,
                speed_factor: list[np.ndarray] | None = None) -> TaskPlan:
     """Rings, speeds, transitions, gun events for ``duct`` with ``process``. ``progress(done, total, what)``
     is called as rings are made. ``speed_factor``: per ring in painting order, a factor on the sweep speed at
-    each of its samples (the curvature compensation of :mod:`plans.flux_follow`; clamped to the speed
+    each of its samples (the curvature compensation of :mod:`ductpaint.plans.flux_follow`; clamped to the speed
     limits). Raises :class:`PlanError` (sections too small, hose limit too tight)."""
     duct.check_standoff(process.standoff_m, str(duct.source or duct.name))
     if process.hose_limit_rad < 2 * math.pi - 1e-9:

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from streamer.job import Command, Reply
+from ductpaint.streamer.interface import Command, Reply
 
 MAX_QUEUED = 32
 MAX_PER_CYCLE = 4

@@ -1,4 +1,4 @@
-"""Writes the device files that ship with ductpaint: ``python -m drivers.eds.generate``.
+"""Writes the device files that ship with ductpaint: ``python -m ductpaint.drivers.eds.generate``.
 
 ``ductpaint_drive.eds``: the reference CiA 402 servo drive (CSP and interpolated position, heartbeat consumer,
 0x6007 abort connection option, 0x605A quick-stop option, Dummy0007 mapping allowed).

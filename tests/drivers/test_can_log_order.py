@@ -6,7 +6,7 @@ from __future__ import annotations
 import can
 import numpy as np
 
-from streamer.sim_rig import boot_sim
+from ductpaint.service.sim_rig import boot_sim
 
 
 def test_no_sdo_reply_precedes_its_request_over_a_whole_boot_and_job_log(cell, tmp_path):

@@ -1,14 +1,14 @@
-"""Curvature compensation (plans.flux_follow): the film under each stroke is read off the 3-D film, the
+"""Curvature compensation (ductpaint.plans.flux_follow): the film under each stroke is read off the 3-D film, the
 task planner takes per-sample speed factors, and a thin band slows the strokes that cover it."""
 
 import numpy as np
 import pytest
 
-from plans import spray3d
-from plans.errors import PlanError
-from plans.flux_follow import plan_tasks_followed, stroke_film
-from plans.process import load_process, parse_process
-from plans.tasks import plan_tasks
+from ductpaint.plans import spray3d
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.flux_follow import plan_tasks_followed, stroke_film
+from ductpaint.plans.process import load_process, parse_process
+from ductpaint.plans.tasks import plan_tasks
 from tests.plans.p1_ducts import PROCESS_YAML, straight
 
 

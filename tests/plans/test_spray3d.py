@@ -1,4 +1,4 @@
-"""The 3-D deposition model (plans.spray3d): a straight stroke on a flat plate gives the paper's parabola,
+"""The 3-D deposition model (ductpaint.plans.spray3d): a straight stroke on a flat plate gives the paper's parabola,
 the paint that leaves the nozzle lands (× η) whatever the pose, the window of cells each cycle evaluates
 holds all of its footprint, and on a duct the model agrees with the 1-D stroke model where that one holds."""
 
@@ -9,13 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cell import load_cell
-from plans import coating, spray3d
-from plans.deposition import stroke_peak
-from plans.errors import PlanError
-from plans.process import Process, load_process
-from plans.synthetic import synthetic_plan
-from plans.tasks import plan_tasks
+from ductpaint.cell import load_cell
+from ductpaint.plans import coating, spray3d
+from ductpaint.plans.deposition import stroke_peak
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process, load_process
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.plans.tasks import plan_tasks
 from tests.plans.p1_ducts import PROCESS_YAML, straight
 
 PROC = Process()
@@ -135,7 +135,7 @@ def test_on_a_duct_the_film_is_the_1d_models_where_that_one_holds(ring):
 
 
 def test_poses_of_a_joint_plan_follow_its_gun_events():
-    from plans.robot import load_robot
+    from ductpaint.plans.robot import load_robot
 
     plan = synthetic_plan(load_cell("config/cell.yaml"), duration_s=6.0, rings=2)
     robot = load_robot()

@@ -16,8 +16,8 @@ named in its journal:
   whole duct and the painted band.
 
 The coating prediction rebuilds the duct, process and arm from the plan's ``made_by`` (written by
-``ductpaint plan``, see :mod:`streamer.provenance`), runs the arm's FK on the actual joint positions of
-every cycle (the full-rate joint log ``joints.bin``) through the 3-D spray model (:mod:`plans.spray3d`) and
+``ductpaint plan``, see :mod:`ductpaint.plans.provenance`), runs the arm's FK on the actual joint positions of
+every cycle (the full-rate joint log ``joints.bin``) through the 3-D spray model (:mod:`ductpaint.plans.spray3d`) and
 takes the gun from the gun events (the valve commands) shifted by the cell's valve delays. A record without
 a joint log (made before it existed) gets Planner I's stroke model on the state trace (one sample every
 ``TRACE_PERIOD_S``, joint positions linear in between), and says so. A plan without that record (a
@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from streamer.cli import UsageError, emit_json
-from streamer.runrecord import JOINT_LOG, JOURNAL, read_joint_log, read_journal
+from ductpaint.cli import UsageError, emit_json
+from ductpaint.service.runrecord import JOINT_LOG, JOURNAL, read_joint_log, read_journal
 
 VIRTUAL_TIME_NOTE = ("the run was in virtual time (lock-step with the simulated cell): cycle compute time and "
                      "wake-up lateness are measured only in real time")
@@ -221,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(result)
     else:
-        from plans import coating
+        from ductpaint.plans import coating
 
         for f in result["files"]:
             print(f)
@@ -252,8 +252,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _plan(header: dict[str, Any]):
-    from plans.errors import PlanError
-    from plans.planfile import load_plan
+    from ductpaint.plans.errors import PlanError
+    from ductpaint.plans.planfile import load_plan
 
     plan_dir = header.get("plan_dir")
     if not plan_dir:
@@ -403,7 +403,7 @@ def _valve_record(rec: dict[str, Any]) -> tuple[list[tuple[float, bool, float]],
 def spray_record(rec: dict[str, Any], robot):
     """The executed spray motion: FK of the actual joint positions of the state trace, the valve record, and
     the trace's resolution (seconds). Returns (SprayRecord, notes, resolution_s)."""
-    from plans.coating import SprayRecord
+    from ductpaint.plans.coating import SprayRecord
 
     states = rec["states"]
     t = np.array([s["t"] for s in states], float)
@@ -440,7 +440,7 @@ def executed_poses(rec: dict[str, Any], robot, n_joints: int):
     """The nozzle at every cycle of the run from the full-rate joint log: FK of the actual positions (the
     commanded ones where a row has no feedback) with the valve record. Returns (Poses, notes) or None when
     the record has no usable joint log."""
-    from plans import spray3d
+    from ductpaint.plans import spray3d
 
     log = rec.get("joint_log")
     if log is None:
@@ -465,12 +465,12 @@ def executed_poses(rec: dict[str, Any], robot, n_joints: int):
 
 
 def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str]) -> dict[str, Any]:
-    """The film of the executed run and gun record: the 3-D model (plans.spray3d) on every cycle's positions
+    """The film of the executed run and gun record: the 3-D model (ductpaint.plans.spray3d) on every cycle's positions
     from the full-rate joint log; a record without one gets Planner I's stroke model on the decimated state
     trace. coating.png + Table-1 rows."""
-    from plans import coating, spray3d
-    from plans.errors import PlanError
-    from streamer.provenance import rebuild
+    from ductpaint.plans import coating, spray3d
+    from ductpaint.plans.errors import PlanError
+    from ductpaint.plans.provenance import rebuild
 
     try:
         duct, process, robot, design_m, notes = rebuild(plan.made_by or {})
@@ -547,7 +547,7 @@ def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | 
 
     import matplotlib.pyplot as plt
 
-    from plans.coating import draw_map
+    from ductpaint.plans.coating import draw_map
 
     fig, (ax, axt) = plt.subplots(2, 1, figsize=(12, 7.2), height_ratios=[3, 1.6])
     draw_map(fig, ax, coat, span)
@@ -571,8 +571,8 @@ def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | 
 def _painted_stats(coat, spots: np.ndarray, duct, process) -> dict[str, Any] | None:
     """Statistics over the stations the run painted (between the first and last spray-centre station with
     the gun open, ``spots``, less half a pattern width at each end): what a partial run is judged by."""
-    from plans import coating
-    from plans.coating import statistics
+    from ductpaint.plans import coating
+    from ductpaint.plans.coating import statistics
 
     if spots.shape[0] == 0:
         return None

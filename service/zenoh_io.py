@@ -36,12 +36,13 @@ from typing import Any
 
 import zenoh
 
-from cell import CellConfig
-from plans.errors import PlanError
-from plans.planfile import load_plan
-from streamer.errors import StreamerError
-from streamer.job import VERBS, prepare_plan
-from streamer.mailbox import STOP_LANE, CommandPort
+from ductpaint.cell import CellConfig
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import load_plan
+from ductpaint.streamer.errors import StreamerError
+from ductpaint.streamer.interface import VERBS
+from ductpaint.streamer.mailbox import STOP_LANE, CommandPort
+from ductpaint.streamer.prepared import prepare_plan
 
 MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0

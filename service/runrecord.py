@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from cell.atomic import write_atomic
+from ductpaint.cell.atomic import write_atomic
 
 JOURNAL = "journal.jsonl"
 JOINT_LOG = "joints.bin"
@@ -155,7 +155,7 @@ class RunRecord:
 
     def joints(self, rows: dict[str, np.ndarray] | None, lost: int = 0, period_s: float | None = None,
                names: list[str] | None = None) -> None:
-        """Append rows of the cycle's :class:`streamer.mailbox.Tape` to the full-rate joint log (the I/O
+        """Append rows of the cycle's :class:`ductpaint.streamer.mailbox.Tape` to the full-rate joint log (the I/O
         thread, in chunks); ``lost``: rows the tape dropped before these (counted in joints.json)."""
         if self.error is not None or (rows is None and not lost):
             return
