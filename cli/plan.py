@@ -22,8 +22,9 @@ from ductpaint.cell import load_cell
 from ductpaint.cli import COMMANDS, UsageError, emit_json
 from ductpaint.plans import coating, interlacing, provenance
 from ductpaint.plans.duct import load_duct
+from ductpaint.plans.flux_follow import plan_tasks_followed
 from ductpaint.plans.process import check_against_cell, load_process
-from ductpaint.plans.tasks import check_flux, plan_tasks, save_tasks
+from ductpaint.plans.tasks import check_flux, save_tasks
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -51,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     show = not args.json and sys.stderr.isatty()
     t0 = time.perf_counter()
     with _Bar(show) as bar:
-        tasks = plan_tasks(duct, process, progress=bar.task("task plan"))
+        tasks = plan_tasks_followed(duct, process, progress=bar.task("task plan"))
         check_flux(tasks, cell)
         t_tasks = time.perf_counter() - t0
         bar.step("coating simulation")

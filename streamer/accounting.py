@@ -31,6 +31,11 @@ class Accounting:
         self.gun_on_s = self.paint_l = 0.0
         self._ring_idx = -1
 
+    @property
+    def in_ring(self) -> bool:
+        """A ring under way (started, not yet done)."""
+        return self._ring_idx >= 0
+
     def forget_current(self) -> None:
         """No ring under way (a job restored or rewound: the next ring start is counted afresh)."""
         self._ring_idx = -1

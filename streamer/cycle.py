@@ -34,7 +34,7 @@ import numpy as np
 from ductpaint.cell import CellConfig
 from ductpaint.streamer.interface import Command, Hardware, Inputs, Outputs, Reply, send_request
 from ductpaint.streamer.job import Job
-from ductpaint.streamer.mailbox import CommandPort, Mailbox, Outbox
+from ductpaint.streamer.mailbox import CommandPort, Mailbox, Outbox, Tape
 from ductpaint.streamer.snapshot import Sample, state_dict
 
 SNAPSHOT_PERIOD_S = 0.04  # 25 Hz state
@@ -119,8 +119,9 @@ class Cycle:
 
     def __init__(self, cell: CellConfig, drivers: Hardware, job: Job, clock: Any, port: CommandPort,
                  mailbox: Mailbox, outbox: Outbox, sim: Any = None, overrun_limit: int = OVERRUN_LIMIT,
-                 script: Callable[[Job, float], list[Command]] | None = None) -> None:
+                 script: Callable[[Job, float], list[Command]] | None = None, tape: Tape | None = None) -> None:
         self.cell, self.drv, self.job, self.clock, self.sim = cell, drivers, job, clock, sim
+        self.tape = tape
         self.port, self.mailbox, self.outbox = port, mailbox, outbox
         self.period_s = cell.period_s
         self.overrun_limit = overrun_limit
@@ -146,6 +147,9 @@ class Cycle:
     def start(self) -> None:
         self.t0 = self.clock.now() + self.period_s
         self.k = 0
+        if self.clock.virtual and hasattr(self.drv, "log_epoch"):
+            # the CAN log in the virtual clock from here on, continuing from the boot's wall-clock stamps
+            self.drv.log_epoch = time.time() - self.t0
 
     def deadline(self, k: int) -> float:
         return self.t0 + k * self.period_s
@@ -287,6 +291,8 @@ class Cycle:
         outbox = self.outbox
         for ev in out.events:
             outbox.post(ev)
+        if self.tape is not None:  # the full-rate joint log: numbers into preallocated arrays
+            self.tape.put(k * self.period_s, out.positions, self.job.q_act, out.gun_on, out.flux_l_min)
         holding = self.update_failures > 0
         state = "fault" if holding else self.job.state
         if out.replies:
