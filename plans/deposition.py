@@ -36,6 +36,11 @@ def profile(X, width_m: float, h_max: float = 1.0) -> np.ndarray:
 
 
 
+def stroke_peak(flux_m3_s, solids, efficiency, width_m, speed_m_s) -> np.ndarray:
+    """H_max [m] of a stroke: 1.5 · Q ζ η / (W V) (mass conservation on eq. 1)."""
+    return 1.5 * np.asarray(flux_m3_s) * solids * np.asarray(efficiency) / (width_m * np.asarray(speed_m_s))
+
+
 def semicircle_cdf(u) -> np.ndarray:
     """Share of a semicircle law on [−1, 1] below u: ½ + (u √(1 − u²) + arcsin u) / π (clipped)."""
     u = np.clip(np.asarray(u, float), -1.0, 1.0)

@@ -1,6 +1,8 @@
 """Curvature compensation (ductpaint.plans.flux_follow): the film under each stroke is read off the 3-D film, the
 task planner takes per-sample speed factors, and a thin band slows the strokes that cover it."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -48,7 +50,7 @@ def test_the_film_under_a_stroke_sees_a_thin_band(short):
 def test_compensation_keeps_the_best_round_by_the_3d_film(short):
     duct, proc, tp, wall = short
     assert plan_tasks_followed(duct, proc).t.tolist() == tp.t.tolist()  # 0 rounds: the plain task plan
-    best = plan_tasks_followed(duct, proc.with_(flux_following_rounds=1))
+    best = plan_tasks_followed(duct, dataclasses.replace(proc, flux_following_rounds=1))
     hist = best.figures["flux_following"]
     assert len(hist) == 2 and all(h["dev_neg"] > 0 for h in hist)
     film = spray3d.simulate(wall, spray3d.poses_from_tasks(best), proc, best.design_thickness_m()).stats["whole"]
