@@ -298,37 +298,49 @@ class Drivers:
         bus_load(self.cell).check()  # refused before a single frame goes out
         network = _Network(self.bus, self._record)
         self._network = network
-        seen: dict[int, int] = {}
         expected = set(self._node_names)
+        booted: set[int] = set()  # boot-ups latched as they arrive: the heartbeat that follows must not hide one
+        heard: dict[int, str] = {}  # node -> the last frame heard from it since the NMT command (what it was)
+        nmt: dict[int, int] = {}  # node -> NMT state of its last heartbeat
 
         class _Watch(can.Listener):
             def on_message_received(inner, msg: can.Message) -> None:
                 self._record(msg, True)
-                nid = msg.arbitration_id - 0x700
-                if nid in expected and msg.dlc >= 1 and not msg.is_remote_frame:
-                    seen[nid] = msg.data[0] & 0x7F
+                cob = msg.arbitration_id
+                nid, function = cob & 0x7F, cob & 0x780
+                if nid not in expected or msg.is_extended_id or function in (0x000, 0x600):
+                    return  # NMT and SDO requests come from a master, not from the node
+                if function == 0x700 and msg.dlc >= 1 and not msg.is_remote_frame:
+                    state = msg.data[0] & 0x7F
+                    nmt[nid] = state
+                    if state == NMT_BOOTUP:
+                        booted.add(nid)
+                    heard[nid] = f"heartbeat {NMT_STATE_NAMES.get(state, hex(state))}"
+                else:
+                    heard[nid] = f"frame 0x{cob:03X}"
 
         notifier = can.Notifier(self.bus, [MessageListener(network), _Watch()], timeout=0.005)
         report = BootReport([], {}, 0.0)
         try:
-            def command_and_wait(nmt: int, state: int, wait_s: float, what: str, hint: str) -> None:
-                """Send an NMT command to all nodes and wait until each reports ``state``."""
-                seen.clear()
-                network.send_message(0, bytes([nmt, 0]))
-                self._wait(
-                    lambda: all(seen.get(n) == state for n in expected),
-                    wait_s,
-                    lambda: self._missing(what, [n for n in expected if seen.get(n) != state], wait_s, hint),
-                )
-
-            command_and_wait(NMT_RESET_COMM, NMT_BOOTUP, timeout_s, "no boot-up",
-                             "check power, wiring, node ids and the bit rate")
+            network.send_message(0, bytes([NMT_RESET_COMM, 0]))
+            self._wait(lambda: booted >= expected, timeout_s,
+                       lambda: self._no_bootup([n for n in expected if n not in booted], heard, timeout_s))
             for ax in self._axes:
                 self._configure_drive(network, ax, report)
             self._configure_gun(network, report)
-            command_and_wait(NMT_START, NMT_OPERATIONAL, max(timeout_s, 3 * self._hb.node_period_s),
-                             "no heartbeat in operational state",
-                             "the node did not start (NMT start) or does not produce its heartbeat")
+            nmt.clear()
+            network.send_message(0, bytes([NMT_START, 0]))
+            start_s = max(timeout_s, 3 * self._hb.node_period_s)
+            self._wait(
+                lambda: all(nmt.get(n) == NMT_OPERATIONAL for n in expected),
+                start_s,
+                lambda: self._missing(
+                    "no heartbeat in operational state",
+                    [n for n in expected if nmt.get(n) != NMT_OPERATIONAL],
+                    start_s,
+                    "the node did not start (NMT start) or does not produce its heartbeat",
+                ),
+            )
         finally:
             notifier.stop(timeout=1.0)
         for ax in self._axes:
@@ -349,6 +361,21 @@ class Drivers:
     def _missing(self, what: str, nodes: list[int], timeout_s: float, hint: str) -> DriveFault:
         names = ", ".join(f"node {n} ({self._node_names[n]})" for n in sorted(nodes))
         return DriveFault(f"boot: {what} within {timeout_s:g} s from {names}: {hint}")
+
+    def _no_bootup(self, nodes: list[int], heard: dict[int, str], timeout_s: float) -> DriveFault:
+        """Silent nodes (wiring, power, bit rate) told apart from nodes that talk but did not reset."""
+        silent = sorted(n for n in nodes if n not in heard)
+        talking = sorted(n for n in nodes if n in heard)
+        parts = []
+        if silent:
+            names = ", ".join(f"node {n} ({self._node_names[n]})" for n in silent)
+            parts.append(f"no frame at all within {timeout_s:g} s from {names}: check power, wiring, node ids "
+                         "and the bit rate")
+        if talking:
+            names = ", ".join(f"node {n} ({self._node_names[n]}, last: {heard[n]})" for n in talking)
+            parts.append(f"frames but no boot-up within {timeout_s:g} s from {names}: the node is on the bus "
+                         "but did not answer NMT reset communication; power-cycle it or check its NMT slave")
+        return DriveFault("boot: " + "; ".join(parts))
 
     @staticmethod
     def _wait(done, timeout_s: float, fail) -> None:

@@ -187,8 +187,9 @@ def drive_od() -> ObjectDictionary:
         )
     )
     od.add_object(_var("Following error actual value", 0x60F4, 0, INTEGER32, "ro", 0, mappable=True))
-    # 0xC1: profile position (bit 0), interpolated position (bit 6), cyclic synchronous position (bit 7)
-    od.add_object(_var("Supported drive modes", 0x6502, 0, UNSIGNED32, "ro", 0x000000C1))
+    # 0xC0: interpolated position (bit 6), cyclic synchronous position (bit 7): exactly the modes the
+    # simulated drive does (it answers 0x6502 with the file's bits it implements, see drivers.sim.drive)
+    od.add_object(_var("Supported drive modes", 0x6502, 0, UNSIGNED32, "ro", 0x000000C0))
     _dummies(od)
     return od
 

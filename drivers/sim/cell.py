@@ -35,9 +35,14 @@ class SimCell:
         interface: str = "virtual",
         omega: float | None = None,
         initial_positions=None,
+        stored_heartbeat_ms: int | dict[int, int] | None = None,
         **bus_kwargs,
     ) -> None:
+        """``stored_heartbeat_ms``: the 0x1017 the nodes keep across resets (their heartbeat then runs from the
+        boot-up on), for every node or per node id; None: the device files' values."""
         self.cell = cell
+        stored = (stored_heartbeat_ms if isinstance(stored_heartbeat_ms, dict)
+                  else dict.fromkeys([j.node_id for j in cell.joints] + [cell.gun.node_id], stored_heartbeat_ms))
         ch = channel or cell.bus.channel
         self.bus = (virtual_bus(ch, **bus_kwargs) if interface == "virtual"
                     else can.Bus(interface=interface, channel=ch, **bus_kwargs))
@@ -60,10 +65,12 @@ class SimCell:
                     j.name,
                     master,
                     initial_counts=counts,
+                    stored_heartbeat_ms=stored.get(j.node_id),
                     **kw,
                 )
             )
-        self.gun = SimGun(cell.gun, Path(cell.gun.eds or GUN_EDS), self._send, master)
+        self.gun = SimGun(cell.gun, Path(cell.gun.eds or GUN_EDS), self._send, master,
+                          stored_heartbeat_ms=stored.get(cell.gun.node_id))
         self.nodes: dict[int, SimNode] = {d.id: d for d in self.drives} | {self.gun.id: self.gun}
         self._master_hb = 0x700 + master
         self._rpdo_map: dict[int, list[SimNode]] | None = None

@@ -45,6 +45,10 @@ _SW_BASE = {state: _sw_base(state) for state in SW_MASKED}
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_HEARTBEAT = 0x8130
 STANDSTILL = 100.0  # counts/s below which a stopping axis counts as at rest
+# 0x6502 bits of the modes of operation the simulated drive does: it answers 0x6502 with the device file's
+# bits and these, so it never advertises a mode it cannot run (profile position, velocity... it has none)
+MODE_BITS = {cia402.MODE_IP: 0x40, cia402.MODE_CSP: 0x80}
+IMPLEMENTED_MODES = sum(MODE_BITS.values())
 
 
 class SimDrive(SimNode):
@@ -57,10 +61,11 @@ class SimDrive(SimNode):
         master_id: int = 0x7F,
         omega: float = 2 * math.pi * 50.0,
         initial_counts: int = 0,
+        stored_heartbeat_ms: int | None = None,
     ) -> None:
         self.omega = omega
         self.initial_counts = initial_counts
-        super().__init__(node_id, eds, send, name, master_id)
+        super().__init__(node_id, eds, send, name, master_id, stored_heartbeat_ms)
         self.frozen: int | None = None  # reported position while feedback is frozen
         self._reset_application()
 
@@ -111,6 +116,8 @@ class SimDrive(SimNode):
             return round(self.demand - self.pos)
         if index == 0x603F:
             return self.error_code
+        if index == 0x6502:
+            return self.supported_modes
         if index == 0x1001:
             return 0x01 if self.state in (cia402.FAULT, cia402.FAULT_REACTION) else 0
         return None
@@ -143,11 +150,18 @@ class SimDrive(SimNode):
         p = self.frozen if self.frozen is not None else round(self.pos)
         return -(2**31) if p < -(2**31) else (2**31 - 1 if p > 2**31 - 1 else p)
 
+    @property
+    def supported_modes(self) -> int:
+        """0x6502 as the drive answers it: the device file's modes that the simulation implements."""
+        var = self._var(0x6502, 0)  # read-only: the device file's value (the SDO read comes back here)
+        if var is None:
+            return IMPLEMENTED_MODES
+        return (var.value if var.value is not None else var.default or 0) & IMPLEMENTED_MODES
+
     def write_live(self, index: int, sub: int, value) -> None:
         if index == 0x6060:
-            supported = self._value(0x6502, 0, 0)
-            bit = {1: 0x01, 3: 0x04, 6: 0x20, 7: 0x40, 8: 0x80}.get(value)
-            if bit is None or not supported & bit:
+            # 0: no mode (the value after a reset); otherwise one the drive advertises in 0x6502
+            if value != 0 and not self.supported_modes & MODE_BITS.get(value, 0):
                 raise SdoAbortedError(ABORT_VALUE_RANGE)
             self.mode = value
         elif index == 0x6040:
@@ -187,8 +201,8 @@ class SimDrive(SimNode):
         elif cw & 0x0F == 0x07:  # switch on / disable operation
             if s in (cia402.READY, cia402.OPERATION_ENABLED):
                 self.state = cia402.SWITCHED_ON
-        elif (cw & 0x0F == 0x0F and s in (cia402.SWITCHED_ON, cia402.QUICK_STOP_ACTIVE)
-              and self.mode in (cia402.MODE_CSP, cia402.MODE_IP)):  # enable operation
+        elif cw & 0x0F == 0x0F and s in (cia402.SWITCHED_ON, cia402.QUICK_STOP_ACTIVE):  # enable operation
+            # in every mode 0x6060 accepts; in mode 0 (none) the drive holds the position it enables at
             self.state = cia402.OPERATION_ENABLED
             self.demand = self.pos
         self.ip_active = bool(cw & 0x10) and self.state == cia402.OPERATION_ENABLED

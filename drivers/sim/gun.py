@@ -24,11 +24,12 @@ class GunRecord:
 
 
 class SimGun(SimNode):
-    def __init__(self, config: GunConfig, eds: Path, send, master_id: int = 0x7F) -> None:
+    def __init__(self, config: GunConfig, eds: Path, send, master_id: int = 0x7F,
+                 stored_heartbeat_ms: int | None = None) -> None:
         self.config = config
         self.records: list[GunRecord] = []
         self.flux_log: list[tuple[float, float]] = []  # (time, flux L/min) at every change of the setpoint
-        super().__init__(config.node_id, eds, send, "gun", master_id)
+        super().__init__(config.node_id, eds, send, "gun", master_id, stored_heartbeat_ms)
         self._reset_application()
 
     def _reset_application(self) -> None:

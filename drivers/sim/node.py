@@ -64,10 +64,14 @@ class _Pdo:
 class SimNode:
     """Common behaviour of simulated nodes. Subclasses add the application (drive, gun)."""
 
-    def __init__(self, node_id: int, eds: Path, send: Send, name: str, master_id: int = 0x7F) -> None:
+    def __init__(self, node_id: int, eds: Path, send: Send, name: str, master_id: int = 0x7F,
+                 stored_heartbeat_ms: int | None = None) -> None:
         self.id = node_id
+        # 0x1017 as saved in the node's non-volatile memory (0x1010 "store"): a node whose heartbeat runs from
+        # its boot-up on, as many real drives ship; None: the device file's value
         self.name = name
         self.eds = eds
+        self.stored_heartbeat_ms = stored_heartbeat_ms
         self._send = send
         self.master_id = master_id
         self.od = load_od(Path(eds), node_id)
@@ -114,6 +118,8 @@ class SimNode:
     def _reset_communication(self, now: float) -> None:
         for index in [i for i in self.local.data_store if 0x1000 <= i < 0x2000]:
             del self.local.data_store[index]
+        if self.stored_heartbeat_ms is not None and self.has(0x1017):
+            self.local.data_store[0x1017] = {0: self._var(0x1017, 0).encode_raw(self.stored_heartbeat_ms)}
         self._pdo_dirty = True
         self.settings_changed()
         self._latched.clear()

@@ -53,8 +53,8 @@ def test_missing_nodes_are_named_after_the_timeout(make_rig):
     with pytest.raises(DriveFault) as exc:
         rig.boot(timeout_s=1.0)
     msg = str(exc.value)
-    assert "no boot-up within 1 s" in msg
-    assert "node 4 (j4)" in msg and "node 11 (gun)" in msg and "node 5" not in msg
+    assert msg == ("boot: no frame at all within 1 s from node 4 (j4), node 11 (gun): check power, wiring, "
+                   "node ids and the bit rate")
     assert all(d.nmt != NMT_OPERATIONAL for d in rig.sim.drives)
     with pytest.raises(DriveFault, match="before boot"):
         rig.drv.read(0.0)
@@ -88,8 +88,32 @@ def test_a_mode_the_drive_does_not_support_is_refused_by_the_drive(make_rig):
 def test_a_node_that_never_starts_is_named(make_rig):
     rig = make_rig()
     rig.sim.drive(9).on_nmt = lambda command: None  # ignores NMT start (and resets)
-    with pytest.raises(DriveFault, match=r"no boot-up .* node 9 \(j9\)"):
+    with pytest.raises(DriveFault, match=r"^boot: no frame at all within 1 s from node 9 \(j9\): check power"):
         rig.boot(timeout_s=1.0)
+
+
+def test_a_node_that_talks_but_does_not_reset_is_told_apart_from_a_silent_one(make_rig):
+    # node 9 sends heartbeats (its stored 0x1017) but ignores NMT reset; node 4 is cut off the bus
+    rig = make_rig(stored_heartbeat_ms={9: 20})
+    rig.sim.drive(9).on_nmt = lambda command: None
+    rig.sim.silence(4)
+    with pytest.raises(DriveFault) as exc:
+        rig.boot(timeout_s=1.0)
+    assert str(exc.value) == (
+        "boot: no frame at all within 1 s from node 4 (j4): check power, wiring, node ids and the bit rate; "
+        "frames but no boot-up within 1 s from node 9 (j9, last: heartbeat pre-operational): the node is on "
+        "the bus but did not answer NMT reset communication; power-cycle it or check its NMT slave")
+
+
+def test_nodes_whose_heartbeat_runs_from_boot_up_boot(make_rig):
+    # every node's stored 0x1017 = 1 ms: the first heartbeat follows the boot-up within a millisecond, so the
+    # latest state byte of a node is almost never "boot-up" when the master looks; the boot-ups are latched
+    rig = make_rig(stored_heartbeat_ms=1)
+    assert rig.sim.drive(1).value(0x1017) == 1
+    report = rig.boot(timeout_s=2.0)
+    assert set(report.modes.values()) == {"csp"}
+    assert all(n.nmt == NMT_OPERATIONAL for n in rig.sim.nodes.values())
+    assert rig.sim.drive(1).value(0x1017) == 100  # the master's producer time replaces the stored one
 
 
 def _mixed(cell, bus_kind, virtual_cell):
@@ -110,7 +134,7 @@ def test_mixed_cell_boots_enables_and_streams(cell, bus_kind, make_rig, vcell):
     assert (
         "node 3 (j3): prbt_0_1.dcf lacks 0x6007" in text and "node 3 (j3): prbt_0_1.dcf lacks 0x605A" in text
     )
-    assert "node 3 (j3): no cyclic synchronous position mode (0x6502 = 0x00000043)" in text
+    assert "node 3 (j3): no cyclic synchronous position mode (0x6502 = 0x00000040)" in text
     assert not any("node 1 " in w for w in report.warnings)
     prbt = rig.sim.drive(3)
     assert prbt.mode == 7
