@@ -39,6 +39,15 @@ QUICK_STOP_OPTIONS = {
 
 
 @dataclass(frozen=True)
+class Identity:
+    """What a node's identity object 0x1018 must say (``ductpaint bus scan``); None: not checked."""
+
+    vendor_id: int | None = None  # 0x1018:01
+    product_code: int | None = None  # 0x1018:02
+    revision_min: int | None = None  # 0x1018:03 at least this (major revision in the high 16 bits)
+
+
+@dataclass(frozen=True)
 class JointConfig:
     """One axis. ``counts = sign * counts_per_unit * position + offset_counts`` (position in m or rad)."""
 
@@ -56,6 +65,7 @@ class JointConfig:
     following_error_window: float
     eds: Path | None  # device file of the drive; None = the drive shipped with ductpaint
     quick_stop_option: int = 2  # 0x605A, written at boot: one of QUICK_STOP_OPTIONS
+    identity: Identity | None = None
 
     @property
     def unit(self) -> str:
@@ -70,6 +80,7 @@ class GunConfig:
     flux_min_l_min: float
     flux_max_l_min: float
     eds: Path | None
+    identity: Identity | None = None
 
 
 @dataclass(frozen=True)
@@ -138,9 +149,19 @@ class CellConfig:
 _JOINT_KEYS = {
     "name", "kind", "node_id", "counts_per_unit", "sign", "offset_counts", "position_min", "position_max",
     "velocity_max", "acceleration_max", "jerk_max", "following_error_window", "eds",
-    "quick_stop_option",
+    "quick_stop_option", "identity",
 }
-_JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign", "quick_stop_option"}
+_JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign", "quick_stop_option", "identity"}
+_U32 = 2**32 - 1
+
+
+def _identity(r: Reader) -> Identity | None:
+    if not r.has("identity"):
+        return None
+    ir = r.sub("identity")
+    ir.mapping({"vendor_id", "product_code", "revision_min"}, set())
+    return Identity(ir.opt_int("vendor_id", lo=0, hi=_U32), ir.opt_int("product_code", lo=0, hi=_U32),
+                    ir.opt_int("revision_min", lo=0, hi=_U32))
 
 
 def _joint(r: Reader, base: Path) -> JointConfig:
@@ -180,12 +201,14 @@ def _joint(r: Reader, base: Path) -> JointConfig:
         following_error_window=r.num("following_error_window", lo=0.0, lo_open=True, hi=pmax - pmin),
         eds=r.path_or_none("eds", base),
         quick_stop_option=option,
+        identity=_identity(r),
     )
 
 
 def _gun(r: Reader, base: Path) -> GunConfig:
-    keys = {"node_id", "valve_on_delay_s", "valve_off_delay_s", "flux_min_l_min", "flux_max_l_min", "eds"}
-    r.mapping(keys, keys - {"eds"})
+    keys = {"node_id", "valve_on_delay_s", "valve_off_delay_s", "flux_min_l_min", "flux_max_l_min", "eds",
+            "identity"}
+    r.mapping(keys, keys - {"eds", "identity"})
     fmin = r.num("flux_min_l_min", lo=0.0)
     fmax = r.num("flux_max_l_min", lo=0.0, lo_open=True, hi=10.0)
     if fmax <= fmin:
@@ -197,6 +220,7 @@ def _gun(r: Reader, base: Path) -> GunConfig:
         flux_min_l_min=fmin,
         flux_max_l_min=fmax,
         eds=r.path_or_none("eds", base),
+        identity=_identity(r),
     )
 
 

@@ -25,6 +25,8 @@ joints:
   #                  switch on disabled
   #   5 / 6 / 7 / 8: the same, then stay in quick stop active (the drive holds the axis at rest)
   # 0 (disable the drive function: the axis coasts) and manufacturer codes are refused
+  # identity (optional): what `ductpaint bus scan` expects in the drive's 0x1018, each key optional:
+  #   identity: {vendor_id: 0x00000DC7, product_code: 0x00000402, revision_min: 0x00010000}
   - name: j1
     kind: prismatic
     node_id: 1

@@ -136,7 +136,12 @@ class SimCell:
 
     def _dispatch(self, msg: can.Message) -> None:
         self.frames_rx += 1
-        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+        if msg.is_extended_id or msg.is_error_frame:
+            return
+        if msg.is_remote_frame:  # node guarding: the node answers its NMT state
+            node = self.nodes.get(msg.arbitration_id - 0x700)
+            if node is not None and not node.silent:
+                node.on_guard()
             return
         cid = msg.arbitration_id
         data = bytes(msg.data)

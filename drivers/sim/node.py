@@ -165,6 +165,11 @@ class SimNode:
             self._pdo_dirty = True  # compiled getters and cached settings may be stale
             self.settings_changed()
 
+    def on_guard(self) -> None:
+        """A node guarding request (remote frame 0x700+id): the NMT state with the toggle bit (CiA 301)."""
+        self._toggle = getattr(self, "_toggle", 0x80) ^ 0x80
+        self.send(0x700 + self.id, bytes([self._toggle | self.nmt]))
+
     def on_master_heartbeat(self, data: bytes) -> None:
         if self._consumer_s > 0:
             self._master_seen = self.now

@@ -10,6 +10,7 @@ import pytest
 
 from drivers import Drivers, open_bus
 from drivers.busload import DRIVE_EDS, GUN_EDS
+from drivers.scan import scan_bus
 from drivers.sim import SimCell
 from tests.drivers.conftest import CIA402_SLAVE, PRBT
 from tests.drivers.foreign import BootingNode
@@ -32,14 +33,19 @@ def foreign_nodes(foreign_cell):
         n.close()
 
 
-def test_the_master_boots_local_nodes_whose_heartbeat_runs_from_boot_up(foreign_cell, foreign_nodes):
+def test_the_master_boots_and_scans_local_nodes_whose_heartbeat_runs_from_boot_up(foreign_cell, foreign_nodes):
     bus = open_bus(foreign_cell.bus)
     drv = Drivers(foreign_cell, bus)
     try:
         report = drv.boot(timeout_s=5.0)
+        scan = scan_bus(foreign_cell, bus, listen_s=0.3)  # heartbeats every 100 ms (the master set 0x1017)
     finally:
         drv.close()
         bus.shutdown()
+    assert scan.ok and scan.unknown == []
+    assert [n.nmt for n in scan.nodes] == ["operational"] * 3
+    assert scan.nodes[1].device_file == "cia402_slave.eds"
+    assert scan.nodes[2].names["device_name"] == "ductpaint spray gun"
     assert report.modes == {"j1": "ip", "j2": "csp"}
     assert all(n.bootups == 1 for n in foreign_nodes)
     prbt, slave, gun = (n.node for n in foreign_nodes)
