@@ -23,6 +23,7 @@ import can
 import canopen
 import numpy as np
 from canopen.network import MessageListener
+from canopen.sdo.client import SdoClient
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from cell import CellConfig, JointConfig
@@ -99,6 +100,18 @@ class _Axis:
     fault_reported: bool = False
     fe_reported: bool = False
     missing_reported: bool = False
+
+
+class _SdoSender:
+    """What canopen's SdoClient needs of a network while the cycle owns the bus: ``send_message``."""
+
+    def __init__(self, drivers: Drivers) -> None:
+        self._drv = drivers
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        msg = can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=False)
+        self._drv.bus.send(msg)
+        self._drv._record(msg, False)
 
 
 class _Network(canopen.Network):
@@ -183,6 +196,8 @@ class Drivers:
         self._cw_frames: dict[int, can.Message] = {}  # axis index -> controlword RPDO2 (frame sharing)
         self._rx: dict[int, tuple[str, int]] = {}
         self._network: _Network | None = None
+        self._sdo_lock = threading.Lock()
+        self._sdo_pending: tuple[int, SdoClient] | None = None  # (COB-ID of the answers, client)
         self._pairs: tuple[tuple[int, int], ...] = ()
         # per axis, as plain floats: the limits as write() checks them, counts per SI unit, offset in counts
         self._counts_of = ([j.position_min - 1e-9 for j in cell.joints], [j.position_max + 1e-9 for j in cell.joints],
@@ -596,8 +611,12 @@ class Drivers:
                 code = data[0] | data[1] << 8
                 self.counters["emcy"] += 1
                 self._event(i, self._node_names[i], "emcy", emcy_text(code, data[2], bytes(data[3:8])), now_s)
-            else:  # SDO answer outside boot: nobody asked
-                self._bad(msg, "bad_frames", "SDO response outside boot", now_s)
+            else:  # an SDO answer: to the transfer a commissioning thread runs (sdo_client), else nobody asked
+                pending = self._sdo_pending
+                if pending is not None and pending[0] == msg.arbitration_id:
+                    pending[1].on_response(msg.arbitration_id, data, now_s)  # a queue put: never blocks
+                else:
+                    self._bad(msg, "bad_frames", "SDO response outside boot", now_s)
         else:
             self.counters["bus_errors"] += 1
             self._event(0, None, "bus_error", f"more than {MAX_FRAMES_PER_READ} frames since the last cycle: "
@@ -876,6 +895,24 @@ class Drivers:
         for nid, state in self._nmt.items():
             if state != NMT_OPERATIONAL:  # booted or stopped: only a new boot() brings it back
                 self._faults.add(f"nmt {nid}")
+
+    @contextlib.contextmanager
+    def sdo_client(self, node_id: int):
+        """canopen's SDO client for a configured node while the cycle runs, for any thread but the cycle's: its
+        requests go straight to the bus and ``read()`` hands it the node's answers (0x580+id), so a transfer
+        neither runs in the cycle nor holds it (the cycle keeps its SYNC and heartbeat cadence; an SDO frame
+        is one more 8-byte frame between cycles). One transfer at a time; it times out if no cycle runs."""
+        if node_id not in self._node_names:
+            raise DriveFault(f"sdo: node {node_id} is not in the cell (nodes: {sorted(self._node_names)})")
+        with self._sdo_lock:
+            client = SdoClient(0x600 + node_id, 0x580 + node_id, canopen.ObjectDictionary())
+            client.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+            client.network = _SdoSender(self)
+            self._sdo_pending = (0x580 + node_id, client)
+            try:
+                yield client
+            finally:
+                self._sdo_pending = None
 
     @property
     def positions(self) -> np.ndarray:

@@ -24,7 +24,8 @@ from plans.errors import PlanError
 from streamer.errors import StreamerError
 
 # the order of the help text
-COMMANDS = ("plan", "interlacing", "check", "demo", "run", "cmd", "monitor", "report", "credentials", "bus")
+COMMANDS = ("plan", "interlacing", "check", "demo", "run", "cmd", "monitor", "report", "credentials", "bus",
+            "sdo")
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 _FULL = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)

@@ -112,7 +112,7 @@ class Streamer:
         if zenoh:
             from streamer.zenoh_io import ZenohIO  # the session before any real-time thread
 
-            self.zio = ZenohIO(cell, self.port, listen, connect)
+            self.zio = ZenohIO(cell, self.port, listen, connect, drivers=drivers)
         self.record = record
         self.io = IoThread(self.outbox, self.mailbox, record, self.zio, on_event)
         self.job = Job(cell)

@@ -39,6 +39,7 @@ import zenoh
 from cell import CellConfig
 from plans.errors import PlanError
 from plans.planfile import load_plan
+from streamer import sdo_verb
 from streamer.errors import StreamerError
 from streamer.job import VERBS, prepare_plan
 from streamer.mailbox import STOP_LANE, CommandPort
@@ -250,9 +251,10 @@ class ZenohIO:
     """The embedded session: publishes what the cycle posts, serves commands, holds the liveliness token."""
 
     def __init__(self, cell: CellConfig, port: CommandPort, listen: list[str] | None = None,
-                 connect: list[str] | None = None) -> None:
+                 connect: list[str] | None = None, drivers: Any = None) -> None:
         self.prefix = cell.zenoh.prefix.rstrip("/")
         self.port = port
+        self.drivers = drivers  # for the sdo verb (streamer.sdo_verb); None: the verb is unknown
         self.plans = PlanReader(cell, cell.plans_dir)
         endpoints = list(listen if listen is not None else cell.zenoh.listen)
         try:
@@ -287,7 +289,7 @@ class ZenohIO:
     def _reply(self, query: zenoh.Query, verb: str, text: str) -> None:
         """Reply on the concrete key of this cell's verb (the query's key may hold wildcards); never raises:
         a querier that went away costs its reply, not the thread that answers."""
-        key = f"{self.prefix}/cmd/{verb}" if verb in VERBS else query.key_expr
+        key = f"{self.prefix}/cmd/{verb}" if verb in VERBS or verb == "sdo" else query.key_expr
         with contextlib.suppress(Exception):
             query.reply(key, text)
         with contextlib.suppress(Exception):
@@ -358,6 +360,9 @@ class ZenohIO:
             self._reply(query, verb, text)
 
     def _answer(self, verb: str, payload: bytes | None) -> str:
+        if verb == "sdo" and self.drivers is not None:  # in this thread, never the cycle's (streamer.sdo_verb)
+            ok, error, extra = sdo_verb.answer(self.drivers, self.port.last_state, payload)
+            return reply_json(ok, self.port.last_state, error, extra)
         args, error = parse_payload(verb, payload)
         if error is None and verb == "load":
             args, error = self.plans.read(args.get("plan"))
