@@ -83,10 +83,15 @@ class Axis:
     request: str = DISABLE
     state: str = UNKNOWN
     _reset_phase: int = 0  # fault reset: 0 = bit 7 low, then 1 = bit 7 high (the rising edge)
+    _after_reset: str = DISABLE  # what a pending fault reset leads to
 
     def ask(self, request: str) -> None:
+        if request == ENABLE and self.request == FAULT_RESET and self.state in (FAULT, FAULT_REACTION):
+            self._after_reset = ENABLE  # reset, then enable (an enable must not cancel the pending reset)
+            return
         self.request = request
         self._reset_phase = 0
+        self._after_reset = DISABLE
 
     def update(self, statusword: int | None) -> int:
         """Decode ``statusword`` (None: none received yet) and return the next controlword."""
@@ -97,7 +102,7 @@ class Axis:
             return (CW_ENABLE_OPERATION | CW_IP_ENABLE) if self.mode == MODE_IP else CW_ENABLE_OPERATION
         if r == FAULT_RESET:
             if s not in (FAULT, FAULT_REACTION):
-                self.request = DISABLE
+                self.request, self._after_reset = self._after_reset, DISABLE
                 return CW_DISABLE_VOLTAGE
             if self._reset_phase == 0:
                 self._reset_phase = 1

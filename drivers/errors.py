@@ -60,6 +60,16 @@ _REGISTER_BITS = (
 )
 
 
+def error_code_text(code: int) -> str:
+    """The words for a CiA 402 error code (0x603F; the same code space as EMCY): ``continuous over-current
+    (class Current)``."""
+    name = _EMCY_CODES.get(code)
+    cls = EmcyError(code, 0, b"", 0.0).get_desc() or _CLASSES.get(code >> 12, "")
+    if code == 0:
+        return "no error"
+    return f"{name} (class {cls})" if name and cls else (name or (f"class {cls}" if cls else "unknown code"))
+
+
 def emcy_text(code: int, register: int, data: bytes = b"") -> str:
     """``0x8611 following error (class Monitoring), register 0x21: generic, device profile``."""
     name = _EMCY_CODES.get(code)

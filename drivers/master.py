@@ -53,7 +53,7 @@ _SW_ALERT = cia402.SW_FAULT | cia402.SW_FOLLOWING_ERROR
 
 @dataclass(frozen=True)
 class DriveEvent:
-    """Something a node did or failed to do. ``kind``: bootup, heartbeat_lost, nmt_state, emcy, fault,
+    """Something a node did or failed to do. ``kind``: bootup, heartbeat_lost, nmt_state, emcy, emcy_reset, fault,
     following_error, feedback_missing, bus_error, bad_frame."""
 
     node: int
@@ -196,6 +196,7 @@ class Drivers:
         self._cw_frames: dict[int, can.Message] = {}  # axis index -> controlword RPDO2 (frame sharing)
         self._rx: dict[int, tuple[str, int]] = {}
         self._network: _Network | None = None
+        self.last_emcy: dict[int, str] = {}  # node -> its last EMCY, decoded (for the fault's 0x603F report)
         self._sdo_lock = threading.Lock()
         self._sdo_pending: tuple[int, SdoClient] | None = None  # (COB-ID of the answers, client)
         self._pairs: tuple[tuple[int, int], ...] = ()
@@ -610,7 +611,10 @@ class Drivers:
                     continue
                 code = data[0] | data[1] << 8
                 self.counters["emcy"] += 1
-                self._event(i, self._node_names[i], "emcy", emcy_text(code, data[2], bytes(data[3:8])), now_s)
+                text = emcy_text(code, data[2], bytes(data[3:8]))
+                self.last_emcy[i] = text
+                # 0x0000: the node's "error reset / no error" after a fault reset, not a new fault
+                self._event(i, self._node_names[i], "emcy_reset" if code == 0 else "emcy", text, now_s)
             else:  # an SDO answer: to the transfer a commissioning thread runs (sdo_client), else nobody asked
                 pending = self._sdo_pending
                 if pending is not None and pending[0] == msg.arbitration_id:
@@ -881,19 +885,30 @@ class Drivers:
         for ax in self._select(joints):
             ax.sm.ask(cia402.QUICK_STOP)
 
-    def fault_reset(self) -> None:
+    def fault_reset(self, joints=None) -> None:
         """Reset drive faults (controlword bit 7 edge) and clear the faults the master latched. A cause that
-        persists (a node still silent, still not operational) is detected and reported again."""
-        for ax in self._axes:
+        persists (a node still silent, still not operational) is detected and reported again. With ``joints``,
+        only those axes: the others keep their state, and only the faults latched for those axes and their
+        nodes are cleared."""
+        axes = self._select(joints)
+        for ax in axes:
             if ax.sm.state in (cia402.FAULT, cia402.FAULT_REACTION):  # axes without a fault keep going
                 ax.sm.ask(cia402.FAULT_RESET)
             ax.fe_reported = False
             ax.missing_reported = False
-        self._faults.clear()
-        self._hb_lost.clear()
-        self._send_fail_since = None
-        for nid, state in self._nmt.items():
-            if state != NMT_OPERATIONAL:  # booted or stopped: only a new boot() brings it back
+        if joints is None:
+            self._faults.clear()
+            self._hb_lost.clear()
+            self._send_fail_since = None
+            nodes = set(self._nmt)
+        else:
+            nodes = {ax.joint.node_id for ax in axes}
+            names = {ax.joint.name for ax in axes}
+            self._faults -= {f for f in self._faults if f.split(" ", 1)[-1] in names
+                             or f.split(" ", 1)[-1] in {str(n) for n in nodes}}
+            self._hb_lost -= nodes
+        for nid in nodes:
+            if self._nmt.get(nid, NMT_OPERATIONAL) != NMT_OPERATIONAL:  # booted or stopped: only a new boot()
                 self._faults.add(f"nmt {nid}")
 
     @contextlib.contextmanager

@@ -199,10 +199,8 @@ class Cycle:
         failed = []
         for req, joints in out.requests:
             try:
-                if req == "quick_stop":
-                    self.drv.quick_stop(joints=list(joints) if joints else None)
-                else:
-                    getattr(self.drv, req)()
+                # enable / disable / quick_stop / fault_reset, for every axis or the ones named
+                getattr(self.drv, req)(joints=list(joints) if joints else None)
             except Exception as exc:
                 failed.append(f"{req} request failed: {fault_text(self._raise(f'{req} request', exc))}")
         try:

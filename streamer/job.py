@@ -40,7 +40,8 @@ ENABLE_TIMEOUT_S = 5.0
 ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of q(s)
 LIMIT_TOLERANCE = 0.01
 # drive events that are reported, not faults (a garbage frame is counted and ignored by the drivers)
-INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning")  # "heartbeat": a lost heartbeat is back
+# "heartbeat": a lost heartbeat is back; "emcy_reset": a node's EMCY 0x0000 after its fault was reset
+INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning", "emcy_reset")
 # backward differences of the last four setpoints (oldest first): velocity, acceleration and jerk (times dt,
 # dt², dt³). The setpoints live in a ring of four rows; _DIFF_AT[p] is _DIFF for the ring whose oldest row is p.
 _DIFF = np.array([[0.0, 0.0, -1.0, 1.0], [0.0, 1.0, -2.0, 1.0], [-1.0, 3.0, -3.0, 1.0]])
@@ -449,12 +450,25 @@ class Job:
         self._event("speed", percent=float(value))
 
     def _cmd_reset(self, args: dict) -> None:
-        self._need("fault", "done", verb="reset")
+        joint = args.get("joint")
+        if joint is not None and joint not in self.names:
+            raise Refused(f"reset: no joint {joint!r} (joints: {', '.join(self.names)})")
+        self._need("fault", *(() if joint else ("done",)), verb="reset")
         if self.state == "done":
             self._goto("ready")
             return
         if not self._at_rest():
             raise Refused("the arm is still stopping along the path; reset once it is at rest")
+        if joint is not None:  # that axis alone: fault reset and enable; the others are not touched
+            self.faults = [f for f in self.faults if f.get("joint") != joint]
+            self._requests.append(("fault_reset", (joint,)))
+            self._requests.append(("enable", (joint,)))
+            if self.faults:  # other faults remain: the job stays in fault
+                return
+            self._enable_since = self.t
+            self._after_enable = "stopped" if self.in_path else "ready"
+            self._goto("enabling")
+            return
         self.faults = []
         self._requests.append(("fault_reset", None))
         self._start_enabling("stopped" if self.in_path else "ready")
@@ -498,7 +512,8 @@ class Job:
                         getattr(ev, "node", None))
         if inp.cycle_fault:
             self._fault("bus" if inp.cycle_fault.startswith("bus error") else "cycle", inp.cycle_fault)
-        if inp.faulted and self.state not in ("idle", "fault"):
+        # while enabling after a reset the drives need a few cycles to leave fault: the enable timeout judges that
+        if inp.faulted and self.state not in ("idle", "fault", "enabling"):
             self._fault("drive", "a drive reports a fault (statusword)")
         if self.state in ("approach", *PATH_STATES, "paused", "stopped", "ready", "done"):
             over = (np.abs(self.fe) if fe_abs is None else fe_abs) > self.fe_window

@@ -16,6 +16,7 @@ from typing import Any
 
 from drivers import DriveFault
 from drivers import sdo as sdo_io
+from drivers.errors import error_code_text
 
 ALLOWED_STATES = ("idle", "stopped", "done", "fault")  # nothing moves and the drives are not enabled for a job
 KEYS = ("op", "node", "index", "sub", "type", "value")
@@ -72,7 +73,11 @@ def answer(drivers: Any, state: str, payload: bytes | None) -> tuple[bool, str |
         with drivers.sdo_client(addr.node) as client:
             if op == "read":
                 raw = sdo_io.read(client, addr)
-                return True, None, {"sdo": {"value": sdo_io.decode(raw, typ), "raw": raw.hex()}}
+                out = {"value": sdo_io.decode(raw, typ or ("u16" if addr.index == 0x603F else None)), "raw": raw.hex()}
+                if addr.index == 0x603F:  # a drive's error code: in words, with the node's last EMCY
+                    out["meaning"] = error_code_text(out["value"])
+                    out["last_emcy"] = drivers.last_emcy.get(addr.node)
+                return True, None, {"sdo": out}
             sdo_io.write(client, addr, sdo_io.encode(value, typ))
             return True, None, {"sdo": {"written": value}}
     except sdo_io.SdoRefused as exc:

@@ -46,7 +46,8 @@ from streamer.mailbox import STOP_LANE, CommandPort
 
 MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0
-ARG_KEYS = {"load": ("plan",), "speed": ("percent",)}  # the keys a verb's payload may have (others: none)
+# the keys a verb's payload may have (others: none)
+ARG_KEYS = {"load": ("plan",), "speed": ("percent",), "reset": ("joint",)}
 MAX_PLAN_PATH = 1024  # bytes of a plan path in a load command (PATH_MAX is 4096: far more than a plan needs)
 MAX_NAME = 255  # bytes of one path component (NAME_MAX)
 PLAN_READ_TIMEOUT_S = 10.0  # a plan that takes longer to read (a hung network file system) is refused

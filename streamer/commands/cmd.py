@@ -106,6 +106,8 @@ def parse_args(verb: str, arg: str | None) -> dict[str, Any]:
         if not math.isfinite(pct) or not 10.0 <= pct <= 120.0:
             raise UsageError(f"cmd speed: {arg} is outside 10-120 %")
         return {"percent": pct}
+    if verb == "reset" and arg is not None:
+        return {"joint": arg}  # that axis alone (the service names the joints it knows)
     if arg is not None:
         raise UsageError(f"cmd {verb}: takes no argument, got {arg!r}")
     return {}

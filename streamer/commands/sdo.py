@@ -16,6 +16,7 @@ from cell import load_cell
 from drivers import open_bus
 from drivers import sdo as sdo_io
 from drivers.busload import DRIVE_EDS, GUN_EDS, load_od
+from drivers.errors import error_code_text
 from streamer.cli import EXIT_FAIL, EXIT_OK, UsageError, emit_json
 from streamer.commands.cmd import add_connection_args, cell_path
 
@@ -138,10 +139,13 @@ def _direct(args, cell, addr: sdo_io.Address, typ: str | None, data: bytes | Non
 
 def _print(args, addr: sdo_io.Address, typ: str | None, value, raw: str | None, via: str) -> None:
     if args.json:
+        extra = {"meaning": error_code_text(value)} if addr.index == 0x603F and isinstance(value, int) else {}
         emit_json({"ok": True, "op": args.op, "node": addr.node, "index": addr.index, "sub": addr.sub,
-                   "type": typ, "value": value, "raw": raw, "via": via})
+                   "type": typ, "value": value, "raw": raw, "via": via, **extra})
     elif args.op == "read":
         shown = f"{value} (0x{value:X})" if isinstance(value, int) else repr(value)
+        if addr.index == 0x603F and isinstance(value, int):  # a drive's error code, in words
+            shown += f": {error_code_text(value)}"
         print(f"{addr} = {shown} [{typ or 'raw hex'}]")
     else:
         print(f"{addr} <- {args.value} [{typ}]: written")

@@ -60,3 +60,22 @@ def test_refusals_send_nothing(rig, state, payload, message):
     ok, error, _ = sdo_verb.answer(rig.drv, state, json.dumps(payload).encode())
     assert not ok and message in error and "\n" not in error
     assert rig.drv.counters["frames_tx"] == tx and rig.sim.drive(2).value(0x6065) != 1
+
+
+def test_a_faulted_drive_error_code_in_words_then_that_axis_alone_reset(rig):
+    rig.enable()
+    rig.sim.fault(5, 0x2310)
+    rig.until(lambda fb: fb.axis_states[4] == "fault", 20)
+    ok, _, extra = _answer_while_cycling(rig, "fault", {"op": "read", "node": 5, "index": 0x603F})
+    assert ok and extra["sdo"]["value"] == 0x2310
+    assert extra["sdo"]["meaning"] == "continuous over-current (class Current)"
+    assert extra["sdo"]["last_emcy"].startswith("EMCY 0x2310 continuous over-current")
+    held = rig.fb.positions.copy()
+    # the job's per-axis reset: fault reset and enable of j5 in the same cycle; the enable must not cancel it
+    rig.drv.fault_reset(["j5"])
+    rig.drv.enable(["j5"])
+    states = []
+    fb = rig.until(lambda fb: (states.append(fb.axis_states), fb.enabled)[1], 20)
+    assert all(s[i] == "operation_enabled" for s in states for i in range(10) if i != 4)  # never touched
+    assert not fb.faulted and abs(fb.positions - held).max() < 1e-5  # no jump
+    assert "emcy_reset" in rig.kinds(5)

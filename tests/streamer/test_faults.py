@@ -200,3 +200,28 @@ def test_a_failing_drive_request_still_syncs_and_faults_the_job(cell, short_plan
     text = summary["faults"][0]["text"]
     assert "enable request failed" in text and "injected" in text, text
     assert syncs == [cycles] * len(syncs)  # one SYNC per cycle, the failing cycle's included
+
+
+def test_drive_fault_reset_of_that_axis_alone(live, short_plan):
+    _painting(live, short_plan)
+    sim = live.rig.sim
+    sim.fault(7)  # over-current on j7
+    c = live.client
+    _fault_checks(live, ("fault", "emcy"), "j7")
+    _others_enabled(live, 7)
+    before = {j.node_id: sim.drive(j.node_id).pos for j in live.rig.cell.joints}
+    r = c.cmd("reset", {"joint": "j1"})  # a joint without a fault: its faults cleared (none), j7's remain
+    assert r["ok"] and r["state"] == "fault"
+    r = c.cmd("reset", {"joint": "nope"})
+    assert not r["ok"] and "reset: no joint 'nope'" in r["error"]
+    r = c.cmd("reset", {"joint": "j7"})
+    assert r["ok"], r
+    s = c.wait(lambda s: s["state"] == "stopped", 30, "stopped after the reset of j7")
+    assert not s["faults"]
+    assert sim.drive(7).state == "operation_enabled" and sim.drive(7).error_code == 0
+    for nid, p in before.items():  # nothing jumped: every axis within a few counts of where it stood at rest
+        assert abs(sim.drive(nid).pos - p) < 50, nid
+    assert all(sim.drive(j.node_id).state == "operation_enabled" for j in live.rig.cell.joints)
+    assert all(e.get("joint") == "j7" for e in c.events if e["kind"] == "fault")  # no fault came back
+    assert c.cmd("retract")["ok"]
+    c.wait(lambda s: s["state"] == "done", 60, "retracted")
