@@ -1,6 +1,6 @@
 """Writes the device files that ship with ductpaint: ``python -m drivers.eds.generate``.
 
-``ductpaint_drive.eds``: the reference CiA 402 servo drive (CSP and interpolated position, heartbeat consumer,
+``ductpaint_drive.eds``: the reference CiA 402 servo drive (CSP, interpolated position and homing, heartbeat consumer,
 0x6007 abort connection option, 0x605A quick-stop option, Dummy0007 mapping allowed).
 ``ductpaint_gun.eds``: the spray-gun I/O node in the CiA 401 style (digital output 0x6200 bit 0 = gun on,
 analog output 0x6411 = flux setpoint, error mode/value outputs 0x6206/0x6207 that close the gun on a
@@ -156,6 +156,18 @@ def drive_od() -> ObjectDictionary:
     od.add_object(_var("Following error window", 0x6065, 0, UNSIGNED32, "rw", 0xFFFFFFFF))
     od.add_object(_var("Following error time out", 0x6066, 0, UNSIGNED16, "rw", 0))
     od.add_object(_var("Target position", 0x607A, 0, INTEGER32, "rw", 0, mappable=True))
+    od.add_object(_var("Home offset", 0x607C, 0, INTEGER32, "rw", 0))
+    od.add_object(_var("Homing method", 0x6098, 0, INTEGER8, "rw", 0))
+    od.add_object(
+        _group(
+            ODArray,
+            "Homing speeds",
+            0x6099,
+            [("Speed during search for switch", UNSIGNED32, "rw", 0, False),
+             ("Speed during search for zero", UNSIGNED32, "rw", 0, False)],
+        )
+    )
+    od.add_object(_var("Homing acceleration", 0x609A, 0, UNSIGNED32, "rw", 0))
     od.add_object(
         _group(
             ODArray,
@@ -187,9 +199,9 @@ def drive_od() -> ObjectDictionary:
         )
     )
     od.add_object(_var("Following error actual value", 0x60F4, 0, INTEGER32, "ro", 0, mappable=True))
-    # 0xC0: interpolated position (bit 6), cyclic synchronous position (bit 7): exactly the modes the
-    # simulated drive does (it answers 0x6502 with the file's bits it implements, see drivers.sim.drive)
-    od.add_object(_var("Supported drive modes", 0x6502, 0, UNSIGNED32, "ro", 0x000000C0))
+    # 0xE0: homing (bit 5), interpolated position (bit 6), cyclic synchronous position (bit 7): exactly the
+    # modes the simulated drive does (it answers 0x6502 with the file's bits it implements, drivers.sim.drive)
+    od.add_object(_var("Supported drive modes", 0x6502, 0, UNSIGNED32, "ro", 0x000000E0))
     _dummies(od)
     return od
 

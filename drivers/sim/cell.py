@@ -36,10 +36,13 @@ class SimCell:
         omega: float | None = None,
         initial_positions=None,
         stored_heartbeat_ms: int | dict[int, int] | None = None,
+        true_zero: dict[int, int] | None = None,
         **bus_kwargs,
     ) -> None:
         """``stored_heartbeat_ms``: the 0x1017 the nodes keep across resets (their heartbeat then runs from the
-        boot-up on), for every node or per node id; None: the device files' values."""
+        boot-up on), for every node or per node id; None: the device files' values. ``true_zero``: per drive node
+        id, the counts (as reported after power-on) at which its home reference lies (default: where it stands,
+        the initial position)."""
         self.cell = cell
         stored = (stored_heartbeat_ms if isinstance(stored_heartbeat_ms, dict)
                   else dict.fromkeys([j.node_id for j in cell.joints] + [cell.gun.node_id], stored_heartbeat_ms))
@@ -66,6 +69,7 @@ class SimCell:
                     master,
                     initial_counts=counts,
                     stored_heartbeat_ms=stored.get(j.node_id),
+                    true_zero=(true_zero or {}).get(j.node_id, counts),
                     **kw,
                 )
             )

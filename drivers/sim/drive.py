@@ -47,7 +47,14 @@ EMCY_HEARTBEAT = 0x8130
 STANDSTILL = 100.0  # counts/s below which a stopping axis counts as at rest
 # 0x6502 bits of the modes of operation the simulated drive does: it answers 0x6502 with the device file's
 # bits and these, so it never advertises a mode it cannot run (profile position, velocity... it has none)
-MODE_BITS = {cia402.MODE_IP: 0x40, cia402.MODE_CSP: 0x80}
+MODE_HOMING = 6
+MODE_BITS = {MODE_HOMING: 0x20, cia402.MODE_IP: 0x40, cia402.MODE_CSP: 0x80}
+# homing methods the simulation does (CiA 402): 17/18 negative/positive limit switch, 33/34 index pulse below /
+# above, 35 and 37 the current position; the switch and an index pulse are at the drive's ``true_zero``
+HOMING_METHODS = (17, 18, 33, 34, 35, 37)
+INDEX_PITCH = 10_000  # counts between index pulses (one per motor revolution)
+SW_HOMING_ATTAINED = 1 << 12
+SW_HOMING_ERROR = 1 << 13
 IMPLEMENTED_MODES = sum(MODE_BITS.values())
 
 
@@ -62,9 +69,14 @@ class SimDrive(SimNode):
         omega: float = 2 * math.pi * 50.0,
         initial_counts: int = 0,
         stored_heartbeat_ms: int | None = None,
+        true_zero: int = 0,
     ) -> None:
         self.omega = omega
         self.initial_counts = initial_counts
+        # where the physical reference (home switch edge, an index pulse) is, in the counts the drive reports
+        # after power-on: an incremental encoder starts wherever it is; homing shifts the counts so that the
+        # reference reads the home offset 0x607C. Until then the reported position is off by the difference.
+        self.true_zero = true_zero
         super().__init__(node_id, eds, send, name, master_id, stored_heartbeat_ms)
         self.frozen: int | None = None  # reported position while feedback is frozen
         self._reset_application()
@@ -85,6 +97,9 @@ class SimDrive(SimNode):
         self.limit_active = False
         self.following_error = False
         self.ip_active = False
+        self.homing: tuple[float, float] | None = None  # (reference to reach, speed counts/s) while homing
+        self.homed = False
+        self.homing_error = False
 
     # --- process values ---------------------------------------------------------------------------------
 
@@ -95,6 +110,14 @@ class SimDrive(SimNode):
             sw |= cia402.SW_INTERNAL_LIMIT
         if self.following_error:
             sw |= cia402.SW_FOLLOWING_ERROR
+        if self.mode == MODE_HOMING:  # bit 10 target reached (halted or done), 12 attained, 13 error
+            if self.homing is None:
+                sw |= cia402.SW_TARGET_REACHED
+            if self.homed and self.homing is None:
+                sw |= SW_HOMING_ATTAINED
+            if self.homing_error:
+                sw |= SW_HOMING_ERROR
+            return sw
         if self.state == cia402.OPERATION_ENABLED and (self.mode == cia402.MODE_CSP or self.ip_active):
             sw |= cia402.SW_OP_MODE_12
         if abs(self.pos - self.demand) < 2 and abs(self.vel) < 50:
@@ -206,6 +229,41 @@ class SimDrive(SimNode):
             self.state = cia402.OPERATION_ENABLED
             self.demand = self.pos
         self.ip_active = bool(cw & 0x10) and self.state == cia402.OPERATION_ENABLED
+        if self.mode == MODE_HOMING:
+            if self.state != cia402.OPERATION_ENABLED or not cw & 0x10:
+                self.homing = None  # bit 4 low or the drive left operation enabled: homing interrupted
+            elif not old & 0x10 or s != cia402.OPERATION_ENABLED:
+                self._start_homing()
+
+    def _start_homing(self) -> None:
+        """Bit 4 rising in homing mode: find the reference with the configured method (0x6098, speeds 0x6099)."""
+        method = self._value(0x6098, 0, 0) if self.has(0x6098) else 0
+        self.homed = self.homing_error = False
+        if method not in HOMING_METHODS:
+            self.homing_error = True
+            return
+        if method in (35, 37):
+            self._set_home(self.pos)
+            return
+        if method in (17, 18):
+            ref, speed = float(self.true_zero), self._value(0x6099, 1, 0)
+        else:  # the index pulse at or below (33) / above (34) the current position
+            k = math.floor((self.pos - self.true_zero) / INDEX_PITCH) + (method == 34)
+            ref, speed = float(self.true_zero + k * INDEX_PITCH), self._value(0x6099, 2, 0)
+        if speed <= 0:
+            self.homing_error = True
+            return
+        self.homing = (ref, float(speed))
+
+    def _set_home(self, ref: float) -> None:
+        """The reference now reads the home offset: every count the drive holds moves by the same shift."""
+        shift = self._value(0x607C, 0, 0) - ref
+        self.pos += shift
+        self.demand += shift
+        self.target += shift
+        self.true_zero += round(shift)
+        self.homing = None
+        self.homed = True
 
     def _start_quick_stop(self) -> None:
         """As 0x605A says (CiA 402): 0 disables the drive function at once; 1 and 5 stop on the slow-down ramp
@@ -254,6 +312,15 @@ class SimDrive(SimNode):
         else:
             self.vel = 0.0
         self.now = now
+        if self.homing is not None and self.state == cia402.OPERATION_ENABLED:
+            ref, speed = self.homing
+            step = speed * dt
+            if abs(ref - self.demand) <= step:
+                self.demand = ref
+                if abs(self.pos - ref) < 2:
+                    self._set_home(ref)
+            else:
+                self.demand += math.copysign(step, ref - self.demand)
         if self.state == cia402.FAULT_REACTION and abs(self.vel) < STANDSTILL:
             self.state = cia402.FAULT
         if self.state == cia402.QUICK_STOP_ACTIVE and abs(self.vel) < STANDSTILL:
@@ -264,8 +331,8 @@ class SimDrive(SimNode):
     def before_tpdo(self) -> None:
         """At the SYNC: check the following error against the demand of the last cycle, take the new target
         (within the software limits)."""
-        if self.state != cia402.OPERATION_ENABLED:
-            return
+        if self.state != cia402.OPERATION_ENABLED or self.mode not in (cia402.MODE_CSP, cia402.MODE_IP):
+            return  # no mode or homing: the drive runs its own demand, no setpoint to take
         if self.mode == cia402.MODE_IP and not self.ip_active:
             return
         if self._settings is None:

@@ -3,6 +3,7 @@ our simulated drive driven by a master nobody here wrote (canopen's BaseNode402)
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 
 import canopen
@@ -55,9 +56,11 @@ def test_the_master_boots_and_scans_local_nodes_whose_heartbeat_runs_from_boot_u
     assert prbt.sdo[0x1017].raw == 100 and slave.sdo[0x1017].raw == 100
 
 
-def test_base_node_402_drives_the_simulated_drive_through_its_state_machine(cell, vcell):
-    c = vcell(cell)
-    sim = SimCell(c, stored_heartbeat_ms=50)
+@contextlib.contextmanager
+def _base_node_402(c, **sim_kwargs):
+    """Node 1 of a simulated cell driven by canopen's BaseNode402 over its own PDOs (statusword + mode display
+    in TPDO1 on canopen's SYNC producer, controlword + mode in an event-driven RPDO1)."""
+    sim = SimCell(c, stored_heartbeat_ms=50, **sim_kwargs)
     network = canopen.Network(open_bus(c.bus)).connect()
     try:
         sim.start()
@@ -88,8 +91,18 @@ def test_base_node_402_drives_the_simulated_drive_through_its_state_machine(cell
         node.nmt.state = "OPERATIONAL"
         network.sync.start(0.01)
         node.check_statusword(10.0)
+        yield node, sim
+    finally:
+        network.sync.stop()
+        network.disconnect()
+        sim.close()
+
+
+def test_base_node_402_drives_the_simulated_drive_through_its_state_machine(cell, vcell):
+    with _base_node_402(vcell(cell)) as (node, sim):
         assert node.is_op_mode_supported("CYCLIC SYNCHRONOUS POSITION")
         assert node.is_op_mode_supported("INTERPOLATED POSITION")
+        assert node.is_op_mode_supported("HOMING")
         assert not node.is_op_mode_supported("PROFILED POSITION")  # it advertises only what it does
         node.op_mode = "CYCLIC SYNCHRONOUS POSITION"
         assert node.op_mode == "CYCLIC SYNCHRONOUS POSITION"
@@ -112,7 +125,40 @@ def test_base_node_402_drives_the_simulated_drive_through_its_state_machine(cell
             node.sdo[0x6060].raw = 1  # profile position: refused, not accepted and then never enabled
         assert exc.value.code == 0x06090030
         node.sdo[0x6060].raw = 0  # "no mode", the value after a reset, is accepted
-    finally:
-        network.sync.stop()
-        network.disconnect()
-        sim.close()
+
+
+@pytest.mark.parametrize(("method", "offset", "expected"), [
+    (17, 0, 0),  # negative limit switch at the true zero: the switch then reads the home offset
+    (18, 500, 500),
+    (33, 0, 0),  # the index pulse at or below: at the true zero (25 000 counts = 2.5 pitches below the start)
+    (34, 0, 0),  # the index pulse above: 5000 counts above the start (one pitch is 10 000 counts)
+    (35, 1000, 1000),  # the current position becomes the offset, no motion
+])
+def test_base_node_402_homes_the_simulated_drive(cell, vcell, method, offset, expected):
+    c = vcell(cell)
+    start = round(0.5 * (c.joints[0].position_min + c.joints[0].position_max) * c.joints[0].counts_per_unit)
+    with _base_node_402(c, true_zero={1: start - 25_000}) as (node, sim):
+        drive = sim.drive(1)
+        before = drive.reported_position
+        assert before - drive.true_zero == 25_000  # not homed: the reported position is off by 25 mm
+        node.sdo[0x6098].raw = method
+        node.sdo[0x6099][1].raw = 200_000  # counts/s
+        node.sdo[0x6099][2].raw = 50_000
+        node.sdo[0x607C].raw = offset
+        node.TIMEOUT_HOMING_DEFAULT = 60
+        assert node.homing(restore_op_mode=False)
+        at = node.sdo[0x6064].raw
+        if method == 34:
+            assert at == expected and drive.true_zero == -30_000  # the pulse above reads 0, the true zero 3 below
+        else:
+            assert at == pytest.approx(expected, abs=2)
+        assert node.statusword & 0x3400 == 0x1400  # homing attained, target reached
+        if method == 35:
+            assert drive.true_zero == start - 25_000 - before + offset  # the reference moved with the counts
+
+
+def test_an_unsupported_homing_method_is_a_homing_error(cell, vcell):
+    with _base_node_402(vcell(cell)) as (node, sim):
+        node.sdo[0x6098].raw = 1  # negative limit switch and index pulse: not simulated
+        assert not node.homing(timeout=30)
+        assert node.statusword & 0x2000 and not sim.drive(1).homed

@@ -58,7 +58,7 @@ def test_a_device_that_is_not_what_its_device_file_says(cell, vcell):
     joints[2] = dataclasses.replace(joints[2], eds=PRBT)  # the bus has a PRBT where cell.yaml has our drive
     report = _scan(c, dataclasses.replace(c, joints=tuple(joints)))
     node3 = report.nodes[2]
-    assert "0x6502:00 (Supported drive modes) is 0x40 on the device, ductpaint_drive.eds says 0xC0" in node3.problems
+    assert "0x6502:00 (Supported drive modes) is 0x40 on the device, ductpaint_drive.eds says 0xE0" in node3.problems
     assert ("0x605A:00 (Quick stop option code) is in ductpaint_drive.eds but not on the device"
             in node3.problems)
     assert [n.node_id for n in report.nodes if not n.ok] == [3]
