@@ -14,7 +14,7 @@ import argparse
 from cell import load_cell
 from drivers import open_bus
 from drivers.scan import ScanReport, scan_bus
-from streamer.cli import EXIT_FAIL, EXIT_OK, emit_json
+from streamer.cli import EXIT_FAIL, EXIT_OK, UsageError, emit_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--cell", required=True, help="cell configuration (YAML)")
     s.add_argument("--sim", action="store_true", help="scan the simulated drives and gun node in this process")
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--credentials", metavar="FILE", help="to ask the cell's service whether it runs (user:password)")
     s.set_defaults(func=run)
 
 
@@ -58,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         sim.start()
     else:
         sim = None
+        _refuse_while_the_service_runs(cell, args)
     bus = open_bus(cell.bus)
     try:
         report = scan_bus(cell, bus)
@@ -71,3 +73,25 @@ def run(args: argparse.Namespace) -> int:
         print(_text(report))
     return EXIT_OK if report.ok else EXIT_FAIL
 
+
+
+def _refuse_while_the_service_runs(cell, args) -> None:
+    """A scan puts SDO requests to every node id on the bus: never under a running service's cycle."""
+    from streamer.operator import NoService, SessionRefused, open_session, read_credentials, service_alive
+
+    connect = list(cell.zenoh.listen or cell.zenoh.connect)
+    prefix = cell.zenoh.prefix.rstrip("/")
+    try:
+        session = open_session(connect, read_credentials(args.credentials), timeout_ms=1000)
+    except NoService:
+        return
+    except SessionRefused:
+        alive = True  # something serves the cell's endpoint and keeps us out: take it as running
+    else:
+        try:
+            alive = service_alive(session, prefix)
+        finally:
+            session.close()
+    if alive:
+        raise UsageError(f"bus scan: the cell's service runs at {', '.join(connect)} ({prefix}/alive): stop it "
+                         "first (systemctl stop ductpaint); a scan would put its SDO traffic under the cycle")

@@ -18,6 +18,10 @@ def test_sdo_through_the_live_service(cell_dir, start_service, capsys):
     capsys.readouterr()
     assert main(["sdo", "read", "3", "6065", *base, *op]) == 0
     assert json.loads(capsys.readouterr().out)["value"] == 4000
+    # a bus scan would put SDO requests to every node id under the service's cycle: refused
+    assert main(["bus", "scan", "--cell", str(cell_dir.cell_file)]) == 2
+    err = capsys.readouterr().err
+    assert "bus scan: the cell's service runs at" in err and err.count("\n") == 1
     assert main(["sdo", "read", "3", "0x2000", *base, *op]) == 1
     captured = capsys.readouterr()
     assert json.loads(captured.out)["abort_code"] == 0x06020000
