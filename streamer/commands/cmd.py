@@ -1,6 +1,6 @@
 """``ductpaint cmd VERB [ARG] [--json]``: send one command to the cell service over Zenoh.
 
-Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset, status. ``load``
+Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset [JOINT], status. ``load``
 takes a plan folder here (sent as its absolute path) or a name in the service's plans folder (``plans_dir``
 of its cell.yaml; the service loads plans from there only).
 
@@ -40,7 +40,7 @@ CELL_ENV = "DUCTPAINT_CELL"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("cmd", help="send a command to the cell service (enable, load PLAN, start, ...)")
     p.add_argument("verb", help=f"one of: {', '.join(VERBS)}")
-    p.add_argument("arg", nargs="?", help="load: plan folder; speed: percent (10-120)")
+    p.add_argument("arg", nargs="?", help="load: plan folder; speed: percent (10-120); reset: one joint")
     add_connection_args(p)
     p.add_argument("--timeout", type=float, default=8.0, metavar="S", help="seconds to wait for the reply (8)")
     p.add_argument("--json", action="store_true", help="print the reply as one JSON object")
