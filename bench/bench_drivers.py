@@ -32,11 +32,11 @@ sys.path.insert(0, str(ROOT))
 import can  # noqa: E402
 import canopen  # noqa: E402
 
-from cell import load_cell  # noqa: E402
-from drivers import Drivers, bus_load, open_bus  # noqa: E402
-from drivers.bus import virtual_bus  # noqa: E402
-from drivers.busload import DRIVE_EDS, GUN_EDS  # noqa: E402
-from drivers.sim import SimCell  # noqa: E402
+from ductpaint.cell import load_cell  # noqa: E402
+from ductpaint.drivers import Drivers, bus_load, open_bus  # noqa: E402
+from ductpaint.drivers.bus import virtual_bus  # noqa: E402
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS  # noqa: E402
+from ductpaint.drivers.sim import SimCell  # noqa: E402
 
 
 class _NullBus(can.BusABC):

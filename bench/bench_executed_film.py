@@ -23,9 +23,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plans.coating import deviation_text  # noqa: E402
-from streamer.cli import main as ductpaint  # noqa: E402
-from streamer.commands.report import load_record, make_report  # noqa: E402
+from ductpaint.cli import main as ductpaint  # noqa: E402
+from ductpaint.cli.report import load_record, make_report  # noqa: E402
+from ductpaint.plans.coating import deviation_text  # noqa: E402
 
 
 def main() -> int:

@@ -2,8 +2,8 @@
 
     python bench/bench_family.py [--n N] [--seed S] [--named] [--place nominal|auto] [--jobs J] [--json]
 
-Plans N ducts drawn by ``plans.family.sample(N, S)`` (``--named``: the named members of config/family/
-and the reference instead) as ``ductpaint plan`` does (task plan, then ``plans.placement.plan``), J at a
+Plans N ducts drawn by ``ductpaint.plans.family.sample(N, S)`` (``--named``: the named members of config/family/
+and the reference instead) as ``ductpaint plan`` does (task plan, then ``ductpaint.plans.placement.plan``), J at a
 time in separate processes (default 2: this machine's cores; each plan then checks its clearance in its
 own process; ``--jobs 1`` plans one duct at a time with the clearance in a second process, as ``ductpaint
 plan`` does: the planning time a user sees). Per duct: planned or refused (the reason), planning time,
@@ -29,9 +29,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cell import load_cell  # noqa: E402
-from plans import family  # noqa: E402
-from plans.errors import PlanError  # noqa: E402
+from ductpaint.cell import load_cell  # noqa: E402
+from ductpaint.plans import family  # noqa: E402
+from ductpaint.plans.errors import PlanError  # noqa: E402
 
 CELL = ROOT / "config" / "cell.yaml"
 FILM_TARGET, CLEARANCE_TARGET = 0.06, 0.025
@@ -39,7 +39,7 @@ FILM_TARGET, CLEARANCE_TARGET = 0.06, 0.025
 
 def worst_ratio(plan, cell) -> dict:
     """The largest |v|, |a|, |j| over the cell's limit on the plan's spline, with its joint and kind."""
-    from plans.jointplan import _peaks_in
+    from ductpaint.plans.jointplan import _peaks_in
 
     traj = plan.trajectory()
     lim = [np.array([getattr(j, k) for j in cell.joints]) for k in ("velocity_max", "acceleration_max", "jerk_max")]
@@ -49,11 +49,11 @@ def worst_ratio(plan, cell) -> dict:
 
 
 def plan_one(path: str, place: str, workers: int) -> dict:
-    from plans.duct import load_duct
-    from plans.jointplan import JointPlanSettings
-    from plans.placement import plan
-    from plans.process import load_process
-    from plans.tasks import check_flux, plan_tasks
+    from ductpaint.plans.duct import load_duct
+    from ductpaint.plans.jointplan import JointPlanSettings
+    from ductpaint.plans.placement import plan
+    from ductpaint.plans.process import load_process
+    from ductpaint.plans.tasks import check_flux, plan_tasks
 
     cell = load_cell(CELL)
     process = load_process(None)

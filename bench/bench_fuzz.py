@@ -37,7 +37,7 @@ COLUMNS = ("refused", "accepted", "wrongly accepted", "traceback", "hang", "mult
 def _cli(kind: str, case, folder: Path) -> str:
     path = write_case(case, folder / "in")
     script = Path(sys.executable).with_name("ductpaint")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "streamer"]
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "ductpaint.cli"]
     try:
         r = subprocess.run([*cmd, *cli_args(kind, path, folder / "out")], capture_output=True, text=True,
                            timeout=120, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))

@@ -49,10 +49,10 @@ def _no_constant(name: str):
 
 
 def _record(tmp: Path) -> Path:
-    from cell import load_cell
-    from plans.planwrite import save_plan
-    from plans.synthetic import synthetic_plan
-    from streamer.cli import main
+    from ductpaint.cell import load_cell
+    from ductpaint.cli import main
+    from ductpaint.plans.planwrite import save_plan
+    from ductpaint.plans.synthetic import synthetic_plan
 
     plan = save_plan(synthetic_plan(load_cell(ROOT / "config" / "cell.yaml"), duration_s=6.0, rings=1), tmp / "plan")
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
@@ -63,7 +63,7 @@ def _record(tmp: Path) -> Path:
 
 
 def _case(record: Path, work: Path, rng: random.Random) -> tuple[str, str]:
-    from streamer.cli import main
+    from ductpaint.cli import main
 
     name, how = rng.choice(FILES), rng.choice(HOWS)
     folder = work / "run"

@@ -34,14 +34,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cell import load_cell
-from plans.synthetic import synthetic_plan
-from streamer.clock import RealClock
-from streamer.job import Command, Inputs, Job, prepare_plan
-from streamer.rt import GcPaused, make_realtime, undo_realtime
-from streamer.runner import END_STATES, Streamer
-from streamer.script import ScriptFeed
-from streamer.sim_rig import boot_sim
+from ductpaint.cell import load_cell
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.service.runner import END_STATES, Streamer
+from ductpaint.service.script import ScriptFeed
+from ductpaint.service.sim_rig import boot_sim
+from ductpaint.streamer.clock import RealClock
+from ductpaint.streamer.interface import Command, Inputs
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.prepared import prepare_plan
+from ductpaint.streamer.rt import GcPaused, make_realtime, undo_realtime
 
 CELL = Path(__file__).resolve().parents[1] / "config" / "cell.yaml"
 

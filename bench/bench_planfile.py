@@ -21,10 +21,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cell import load_cell  # noqa: E402
-from plans.planfile import load_plan  # noqa: E402
-from plans.planwrite import arrays_path, save_plan  # noqa: E402
-from plans.synthetic import synthetic_plan  # noqa: E402
+from ductpaint.cell import load_cell  # noqa: E402
+from ductpaint.plans.planfile import load_plan  # noqa: E402
+from ductpaint.plans.planwrite import arrays_path, save_plan  # noqa: E402
+from ductpaint.plans.synthetic import synthetic_plan  # noqa: E402
 
 
 def main() -> int:

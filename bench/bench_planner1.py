@@ -27,10 +27,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plans import coating  # noqa: E402
-from plans.duct import load_duct, parse_duct  # noqa: E402
-from plans.process import Process  # noqa: E402
-from plans.tasks import plan_tasks  # noqa: E402
+from ductpaint.plans import coating  # noqa: E402
+from ductpaint.plans.duct import load_duct, parse_duct  # noqa: E402
+from ductpaint.plans.process import Process  # noqa: E402
+from ductpaint.plans.tasks import plan_tasks  # noqa: E402
 
 CASES = {
     "normal rings, no compensation": {"ring_method": "normal"},

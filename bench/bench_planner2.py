@@ -21,15 +21,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cell import load_cell  # noqa: E402
-from plans.duct import load_duct  # noqa: E402
-from plans.errors import PlanError  # noqa: E402
-from plans.ik import IKSettings  # noqa: E402
-from plans.jointplan import JointPlanSettings, _Planner, plan_joints  # noqa: E402
-from plans.planfile import load_plan  # noqa: E402
-from plans.planwrite import save_plan  # noqa: E402
-from plans.process import load_process  # noqa: E402
-from plans.tasks import plan_tasks  # noqa: E402
+from ductpaint.cell import load_cell  # noqa: E402
+from ductpaint.plans.duct import load_duct  # noqa: E402
+from ductpaint.plans.errors import PlanError  # noqa: E402
+from ductpaint.plans.ik import IKSettings  # noqa: E402
+from ductpaint.plans.jointplan import JointPlanSettings, _Planner, plan_joints  # noqa: E402
+from ductpaint.plans.planfile import load_plan  # noqa: E402
+from ductpaint.plans.planwrite import save_plan  # noqa: E402
+from ductpaint.plans.process import load_process  # noqa: E402
+from ductpaint.plans.tasks import plan_tasks  # noqa: E402
 
 
 def _compare(tp, duct, cell, rings: int) -> dict:
@@ -38,8 +38,8 @@ def _compare(tp, duct, cell, rings: int) -> dict:
     for mode in ("intertwining", "posture", "none"):
         st = JointPlanSettings(ik=IKSettings(mode=mode), check_clearance=False)
         pl = _Planner(tp, duct, cell, math.degrees(tp.process.hose_limit_rad), st, None)
-        from plans.clearance import Clearance
-        from plans.jointplan import _blocks, _seed
+        from ductpaint.plans.clearance import Clearance
+        from ductpaint.plans.jointplan import _blocks, _seed
 
         blocks = _blocks(tp, st.runup_deg)
         keep = []
@@ -114,8 +114,8 @@ def main(argv=None) -> int:
               "slowed_rings", "time_ik_s", "time_clearance_s", "time_timing_s"):
         fig[k] = f[k]
     # the film: as the task plan asks for it, and as the joint plan's FK paints it (pattern roll included)
-    from plans.coating import simulate_tasks
-    from plans.planfilm import film_figures
+    from ductpaint.plans.coating import simulate_tasks
+    from ductpaint.plans.planfilm import film_figures
 
     fig["film_task_plan"] = film_figures(simulate_tasks(duct, tp))
     fig["film_from_joints"] = f.get("film_from_joints")

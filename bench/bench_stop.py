@@ -28,12 +28,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cell import load_cell
-from plans.synthetic import synthetic_plan
-from streamer.job import prepare_plan
-from streamer.runner import Streamer
-from streamer.service import SIM_FE_WINDOW_SCALE, SIM_HEARTBEAT_TIMEOUT_S, SIM_OVERRUN_LIMIT
-from streamer.sim_rig import boot_sim
+from ductpaint.cell import load_cell
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.service.runner import Streamer
+from ductpaint.service.service import SIM_FE_WINDOW_SCALE, SIM_HEARTBEAT_TIMEOUT_S, SIM_OVERRUN_LIMIT
+from ductpaint.service.sim_rig import boot_sim
+from ductpaint.streamer.prepared import prepare_plan
 
 CELL = Path(__file__).resolve().parents[1] / "config" / "cell.yaml"
 

@@ -1,6 +1,6 @@
 """The cell configuration shared by the planner, the drivers and the streamer (it imports none of them)."""
 
-from cell.config import (
+from ductpaint.cell.config import (
     BusConfig,
     CellConfig,
     GunConfig,
@@ -11,7 +11,7 @@ from cell.config import (
     load_cell,
     parse_cell,
 )
-from cell.errors import ConfigError
+from ductpaint.cell.errors import ConfigError
 
 __all__ = [
     "BusConfig",

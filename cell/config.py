@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from cell.yamlread import Reader, kind_of, read_yaml
+from ductpaint.cell.yamlread import Reader, kind_of, read_yaml
 
 JOINT_KINDS = ("prismatic", "revolute")
 UNIT_OF_KIND = {"prismatic": "m", "revolute": "rad"}

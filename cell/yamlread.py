@@ -30,7 +30,7 @@ from typing import Any
 
 import yaml
 
-from cell.errors import ConfigError
+from ductpaint.cell.errors import ConfigError
 
 MAX_BYTES = 1 << 20  # a configuration file or a script (the plan manifest and arrays pass their own limits)
 MAX_DEPTH = 32  # nesting of mappings and lists in any document

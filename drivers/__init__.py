@@ -1,14 +1,14 @@
 """The hardware boundary: CANopen master for CiA 402 drives and the gun node, and simulated devices.
 
 ``open_bus(cell.bus)`` → ``Drivers(cell, bus).boot()`` → every cycle ``read`` → (streamer update) → ``write``
-→ ``sync``. ``drivers.sim.SimCell`` puts simulated drives and a gun node on a virtual bus. See
+→ ``sync``. ``ductpaint.drivers.sim.SimCell`` puts simulated drives and a gun node on a virtual bus. See
 docs/drivers.md.
 """
 
-from drivers.bus import open_bus
-from drivers.busload import BusLoad, bus_load, frame_bits
-from drivers.errors import DriveFault
-from drivers.master import BootReport, DriveEvent, Drivers, Feedback
+from ductpaint.drivers.bus import open_bus
+from ductpaint.drivers.busload import BusLoad, bus_load, frame_bits
+from ductpaint.drivers.errors import DriveFault
+from ductpaint.drivers.master import BootReport, DriveEvent, Drivers, Feedback
 
 __all__ = [
     "BootReport",

@@ -11,8 +11,8 @@ import time
 import can
 from can.interfaces.virtual import VirtualBus, channels_lock
 
-from cell import BusConfig
-from drivers.errors import DriveFault
+from ductpaint.cell import BusConfig
+from ductpaint.drivers.errors import DriveFault
 
 _Message = can.Message
 

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import canopen
 
-from cell import CellConfig
-from drivers.errors import DriveFault
+from ductpaint.cell import CellConfig
+from ductpaint.drivers.errors import DriveFault
 
 EDS_DIR = Path(__file__).resolve().parent / "eds"
 DRIVE_EDS = EDS_DIR / "ductpaint_drive.eds"

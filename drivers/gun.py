@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 import struct
 
-from cell import GunConfig
-from drivers.errors import DriveFault
+from ductpaint.cell import GunConfig
+from ductpaint.drivers.errors import DriveFault
 
 GUN_ON_BIT = 0x01
 FLUX_FULL_SCALE = 32767

@@ -7,7 +7,7 @@ PDOs with ``struct``: no thread, no clock of its own, so a lock-step run in virt
 CANopen layout (DESIGN.md section 2): joint RPDO1 0x200+id = target position (0x607A, or 0x60C1:01 in
 interpolated position mode) INTEGER32 + controlword UNSIGNED16; TPDO1 0x180+id = position actual value
 INTEGER32 + statusword UNSIGNED16, both synchronous (transmission type 1); gun RPDO1 0x200+id (see
-``drivers.gun``); SYNC 0x080 and the master heartbeat 0x700+0x7F from ``sync()``.
+``ductpaint.drivers.gun``); SYNC 0x080 and the master heartbeat 0x700+0x7F from ``sync()``.
 """
 
 from __future__ import annotations
@@ -26,11 +26,11 @@ from canopen.network import MessageListener
 from canopen.sdo.client import SdoClient
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from cell import CellConfig, JointConfig
-from drivers import cia402, gun
-from drivers.busload import DRIVE_EDS, GUN_EDS, bus_load, load_od, share_pairs
-from drivers.errors import ERR_BUS_OFF, DriveFault, abort_text, can_error_text, emcy_text
-from drivers.scaling import Scaling
+from ductpaint.cell import CellConfig, JointConfig
+from ductpaint.drivers import cia402, gun
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, bus_load, load_od, share_pairs
+from ductpaint.drivers.errors import ERR_BUS_OFF, DriveFault, abort_text, can_error_text, emcy_text
+from ductpaint.drivers.scaling import Scaling
 
 NMT_START, NMT_RESET_COMM = 0x01, 0x82
 NMT_OPERATIONAL, NMT_BOOTUP = 0x05, 0x00
@@ -68,7 +68,7 @@ class Feedback:
     """What ``read`` returns each cycle (SI units)."""
 
     positions: np.ndarray  # (n,) m or rad, from the TPDOs of the last SYNC
-    axis_states: tuple[str, ...]  # CiA 402 state names (drivers.cia402)
+    axis_states: tuple[str, ...]  # CiA 402 state names (ductpaint.drivers.cia402)
     enabled: bool  # every axis in operation enabled
     faulted: bool  # a drive fault or a fault the master detected, latched until fault_reset()
     following_error: np.ndarray  # (n,) target followed until the last SYNC minus actual, SI (0: not enabled)

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from cell import JointConfig
-from drivers.errors import DriveFault
+from ductpaint.cell import JointConfig
+from ductpaint.drivers.errors import DriveFault
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 

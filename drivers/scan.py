@@ -18,9 +18,9 @@ import canopen
 from canopen.objectdictionary import ODVariable
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from cell import CellConfig, Identity
-from drivers.busload import DRIVE_EDS, GUN_EDS, load_od
-from drivers.errors import abort_text
+from ductpaint.cell import CellConfig, Identity
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, load_od
+from ductpaint.drivers.errors import abort_text
 
 NMT_NAMES = {0x00: "boot-up", 0x04: "stopped", 0x05: "operational", 0x7F: "pre-operational"}
 SDO_TIMEOUT_S = 0.3  # per attempt; a node that answers does so in milliseconds

@@ -11,7 +11,7 @@ from canopen.objectdictionary import ODVariable
 from canopen.sdo.client import SdoClient
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from drivers.errors import DriveFault, abort_text
+from ductpaint.drivers.errors import DriveFault, abort_text
 
 # --type names -> (struct code or None for strings / raw bytes, CANopen data type index)
 TYPES = {"u8": ("<B", 0x05), "u16": ("<H", 0x06), "u32": ("<I", 0x07), "u64": ("<Q", 0x1B), "i8": ("<b", 0x02),

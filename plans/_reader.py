@@ -1,7 +1,7 @@
 """Reading the planner's files (duct, process, task plan, plan manifest): the project's reader with
 :class:`PlanError`.
 
-The same checks as the cell configuration (``cell.yamlread``): unknown keys, missing keys, wrong types and
+The same checks as the cell configuration (``ductpaint.cell.yamlread``): unknown keys, missing keys, wrong types and
 values out of range, each naming the file, the key and the reason; files that cannot be read, are not
 regular files, are too large, too deep or not YAML are refused in one line naming the file.
 """
@@ -11,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from cell import yamlread
-from cell.yamlread import MAX_BYTES, check_num, kind_of, many
-from plans.errors import PlanError
+from ductpaint.cell import yamlread
+from ductpaint.cell.yamlread import MAX_BYTES, check_num, kind_of, many
+from ductpaint.plans.errors import PlanError
 
 __all__ = ["Reader", "check_num", "kind_of", "many", "read_bytes", "read_yaml"]
 

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
-from plans.errors import PlanError
-from plans.intertwining import Centreline
-from plans.robot import Robot
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.intertwining import Centreline
+from ductpaint.plans.robot import Robot
 
 DEFAULT_MINIMUM_M = 0.025  # the paper's cell measured 18 mm; we want more
 

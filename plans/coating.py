@@ -13,7 +13,7 @@ V the actual spray-centre speed):
 
     H(x) = m · 3 / (2 W) · (1 − 4 x² / W²)
 
-The elliptical half-ellipsoid footprint (see :mod:`plans.deposition`) integrates along the stroke to exactly
+The elliptical half-ellipsoid footprint (see :mod:`ductpaint.plans.deposition`) integrates along the stroke to exactly
 this profile; near the gun's on and off points a wall point has seen only part of the footprint's chord,
 the semicircle share F(y / (a L/2)) − F((y − y_end) / (a L/2)), a = √(1 − 4x²/W²). A closed ring switched
 on and off at the same point therefore leaves no seam, and a late or early valve leaves the gap or the
@@ -40,10 +40,10 @@ from typing import Any
 
 import numpy as np
 
-from plans.deposition import semicircle_cdf
-from plans.duct import TWO_PI, Duct
-from plans.errors import PlanError
-from plans.process import Process
+from ductpaint.plans.deposition import semicircle_cdf
+from ductpaint.plans.duct import TWO_PI, Duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process
 
 REGIONS = ("front_bottom", "front_top", "back", "whole")
 
@@ -73,7 +73,7 @@ class SprayRecord:
 
     @classmethod
     def from_tasks(cls, plan) -> SprayRecord:
-        """The planned motion of a :class:`plans.tasks.TaskPlan`."""
+        """The planned motion of a :class:`ductpaint.plans.tasks.TaskPlan`."""
         return cls(plan.t, plan.nozzle, plan.axis, plan.gun_on.astype(bool), plan.flux, plan.pattern)
 
 
@@ -356,7 +356,7 @@ def design_thickness_m(process: Process, pitch_m: float, passes: int = 2) -> flo
 
 
 def simulate_tasks(duct: Duct, plan, grid: WallGrid | None = None) -> Coating:
-    """The film a :class:`plans.tasks.TaskPlan` would leave as planned."""
+    """The film a :class:`ductpaint.plans.tasks.TaskPlan` would leave as planned."""
     return simulate(duct, SprayRecord.from_tasks(plan), plan.process, plan.design_thickness_m(), grid)
 
 

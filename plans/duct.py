@@ -52,9 +52,9 @@ from pathlib import Path
 
 import numpy as np
 
-from plans import envelope
-from plans._reader import Reader, check_num, kind_of, read_yaml
-from plans.errors import PlanError
+from ductpaint.plans import envelope
+from ductpaint.plans._reader import Reader, check_num, kind_of, read_yaml
+from ductpaint.plans.errors import PlanError
 
 DEFAULT_STANDOFF_M = 0.16  # the paper's gun standoff; plans pass the process file's value
 STANDOFF_CURVATURE_LIMIT = 0.95  # κ_w · standoff must stay below this (the nozzle path stays a clean curve)
@@ -467,7 +467,7 @@ def parse_duct(data, file: str = "<duct>", standoff_m: float = DEFAULT_STANDOFF_
 
 def load_duct(path: str | Path, standoff_m: float = DEFAULT_STANDOFF_M) -> Duct:
     """Read and validate a duct file (see ``config/duct-s.yaml``) and check it lies inside the envelope
-    (:mod:`plans.envelope`); raises :class:`PlanError`.
+    (:mod:`ductpaint.plans.envelope`); raises :class:`PlanError`.
 
     ``standoff_m`` is the gun standoff the sections must leave room for (the process file's value).
     """

@@ -1,9 +1,9 @@
 """The envelope: the ducts the product promises to plan with the reference arm (docs/planner1.md).
 
-:func:`check` runs from :func:`plans.duct.load_duct`, after the file's own checks and before any planning
+:func:`check` runs from :func:`ductpaint.plans.duct.load_duct`, after the file's own checks and before any planning
 time is spent: a duct outside a bound is refused with one line naming the bound, the duct's value and why
 the bound is there. The bounds are plain numbers (``BOUNDS``), each with its reason; the family generator
-(:mod:`plans.family`) draws from the same table, and ``bench/bench_family.py`` measures that what lies
+(:mod:`ductpaint.plans.family`) draws from the same table, and ``bench/bench_family.py`` measures that what lies
 inside plans.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plans.errors import PlanError
+from ductpaint.plans.errors import PlanError
 
 
 @dataclass(frozen=True)
@@ -122,7 +122,7 @@ def check(duct, where: str = "") -> None:
 
 def problems_of_doc(doc: dict, standoff_m: float | None = None) -> list[str]:
     """:func:`problems` of a duct document, including the duct file's own checks (as one line)."""
-    from plans.duct import DEFAULT_STANDOFF_M, parse_duct
+    from ductpaint.plans.duct import DEFAULT_STANDOFF_M, parse_duct
 
     try:
         duct = parse_duct(doc, doc.get("name", "<duct>"), standoff_m or DEFAULT_STANDOFF_M)

@@ -3,7 +3,7 @@
     sample(n, seed, out_dir=None) -> list of duct documents (and YAML files in out_dir, when given)
 
 Every duct is written in the documented duct format (``config/duct-s.yaml``); the generator draws each
-parameter uniformly from the ranges of :mod:`plans.envelope` (a little inside them, so that rounding never
+parameter uniformly from the ranges of :mod:`ductpaint.plans.envelope` (a little inside them, so that rounding never
 puts a member outside), with a rejection step for the joint bounds (steepness, length, aspect ratio, fillets
 that fit on their edges). The same seed gives the same ducts.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from plans import envelope
+from ductpaint.plans import envelope
 
 NAMED = ("straight", "down", "steep", "narrow", "wide", "long", "asymmetric")  # config/family/<name>.yaml
 
@@ -87,7 +87,7 @@ def sample(n: int, seed: int = 0, out_dir: str | Path | None = None) -> list[dic
         out.mkdir(parents=True, exist_ok=True)
         for doc in docs:
             (out / f"{doc['name']}.yaml").write_text(
-                f"# drawn by plans.family.sample(n={n}, seed={seed})\n" + yaml.safe_dump(doc, sort_keys=False))
+                f"# drawn by ductpaint.plans.family.sample(n={n}, seed={seed})\n" + yaml.safe_dump(doc, sort_keys=False))
     return docs
 
 

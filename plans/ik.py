@@ -29,9 +29,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from plans.errors import PlanError
-from plans.intertwining import Intertwining, Weights
-from plans.robot import ROLLS, Robot
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.intertwining import Intertwining, Weights
+from ductpaint.plans.robot import ROLLS, Robot
 
 MODES = ("intertwining", "posture", "none")
 

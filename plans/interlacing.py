@@ -3,7 +3,7 @@
 Dimensionless (lengths in spray widths W): strokes of set A at x = k(1 − d), set B at x = c + k(1 − d),
 k ∈ ℤ, with overlap d = D/W ∈ [0, 0.5] and interlacing distance c = C/W ∈ [0, 1 − d]. The raw film is
 
-    f(x) = Σ_k h(x − k(1 − d)) + h(x − c − k(1 − d)),      h from :mod:`plans.deposition`
+    f(x) = Σ_k h(x − k(1 − d)) + h(x − c − k(1 − d)),      h from :mod:`ductpaint.plans.deposition`
 
 periodic with period p = 1 − d. Its mean is f̄ = 2 · (2/3) / p = 4 / (3 (1 − d)) (eq. 4) and the variance is
 v = (1/p) ∫_0^p (f − f̄)² dx (eq. 3), the variance of the raw sum, not normalised by the mean.
@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plans.deposition import PROFILE_AREA, h
-from plans.errors import PlanError
+from ductpaint.plans.deposition import PROFILE_AREA, h
+from ductpaint.plans.errors import PlanError
 
 _K = np.arange(-3, 4)  # strokes that can reach one period (p ≥ 0.5, half-width 0.5)
 _GL_X = np.array([-math.sqrt(3 / 5), 0.0, math.sqrt(3 / 5)])

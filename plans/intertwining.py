@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plans.robot import Robot
+from ductpaint.plans.robot import Robot
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class Weights:
 class Centreline:
     """Section centres and station frames of a duct, tabulated once, extended straight beyond both ends.
 
-    ``duct`` is a :class:`plans.duct.Duct` (or anything with ``length_m``, ``frame(s)``, ``centre(s)`` and
+    ``duct`` is a :class:`ductpaint.plans.duct.Duct` (or anything with ``length_m``, ``frame(s)``, ``centre(s)`` and
     ``locate(points)``). The IK asks for the stations of some thirty key points at every step, so the duct's
     centres and frames are sampled every ``step_m`` and each point's station found from the plane condition
     g(s) = (p − c(s))·t(s) = 0 on that table, vectorised: among the sign changes of g the one nearest the

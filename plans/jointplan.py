@@ -2,9 +2,9 @@
 
 :func:`plan_joints` runs the IK along every task sample (rings at their samples, gun-off moves along their
 paths), checks clearance per ring block and re-tunes when a block collides (Step 6), times everything
-(:mod:`plans.timing`: rings at their planned speeds, the rest time-scaled to the joint limits), fits one C2
+(:mod:`ductpaint.plans.timing`: rings at their planned speeds, the rest time-scaled to the joint limits), fits one C2
 cubic spline through the knots (Step 7), checks joint and hose limits and the cell's velocity, acceleration
-and jerk limits on that spline, and returns a :class:`plans.planfile.Plan` with segments, gun events and
+and jerk limits on that spline, and returns a :class:`ductpaint.plans.planfile.Plan` with segments, gun events and
 figures (clearance, IK and FK errors).
 
 Around each ring the gun runs up to the ring's speed along the ring's own curve before the gun-on event and
@@ -27,16 +27,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cell import CellConfig
-from plans.clearance import DEFAULT_MINIMUM_M, Clearance
-from plans.duct import Duct
-from plans.errors import PlanError
-from plans.ik import IKSettings, IKSolver, Target
-from plans.intertwining import Centreline, Intertwining
-from plans.planfile import GunEvent, JointSpec, Plan, Segment
-from plans.planfilm import film_figures, predicted_film
-from plans.robot import BOOM_BEHIND_INLET_M, HOSE_LIMIT_DEG, JOINTS, ROLLS, Robot, load_robot
-from plans.timing import (
+from ductpaint.cell import CellConfig
+from ductpaint.plans.clearance import DEFAULT_MINIMUM_M, Clearance
+from ductpaint.plans.duct import Duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.ik import IKSettings, IKSolver, Target
+from ductpaint.plans.intertwining import Centreline, Intertwining
+from ductpaint.plans.planfile import GunEvent, JointSpec, Plan, Segment
+from ductpaint.plans.planfilm import film_figures, predicted_film
+from ductpaint.plans.robot import BOOM_BEHIND_INLET_M, HOSE_LIMIT_DEG, JOINTS, ROLLS, Robot, load_robot
+from ductpaint.plans.timing import (
     c2_spline,
     path_spline,
     rest_to_rest_duration,
@@ -76,7 +76,7 @@ class JointPlanSettings:
     ring_roll_centring: float | None = 1.0  # … the rolls' pull to mid-range (shares the hose twist, keeps j10 off
     # its barrier while the roll is held; None: the IK settings')
     hold_roll_on_transitions: bool = True  # the ring roll task also on the gun-off moves between rings
-    film: bool = True  # figures["film_from_joints"]: the film from the plan's own FK (≈ 1 s; needs a plans.duct.Duct)
+    film: bool = True  # figures["film_from_joints"]: the film from the plan's own FK (≈ 1 s; needs a ductpaint.plans.duct.Duct)
 
 
 @dataclass
@@ -565,9 +565,9 @@ def _peaks_in(traj, spans, vmax, amax, jmax):
 
 def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progress | None = None,
                 settings: JointPlanSettings | None = None, name: str | None = None) -> Plan:
-    """Joint knots for ``task_plan`` (a :class:`plans.tasks.TaskPlan`) in ``duct`` on ``cell``'s arm.
+    """Joint knots for ``task_plan`` (a :class:`ductpaint.plans.tasks.TaskPlan`) in ``duct`` on ``cell``'s arm.
 
-    ``process`` (a :class:`plans.process.Process`, default the task plan's) gives the hose limit.
+    ``process`` (a :class:`ductpaint.plans.process.Process`, default the task plan's) gives the hose limit.
     ``progress(done, total, what)`` is called per ring. Raises :class:`PlanError` naming the ring, time or
     sample and the joint or link when a ring is unreachable, collides, or cannot keep its planned speed.
     """
@@ -673,7 +673,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
     clear_all = [c for c in clear_by_seg if math.isfinite(c)]
     twist = robot.hose_twist(Q)
     figures = {
-        "joint_planner": "plans.jointplan (gradient projection with the intertwining objective, eqs. 25-27)",
+        "joint_planner": "ductpaint.plans.jointplan (gradient projection with the intertwining objective, eqs. 25-27)",
         "ik_mode": settings.ik.mode,
         "lambda": settings.ik.lam,
         "k_x_y_z": [settings.ik.weights.k_x, settings.ik.weights.k_y, settings.ik.weights.k_z],
@@ -716,7 +716,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         t=t, q=Q, qd=qd,
         segments=tuple(segments),
         gun_events=tuple(events),
-        made_by={"planner": "plans.jointplan", "robot": robot.urdf.name,
+        made_by={"planner": "ductpaint.plans.jointplan", "robot": robot.urdf.name,
                  "settings": {"lambda": settings.ik.lam, "mode": settings.ik.mode,
                               "min_clearance_m": settings.min_clearance_m, "runup_deg": settings.runup_deg,
                               "boom_behind_inlet_m": settings.behind_m, "boom_height_m": settings.height_m,

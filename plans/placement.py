@@ -7,7 +7,7 @@ of the task plan tracked by the IK on every 10th sample, no timing): the least c
 wall plus a tenth of the least joint-limit margin (bends and rolls: 1 − |q − mid| / half-range; the boom:
 the share of its total stroke left), and picks the best.
 
-:func:`plan` is ``ductpaint plan``'s joint planner: :func:`plans.jointplan.plan_joints` at the chosen
+:func:`plan` is ``ductpaint plan``'s joint planner: :func:`ductpaint.plans.jointplan.plan_joints` at the chosen
 placement (rings slowed where the joint limits bind, flux with them); if that refuses, once more with an
 alternative posture (a stronger pull to the centreline, the joints' mid-range pull weakened), then at the
 next-best placement (``auto``) or with the boom base at the near end of the fixture's range (``nominal``:
@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plans.clearance import Clearance
-from plans.errors import PlanError
-from plans.jointplan import JointPlanSettings, _blocks, _Planner, _seed, plan_joints
+from ductpaint.plans.clearance import Clearance
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.jointplan import JointPlanSettings, _blocks, _Planner, _seed, plan_joints
 
 MARGIN_WEIGHT = 0.1  # metres of clearance worth the whole limit margin (score = clearance + this × margin)
 

@@ -5,7 +5,7 @@ A plan is a folder::
     <plan>/manifest.yaml   human-readable: what made it, joints and limits, segments, gun events, figures
     <plan>/arrays-<sha>.npz  t (N,) [s], q (N, n) [m|rad], qd (N, n) [m/s|rad/s] (named by the manifest)
 
-The manifest holds the arrays' file name and sha256 (written by :mod:`plans.planwrite`). The joint trajectory
+The manifest holds the arrays' file name and sha256 (written by :mod:`ductpaint.plans.planwrite`). The joint trajectory
 is the piecewise cubic Hermite spline through (t, q, qd); a planner that writes the knots of a C2 cubic spline
 with its exact derivatives gets that spline back exactly. :class:`Trajectory` samples it at any time.
 
@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from cell import CellConfig
-from cell.config import UNIT_OF_KIND
-from cell.yamlread import MAGNITUDE_MAX, os_reason, short_path
-from plans._reader import Reader, kind_of, many, read_bytes, read_yaml
-from plans.errors import PlanError
+from ductpaint.cell import CellConfig
+from ductpaint.cell.config import UNIT_OF_KIND
+from ductpaint.cell.yamlread import MAGNITUDE_MAX, os_reason, short_path
+from ductpaint.plans._reader import Reader, kind_of, many, read_bytes, read_yaml
+from ductpaint.plans.errors import PlanError
 
 FORMAT = "ductpaint-plan"
 VERSION = 1

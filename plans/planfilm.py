@@ -1,7 +1,7 @@
 """The film a joint plan would leave: FK of the plan's knots → nozzle, spray axis and pattern axis over time
-→ :func:`plans.coating.simulate`.
+→ :func:`ductpaint.plans.coating.simulate`.
 
-The task plan's film (``plans.coating.simulate_tasks``) assumes the gun follows the task exactly, pattern
+The task plan's film (``ductpaint.plans.coating.simulate_tasks``) assumes the gun follows the task exactly, pattern
 across the stroke. The joint plan holds the nozzle and the spray axis to the task (FK checks ≤ 0.5 mm, 0.5°),
 but the pattern's roll about the spray axis is a secondary task: where it strays the pattern's long axis is
 no longer across the stroke and the stripe narrows. This module tells the truth from the joint positions
@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from plans.coating import Coating, SprayRecord, WallGrid, simulate
-from plans.errors import PlanError
+from ductpaint.plans.coating import Coating, SprayRecord, WallGrid, simulate
+from ductpaint.plans.errors import PlanError
 
 
 def spray_record_of(plan, robot) -> SprayRecord:
-    """What the gun does on ``plan`` (a :class:`plans.planfile.Plan`) with ``robot``'s FK, at the knots of
+    """What the gun does on ``plan`` (a :class:`ductpaint.plans.planfile.Plan`) with ``robot``'s FK, at the knots of
     every gun-on interval (the ring knots are the task samples): gun on from the on event until the off
     event, the off event's knot closing the stroke."""
     events = sorted(plan.gun_events, key=lambda e: e.t)
@@ -59,7 +59,7 @@ def spray_record_of(plan, robot) -> SprayRecord:
 
 
 def predicted_film(plan, duct, process, robot, design_m: float, grid: WallGrid | None = None) -> Coating:
-    """The film ``plan`` leaves on ``duct`` (FK of its joints; statistics as :func:`plans.coating.simulate`)."""
+    """The film ``plan`` leaves on ``duct`` (FK of its joints; statistics as :func:`ductpaint.plans.coating.simulate`)."""
     return simulate(duct, spray_record_of(plan, robot), process, design_m, grid)
 
 

@@ -1,9 +1,9 @@
-"""Writing a plan folder (the loading and validation are in :mod:`plans.planfile`).
+"""Writing a plan folder (the loading and validation are in :mod:`ductpaint.plans.planfile`).
 
 The folder holds, at every instant, the old plan or the new one, whole (a writer killed at any step, a full
 disk): ``arrays-<sha256[:16]>.npz`` is written beside the old arrays (never over them), then
 ``manifest.yaml``, which names it, replaces the old manifest in one rename; only then are the old arrays
-removed. Every file goes through :func:`cell.atomic.write_atomic` (fsync, rename, fsync of the folder).
+removed. Every file goes through :func:`ductpaint.cell.atomic.write_atomic` (fsync, rename, fsync of the folder).
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cell.atomic import fsync_dir, write_atomic
-from plans.planfile import FORMAT, MANIFEST, VERSION, Plan
+from ductpaint.cell.atomic import fsync_dir, write_atomic
+from ductpaint.plans.planfile import FORMAT, MANIFEST, VERSION, Plan
 
 _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml where built: a long plan's manifest
 # the arrays of earlier plans in the folder, and what a killed writer left of its files

@@ -3,7 +3,7 @@
 Loaded from YAML (``config/process.yaml``) into a frozen :class:`Process`; every key is optional and falls
 back to the paper's figures (section 4: W = 23.1 cm, standoff 16 cm, plane sweep speed 12.5 cm/s, flux
 0.17 L/min, hose limit about 420°). Unknown keys, wrong types and values out of range raise
-:class:`PlanError` naming the file and the key, as :mod:`cell.config` does. SI units throughout.
+:class:`PlanError` naming the file and the key, as :mod:`ductpaint.cell.config` does. SI units throughout.
 
 Transfer efficiency η against the peripheral wall curvature κ [1/m] (0 = flat, > 0 concave seen from the
 gun): a table interpolated linearly and held constant beyond its ends. The paper gives no figures, only that
@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from plans._reader import Reader, read_yaml
-from plans.errors import PlanError
+from ductpaint.plans._reader import Reader, read_yaml
+from ductpaint.plans.errors import PlanError
 
 RING_METHODS = ("offset", "offset-speed", "parallel", "parallel-speed", "normal", "normal-speed")
 
@@ -46,7 +46,7 @@ class Process:
     overlap_d: float | None = None  # D / W; None: chosen by the interlacing search near 0.3
     interlacing_c: float | None = None  # C / W; None: chosen with d
     interlacing: bool = True  # false: pass B repaints pass A's rings (c = 0)
-    ring_method: str = "parallel-speed"  # see plans.rings: parallel-speed | parallel | offset(-speed) | normal(-speed)
+    ring_method: str = "parallel-speed"  # see ductpaint.plans.rings: parallel-speed | parallel | offset(-speed) | normal(-speed)
     hose_limit_rad: float = math.radians(420.0)
     samples_per_ring: int = 400
     transition_speed_m_s: float = 0.10  # nozzle speed on gun-off moves (entry, transitions, exit)

@@ -43,8 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plans.duct import TWO_PI, Duct
-from plans.errors import PlanError
+from ductpaint.plans.duct import TWO_PI, Duct
+from ductpaint.plans.errors import PlanError
 
 _MARCH_POINTS = 96  # ring points used to march a plane
 SEAM_THETA = 1.5 * math.pi  # rings start and end at the bottom of the section (θ = 270°)

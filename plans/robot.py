@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from plans.errors import PlanError
+from ductpaint.plans.errors import PlanError
 
 URDF = Path(__file__).with_name("robot") / "ductpaint_arm.urdf"
 NOZZLE_FRAME = "nozzle"
@@ -199,7 +199,7 @@ def base_in_duct(p0: np.ndarray, t0: np.ndarray, n0: np.ndarray,
 def load_robot(duct=None, behind_m: float = BOOM_BEHIND_INLET_M, hose_limit_deg: float = HOSE_LIMIT_DEG,
                start_radial: np.ndarray | None = None, urdf: Path = URDF, height_m: float = 0.0,
                lateral_m: float = 0.0) -> Robot:
-    """The arm, with its base placed for ``duct`` (a :class:`plans.duct.Duct`; None: base at the origin).
+    """The arm, with its base placed for ``duct`` (a :class:`ductpaint.plans.duct.Duct`; None: base at the origin).
 
     ``start_radial`` is the direction from the duct axis to where the rings start and end. The base is
     turned about the boom so that its y axis (where the spray points with every roll at zero) is opposite:

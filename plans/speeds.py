@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plans.duct import Duct
-from plans.process import Process
-from plans.rings import RingPath
+from ductpaint.plans.duct import Duct
+from ductpaint.plans.process import Process
+from ductpaint.plans.rings import RingPath
 
 
 @dataclass(frozen=True)

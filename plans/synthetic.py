@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cell import CellConfig
-from plans.planfile import GunEvent, JointSpec, Plan, Segment
+from ductpaint.cell import CellConfig
+from ductpaint.plans.planfile import GunEvent, JointSpec, Plan, Segment
 
 
 def _window(t: np.ndarray, duration: float, ramp: float) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +80,7 @@ def synthetic_plan(
         qd=qd,
         segments=tuple(segments),
         gun_events=tuple(events),
-        made_by={"planner": "plans.synthetic", "parameters": {"duration_s": duration_s, "rate_hz": rate_hz,
+        made_by={"planner": "ductpaint.plans.synthetic", "parameters": {"duration_s": duration_s, "rate_hz": rate_hz,
                                                               "rings": rings, "fraction": fraction}},
         figures={},
     )

@@ -29,16 +29,16 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cell.yamlread import short_path
-from plans import interlacing
-from plans._reader import Reader, kind_of, read_bytes, read_yaml
-from plans.duct import Duct
-from plans.errors import PlanError
-from plans.planfile import ARRAYS_MAX_BYTES, MANIFEST_MAX_BYTES
-from plans.planwrite import plain, swap_in
-from plans.process import Process, parse_process
-from plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
-from plans.speeds import axis_rate_factor, ring_speeds
+from ductpaint.cell.yamlread import short_path
+from ductpaint.plans import interlacing
+from ductpaint.plans._reader import Reader, kind_of, read_bytes, read_yaml
+from ductpaint.plans.duct import Duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import ARRAYS_MAX_BYTES, MANIFEST_MAX_BYTES
+from ductpaint.plans.planwrite import plain, swap_in
+from ductpaint.plans.process import Process, parse_process
+from ductpaint.plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
+from ductpaint.plans.speeds import axis_rate_factor, ring_speeds
 
 FORMAT = "ductpaint-tasks"
 VERSION = 1

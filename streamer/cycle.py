@@ -5,8 +5,8 @@ One cycle k at deadline t_k = t_0 + k·period::
     sleep_until(t_k) → fb = drivers.read(t_k) → out = job.update(inputs) → drivers.write(out)
                      → drivers.sync(t_k) → hand over snapshot, events, replies → [sim.step(t_k) in lock-step]
 
-The same code runs in real time (:class:`streamer.clock.RealClock`, on a real-time thread) and in virtual
-time (:class:`streamer.clock.VirtualClock`, in lock-step with ``drivers.sim``). Nothing here waits on
+The same code runs in real time (:class:`ductpaint.streamer.clock.RealClock`, on a real-time thread) and in virtual
+time (:class:`ductpaint.streamer.clock.VirtualClock`, in lock-step with ``ductpaint.drivers.sim``). Nothing here waits on
 Zenoh, disk or logging: the snapshot goes to a latest-value :class:`Mailbox`, events to an :class:`Outbox`,
 replies to the :class:`CommandPort`. A cycle that ends after the next deadline is an overrun;
 ``overrun_limit`` overruns in a row are a fault (the job stops along the path, the gun closes).
@@ -31,10 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from cell import CellConfig
-from streamer.job import Command, Inputs, Job, Outputs, Reply, Sample, state_dict
-from streamer.mailbox import CommandPort, Mailbox, Outbox
-from streamer.runrecord import TRACE_PERIOD_S
+from ductpaint.cell import CellConfig
+from ductpaint.service.runrecord import TRACE_PERIOD_S
+from ductpaint.streamer.interface import Command, Inputs, Outputs, Reply
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.mailbox import CommandPort, Mailbox, Outbox
+from ductpaint.streamer.snapshot import Sample, state_dict
 
 SNAPSHOT_PERIOD_S = 0.04  # 25 Hz state
 OVERRUN_LIMIT = 5

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
-from cell import CellConfig
-from streamer.errors import StreamerError
+from ductpaint.cell import CellConfig
+from ductpaint.streamer.errors import StreamerError
 
 SAFETY = 0.99  # plan free moves a little inside the limits
 LIMIT_TOL = 1e-9  # [m|rad] a move may end exactly at a limit

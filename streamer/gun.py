@@ -15,8 +15,8 @@ from __future__ import annotations
 import bisect
 from typing import NamedTuple
 
-from cell import GunConfig
-from plans.planfile import Plan
+from ductpaint.cell import GunConfig
+from ductpaint.plans.planfile import Plan
 
 
 class GunCommand(NamedTuple):  # built every cycle: a tuple costs a fifth of a frozen dataclass

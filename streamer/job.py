@@ -25,11 +25,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from cell import CellConfig
-from plans.planfile import Plan, Segment, Trajectory
-from streamer.freemove import FreeMove, OutsideLimits
-from streamer.gun import GunTiming
-from streamer.timescale import LIMIT_KINDS, SPEED_MAX, SPEED_MIN, PathBounds, TimeScale
+from ductpaint.cell import CellConfig
+from ductpaint.plans.planfile import Plan, Segment, Trajectory
+from ductpaint.streamer.freemove import FreeMove, OutsideLimits
+from ductpaint.streamer.gun import GunTiming
+from ductpaint.streamer.timescale import LIMIT_KINDS, SPEED_MAX, SPEED_MIN, PathBounds, TimeScale
 
 STATES = ("idle", "enabling", "ready", "approach", "running", "pausing", "paused", "resuming", "stopping",
           "stopped", "retracting", "rewinding", "done", "fault")

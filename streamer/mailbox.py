@@ -18,7 +18,7 @@ import threading
 from collections import deque
 from typing import Any
 
-from streamer.job import Command, Reply
+from ductpaint.streamer.interface import Command, Reply
 
 MAX_QUEUED = 32
 MAX_PER_CYCLE = 4

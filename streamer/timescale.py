@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
 
-from plans.planfile import Plan
+from ductpaint.plans.planfile import Plan
 
 BLOCK_S = 0.25  # plan time per block of precomputed peaks [s]
 LOOKAHEAD_S = 4.0  # window of path the bounds cover on each side of s [s of plan time]; > any stopping distance
@@ -63,7 +63,7 @@ class PathBounds:
     """Per-block peaks of |q'|, |q''|, |q'''| of the plan's cubic Hermite spline, the rate bounds, and the
     largest rate the joint limits allow at each point of the path.
 
-    The spline on [t_k, t_k+1] is the one :class:`plans.planfile.Trajectory` documents:
+    The spline on [t_k, t_k+1] is the one :class:`ductpaint.plans.planfile.Trajectory` documents:
     c1 = qd_k, c2 = (3Δq/h − 2qd_k − qd_k+1)/h, c3 = (qd_k + qd_k+1 − 2Δq/h)/h².
 
     The allowed rate (precomputed at load, one lookup per cycle): at a steady rate u the joint motion is

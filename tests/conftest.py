@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cell import load_cell
+from ductpaint.cell import load_cell
 
 ROOT = Path(__file__).resolve().parents[1]
 CELL_YAML = ROOT / "config" / "cell.yaml"

@@ -1,4 +1,4 @@
-"""Nothing lost on disk: the one atomic writer (cell.atomic) and the plan writer (plans.planwrite). A writer
+"""Nothing lost on disk: the one atomic writer (ductpaint.cell.atomic) and the plan writer (ductpaint.plans.planwrite). A writer
 killed at each of its steps leaves the old plan or the new one, whole; a failing write leaves no .tmp."""
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cell import load_cell
-from cell.atomic import write_atomic
-from plans.planfile import MANIFEST, load_plan
-from plans.planwrite import save_plan
-from plans.synthetic import synthetic_plan
+from ductpaint.cell import load_cell
+from ductpaint.cell.atomic import write_atomic
+from ductpaint.plans.planfile import MANIFEST, load_plan
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
 from tests.killpoints import KILL_BEFORE_OS_CALL
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,9 +80,9 @@ def test_rewriting_leaves_one_arrays_file_and_no_leftovers(tmp_path, plans):
 
 _CHILD = """
 import sys
-from cell import load_cell
-from plans.synthetic import synthetic_plan
-from plans.planwrite import save_plan
+from ductpaint.cell import load_cell
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.plans.planwrite import save_plan
 
 kill_at = int(sys.argv[2])
 plan = synthetic_plan(load_cell(sys.argv[3]), duration_s=4.0, rings=1, name="new")

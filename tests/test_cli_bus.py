@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from streamer.cli import main
+from ductpaint.cli import main
 
 CELL_YAML = Path(__file__).resolve().parents[1] / "config" / "cell.yaml"
 

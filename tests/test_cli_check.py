@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from plans.planwrite import arrays_path, save_plan
-from plans.synthetic import synthetic_plan
-from streamer.commands.credentials import TEMPLATE
+from ductpaint.cli.credentials import TEMPLATE
+from ductpaint.plans.planwrite import arrays_path, save_plan
+from ductpaint.plans.synthetic import synthetic_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 CELL_YAML = ROOT / "config" / "cell.yaml"
@@ -26,7 +26,7 @@ def ductpaint(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     if script.exists():
         cmd = [str(script)]
     else:
-        cmd = [sys.executable, "-m", "streamer"]
+        cmd = [sys.executable, "-m", "ductpaint.cli"]
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT)
 

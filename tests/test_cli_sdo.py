@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from streamer.cli import main
+from ductpaint.cli import main
 
 CELL = str(Path(__file__).resolve().parents[1] / "config" / "cell.yaml")
 

@@ -12,8 +12,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cell import ConfigError, load_cell, parse_cell, yamlread
-from cell.yamlread import MAX_BYTES, problems_of
+from ductpaint.cell import ConfigError, load_cell, parse_cell, yamlread
+from ductpaint.cell.yamlread import MAX_BYTES, problems_of
 
 
 def _data(text: str) -> dict:

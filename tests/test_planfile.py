@@ -14,11 +14,11 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cell.yamlread import problems_of
-from plans.errors import PlanError
-from plans.planfile import MANIFEST, GunEvent, Plan, load_plan
-from plans.planwrite import arrays_path, save_plan
-from plans.synthetic import synthetic_plan
+from ductpaint.cell.yamlread import problems_of
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import MANIFEST, GunEvent, Plan, load_plan
+from ductpaint.plans.planwrite import arrays_path, save_plan
+from ductpaint.plans.synthetic import synthetic_plan
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Writes the device files that ship with ductpaint: ``python -m drivers.eds.generate``.
+"""Writes the device files that ship with ductpaint: ``python -m ductpaint.drivers.eds.generate``.
 
 ``ductpaint_drive.eds``: the reference CiA 402 servo drive (CSP, interpolated position and homing, heartbeat consumer,
 0x6007 abort connection option, 0x605A quick-stop option, Dummy0007 mapping allowed).
@@ -200,7 +200,7 @@ def drive_od() -> ObjectDictionary:
     )
     od.add_object(_var("Following error actual value", 0x60F4, 0, INTEGER32, "ro", 0, mappable=True))
     # 0xE0: homing (bit 5), interpolated position (bit 6), cyclic synchronous position (bit 7): exactly the
-    # modes the simulated drive does (it answers 0x6502 with the file's bits it implements, drivers.sim.drive)
+    # modes the simulated drive does (it answers 0x6502 with the file's bits it implements, ductpaint.drivers.sim.drive)
     od.add_object(_var("Supported drive modes", 0x6502, 0, UNSIGNED32, "ro", 0x000000E0))
     _dummies(od)
     return od

@@ -5,8 +5,8 @@ python-can bus; ``step(now_s)`` for lock-step runs, ``start()``/``stop()`` for r
 ``silence``, ``inject_emcy``, ``fault``, ``freeze``, ``reboot``, ``refuse``, ``short_pdo``, ``send_raw``.
 """
 
-from drivers.sim.cell import SimCell
-from drivers.sim.drive import SimDrive
-from drivers.sim.gun import GunRecord, SimGun
+from ductpaint.drivers.sim.cell import SimCell
+from ductpaint.drivers.sim.drive import SimDrive
+from ductpaint.drivers.sim.gun import GunRecord, SimGun
 
 __all__ = ["GunRecord", "SimCell", "SimDrive", "SimGun"]

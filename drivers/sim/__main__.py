@@ -1,6 +1,6 @@
 """Run the simulated cell in real time on a bus, for tools and a master in another process:
 
-    python -m drivers.sim --cell config/cell.yaml --interface socketcan --channel vcan0 [--seconds 60]
+    python -m ductpaint.drivers.sim --cell config/cell.yaml --interface socketcan --channel vcan0 [--seconds 60]
 
 The nodes answer boot, SDO, SYNC and heartbeats as the cell's drives and gun node would; ``candump vcan0``
 shows the traffic. Stops after ``--seconds`` (default: until Ctrl-C) and prints what the gun did.
@@ -12,13 +12,13 @@ import argparse
 import sys
 import time
 
-from cell import ConfigError, load_cell
-from drivers.errors import DriveFault
-from drivers.sim.cell import SimCell
+from ductpaint.cell import ConfigError, load_cell
+from ductpaint.drivers.errors import DriveFault
+from ductpaint.drivers.sim.cell import SimCell
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m drivers.sim", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m ductpaint.drivers.sim", description=__doc__.splitlines()[0])
     ap.add_argument("--cell", required=True, help="cell configuration (YAML)")
     ap.add_argument("--interface", help="python-can interface (default: the cell's)")
     ap.add_argument("--channel", help="channel (default: the cell's)")
@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
         sim = SimCell(cell, channel=args.channel or cell.bus.channel,
                       interface=args.interface or cell.bus.interface)
     except (ConfigError, DriveFault, OSError, ValueError) as exc:
-        print(f"drivers.sim: {exc}", file=sys.stderr)
+        print(f"ductpaint.drivers.sim: {exc}", file=sys.stderr)
         return 2
     end = None if args.seconds is None else time.monotonic() + args.seconds
     print(f"simulating {len(sim.drives)} drives and gun node {cell.gun.node_id} on "

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import can
 
-from cell import CellConfig
-from drivers.bus import virtual_bus
-from drivers.busload import DRIVE_EDS, GUN_EDS
-from drivers.errors import DriveFault
-from drivers.sim.drive import SimDrive
-from drivers.sim.gun import SimGun
-from drivers.sim.node import SimNode
+from ductpaint.cell import CellConfig
+from ductpaint.drivers.bus import virtual_bus
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS
+from ductpaint.drivers.errors import DriveFault
+from ductpaint.drivers.sim.drive import SimDrive
+from ductpaint.drivers.sim.gun import SimGun
+from ductpaint.drivers.sim.node import SimNode
 
 _Message = can.Message
 
@@ -184,7 +184,7 @@ class SimCell:
         if self._thread is not None:
             return
         self._running.set()
-        self._thread = threading.Thread(target=self._run, name="drivers.sim", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="ductpaint.drivers.sim", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:

@@ -14,8 +14,8 @@ from pathlib import Path
 
 from canopen.sdo.exceptions import SdoAbortedError
 
-from drivers import cia402
-from drivers.sim.node import ABORT_VALUE_RANGE, SimNode
+from ductpaint.drivers import cia402
+from ductpaint.drivers.sim.node import ABORT_VALUE_RANGE, SimNode
 
 SW_MASKED = {
     cia402.NOT_READY: 0x0000,

@@ -9,9 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from cell import GunConfig
-from drivers import gun as gunmap
-from drivers.sim.node import SimNode
+from ductpaint.cell import GunConfig
+from ductpaint.drivers import gun as gunmap
+from ductpaint.drivers.sim.node import SimNode
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import canopen
 from canopen.objectdictionary import ODVariable
 from canopen.sdo.exceptions import SdoAbortedError
 
-from drivers.busload import load_od
+from ductpaint.drivers.busload import load_od
 
 NMT_INITIALISING, NMT_STOPPED, NMT_OPERATIONAL, NMT_PRE_OPERATIONAL = 0x00, 0x04, 0x05, 0x7F
 ABORT_NOT_MAPPABLE = 0x06040041

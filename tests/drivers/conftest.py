@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers import Drivers, open_bus
-from drivers.sim import SimCell
+from ductpaint.drivers import Drivers, open_bus
+from ductpaint.drivers.sim import SimCell
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "eds"
 CIA402_SLAVE = DATA / "cia402_slave.eds"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import canopen
 
-from drivers.bus import virtual_bus
+from ductpaint.drivers.bus import virtual_bus
 
 NMT_RESET_NODE, NMT_RESET_COMM, NMT_ENTER_PRE_OPERATIONAL = 0x81, 0x82, 0x80
 

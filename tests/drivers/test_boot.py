@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from drivers import DriveFault
-from drivers.sim.node import NMT_OPERATIONAL, NMT_PRE_OPERATIONAL
+from ductpaint.drivers import DriveFault
+from ductpaint.drivers.sim.node import NMT_OPERATIONAL, NMT_PRE_OPERATIONAL
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "eds"
 CIA402_SLAVE, PRBT = DATA / "cia402_slave.eds", DATA / "prbt_0_1.dcf"

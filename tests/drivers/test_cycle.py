@@ -10,9 +10,9 @@ import can
 import numpy as np
 import pytest
 
-from cell import load_cell
-from drivers import DriveFault, bus_load
-from plans.synthetic import synthetic_plan
+from ductpaint.cell import load_cell
+from ductpaint.drivers import DriveFault, bus_load
+from ductpaint.plans.synthetic import synthetic_plan
 
 
 def test_enable_holds_the_actual_position_then_disable(rig):
@@ -271,7 +271,7 @@ def test_real_time_mode_with_the_simulator_thread(cell, rig_cls, vcell):
 
 
 def test_a_can_log_that_cannot_be_written_is_refused(cell, vcell, tmp_path):
-    from drivers import Drivers, open_bus
+    from ductpaint.drivers import Drivers, open_bus
 
     c = vcell(cell)
     bus = open_bus(c.bus)

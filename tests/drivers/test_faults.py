@@ -8,7 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.sim.node import NMT_PRE_OPERATIONAL
+from ductpaint.drivers.sim.node import NMT_PRE_OPERATIONAL
 
 
 @pytest.fixture

@@ -9,10 +9,10 @@ import dataclasses
 import canopen
 import pytest
 
-from drivers import Drivers, open_bus
-from drivers.busload import DRIVE_EDS, GUN_EDS
-from drivers.scan import scan_bus
-from drivers.sim import SimCell
+from ductpaint.drivers import Drivers, open_bus
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS
+from ductpaint.drivers.scan import scan_bus
+from ductpaint.drivers.sim import SimCell
 from tests.drivers.conftest import CIA402_SLAVE, PRBT
 from tests.drivers.foreign import BootingNode
 

@@ -79,7 +79,7 @@ def test_the_heartbeat_does_not_drift_with_late_wake_ups(cell, seed):
     falls on the grid t0 + k·period: after N periods exactly N + 1 heartbeats, each sent by the first cycle
     that woke at or after its grid point (less half a cycle). With now + period it lost a cycle's phase each
     time (2 672 of 8 625 intervals were 104 ms)."""
-    from drivers import Drivers, open_bus
+    from ductpaint.drivers import Drivers, open_bus
     from tests.drivers.conftest import virtual_cell
 
     c = virtual_cell(cell)

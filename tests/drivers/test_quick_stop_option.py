@@ -10,8 +10,8 @@ import can
 import numpy as np
 import pytest
 
-from drivers import DriveFault
-from drivers.sim.node import NMT_PRE_OPERATIONAL
+from ductpaint.drivers import DriveFault
+from ductpaint.drivers.sim.node import NMT_PRE_OPERATIONAL
 
 # j1: quick-stop ramp, stay in quick stop active; j2: quick-stop ramp, then switch on disabled (the default);
 # j3: slow-down ramp, stay in quick stop active

@@ -6,10 +6,10 @@ import dataclasses
 
 import pytest
 
-from cell import Identity
-from drivers import open_bus
-from drivers.scan import scan_bus
-from drivers.sim import SimCell
+from ductpaint.cell import Identity
+from ductpaint.drivers import open_bus
+from ductpaint.drivers.scan import scan_bus
+from ductpaint.drivers.sim import SimCell
 from tests.drivers.conftest import PRBT
 
 

@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from streamer import sdo_verb
+from ductpaint.service import sdo_verb
 
 
 def _answer_while_cycling(rig, state, payload):

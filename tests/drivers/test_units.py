@@ -14,11 +14,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from drivers import DriveFault, bus_load, frame_bits, open_bus
-from drivers import cia402 as c4
-from drivers.busload import DRIVE_EDS, GUN_EDS, share_pairs
-from drivers.errors import emcy_text
-from drivers.scaling import Scaling
+from ductpaint.drivers import DriveFault, bus_load, frame_bits, open_bus
+from ductpaint.drivers import cia402 as c4
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, share_pairs
+from ductpaint.drivers.errors import emcy_text
+from ductpaint.drivers.scaling import Scaling
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "eds"
 CIA402_SLAVE, PRBT = DATA / "cia402_slave.eds", DATA / "prbt_0_1.dcf"
@@ -136,7 +136,7 @@ def test_only_drives_that_allow_dummy_mapping_share(cell):
 def test_check_prints_the_bus_load_and_refuses_a_config_above_the_budget(cell_yaml_text, tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")])))
     ok = subprocess.run(
-        [sys.executable, "-m", "streamer", "check", "--cell", f"{ROOT}/config/cell.yaml"],
+        [sys.executable, "-m", "ductpaint.cli", "check", "--cell", f"{ROOT}/config/cell.yaml"],
         capture_output=True,
         text=True,
         env=env,
@@ -145,7 +145,7 @@ def test_check_prints_the_bus_load_and_refuses_a_config_above_the_budget(cell_ya
     )
     assert ok.returncode == 0 and "bus load 61.8%" in ok.stdout and "2472 worst-case" in ok.stdout
     js = subprocess.run(
-        [sys.executable, "-m", "streamer", "check", "--cell", f"{ROOT}/config/cell.yaml", "--json"],
+        [sys.executable, "-m", "ductpaint.cli", "check", "--cell", f"{ROOT}/config/cell.yaml", "--json"],
         capture_output=True,
         text=True,
         env=env,
@@ -156,7 +156,7 @@ def test_check_prints_the_bus_load_and_refuses_a_config_above_the_budget(cell_ya
     fast = tmp_path / "cell.yaml"
     fast.write_text(cell_yaml_text.replace("period_s: 0.004", "period_s: 0.002"))
     r = subprocess.run(
-        [sys.executable, "-m", "streamer", "check", "--cell", str(fast)],
+        [sys.executable, "-m", "ductpaint.cli", "check", "--cell", str(fast)],
         capture_output=True,
         text=True,
         env=env,
@@ -218,18 +218,18 @@ def test_the_simulator_runs_as_a_program(cell_yaml_text, tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")])))
     cfg = tmp_path / "cell.yaml"
     cfg.write_text(cell_yaml_text.replace("interface: socketcan", "interface: virtual"))
-    r = subprocess.run([sys.executable, "-m", "drivers.sim", "--cell", str(cfg), "--seconds", "0.3"],
+    r = subprocess.run([sys.executable, "-m", "ductpaint.drivers.sim", "--cell", str(cfg), "--seconds", "0.3"],
                        capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("simulating 10 drives and gun node 11 on virtual/can0")
-    bad = subprocess.run([sys.executable, "-m", "drivers.sim", "--cell", str(tmp_path / "missing.yaml")],
+    bad = subprocess.run([sys.executable, "-m", "ductpaint.drivers.sim", "--cell", str(tmp_path / "missing.yaml")],
                          capture_output=True, text=True, env=env, timeout=60, cwd=ROOT)
     assert bad.returncode == 2 and "missing.yaml: cannot read" in bad.stderr and bad.stdout == ""
 
 
 def test_the_shipped_device_files_are_what_the_generator_makes():
     """drivers/eds/*.eds come from drivers/eds/generate.py; a hand edit of one without the other shows here."""
-    from drivers.eds.generate import drive_od, gun_od
+    from ductpaint.drivers.eds.generate import drive_od, gun_od
 
     for made, path in ((drive_od(), DRIVE_EDS), (gun_od(), GUN_EDS)):
         shipped = canopen.import_od(str(path), 0x21)

@@ -7,7 +7,7 @@ import uuid
 
 import can
 
-from drivers.bus import FastVirtualBus, virtual_bus
+from ductpaint.drivers.bus import FastVirtualBus, virtual_bus
 
 
 def _channel() -> str:

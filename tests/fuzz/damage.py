@@ -59,11 +59,11 @@ class Bases:
     @classmethod
     def build(cls, folder: Path) -> Bases:
         """Valid inputs of every kind (the task and joint plans are small ones made here, once)."""
-        from cell import load_cell
-        from plans.planwrite import save_plan
-        from plans.process import Process
-        from plans.synthetic import synthetic_plan
-        from plans.tasks import plan_tasks, save_tasks
+        from ductpaint.cell import load_cell
+        from ductpaint.plans.planwrite import save_plan
+        from ductpaint.plans.process import Process
+        from ductpaint.plans.synthetic import synthetic_plan
+        from ductpaint.plans.tasks import plan_tasks, save_tasks
         from tests.plans.p1_ducts import straight
 
         cell = load_cell(ROOT / "config" / "cell.yaml")
@@ -313,14 +313,14 @@ def write_case(case: Case, folder: Path) -> Path:
 
 
 def loaders() -> dict[str, tuple[Callable[[Path], Any], type[Exception]]]:
-    from cell import ConfigError, load_cell
-    from plans.duct import load_duct
-    from plans.errors import PlanError
-    from plans.planfile import load_plan
-    from plans.process import load_process
-    from plans.tasks import load_tasks
-    from streamer.errors import StreamerError
-    from streamer.script import load_script
+    from ductpaint.cell import ConfigError, load_cell
+    from ductpaint.plans.duct import load_duct
+    from ductpaint.plans.errors import PlanError
+    from ductpaint.plans.planfile import load_plan
+    from ductpaint.plans.process import load_process
+    from ductpaint.plans.tasks import load_tasks
+    from ductpaint.service.script import load_script
+    from ductpaint.streamer.errors import StreamerError
 
     cell = load_cell(ROOT / "config" / "cell.yaml")
     return {
@@ -351,7 +351,7 @@ class Verdict:
 
 def verdict(case: Case, path: Path, loader: Callable[[Path], Any], family: type[Exception],
             hang_s: float = HANG_S) -> Verdict:
-    from cell.yamlread import problems_of
+    from ductpaint.cell.yamlread import problems_of
 
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.setitimer(signal.ITIMER_REAL, hang_s)

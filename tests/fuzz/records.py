@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from streamer.runrecord import JOURNAL
+from ductpaint.service.runrecord import JOURNAL
 
 FILES = ("state.jsonl", "events.jsonl", JOURNAL, "cycles.npz")
 HOWS = ("truncate", "flip", "field", "garbage")

@@ -6,8 +6,8 @@ import errno
 
 import pytest
 
-from streamer import cli
-from streamer.commands import check
+from ductpaint import cli
+from ductpaint.cli import check
 
 
 def _main_with(monkeypatch, exc: BaseException, *argv: str) -> int:

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from tests.fuzz.damage import CLI_KINDS, KINDS, ROOT, Case, cli_args, damage, loaders, verdict, write_case
 
-EXIT_REFUSED = 2  # streamer/cli.py: a refused input, one line on stderr
+EXIT_REFUSED = 2  # cli/__init__.py: a refused input, one line on stderr
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def test_damaged_input_is_refused_in_one_line_or_valid(kind, seed, bases, loader
 
 def ductpaint(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     script = Path(sys.executable).with_name("ductpaint")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "streamer"]
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "ductpaint.cli"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT)
 

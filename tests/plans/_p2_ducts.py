@@ -1,6 +1,6 @@
 """Small ducts with circular sections for the Planner II tests (the Duct API of docs/internals.md).
 
-They stand in for ``plans.duct.Duct`` where a test needs a duct whose geometry is known exactly: a straight
+They stand in for ``ductpaint.plans.duct.Duct`` where a test needs a duct whose geometry is known exactly: a straight
 tube, a tube with a narrow waist, and a planar S-bend.
 """
 
@@ -103,15 +103,15 @@ def waisted_tube(length: float = 3.0, radius: float = 0.4, waist_s: float = 1.5,
 
 def task_plan(duct: CircleDuct, stations=(0.6, 0.8), samples: int = 120, standoff: float = 0.16,
               speed: float = 0.125, entry_m: float = 0.5, step: float = 0.01):
-    """A task plan (``plans.tasks.TaskPlan``) of rings at ``stations`` in a circular duct, built by hand.
+    """A task plan (``ductpaint.plans.tasks.TaskPlan``) of rings at ``stations`` in a circular duct, built by hand.
 
     Rings start at the bottom (−n, roll −π) and alternate direction; entry and exit run along the
     centreline from ``entry_m`` before the inlet, as Planner I's plans do.
     """
     import math
 
-    from plans.process import Process
-    from plans.tasks import GunEvent, TaskPlan, TaskSegment
+    from ductpaint.plans.process import Process
+    from ductpaint.plans.tasks import GunEvent, TaskPlan, TaskSegment
 
     cols = {k: [] for k in ("t", "nozzle", "axis", "pattern", "spot", "spot_speed", "gun_on", "flux", "ring",
                             "segment", "roll", "s")}

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import yaml
 
-from plans.duct import parse_duct
+from ductpaint.plans.duct import parse_duct
 
 ROOT = Path(__file__).resolve().parents[2]
 DUCT_YAML = ROOT / "config" / "duct-s.yaml"
@@ -36,5 +36,5 @@ def straight(radius: float = 0.4, length: float = 2.0):
 
 
 def member(name: str) -> Path:
-    """A named member of the duct family (plans.family.NAMED): a file of the repository, like the reference."""
+    """A named member of the duct family (ductpaint.plans.family.NAMED): a file of the repository, like the reference."""
     return ROOT / "config" / "family" / f"{name}.yaml"

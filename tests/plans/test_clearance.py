@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from plans.clearance import Clearance
-from plans.robot import load_robot
+from ductpaint.plans.clearance import Clearance
+from ductpaint.plans.robot import load_robot
 from tests.plans._p2_ducts import straight_tube
 
 

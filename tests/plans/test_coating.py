@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plans import coating, interlacing
-from plans.deposition import h
-from plans.duct import load_duct
-from plans.errors import PlanError
-from plans.process import Process
-from plans.tasks import plan_tasks
+from ductpaint.plans import coating, interlacing
+from ductpaint.plans.deposition import h
+from ductpaint.plans.duct import load_duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process
+from ductpaint.plans.tasks import plan_tasks
 from tests.plans.p1_ducts import DUCT_YAML, straight
 
 W, L = 0.231, 0.06
@@ -146,7 +146,7 @@ def test_an_unpainted_region_has_no_relative_deviation_and_stays_valid_json():
 
     import numpy as np
 
-    from plans.coating import deviation_text, row, statistics
+    from ductpaint.plans.coating import deviation_text, row, statistics
 
     film = np.zeros((4, 5))
     st = statistics(film, np.ones_like(film), np.ones_like(film, bool), 0.1)

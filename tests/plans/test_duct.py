@@ -11,8 +11,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from plans.duct import TWO_PI, load_duct, parse_duct
-from plans.errors import PlanError
+from ductpaint.plans.duct import TWO_PI, load_duct, parse_duct
+from ductpaint.plans.errors import PlanError
 from tests.plans.p1_ducts import DUCT_YAML, reference_doc, straight
 
 

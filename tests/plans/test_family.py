@@ -1,5 +1,5 @@
-"""The duct family (plans.family), the envelope (plans.envelope, from load_duct) and the fixture's placement
-candidates (plans.placement)."""
+"""The duct family (ductpaint.plans.family), the envelope (ductpaint.plans.envelope, from load_duct) and the fixture's placement
+candidates (ductpaint.plans.placement)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import copy
 import pytest
 import yaml
 
-from cell import parse_cell
-from cell.errors import ConfigError
-from plans import envelope, family, placement
-from plans.duct import load_duct
-from plans.errors import PlanError
+from ductpaint.cell import parse_cell
+from ductpaint.cell.errors import ConfigError
+from ductpaint.plans import envelope, family, placement
+from ductpaint.plans.duct import load_duct
+from ductpaint.plans.errors import PlanError
 from tests.plans.p1_ducts import DUCT_YAML, ROOT, member, reference_doc
 from tests.test_cli_check import ductpaint
 
@@ -112,7 +112,7 @@ def test_a_ring_beyond_reach_at_the_nominal_placement_plans_nearer_the_boom(cell
     goes to the near end of the fixture's range (no second posture: it cannot help) and records it."""
     import dataclasses
 
-    from cell.config import FixtureConfig
+    from ductpaint.cell.config import FixtureConfig
     from tests.plans._p2_ducts import straight_tube, task_plan
 
     far = dataclasses.replace(cell, fixture=FixtureConfig(behind_m=(1.9, 4.9), nominal_behind_m=4.9))

@@ -15,7 +15,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from plans import family
+from ductpaint.plans import family
 from tests.plans.p1_ducts import ROOT, member
 from tests.test_cli_check import ductpaint
 

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from plans.ik import IKSettings, IKSolver, Target
-from plans.intertwining import Centreline, Intertwining, Weights
-from plans.robot import load_robot
+from ductpaint.plans.ik import IKSettings, IKSolver, Target
+from ductpaint.plans.intertwining import Centreline, Intertwining, Weights
+from ductpaint.plans.robot import load_robot
 from tests.plans._p2_ducts import s_duct, straight_tube
 
 
@@ -117,7 +117,7 @@ def test_without_the_null_space_term_the_arm_is_not_held_centred():
 
 
 def test_unknown_mode_is_refused():
-    from plans.errors import PlanError
+    from ductpaint.plans.errors import PlanError
 
     with pytest.raises(PlanError, match="IK mode"):
         IKSettings(mode="magic")

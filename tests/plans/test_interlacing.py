@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
-from plans import interlacing
-from plans.deposition import h
-from plans.errors import PlanError
+from ductpaint.plans import interlacing
+from ductpaint.plans.deposition import h
+from ductpaint.plans.errors import PlanError
 
 
 def brute_force_v(c: float, d: float) -> float:

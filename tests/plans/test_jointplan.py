@@ -6,13 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from cell import load_cell
-from plans.errors import PlanError
-from plans.intertwining import Centreline, Intertwining
-from plans.jointplan import plan_joints
-from plans.planfile import load_plan
-from plans.planwrite import save_plan
-from plans.robot import load_robot
+from ductpaint.cell import load_cell
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.intertwining import Centreline, Intertwining
+from ductpaint.plans.jointplan import plan_joints
+from ductpaint.plans.planfile import load_plan
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.robot import load_robot
 from tests.plans._p2_ducts import straight_tube, task_plan, waisted_tube
 
 CELL = load_cell("config/cell.yaml")
@@ -103,7 +103,7 @@ def _slow_wrist_cell(vmax: float = 0.04):
 
 
 def test_a_ring_the_joints_cannot_follow_at_its_speed_fails_naming_ring_and_joint_when_strict():
-    from plans.jointplan import JointPlanSettings
+    from ductpaint.plans.jointplan import JointPlanSettings
 
     duct = straight_tube()
     tp = task_plan(duct, stations=(0.6,), samples=60)
@@ -135,9 +135,9 @@ def test_slowed_rings_keep_the_film_by_scaling_the_flux():
 
 
 def test_clearance_in_a_worker_process_gives_the_same_plan():
-    from plans.jointplan import JointPlanSettings
-    from plans.process import Process
-    from plans.tasks import plan_tasks
+    from ductpaint.plans.jointplan import JointPlanSettings
+    from ductpaint.plans.process import Process
+    from ductpaint.plans.tasks import plan_tasks
     from tests.plans.p1_ducts import straight
 
     duct = straight(0.4, 1.0)  # Planner I's duct: can be sent to a worker process
@@ -161,7 +161,7 @@ def test_a_task_plan_without_rings_is_refused():
 
 def _ring_roll_deg(plan, tp, duct) -> float:
     """Largest pattern roll about the spray axis, FK of the plan's ring knots against the task's pattern."""
-    from plans.ik import roll_error
+    from ductpaint.plans.ik import roll_error
 
     robot = load_robot(duct)
     worst = 0.0
@@ -175,7 +175,7 @@ def _ring_roll_deg(plan, tp, duct) -> float:
 
 
 def test_the_pattern_roll_is_held_on_rings_in_the_bend():
-    from plans.jointplan import JointPlanSettings
+    from ductpaint.plans.jointplan import JointPlanSettings
     from tests.plans._p2_ducts import s_duct
 
     duct = s_duct()

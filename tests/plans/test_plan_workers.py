@@ -27,7 +27,7 @@ def _children(pid: int) -> list[int]:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_a_killed_planner_takes_its_workers_with_it(tmp_path):
-    p = subprocess.Popen([sys.executable, "-m", "streamer", "plan", "--duct", str(ROOT / "config" / "duct-s.yaml"),
+    p = subprocess.Popen([sys.executable, "-m", "ductpaint.cli", "plan", "--duct", str(ROOT / "config" / "duct-s.yaml"),
                           "--cell", str(ROOT / "config" / "cell.yaml"), "-o", str(tmp_path / "plan"), "--json"],
                          cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers: list[int] = []

@@ -1,4 +1,4 @@
-"""The film predicted from a joint plan's own FK (plans.planfilm): on a short real duct the joint plan's
+"""The film predicted from a joint plan's own FK (ductpaint.plans.planfilm): on a short real duct the joint plan's
 nozzle and spray axis reproduce the task plan's film, and a pattern turned off the stroke's across
 direction shows in the film as it would on the cell."""
 
@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from cell import load_cell
-from plans import coating
-from plans.errors import PlanError
-from plans.jointplan import plan_joints
-from plans.planfilm import film_figures, predicted_film, spray_record_of
-from plans.process import load_process
-from plans.robot import load_robot
-from plans.tasks import plan_tasks
+from ductpaint.cell import load_cell
+from ductpaint.plans import coating
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.jointplan import plan_joints
+from ductpaint.plans.planfilm import film_figures, predicted_film, spray_record_of
+from ductpaint.plans.process import load_process
+from ductpaint.plans.robot import load_robot
+from ductpaint.plans.tasks import plan_tasks
 from tests.plans.p1_ducts import PROCESS_YAML, straight
 
 CELL = load_cell("config/cell.yaml")

@@ -9,8 +9,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plans.errors import PlanError
-from plans.process import Process, load_process, parse_process
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process, load_process, parse_process
 from tests.plans.p1_ducts import PROCESS_YAML
 
 

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from plans.duct import load_duct
-from plans.errors import PlanError
-from plans.process import Process
-from plans.rings import ring_path, ring_planes, ring_span, wall_pitch_ratio
-from plans.tasks import plan_tasks
+from ductpaint.plans.duct import load_duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process
+from ductpaint.plans.rings import ring_path, ring_planes, ring_span, wall_pitch_ratio
+from ductpaint.plans.tasks import plan_tasks
 from tests.plans.p1_ducts import DUCT_YAML, straight
 
 

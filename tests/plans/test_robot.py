@@ -7,8 +7,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cell import load_cell
-from plans.robot import JOINTS, URDF, load_robot
+from ductpaint.cell import load_cell
+from ductpaint.plans.robot import JOINTS, URDF, load_robot
 
 # base at the origin, boom along +x; straight arm: boom tip at q1+q2+q3, links 4..9 = 1.30 m, gun 0.10 m
 # along the roll axis and 0.12 m across (+y) to the nozzle; the spray axis is the nozzle frame's z.

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cell import load_cell
-from plans import coating
-from plans.duct import load_duct
-from plans.errors import PlanError
-from plans.process import Process
-from plans.rings import normal_plane, ring_path
-from plans.speeds import ring_speeds
-from plans.tasks import check_flux, plan_tasks
+from ductpaint.cell import load_cell
+from ductpaint.plans import coating
+from ductpaint.plans.duct import load_duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process
+from ductpaint.plans.rings import normal_plane, ring_path
+from ductpaint.plans.speeds import ring_speeds
+from ductpaint.plans.tasks import check_flux, plan_tasks
 from tests.plans.p1_ducts import DUCT_YAML, ROOT, straight
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from plans.errors import PlanError
-from plans.process import Process
-from plans.tasks import ARRAYS, MANIFEST, load_tasks, plan_tasks, save_tasks
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process
+from ductpaint.plans.tasks import ARRAYS, MANIFEST, load_tasks, plan_tasks, save_tasks
 from tests.killpoints import KILL_BEFORE_OS_CALL
 from tests.plans.p1_ducts import straight
 
@@ -131,7 +131,7 @@ def test_a_task_plan_naming_a_file_outside_its_folder_is_refused(plan, tmp_path)
 
 _CHILD = """
 import sys
-from plans.tasks import load_tasks, save_tasks
+from ductpaint.plans.tasks import load_tasks, save_tasks
 
 new = load_tasks(sys.argv[2])
 kill_at = int(sys.argv[3])

@@ -52,7 +52,7 @@ class Cell:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         # the secrets as an installer makes them: ductpaint credentials init (random passwords, mode 0600)
-        from streamer.cli import main
+        from ductpaint.cli import main
 
         with contextlib.redirect_stdout(io.StringIO()):
             assert main(["credentials", "init", "--dir", str(folder), "--json"]) == 0
@@ -71,9 +71,9 @@ class Cell:
         self.cell_file = folder / "cell.yaml"
         self.cell_file.write_text(yaml.safe_dump(data))
         self.runs = folder / "runs"
-        from cell import load_cell
-        from plans.planwrite import save_plan
-        from plans.synthetic import synthetic_plan
+        from ductpaint.cell import load_cell
+        from ductpaint.plans.planwrite import save_plan
+        from ductpaint.plans.synthetic import synthetic_plan
 
         self.cell = load_cell(self.cell_file)
         self.prefix = self.cell.zenoh.prefix
@@ -82,7 +82,7 @@ class Cell:
 
     def cmd(self, verb: str, arg: str | None = None, who: str | None = "operator", timeout: float = 8.0,
             extra: tuple[str, ...] = ()) -> tuple[int, dict[str, Any], str]:
-        argv = [PY, "-m", "streamer", "cmd", verb, *([arg] if arg is not None else []), "--cell",
+        argv = [PY, "-m", "ductpaint.cli", "cmd", verb, *([arg] if arg is not None else []), "--cell",
                 str(self.cell_file), "--json", "--timeout", str(timeout), *extra]
         if who is not None:
             argv += ["--credentials", str(self.cred[who])]
@@ -140,7 +140,7 @@ class ServiceProcess:
         if notify is not None:
             e["NOTIFY_SOCKET"] = notify.path
             e["WATCHDOG_USEC"] = "1000000"
-        self.proc = subprocess.Popen([PY, "-m", "streamer", "run", "--cell", str(cell.cell_file), "--sim", *extra],
+        self.proc = subprocess.Popen([PY, "-m", "ductpaint.cli", "run", "--cell", str(cell.cell_file), "--sim", *extra],
                                      stdout=self.log, stderr=subprocess.STDOUT, env=e, cwd=cell.folder,
                                      start_new_session=True, preexec_fn=_die_with_parent)
 
@@ -168,7 +168,7 @@ class Watcher:
     def __init__(self, cell: Cell, who: str = "monitor") -> None:
         import zenoh
 
-        from streamer.operator import Credentials, client_config
+        from ductpaint.service.operator import Credentials, client_config
 
         creds = Credentials(who, cell.passwords[who], cell.cred[who])
         self.session = None

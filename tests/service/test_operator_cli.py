@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from svc_harness import Cell
 
-from streamer.cli import main
+from ductpaint.cli import main
 
 
 @pytest.fixture

@@ -10,9 +10,9 @@ import threading
 
 from svc_harness import Cell, NotifySocket, Watcher
 
-from streamer.operator import Credentials, open_session, send_command
-from streamer.sdnotify import Notifier
-from streamer.service import Service
+from ductpaint.service.operator import Credentials, open_session, send_command
+from ductpaint.service.sdnotify import Notifier
+from ductpaint.service.service import Service
 
 
 class _FullDisk:

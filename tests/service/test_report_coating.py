@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from plans.errors import PlanError
-from plans.process import Process, load_process
-from streamer.provenance import process_data, process_from_data, rebuild
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process, load_process
+from ductpaint.plans.provenance import process_data, process_from_data, rebuild
 from tests.plans.p1_ducts import straight_doc
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -28,7 +28,7 @@ def _env() -> dict:
 
 
 def _ductpaint(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, "-m", "streamer", *args], capture_output=True, text=True, timeout=timeout,
+    return subprocess.run([PY, "-m", "ductpaint.cli", *args], capture_output=True, text=True, timeout=timeout,
                           env=_env(), cwd=ROOT)
 
 

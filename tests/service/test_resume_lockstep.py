@@ -7,11 +7,12 @@ from __future__ import annotations
 import numpy as np
 from svc_harness import ROOT
 
-from cell import load_cell
-from plans.synthetic import synthetic_plan
-from streamer.job import Command, prepare_plan
-from streamer.runner import Streamer
-from streamer.sim_rig import boot_sim
+from ductpaint.cell import load_cell
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.service.runner import Streamer
+from ductpaint.service.sim_rig import boot_sim
+from ductpaint.streamer.interface import Command
+from ductpaint.streamer.prepared import prepare_plan
 
 
 def _run(cell, plan, script, until, initial=None, restore=None, max_s=120.0):

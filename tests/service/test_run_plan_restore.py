@@ -10,8 +10,8 @@ import time
 import pytest
 from svc_harness import PY, Cell, ServiceProcess, env
 
-from plans.planfile import MANIFEST
-from streamer.runrecord import Journal
+from ductpaint.plans.planfile import MANIFEST
+from ductpaint.service.runrecord import Journal
 
 
 @pytest.fixture
@@ -30,7 +30,7 @@ def test_a_bad_plan_is_refused_even_when_a_job_would_be_restored(interrupted, tm
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / MANIFEST).write_text("format: ductpaint-plan\nversion: 1\n")
-    p = subprocess.run([PY, "-m", "streamer", "run", "--cell", str(interrupted.cell_file), "--sim", "--plan",
+    p = subprocess.run([PY, "-m", "ductpaint.cli", "run", "--cell", str(interrupted.cell_file), "--sim", "--plan",
                         str(bad)], capture_output=True, text=True, timeout=120, env=env(), cwd=interrupted.folder)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and str(bad) in p.stderr, p.stderr
     assert "Traceback" not in p.stderr

@@ -7,7 +7,7 @@ import socket
 
 import pytest
 
-from streamer.sdnotify import Notifier, Watchdog, watchdog_interval_s
+from ductpaint.service.sdnotify import Notifier, Watchdog, watchdog_interval_s
 
 
 def _receiver(addr: str) -> socket.socket:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from streamer.cli import main
+from ductpaint.cli import main
 
 
 def test_sdo_through_the_live_service(cell_dir, start_service, capsys):

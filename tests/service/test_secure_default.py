@@ -14,12 +14,12 @@ import pytest
 import yaml
 from svc_harness import PY, ROOT, Cell, _die_with_parent, env, free_port
 
-from cell import load_cell
-from plans.planwrite import save_plan
-from plans.synthetic import synthetic_plan
-from streamer.cli import main
-from streamer.commands.credentials import TEMPLATE
-from streamer.zenoh_io import open_control
+from ductpaint.cell import load_cell
+from ductpaint.cli import main
+from ductpaint.cli.credentials import TEMPLATE
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.service.zenoh_io import open_control
 
 
 def _run(capsys, argv):
@@ -60,7 +60,7 @@ def test_run_sim_and_demo_say_when_control_is_open(tmp_path, capsys):
     data = yaml.safe_load(f.read_text())
     data["zenoh"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
     f.write_text(yaml.safe_dump(data))
-    proc = subprocess.Popen([PY, "-m", "streamer", "run", "--cell", str(f), "--sim"], stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen([PY, "-m", "ductpaint.cli", "run", "--cell", str(f), "--sim"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, env=env(), cwd=tmp_path, start_new_session=True,
                             preexec_fn=_die_with_parent)
     lines = []
@@ -149,7 +149,7 @@ def test_cmd_load_by_name_resolves_in_the_service_plans_folder(tmp_path, start_s
 
 
 def test_plans_dir_in_cell_yaml(tmp_path):
-    from cell import ConfigError, load_cell
+    from ductpaint.cell import ConfigError, load_cell
 
     f = _open_cell(tmp_path)
     assert load_cell(f).plans_dir == tmp_path / "plans"  # default: next to the cell file

@@ -61,7 +61,7 @@ def test_a_short_job_end_to_end(svc):
     gun = watch.events_of("gun")
     assert [g["on"] for g in gun] == [True, False] * 3  # once on and off per ring
     # the job's run record: events, trace, journal with the three rings and an end record
-    from streamer.runrecord import read_journal
+    from ductpaint.service.runrecord import read_journal
 
     folder = watch.wait(lambda w: sorted(p for p in cell.runs.iterdir() if (p / "summary.json").exists()),
                         10, "the run record")[-1]
@@ -79,7 +79,7 @@ def test_a_short_job_end_to_end(svc):
 
 def test_monitor_once_shows_the_state(svc):
     cell, _proc, _watch, _notify = svc
-    base = [PY, "-m", "streamer", "monitor", "--cell", str(cell.cell_file), "--once"]
+    base = [PY, "-m", "ductpaint.cli", "monitor", "--cell", str(cell.cell_file), "--once"]
     p = subprocess.run([*base, "--json", "--credentials", str(cell.cred["monitor"])], capture_output=True,
                        text=True, timeout=60, env=env())
     assert p.returncode == 0, p.stderr
@@ -198,7 +198,7 @@ def test_sigterm_stops_along_the_path_and_exits_cleanly(svc):
     assert not watch.states[-1]["gun"]["on"]
     assert "STOPPING=1" in "\n".join(notify.messages)
     # the job did not end: its record has no end record, so the next start offers to resume it
-    from streamer.service import find_interrupted
+    from ductpaint.service.service import find_interrupted
 
     it = find_interrupted(cell.runs)
     assert it is not None and it.header["plan"] == "short"

@@ -18,9 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from svc_harness import PY, Cell, _die_with_parent, env
 
-from plans.planfile import load_plan
-from streamer.runrecord import Journal, read_journal
-from streamer.service import find_interrupted
+from ductpaint.plans.planfile import load_plan
+from ductpaint.service.runrecord import Journal, read_journal
+from ductpaint.service.service import find_interrupted
 
 
 def _ok(result):
@@ -36,7 +36,7 @@ def test_sigkill_mid_ring_then_resume_from_the_interrupted_ring(tmp_path, start_
     # a monitor that must survive the service's death and restart
     mon_out = tmp_path / "monitor.jsonl"
     with open(mon_out, "w") as f:
-        monitor = subprocess.Popen([PY, "-m", "streamer", "monitor", "--cell", str(cell.cell_file), "--json",
+        monitor = subprocess.Popen([PY, "-m", "ductpaint.cli", "monitor", "--cell", str(cell.cell_file), "--json",
                                     "--duration", "120", "--credentials", str(cell.cred["monitor"])],
                                    stdout=f, stderr=subprocess.STDOUT, env=env(), preexec_fn=_die_with_parent)
     try:
@@ -109,7 +109,7 @@ def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
     assert find_interrupted(cell.runs) is None
 
     # the report of that run
-    p = subprocess.run([PY, "-m", "streamer", "report", str(folders[-1]), "--json"], capture_output=True,
+    p = subprocess.run([PY, "-m", "ductpaint.cli", "report", str(folders[-1]), "--json"], capture_output=True,
                        text=True, timeout=120, env=env())
     assert p.returncode == 0, p.stderr
     rep = json.loads(p.stdout)
@@ -124,7 +124,7 @@ def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
 
 
 def test_report_of_a_folder_that_is_no_run_record(tmp_path):
-    p = subprocess.run([PY, "-m", "streamer", "report", str(tmp_path)], capture_output=True, text=True,
+    p = subprocess.run([PY, "-m", "ductpaint.cli", "report", str(tmp_path)], capture_output=True, text=True,
                        timeout=60, env=env())
     assert p.returncode == 2 and "not a run folder (no state.jsonl)" in p.stderr and "Traceback" not in p.stderr
 

@@ -82,6 +82,6 @@ def test_cpu_latency_device_reaches_the_service():
     rule = [line for line in (UNITS / "90-ductpaint-cpu-latency.rules").read_text().splitlines()
             if line and not line.startswith("#")]
     assert rule == ['KERNEL=="cpu_dma_latency", GROUP="ductpaint", MODE="0660"']
-    from streamer.rt import CPU_LATENCY_DEVICE
+    from ductpaint.streamer.rt import CPU_LATENCY_DEVICE
 
     assert CPU_LATENCY_DEVICE == "/dev/cpu_dma_latency"

@@ -11,11 +11,11 @@ import time
 import pytest
 from svc_harness import Cell, NotifySocket, Watcher
 
-from streamer import supervisor
-from streamer.operator import Credentials, NoService, open_session, send_command
-from streamer.sdnotify import Notifier
-from streamer.service import Service, find_interrupted
-from streamer.supervisor import Supervisor
+from ductpaint.service import supervisor
+from ductpaint.service.operator import Credentials, NoService, open_session, send_command
+from ductpaint.service.sdnotify import Notifier
+from ductpaint.service.service import Service, find_interrupted
+from ductpaint.service.supervisor import Supervisor
 
 
 class _Die(BaseException):

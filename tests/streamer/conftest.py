@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 import zenoh
 
-from plans.planfile import load_plan
-from plans.planwrite import save_plan
-from plans.synthetic import synthetic_plan
+from ductpaint.plans.planfile import load_plan
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
 
 SHORT_PLAN_S = 14.0
 
@@ -180,9 +180,9 @@ class Live:
     """A streamer on a booted simulated cell, cycling in virtual time (paced) in a thread until closed."""
 
     def __init__(self, cell, tmp_path: Path, pace: float = 3.0) -> None:
-        from streamer.runner import Streamer
-        from streamer.runrecord import RunRecord
-        from streamer.sim_rig import boot_sim
+        from ductpaint.service.runner import Streamer
+        from ductpaint.service.runrecord import RunRecord
+        from ductpaint.service.sim_rig import boot_sim
 
         self.port = free_port()
         self.record = RunRecord(tmp_path / "runs", "live", {"plan": "live"})

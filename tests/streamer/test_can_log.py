@@ -10,7 +10,7 @@ import can
 import numpy as np
 import pytest
 
-from streamer.sim_rig import boot_sim
+from ductpaint.service.sim_rig import boot_sim
 from tests.streamer.conftest import check_log, decode_log
 
 _LINE = re.compile(r"^\(\d+\.\d+\) \S+ [0-9A-F]{3}#[0-9A-F]{0,16} [RT]$")

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from streamer.cli import main
-from streamer.commands import cmd
+from ductpaint.cli import cmd, main
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -9,9 +9,9 @@ import threading
 
 import pytest
 
-from streamer import zenoh_io
-from streamer.job import VERBS
-from streamer.zenoh_io import parse_payload, plan_path, verb_of
+from ductpaint.service import zenoh_io
+from ductpaint.service.zenoh_io import parse_payload, plan_path, verb_of
+from ductpaint.streamer.interface import VERBS
 
 
 def _get(live, key: str, payload: str | bytes | None = None, timeout: float = 10.0) -> dict:
@@ -150,7 +150,7 @@ def test_plans_only_from_the_plans_folder(tmp_path):
 
 def test_cmd_exits_3_when_the_service_is_alive_but_no_reply_comes(live, monkeypatch, capsys, cell):
     """README: exit 3 when no reply comes (here: the service answers too late), 1 only when a reply refuses."""
-    from streamer.cli import main
+    from ductpaint.cli import main
 
     monkeypatch.setenv("DUCTPAINT_CREDENTIALS", "")
     argv = ["cmd", "--cell", str(cell.source), "--connect", f"tcp/127.0.0.1:{live.port}", "--json"]

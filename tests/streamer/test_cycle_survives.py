@@ -9,12 +9,12 @@ import can
 import numpy as np
 import pytest
 
-from streamer.cycle import snapshot_dict
-from streamer.job import prepare_plan
-from streamer.runner import Streamer
-from streamer.runrecord import RunRecord
-from streamer.script import ScriptFeed
-from streamer.sim_rig import boot_sim
+from ductpaint.service.runner import Streamer
+from ductpaint.service.runrecord import RunRecord
+from ductpaint.service.script import ScriptFeed
+from ductpaint.service.sim_rig import boot_sim
+from ductpaint.streamer.cycle import snapshot_dict
+from ductpaint.streamer.prepared import prepare_plan
 from tests.streamer.conftest import decode_log, quantum
 
 HB_ID = 0x77F
@@ -226,7 +226,7 @@ def test_commands_taken_by_a_failing_update_are_answered(cell, short_plan, tmp_p
 def test_update_failure_cycles_is_validated(cell_yaml_text, tmp_path, value):
     import yaml
 
-    from cell import ConfigError, load_cell
+    from ductpaint.cell import ConfigError, load_cell
 
     data = yaml.safe_load(cell_yaml_text)
     data["update_failure_cycles"] = value

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from cell import load_cell
-from plans.planwrite import save_plan
-from plans.synthetic import synthetic_plan
-from streamer.cli import main
-from streamer.commands.report import VIRTUAL_TIME_NOTE
-from streamer.runrecord import read_journal
+from ductpaint.cell import load_cell
+from ductpaint.cli import main
+from ductpaint.cli.report import VIRTUAL_TIME_NOTE
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.service.runrecord import read_journal
 from tests.streamer.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[2]

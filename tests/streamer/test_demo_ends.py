@@ -8,11 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from cell import load_cell
-from plans.planwrite import save_plan
-from plans.synthetic import synthetic_plan
-from streamer.cli import main
-from streamer.commands import demo
+from ductpaint.cell import load_cell
+from ductpaint.cli import demo, main
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from cell import load_cell
-from plans.planwrite import save_plan
-from plans.synthetic import synthetic_plan
-from streamer.cli import main
-from streamer.runrecord import JOURNAL, read_journal
+from ductpaint.cell import load_cell
+from ductpaint.cli import main
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.service.runrecord import JOURNAL, read_journal
 
 ROOT = Path(__file__).resolve().parents[2]
 

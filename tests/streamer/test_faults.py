@@ -46,7 +46,7 @@ def _on_path_after(live) -> None:
 
 def _others_enabled(live, lost: int) -> None:
     """The lost axis left operation enabled (quick stop); the healthy ones still follow the path."""
-    from drivers import cia402
+    from ductpaint.drivers import cia402
 
     sim = live.rig.sim
     for j in live.rig.cell.joints:
@@ -111,10 +111,10 @@ def test_overrun_streak_is_a_fault(cell, short_plan, tmp_path):
     """A cycle that cannot keep its deadlines (here: 6 ms of extra work in a 4 ms cycle) faults the job."""
     import time
 
-    from streamer.job import prepare_plan
-    from streamer.runner import Streamer
-    from streamer.script import ScriptFeed
-    from streamer.sim_rig import boot_sim
+    from ductpaint.service.runner import Streamer
+    from ductpaint.service.script import ScriptFeed
+    from ductpaint.service.sim_rig import boot_sim
+    from ductpaint.streamer.prepared import prepare_plan
 
     _, plan = short_plan
     rig = boot_sim(cell, realtime=True)
@@ -166,11 +166,11 @@ def test_gun_node_emcy_closes_the_gun_and_stops_along_the_path(live, short_plan)
 def test_a_failing_drive_request_still_syncs_and_faults_the_job(cell, short_plan):
     """A request the drivers refuse (here: enable) is a fault of the job naming it; the cycle's write and SYNC
     still go out, in that cycle too, so the drives never lose the master's SYNC and heartbeat."""
-    from drivers import DriveFault
-    from streamer.job import prepare_plan
-    from streamer.runner import Streamer
-    from streamer.script import ScriptFeed
-    from streamer.sim_rig import boot_sim
+    from ductpaint.drivers import DriveFault
+    from ductpaint.service.runner import Streamer
+    from ductpaint.service.script import ScriptFeed
+    from ductpaint.service.sim_rig import boot_sim
+    from ductpaint.streamer.prepared import prepare_plan
 
     class RefusingEnable:
         """The real drivers, except that enable() raises."""

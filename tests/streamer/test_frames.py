@@ -7,11 +7,11 @@ import can
 import numpy as np
 import pytest
 
-from streamer.job import prepare_plan
-from streamer.runner import END_STATES, Streamer
-from streamer.runrecord import RunRecord
-from streamer.script import ScriptFeed, parse_script
-from streamer.sim_rig import boot_sim
+from ductpaint.service.runner import END_STATES, Streamer
+from ductpaint.service.runrecord import RunRecord
+from ductpaint.service.script import ScriptFeed, parse_script
+from ductpaint.service.sim_rig import boot_sim
+from ductpaint.streamer.prepared import prepare_plan
 from tests.streamer.conftest import check_log, decode_log, quantum
 
 # pause in ring 0, resume, slow to 50 %, speed up to 120 %, stop, retract to the entry
@@ -207,10 +207,10 @@ def _first_difference(a, b):
 
 
 def test_nozzle_and_key_points_stay_on_the_path(cell, short_plan, scripted):
-    """Forward kinematics (plans.robot, pinocchio) of the decoded setpoints against the plan's own pose at the
+    """Forward kinematics (ductpaint.plans.robot, pinocchio) of the decoded setpoints against the plan's own pose at the
     nearest plan time: the nozzle within 0.5 mm and every link key point within 1 mm of the path, through
     pause, resume, speed changes, stop and retract."""
-    from plans.robot import load_robot
+    from ductpaint.plans.robot import load_robot
 
     _, plan = short_plan
     _, dec, _ = scripted

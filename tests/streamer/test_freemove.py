@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from ruckig import InputParameter, Ruckig, Trajectory
 
-from streamer.freemove import FreeMove, OutsideLimits
+from ductpaint.streamer.freemove import FreeMove, OutsideLimits
 from tests.streamer.test_job import Harness
 
 
@@ -96,6 +96,6 @@ def test_start_of_a_plan_outside_the_limits_is_refused_and_changes_nothing(cell,
 
 @pytest.fixture(scope="module")
 def plan(cell):
-    from plans.synthetic import synthetic_plan
+    from ductpaint.plans.synthetic import synthetic_plan
 
     return synthetic_plan(cell, duration_s=12.0, rings=2)

@@ -10,13 +10,12 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from cell import load_cell
-from plans.planwrite import save_plan
-from plans.synthetic import synthetic_plan
-from streamer.cli import main
-from streamer.commands import demo
-from streamer.errors import StreamerError
-from streamer.script import SCRIPT_VERBS, parse_script
+from ductpaint.cell import load_cell
+from ductpaint.cli import demo, main
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.service.script import SCRIPT_VERBS, parse_script
+from ductpaint.streamer.errors import StreamerError
 
 ROOT = Path(__file__).resolve().parents[2]
 

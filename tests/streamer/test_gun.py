@@ -7,9 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from plans.synthetic import synthetic_plan
-from streamer.gun import GunTiming
-from streamer.job import Command, Inputs, Job, prepare_plan
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.streamer.gun import GunTiming
+from ductpaint.streamer.interface import Command, Inputs
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.prepared import prepare_plan
 
 
 @pytest.fixture(scope="module")

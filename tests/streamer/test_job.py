@@ -9,8 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plans.synthetic import synthetic_plan
-from streamer.job import STATES, VERBS, Command, Inputs, Job, prepare_plan
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.streamer.interface import STATES, VERBS, Command, Inputs
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.prepared import prepare_plan
 
 
 @dataclass

@@ -6,10 +6,10 @@ import threading
 
 import numpy as np
 
-from streamer.cycle import snapshot_dict
-from streamer.job import Job
-from streamer.mailbox import Mailbox, Outbox
-from streamer.runner import IoThread
+from ductpaint.service.runner import IoThread
+from ductpaint.streamer.cycle import snapshot_dict
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.mailbox import Mailbox, Outbox
 
 
 def test_doorbell_wakes_the_reader_once_per_ring():

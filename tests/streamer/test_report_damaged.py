@@ -12,11 +12,11 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from cell import load_cell
-from plans.planwrite import save_plan
-from plans.synthetic import synthetic_plan
-from streamer.cli import main
-from streamer.runrecord import JOURNAL, journal_line, read_journal
+from ductpaint.cell import load_cell
+from ductpaint.cli import main
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.service.runrecord import JOURNAL, journal_line, read_journal
 from tests.fuzz.records import FILES, HOWS, damage_record
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from streamer import rt
+from ductpaint.streamer import rt
 
 DEVICE = rt.CPU_LATENCY_DEVICE
 

@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from streamer.errors import StreamerError
-from streamer.runrecord import Journal, completed_rings, journal_line, read_journal
-from streamer.script import load_script, parse_script
+from ductpaint.service.runrecord import Journal, completed_rings, journal_line, read_journal
+from ductpaint.service.script import load_script, parse_script
+from ductpaint.streamer.errors import StreamerError
 
 
 def _journal(tmp_path):

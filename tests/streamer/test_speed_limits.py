@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plans.synthetic import synthetic_plan
-from streamer.timescale import AHEAD_BLOCKS, SPEED_MAX, PathBounds, TimeScale, joint_motion
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.streamer.timescale import AHEAD_BLOCKS, SPEED_MAX, PathBounds, TimeScale, joint_motion
 from tests.streamer.conftest import quantum
 from tests.streamer.test_job import Harness
 
@@ -98,8 +98,8 @@ def test_the_state_says_when_and_by_which_joint_the_override_is_limited(tight):
 
 @pytest.fixture(scope="module")
 def reference(cell, tmp_path_factory):
-    from streamer.commands.demo import reference_plan
-    from streamer.runner import virtual_cell
+    from ductpaint.cli.demo import reference_plan
+    from ductpaint.service.runner import virtual_cell
 
     return reference_plan(virtual_cell(cell), tmp_path_factory.mktemp("ref"))
 

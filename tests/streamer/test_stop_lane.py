@@ -10,9 +10,9 @@ import time
 
 import zenoh
 
-from streamer.job import Command
-from streamer.mailbox import MAX_QUEUED, CommandPort
-from streamer.zenoh_io import SESSION_BURST, RateLimit
+from ductpaint.service.zenoh_io import SESSION_BURST, RateLimit
+from ductpaint.streamer.interface import Command
+from ductpaint.streamer.mailbox import MAX_QUEUED, CommandPort
 
 
 class Flooder:
@@ -146,7 +146,7 @@ def test_the_stop_lane_is_never_full_and_goes_first():
 
 
 def _reply(c: Command):
-    from streamer.job import Reply
+    from ductpaint.streamer.interface import Reply
 
     return Reply(c.token, True, "stopping", None)
 

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
-from plans.synthetic import synthetic_plan
-from streamer.timescale import PathBounds, TimeScale, joint_motion
+from ductpaint.plans.synthetic import synthetic_plan
+from ductpaint.streamer.timescale import PathBounds, TimeScale, joint_motion
 
 DT = 0.004
 

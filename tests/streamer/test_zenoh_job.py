@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from streamer.runrecord import completed_rings, read_journal
-from streamer.zenoh_io import MAX_PAYLOAD
+from ductpaint.service.runrecord import completed_rings, read_journal
+from ductpaint.service.zenoh_io import MAX_PAYLOAD
 
 
 def _load_enable(live, short_plan) -> None:

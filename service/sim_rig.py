@@ -10,10 +10,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cell import CellConfig
-from drivers import Drivers, open_bus
-from drivers.sim import SimCell
-from streamer.runner import virtual_cell
+from ductpaint.cell import CellConfig
+from ductpaint.drivers import Drivers, open_bus
+from ductpaint.drivers.sim import SimCell
+from ductpaint.service.runner import virtual_cell
 
 
 @dataclass

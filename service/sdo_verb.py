@@ -5,7 +5,7 @@ state without motion.
 It runs in the command thread, never in the cycle: the transfer goes through ``Drivers.sdo_client``, whose
 answers the cycle's ``read()`` hands over (a queue put), so the cycle keeps its cadence while the transfer
 waits. Payload: ``{"op": "read"|"write", "node": 1..127, "index": 0..0xFFFF, "sub": 0..255, "type": T,
-"value": V}`` (``value`` for a write, as text or a number; ``type`` one of ``drivers.sdo.TYPES``, needed for a
+"value": V}`` (``value`` for a write, as text or a number; ``type`` one of ``ductpaint.drivers.sdo.TYPES``, needed for a
 write, optional for a read: raw hex then).
 """
 
@@ -14,9 +14,9 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from drivers import DriveFault
-from drivers import sdo as sdo_io
-from drivers.errors import error_code_text
+from ductpaint.drivers import DriveFault
+from ductpaint.drivers import sdo as sdo_io
+from ductpaint.drivers.errors import error_code_text
 
 ALLOWED_STATES = ("idle", "stopped", "done", "fault")  # nothing moves and the drives are not enabled for a job
 KEYS = ("op", "node", "index", "sub", "type", "value")

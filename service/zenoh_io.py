@@ -36,13 +36,14 @@ from typing import Any
 
 import zenoh
 
-from cell import CellConfig
-from plans.errors import PlanError
-from plans.planfile import load_plan
-from streamer import sdo_verb
-from streamer.errors import StreamerError
-from streamer.job import VERBS, prepare_plan
-from streamer.mailbox import STOP_LANE, CommandPort
+from ductpaint.cell import CellConfig
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import load_plan
+from ductpaint.service import sdo_verb
+from ductpaint.streamer.errors import StreamerError
+from ductpaint.streamer.interface import VERBS
+from ductpaint.streamer.mailbox import STOP_LANE, CommandPort
+from ductpaint.streamer.prepared import prepare_plan
 
 MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0
@@ -255,7 +256,7 @@ class ZenohIO:
                  connect: list[str] | None = None, drivers: Any = None) -> None:
         self.prefix = cell.zenoh.prefix.rstrip("/")
         self.port = port
-        self.drivers = drivers  # for the sdo verb (streamer.sdo_verb); None: the verb is unknown
+        self.drivers = drivers  # for the sdo verb (ductpaint.service.sdo_verb); None: the verb is unknown
         self.plans = PlanReader(cell, cell.plans_dir)
         endpoints = list(listen if listen is not None else cell.zenoh.listen)
         try:
@@ -361,7 +362,7 @@ class ZenohIO:
             self._reply(query, verb, text)
 
     def _answer(self, verb: str, payload: bytes | None) -> str:
-        if verb == "sdo" and self.drivers is not None:  # in this thread, never the cycle's (streamer.sdo_verb)
+        if verb == "sdo" and self.drivers is not None:  # in this thread, never the cycle's (ductpaint.service.sdo_verb)
             ok, error, extra = sdo_verb.answer(self.drivers, self.port.last_state, payload)
             return reply_json(ok, self.port.last_state, error, extra)
         args, error = parse_payload(verb, payload)

@@ -12,11 +12,11 @@ named in its journal:
   for a run in virtual time, or a record without ``cycles.npz``, ``cycle_ms`` says in a note why there are
   none: ``{"virtual_time": true, "note": "..."}``).
 
-- ``coating.png``: the coating predicted from the executed run (Planner I's ``plans.coating.simulate``) with
+- ``coating.png``: the coating predicted from the executed run (Planner I's ``ductpaint.plans.coating.simulate``) with
   the Table-1 statistics per region, the whole duct and the painted band.
 
 The coating prediction rebuilds the duct, process and arm from the plan's ``made_by`` (written by
-``ductpaint plan``, see :mod:`streamer.provenance`), runs the arm's FK on the actual joint positions of the
+``ductpaint plan``, see :mod:`ductpaint.plans.provenance`), runs the arm's FK on the actual joint positions of the
 state trace (one sample every ``TRACE_PERIOD_S``, joint positions linear in between) and takes the gun from
 the gun events (the valve commands) shifted by the cell's valve delays. A plan without that record (a
 synthetic plan) gets no coating figure, and the report says why in one line.
@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from streamer.cli import UsageError, emit_json
-from streamer.runrecord import JOURNAL, read_journal
+from ductpaint.cli import UsageError, emit_json
+from ductpaint.service.runrecord import JOURNAL, read_journal
 
 VIRTUAL_TIME_NOTE = ("the run was in virtual time (lock-step with the simulated cell): cycle compute time and "
                      "wake-up lateness are measured only in real time")
@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(result)
     else:
-        from plans import coating
+        from ductpaint.plans import coating
 
         for f in result["files"]:
             print(f)
@@ -242,8 +242,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _plan(header: dict[str, Any]):
-    from plans.errors import PlanError
-    from plans.planfile import load_plan
+    from ductpaint.plans.errors import PlanError
+    from ductpaint.plans.planfile import load_plan
 
     plan_dir = header.get("plan_dir")
     if not plan_dir:
@@ -393,7 +393,7 @@ def _valve_record(rec: dict[str, Any]) -> tuple[list[tuple[float, bool, float]],
 def spray_record(rec: dict[str, Any], robot):
     """The executed spray motion: FK of the actual joint positions of the state trace, the valve record, and
     the trace's resolution (seconds). Returns (SprayRecord, notes, resolution_s)."""
-    from plans.coating import SprayRecord
+    from ductpaint.plans.coating import SprayRecord
 
     states = rec["states"]
     t = np.array([s["t"] for s in states], float)
@@ -428,9 +428,9 @@ def spray_record(rec: dict[str, Any], robot):
 
 def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str]) -> dict[str, Any]:
     """Planner I's coating simulation of the executed motion and gun record: coating.png + Table-1 rows."""
-    from plans import coating
-    from plans.errors import PlanError
-    from streamer.provenance import rebuild
+    from ductpaint.plans import coating
+    from ductpaint.plans.errors import PlanError
+    from ductpaint.plans.provenance import rebuild
 
     try:
         duct, process, robot, design_m, notes = rebuild(plan.made_by or {})
@@ -487,7 +487,7 @@ def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | 
 
     import matplotlib.pyplot as plt
 
-    from plans.coating import draw_map
+    from ductpaint.plans.coating import draw_map
 
     fig, (ax, axt) = plt.subplots(2, 1, figsize=(12, 7.2), height_ratios=[3, 1.6])
     draw_map(fig, ax, coat, span)
@@ -511,8 +511,8 @@ def _coating_figure(coat, rows: list[dict[str, Any]], painted: dict[str, Any] | 
 def _painted_stats(coat, record, duct, process) -> dict[str, Any] | None:
     """Statistics over the stations the run painted (between the first and last spray-centre station with
     the gun open, less half a pattern width at each end): what a partial run is judged by."""
-    from plans import coating
-    from plans.coating import statistics
+    from ductpaint.plans import coating
+    from ductpaint.plans.coating import statistics
 
     on = np.asarray(record.gun_on, bool)
     if not on.any():

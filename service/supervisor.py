@@ -6,7 +6,7 @@ round (its loop stamps it) or, for the control cycle, a counter that grows while
 longer alive, or whose beat has not moved for longer than its bound, is reported by :meth:`Supervisor.check`
 with its name and, for a death, the exception that ended it (recorded by :func:`threading.excepthook`).
 
-The service (``streamer/service.py``) acts on the report: it faults the job (the job stops along the path
+The service (``service/service.py``) acts on the report: it faults the job (the job stops along the path
 and closes the gun), names the thread in the state and in STATUS=, and stops feeding systemd's watchdog once
 the arm is at rest, so systemd restarts the service and the interrupted job resumes from its journal.
 """

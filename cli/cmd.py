@@ -18,9 +18,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from cell import load_cell
-from streamer.cli import UsageError, emit_json
-from streamer.operator import (
+from ductpaint.cell import load_cell
+from ductpaint.cli import UsageError, emit_json
+from ductpaint.service.operator import (
     EXIT_NO_SERVICE,
     EXIT_OK,
     EXIT_REFUSED,

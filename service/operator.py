@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cell.yamlread import read_text
-from streamer.cli import UsageError
+from ductpaint.cell.yamlread import read_text
+from ductpaint.cli import UsageError
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_NO_SERVICE = 0, 1, 2, 3
 DEFAULT_CREDENTIALS = Path("~/.config/ductpaint/credentials")

@@ -6,7 +6,7 @@ coating and its figures, written into OUT:
     OUT/tasks/tasks.yaml + tasks-<sha>.npz   the task plan (what the gun does; checksummed)
     OUT/coating.png                    the simulated film, unrolled (station × angle)
     OUT/interlacing.png                the (c, d) variance map with the chosen pair (Figure 16)
-    OUT/manifest.yaml + arrays.npz     the joint plan, unless --tasks-only (Planner II: plans.jointplan)
+    OUT/manifest.yaml + arrays.npz     the joint plan, unless --tasks-only (Planner II: ductpaint.plans.jointplan)
 
 A progress bar shows on a terminal (stderr); ``--json`` prints one JSON object instead.
 """
@@ -18,13 +18,12 @@ import sys
 import time
 from pathlib import Path
 
-from cell import load_cell
-from plans import coating, interlacing
-from plans.duct import load_duct
-from plans.process import check_against_cell, load_process
-from plans.tasks import check_flux, plan_tasks, save_tasks
-from streamer import provenance
-from streamer.cli import UsageError, emit_json
+from ductpaint.cell import load_cell
+from ductpaint.cli import UsageError, emit_json
+from ductpaint.plans import coating, interlacing, provenance
+from ductpaint.plans.duct import load_duct
+from ductpaint.plans.process import check_against_cell, load_process
+from ductpaint.plans.tasks import check_flux, plan_tasks, save_tasks
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -68,8 +67,8 @@ def run(args: argparse.Namespace) -> int:
         interlacing.figure(out / "interlacing.png", chosen=(tasks.c, tasks.d))
         plan = None
         if not args.tasks_only:
-            from plans.placement import plan as plan_joints
-            from plans.planwrite import save_plan
+            from ductpaint.plans.placement import plan as plan_joints
+            from ductpaint.plans.planwrite import save_plan
 
             bar.step("joint plan")
             plan = plan_joints(tasks, duct, cell, process=process, place=args.place, progress=bar.task("joint plan"))

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 
-from cell import load_cell
-from drivers import open_bus
-from drivers.scan import ScanReport, scan_bus
-from streamer.cli import EXIT_FAIL, EXIT_OK, UsageError, emit_json
+from ductpaint.cell import load_cell
+from ductpaint.cli import EXIT_FAIL, EXIT_OK, UsageError, emit_json
+from ductpaint.drivers import open_bus
+from ductpaint.drivers.scan import ScanReport, scan_bus
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -51,8 +51,8 @@ def _text(report: ScanReport) -> str:
 def run(args: argparse.Namespace) -> int:
     cell = load_cell(args.cell)
     if args.sim:
-        from drivers.sim import SimCell
-        from streamer.runner import virtual_cell
+        from ductpaint.drivers.sim import SimCell
+        from ductpaint.service.runner import virtual_cell
 
         cell = virtual_cell(cell)
         sim = SimCell(cell)
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _refuse_while_the_service_runs(cell, args) -> None:
     """A scan puts SDO requests to every node id on the bus: never under a running service's cycle."""
-    from streamer.operator import NoService, SessionRefused, open_session, read_credentials, service_alive
+    from ductpaint.service.operator import NoService, SessionRefused, open_session, read_credentials, service_alive
 
     connect = list(cell.zenoh.listen or cell.zenoh.connect)
     prefix = cell.zenoh.prefix.rstrip("/")

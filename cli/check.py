@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import argparse
 
-from cell import ConfigError, load_cell
-from cell.yamlread import many, read_bytes
-from drivers import DriveFault, bus_load
-from drivers.busload import DRIVE_EDS, GUN_EDS, load_od
-from plans.planfile import load_plan
-from streamer.cli import emit_json
+from ductpaint.cell import ConfigError, load_cell
+from ductpaint.cell.yamlread import many, read_bytes
+from ductpaint.cli import emit_json
+from ductpaint.drivers import DriveFault, bus_load
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, load_od
+from ductpaint.plans.planfile import load_plan
 
 # objects the boot writes or maps (drivers/master.py): a device file without them cannot run
 _DRIVE_OBJECTS = ((0x6040, None), (0x6041, None), (0x6064, None), (0x1400, None), (0x1600, None), (0x1800, None),
@@ -113,7 +113,7 @@ def cell_problems(cell) -> list[str]:
 def _zenoh_problems(cell) -> list[str]:
     import zenoh
 
-    from streamer.zenoh_io import zenoh_config
+    from ductpaint.service.zenoh_io import zenoh_config
 
     where = f"{cell.source}: zenoh.config_file"
     try:
@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
             problems.append(f"{args.cell}: bus: {exc}")
     if problems:
         raise many(ConfigError, problems)
-    from streamer.zenoh_io import open_control
+    from ductpaint.service.zenoh_io import open_control
 
     why = open_control(cell)
     control = {"open": why is not None, "why": why}

@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cell.yamlread import Reader, parse_yaml, read_text
-from streamer.errors import StreamerError
-from streamer.job import VERBS, Command, Job
+from ductpaint.cell.yamlread import Reader, parse_yaml, read_text
+from ductpaint.streamer.errors import StreamerError
+from ductpaint.streamer.interface import VERBS, Command
+from ductpaint.streamer.job import Job
 
 SCRIPT_VERBS = tuple(v for v in VERBS if v not in ("load", "status"))
 _CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")

@@ -12,13 +12,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from cell import load_cell
-from drivers import open_bus
-from drivers import sdo as sdo_io
-from drivers.busload import DRIVE_EDS, GUN_EDS, load_od
-from drivers.errors import error_code_text
-from streamer.cli import EXIT_FAIL, EXIT_OK, UsageError, emit_json
-from streamer.commands.cmd import add_connection_args, cell_path
+from ductpaint.cell import load_cell
+from ductpaint.cli import EXIT_FAIL, EXIT_OK, UsageError, emit_json
+from ductpaint.cli.cmd import add_connection_args, cell_path
+from ductpaint.drivers import open_bus
+from ductpaint.drivers import sdo as sdo_io
+from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, load_od
+from ductpaint.drivers.errors import error_code_text
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -69,7 +69,14 @@ def run(args: argparse.Namespace) -> int:
 
 def _through_service(args, cell, addr: sdo_io.Address, typ: str | None) -> int | None:
     """The transfer through the live service's ``sdo`` verb; None when no service is there."""
-    from streamer.operator import NoService, SessionRefused, open_session, read_credentials, send_command, service_alive
+    from ductpaint.service.operator import (
+        NoService,
+        SessionRefused,
+        open_session,
+        read_credentials,
+        send_command,
+        service_alive,
+    )
 
     connect = list(args.connect or cell.zenoh.listen or cell.zenoh.connect)
     prefix = cell.zenoh.prefix.rstrip("/")
@@ -107,8 +114,8 @@ def _direct(args, cell, addr: sdo_io.Address, typ: str | None, data: bytes | Non
 
     sim = None
     if args.sim:
-        from drivers.sim import SimCell
-        from streamer.runner import virtual_cell
+        from ductpaint.drivers.sim import SimCell
+        from ductpaint.service.runner import virtual_cell
 
         cell = virtual_cell(cell)
         sim = SimCell(cell)

@@ -1,6 +1,6 @@
 """``ductpaint credentials init [--dir DIR] [--owner USER] [--force] [--json]``: the Zenoh secrets of a cell.
 
-Writes, from the shipped template (``streamer/commands/zenoh-cell.json5``: user/password authentication, access control
+Writes, from the shipped template (``cli/zenoh-cell.json5``: user/password authentication, access control
 that denies by default, ``operator`` may command, ``monitor`` may only watch):
 
 - ``DIR/credentials/zenoh-users``: the user dictionary, one ``user:password`` line per user, with random
@@ -23,7 +23,7 @@ import os
 import secrets
 from pathlib import Path
 
-from streamer.cli import UsageError, emit_json
+from ductpaint.cli import UsageError, emit_json
 
 TEMPLATE = Path(__file__).with_name("zenoh-cell.json5")  # package data: there in an installed ductpaint too
 TEMPLATE_DICTIONARY = "/etc/ductpaint/credentials/zenoh-users"

@@ -17,13 +17,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cell import CellConfig, load_cell
-from plans.errors import PlanError
-from plans.planfile import MANIFEST, Plan, load_plan
-from plans.planwrite import save_plan
-from streamer import provenance
-from streamer.cli import UsageError, emit_json
-from streamer.errors import StreamerError
+from ductpaint.cell import CellConfig, load_cell
+from ductpaint.cli import UsageError, emit_json
+from ductpaint.plans import provenance
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import MANIFEST, Plan, load_plan
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.streamer.errors import StreamerError
 
 _CHECKOUT_CELL = Path(__file__).resolve().parents[2] / "config" / "cell.yaml"
 
@@ -43,12 +43,12 @@ def reference_plan(cell: CellConfig, root: Path, console=None) -> Plan:
     cached in ``<root>/reference-plan`` (root: the run folder) with a fingerprint of the duct, process and
     cell files and the planner version; any change plans again (about 20–30 s on a 2-core machine).
     """
-    import plans as plans_pkg
-    from plans import __version__ as planner_version
-    from plans.duct import load_duct
-    from plans.jointplan import plan_joints
-    from plans.process import check_against_cell, load_process
-    from plans.tasks import check_flux, plan_tasks
+    import ductpaint.plans as plans_pkg
+    from ductpaint.plans import __version__ as planner_version
+    from ductpaint.plans.duct import load_duct
+    from ductpaint.plans.jointplan import plan_joints
+    from ductpaint.plans.process import check_against_cell, load_process
+    from ductpaint.plans.tasks import check_flux, plan_tasks
 
     folder = cell.source.parent if cell.source else _CHECKOUT_CELL.parent
     duct_file, process_file = folder / "duct-s.yaml", folder / "process.yaml"
@@ -111,11 +111,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from streamer.job import prepare_plan
-    from streamer.runner import Streamer, virtual_cell
-    from streamer.runrecord import RunRecord
-    from streamer.script import ScriptFeed, load_script
-    from streamer.sim_rig import boot_sim
+    from ductpaint.service.runner import Streamer, virtual_cell
+    from ductpaint.service.runrecord import RunRecord
+    from ductpaint.service.script import ScriptFeed, load_script
+    from ductpaint.service.sim_rig import boot_sim
+    from ductpaint.streamer.prepared import prepare_plan
 
     if args.until is not None and not args.until > 0:
         raise UsageError(f"demo: --until {args.until:g}: must be a positive number of seconds of plan time")
@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         streamer = Streamer(rig.cell, rig.drivers, sim=rig.sim, realtime=args.realtime,
                             zenoh=not args.no_zenoh, listen=args.listen, record=record, script=feed)
         if not args.no_zenoh:  # said once the session is open (an endpoint in use is the one error then)
-            from streamer.zenoh_io import open_control
+            from ductpaint.service.zenoh_io import open_control
 
             why = open_control(cell)
             if why is not None:

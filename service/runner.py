@@ -15,13 +15,13 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from cell import CellConfig
-from streamer.clock import RealClock, VirtualClock
-from streamer.cycle import Cycle, snapshot_dict
-from streamer.job import Job
-from streamer.mailbox import CommandPort, Mailbox, Outbox
-from streamer.rt import GcPaused, make_realtime, undo_realtime
-from streamer.runrecord import RunRecord
+from ductpaint.cell import CellConfig
+from ductpaint.service.runrecord import RunRecord
+from ductpaint.streamer.clock import RealClock, VirtualClock
+from ductpaint.streamer.cycle import Cycle, snapshot_dict
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.mailbox import CommandPort, Mailbox, Outbox
+from ductpaint.streamer.rt import GcPaused, make_realtime, undo_realtime
 
 log = logging.getLogger("ductpaint.streamer")
 END_STATES = ("done", "stopped", "fault", "idle")
@@ -110,7 +110,7 @@ class Streamer:
         self.port, self.mailbox, self.outbox = CommandPort(), Mailbox(), Outbox()
         self.zio = None
         if zenoh:
-            from streamer.zenoh_io import ZenohIO  # the session before any real-time thread
+            from ductpaint.service.zenoh_io import ZenohIO  # the session before any real-time thread
 
             self.zio = ZenohIO(cell, self.port, listen, connect, drivers=drivers)
         self.record = record

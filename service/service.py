@@ -13,7 +13,7 @@ What ``ductpaint run`` does, in order:
 5. on SIGTERM/SIGINT: stop along the path (the gun closes), wait until at rest, close the records, exit 0.
 
 Every thread (the cycle, the command and stop-lane threads, the I/O thread that publishes and records) is
-watched (``streamer/supervisor.py``). When one dies or stalls, the job faults on it (it stops along the path,
+watched (``service/supervisor.py``). When one dies or stalls, the job faults on it (it stops along the path,
 the gun closes; the state and STATUS= name the thread) and, once the arm is at rest, the service stops
 feeding the watchdog: systemd restarts it, and the interrupted job resumes from its journal. Without a
 watchdog (run from a shell) the service exits with status 1 instead.
@@ -41,15 +41,16 @@ from typing import Any
 
 import numpy as np
 
-from cell import CellConfig
-from cell.atomic import write_atomic
-from plans.errors import PlanError
-from plans.planfile import MANIFEST, load_plan
-from streamer.errors import StreamerError
-from streamer.job import Job, prepare_plan
-from streamer.runrecord import JOURNAL, RunRecord, read_journal
-from streamer.sdnotify import Notifier, Watchdog, watchdog_interval_s
-from streamer.supervisor import Problem, Supervisor
+from ductpaint.cell import CellConfig
+from ductpaint.cell.atomic import write_atomic
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import MANIFEST, load_plan
+from ductpaint.service.runrecord import JOURNAL, RunRecord, read_journal
+from ductpaint.service.sdnotify import Notifier, Watchdog, watchdog_interval_s
+from ductpaint.service.supervisor import Problem, Supervisor
+from ductpaint.streamer.errors import StreamerError
+from ductpaint.streamer.job import Job
+from ductpaint.streamer.prepared import prepare_plan
 
 log = logging.getLogger("ductpaint.service")
 TICK_S = 0.1
@@ -254,7 +255,7 @@ def status_line(snap: dict[str, Any] | None, job: Job) -> str:
 
 
 class Service:
-    """Signal handling, sd_notify and job records around one :class:`streamer.runner.Streamer`."""
+    """Signal handling, sd_notify and job records around one :class:`ductpaint.service.runner.Streamer`."""
 
     def __init__(self, cell: CellConfig, *, sim: bool, plan: str | None, run_dir: Path | None = None,
                  listen: list[str] | None = None, notifier: Notifier | None = None, can_log: bool = False,
@@ -291,7 +292,7 @@ class Service:
 
     # --- the run ---------------------------------------------------------------------------------------------
     def run(self) -> int:
-        from streamer.runner import Streamer
+        from ductpaint.service.runner import Streamer
 
         try:
             self.root.mkdir(parents=True, exist_ok=True)
@@ -384,7 +385,7 @@ class Service:
 
     def _boot(self, can_log: Path | None, interrupted: Interrupted | None):
         if self.sim_mode:
-            from streamer.sim_rig import boot_sim
+            from ductpaint.service.sim_rig import boot_sim
 
             q0 = interrupted.q_act if interrupted is not None and interrupted.q_act else None
             hb = self.cell.heartbeat
@@ -397,7 +398,7 @@ class Service:
             rig = boot_sim(cell, can_log=can_log, realtime=True, initial_positions=q0)
             _raise_sim_thread(rig.sim)
             return rig, rig.drivers
-        from drivers import Drivers, open_bus
+        from ductpaint.drivers import Drivers, open_bus
 
         self._bus = open_bus(self.cell.bus)
         try:
@@ -409,7 +410,7 @@ class Service:
         return None, drv
 
     def _load_at_start(self, streamer: Any) -> None:
-        from streamer.zenoh_io import PlanReader
+        from ductpaint.service.zenoh_io import PlanReader
 
         # the folder named on the service's own command line: trusted like the cell file (no plans-folder rule)
         args, error = PlanReader(streamer.cell, None).read(self.plan_arg)

@@ -15,8 +15,8 @@ import logging
 import sys
 from pathlib import Path
 
-from cell import load_cell
-from streamer.cli import UsageError, emit_json
+from ductpaint.cell import load_cell
+from ductpaint.cli import UsageError, emit_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -39,8 +39,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from streamer.service import Service
-    from streamer.zenoh_io import open_control
+    from ductpaint.service.service import Service
+    from ductpaint.service.zenoh_io import open_control
 
     cell = load_cell(args.cell)
     why = open_control(cell)
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
                          f"set zenoh.config_file (ductpaint credentials init writes one), or pass "
                          f"--insecure-open-control")
     if args.plan:
-        from plans.planfile import load_plan
+        from ductpaint.plans.planfile import load_plan
 
         if not Path(args.plan).is_dir():
             raise UsageError(f"run: --plan {args.plan}: no such plan folder")

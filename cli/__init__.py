@@ -1,6 +1,6 @@
 """The ``ductpaint`` command line: one console script, a subcommand per job.
 
-Each subcommand lives in ``streamer/commands/<name>.py`` with ``add_parser(subparsers)`` and ``run(args)``.
+Each subcommand lives in ``cli/<name>.py`` with ``add_parser(subparsers)`` and ``run(args)``.
 ``run`` returns the exit status. Bad input raises one of the project's error families, and a file that cannot
 be read or written raises an ``OSError`` naming it; here either becomes one line on stderr and exit status 2,
 never a traceback (several faults: the first and "(and N more)"; with ``--json`` stdout also gets
@@ -17,11 +17,11 @@ import json
 import sys
 from collections.abc import Sequence
 
-from cell import ConfigError
-from cell.yamlread import os_reason, problems_of, short_path
-from drivers import DriveFault
-from plans.errors import PlanError
-from streamer.errors import StreamerError
+from ductpaint.cell import ConfigError
+from ductpaint.cell.yamlread import os_reason, problems_of, short_path
+from ductpaint.drivers import DriveFault
+from ductpaint.plans.errors import PlanError
+from ductpaint.streamer.errors import StreamerError
 
 # the order of the help text
 COMMANDS = ("plan", "interlacing", "check", "demo", "run", "cmd", "monitor", "report", "credentials", "bus",
@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show the traceback of any error")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
-        importlib.import_module(f"streamer.commands.{name}").add_parser(sub)
+        importlib.import_module(f"ductpaint.cli.{name}").add_parser(sub)
     for p in sub.choices.values():  # also after the subcommand (SUPPRESS: absent there keeps the top's value)
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show the traceback of any error")

@@ -11,8 +11,8 @@ import argparse
 
 import numpy as np
 
-from plans import interlacing
-from streamer.cli import UsageError, emit_json
+from ductpaint.cli import UsageError, emit_json
+from ductpaint.plans import interlacing
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -17,9 +17,16 @@ import threading
 import time
 from typing import Any
 
-from streamer.cli import UsageError, emit_json
-from streamer.commands.cmd import add_connection_args, connection
-from streamer.operator import EXIT_NO_SERVICE, EXIT_OK, NoService, SessionRefused, open_session, read_credentials
+from ductpaint.cli import UsageError, emit_json
+from ductpaint.cli.cmd import add_connection_args, connection
+from ductpaint.service.operator import (
+    EXIT_NO_SERVICE,
+    EXIT_OK,
+    NoService,
+    SessionRefused,
+    open_session,
+    read_credentials,
+)
 
 STALE_S = 2.0  # no state for this long: the service is gone (it publishes at 25 Hz)
 REOPEN_S = 1.0

@@ -27,7 +27,7 @@ import zlib
 from pathlib import Path
 from typing import Any
 
-from cell.atomic import write_atomic
+from ductpaint.cell.atomic import write_atomic
 
 JOURNAL = "journal.jsonl"
 JOURNAL_VERSION = 1

@@ -17,9 +17,9 @@ from typing import Any
 
 import yaml
 
-from plans.duct import Duct, parse_duct
-from plans.errors import PlanError
-from plans.process import Process
+from ductpaint.plans.duct import Duct, parse_duct
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.process import Process
 
 MADE_BY_VERSION = 1
 
@@ -77,7 +77,7 @@ def made_by(duct: Duct, process: Process, tasks, robot=None, behind_m: float | N
 def rebuild(rec: dict[str, Any]):
     """(duct, process, robot, design_m, notes) from a plan's ``made_by``; raises PlanError naming what is
     missing. ``notes`` lists differences a reader should know (a URDF that changed since planning)."""
-    from plans.robot import BOOM_BEHIND_INLET_M, URDF, load_robot
+    from ductpaint.plans.robot import BOOM_BEHIND_INLET_M, URDF, load_robot
 
     notes: list[str] = []
     d = rec.get("duct")
@@ -114,9 +114,9 @@ def rebuild(rec: dict[str, Any]):
 
 
 def stamp(plan, rec: dict):
-    """The plan with what made it (duct, process, robot: see streamer.provenance) merged into its made_by,
+    """The plan with what made it (duct, process, robot: see ductpaint.plans.provenance) merged into its made_by,
     so that ``ductpaint report`` can predict the coating of a run of it."""
-    from plans.robot import BOOM_BEHIND_INLET_M, URDF
+    from ductpaint.plans.robot import BOOM_BEHIND_INLET_M, URDF
 
     planner = dict(plan.made_by or {})
     behind = (planner.get("settings") or {}).get("boom_behind_inlet_m", BOOM_BEHIND_INLET_M)

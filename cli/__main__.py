@@ -1,0 +1,5 @@
+import sys
+
+from ductpaint.cli import main
+
+sys.exit(main())

@@ -1,5 +1,0 @@
-import sys
-
-from streamer.cli import main
-
-sys.exit(main())
