@@ -34,10 +34,12 @@ COMMANDS = {
     "monitor": "live view of the cell service (survives its restarts)",
     "report": "PNG figures of a job's run record (positions, errors, speed, gun, cycle), or an MCAP file",
     "credentials": "write the Zenoh user dictionary and access-control configuration",
+    "bus": "commissioning: scan the CAN bus",
+    "sdo": "commissioning: read or write one object of a node by SDO",
 }
 
-# exit statuses: 1 a reply that refuses (cmd), 2 bad input, 3 no reply (cmd, monitor)
-EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_NO_SERVICE = 0, 1, 2, 3
+# exit statuses: 1 a reply that refuses (cmd), a mismatch (bus scan), an SDO abort; 2 bad input; 3 no reply
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_SERVICE = 0, 1, 2, 3
 _FULL = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
 
 

@@ -1,6 +1,6 @@
 """``ductpaint cmd VERB [ARG] [--json]``: send one command to the cell service over Zenoh.
 
-Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset, status. ``load``
+Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset [JOINT], status. ``load``
 takes a plan folder here (sent as its absolute path) or a name in the service's plans folder (``plans_dir``
 of its cell.yaml; the service loads plans from there only).
 
@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ductpaint.cell import load_cell
-from ductpaint.cli import COMMANDS, EXIT_NO_SERVICE, EXIT_OK, EXIT_REFUSED, UsageError, emit_json
+from ductpaint.cli import COMMANDS, EXIT_FAIL, EXIT_NO_SERVICE, EXIT_OK, UsageError, emit_json
 from ductpaint.service.operator import (
     NoService,
     SessionRefused,
@@ -37,7 +37,7 @@ CELL_ENV = "DUCTPAINT_CELL"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("cmd", help=COMMANDS["cmd"])
     p.add_argument("verb", help=f"one of: {', '.join(VERBS)}")
-    p.add_argument("arg", nargs="?", help="load: plan folder; speed: percent (10-120)")
+    p.add_argument("arg", nargs="?", help="load: plan folder; speed: percent (10-120); reset: one joint")
     add_connection_args(p)
     p.add_argument("--timeout", type=float, default=8.0, metavar="S", help="seconds to wait for the reply (8)")
     p.add_argument("--json", action="store_true", help="print the reply as one JSON object")
@@ -103,6 +103,8 @@ def parse_args(verb: str, arg: str | None) -> dict[str, Any]:
         if not math.isfinite(pct) or not 10.0 <= pct <= 120.0:
             raise UsageError(f"cmd speed: {arg} is outside 10-120 %")
         return {"percent": pct}
+    if verb == "reset" and arg is not None:
+        return {"joint": arg}  # that axis alone (the service names the joints it knows)
     if arg is not None:
         raise UsageError(f"cmd {verb}: takes no argument, got {arg!r}")
     return {}
@@ -117,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         session = open_session(connect, creds)
     except SessionRefused as exc:
-        return _fail(args, EXIT_REFUSED, str(exc))
+        return _fail(args, EXIT_FAIL, str(exc))
     except NoService as exc:
         return _fail(args, EXIT_NO_SERVICE, str(exc))
     try:
@@ -136,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         _print_ok(args.verb, reply)
     else:
         print(f"ductpaint: {args.verb} refused: {reply.get('error')} (state {reply.get('state')})", file=sys.stderr)
-    return EXIT_OK if ok else EXIT_REFUSED
+    return EXIT_OK if ok else EXIT_FAIL
 
 
 def _fail(args: argparse.Namespace, code: int, message: str) -> int:

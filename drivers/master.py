@@ -23,6 +23,7 @@ import can
 import canopen
 import numpy as np
 from canopen.network import MessageListener
+from canopen.sdo.client import SdoClient
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from ductpaint.cell import CellConfig, JointConfig
@@ -52,7 +53,7 @@ _SW_ALERT = cia402.SW_FAULT | cia402.SW_FOLLOWING_ERROR
 
 @dataclass(frozen=True)
 class DriveEvent:
-    """Something a node did or failed to do. ``kind``: bootup, heartbeat_lost, nmt_state, emcy, fault,
+    """Something a node did or failed to do. ``kind``: bootup, heartbeat_lost, nmt_state, emcy, emcy_reset, fault,
     following_error, feedback_missing, bus_error, bad_frame."""
 
     node: int
@@ -99,6 +100,18 @@ class _Axis:
     fault_reported: bool = False
     fe_reported: bool = False
     missing_reported: bool = False
+
+
+class _SdoSender:
+    """What canopen's SdoClient needs of a network while the cycle owns the bus: ``send_message``."""
+
+    def __init__(self, drivers: Drivers) -> None:
+        self._drv = drivers
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        msg = can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=False)
+        self._drv.bus.send(msg)
+        self._drv._record(msg, False)
 
 
 class _Network(canopen.Network):
@@ -191,6 +204,9 @@ class Drivers:
         self._cw_frames: dict[int, can.Message] = {}  # axis index -> controlword RPDO2 (frame sharing)
         self._rx: dict[int, tuple[str, int]] = {}
         self._network: _Network | None = None
+        self.last_emcy: dict[int, str] = {}  # node -> its last EMCY, decoded (for the fault's 0x603F report)
+        self._sdo_lock = threading.Lock()
+        self._sdo_pending: tuple[int, SdoClient] | None = None  # (COB-ID of the answers, client)
         self._pairs: tuple[tuple[int, int], ...] = ()
         # per axis, as plain floats: the limits as write() checks them, counts per SI unit, offset in counts
         self._counts_of = ([j.position_min - 1e-9 for j in cell.joints], [j.position_max + 1e-9 for j in cell.joints],
@@ -314,38 +330,50 @@ class Drivers:
         bus_load(self.cell).check()  # refused before a single frame goes out
         network = _Network(self.bus, self._record, self._log_lock, self._stamp)
         self._network = network
-        seen: dict[int, int] = {}
         expected = set(self._node_names)
+        booted: set[int] = set()  # boot-ups latched as they arrive: the heartbeat that follows must not hide one
+        heard: dict[int, str] = {}  # node -> the last frame heard from it since the NMT command (what it was)
+        nmt: dict[int, int] = {}  # node -> NMT state of its last heartbeat
 
         class _Watch(can.Listener):
             def on_message_received(inner, msg: can.Message) -> None:
                 self._record(msg, True)
-                nid = msg.arbitration_id - 0x700
-                if nid in expected and msg.dlc >= 1 and not msg.is_remote_frame:
-                    seen[nid] = msg.data[0] & 0x7F
+                cob = msg.arbitration_id
+                nid, function = cob & 0x7F, cob & 0x780
+                if nid not in expected or msg.is_extended_id or function in (0x000, 0x600):
+                    return  # NMT and SDO requests come from a master, not from the node
+                if function == 0x700 and msg.dlc >= 1 and not msg.is_remote_frame:
+                    state = msg.data[0] & 0x7F
+                    nmt[nid] = state
+                    if state == NMT_BOOTUP:
+                        booted.add(nid)
+                    heard[nid] = f"heartbeat {NMT_STATE_NAMES.get(state, hex(state))}"
+                else:
+                    heard[nid] = f"frame 0x{cob:03X}"
 
         # the frame is logged before canopen hands it on: a request the boot sends in answer to it is logged after
         notifier = can.Notifier(self.bus, [_Watch(), MessageListener(network)], timeout=0.005)
         report = BootReport([], {}, 0.0)
         try:
-            def command_and_wait(nmt: int, state: int, wait_s: float, what: str, hint: str) -> None:
-                """Send an NMT command to all nodes and wait until each reports ``state``."""
-                seen.clear()
-                network.send_message(0, bytes([nmt, 0]))
-                self._wait(
-                    lambda: all(seen.get(n) == state for n in expected),
-                    wait_s,
-                    lambda: self._missing(what, [n for n in expected if seen.get(n) != state], wait_s, hint),
-                )
-
-            command_and_wait(NMT_RESET_COMM, NMT_BOOTUP, timeout_s, "no boot-up",
-                             "check power, wiring, node ids and the bit rate")
+            network.send_message(0, bytes([NMT_RESET_COMM, 0]))
+            self._wait(lambda: booted >= expected, timeout_s,
+                       lambda: self._no_bootup([n for n in expected if n not in booted], heard, timeout_s))
             for ax in self._axes:
                 self._configure_drive(network, ax, report)
             self._configure_gun(network, report)
-            command_and_wait(NMT_START, NMT_OPERATIONAL, max(timeout_s, 3 * self._hb.node_period_s),
-                             "no heartbeat in operational state",
-                             "the node did not start (NMT start) or does not produce its heartbeat")
+            nmt.clear()
+            network.send_message(0, bytes([NMT_START, 0]))
+            start_s = max(timeout_s, 3 * self._hb.node_period_s)
+            self._wait(
+                lambda: all(nmt.get(n) == NMT_OPERATIONAL for n in expected),
+                start_s,
+                lambda: self._missing(
+                    "no heartbeat in operational state",
+                    [n for n in expected if nmt.get(n) != NMT_OPERATIONAL],
+                    start_s,
+                    "the node did not start (NMT start) or does not produce its heartbeat",
+                ),
+            )
         finally:
             notifier.stop(timeout=1.0)
         for ax in self._axes:
@@ -366,6 +394,21 @@ class Drivers:
     def _missing(self, what: str, nodes: list[int], timeout_s: float, hint: str) -> DriveFault:
         names = ", ".join(f"node {n} ({self._node_names[n]})" for n in sorted(nodes))
         return DriveFault(f"boot: {what} within {timeout_s:g} s from {names}: {hint}")
+
+    def _no_bootup(self, nodes: list[int], heard: dict[int, str], timeout_s: float) -> DriveFault:
+        """Silent nodes (wiring, power, bit rate) told apart from nodes that talk but did not reset."""
+        silent = sorted(n for n in nodes if n not in heard)
+        talking = sorted(n for n in nodes if n in heard)
+        parts = []
+        if silent:
+            names = ", ".join(f"node {n} ({self._node_names[n]})" for n in silent)
+            parts.append(f"no frame at all within {timeout_s:g} s from {names}: check power, wiring, node ids "
+                         "and the bit rate")
+        if talking:
+            names = ", ".join(f"node {n} ({self._node_names[n]}, last: {heard[n]})" for n in talking)
+            parts.append(f"frames but no boot-up within {timeout_s:g} s from {names}: the node is on the bus "
+                         "but did not answer NMT reset communication; power-cycle it or check its NMT slave")
+        return DriveFault("boot: " + "; ".join(parts))
 
     @staticmethod
     def _wait(done, timeout_s: float, fail) -> None:
@@ -586,9 +629,16 @@ class Drivers:
                     continue
                 code = data[0] | data[1] << 8
                 self.counters["emcy"] += 1
-                self._event(i, self._node_names[i], "emcy", emcy_text(code, data[2], bytes(data[3:8])), now_s)
-            else:  # SDO answer outside boot: nobody asked
-                self._bad(msg, "bad_frames", "SDO response outside boot", now_s)
+                text = emcy_text(code, data[2], bytes(data[3:8]))
+                self.last_emcy[i] = text
+                # 0x0000: the node's "error reset / no error" after a fault reset, not a new fault
+                self._event(i, self._node_names[i], "emcy_reset" if code == 0 else "emcy", text, now_s)
+            else:  # an SDO answer: to the transfer a commissioning thread runs (sdo_client), else nobody asked
+                pending = self._sdo_pending
+                if pending is not None and pending[0] == msg.arbitration_id:
+                    pending[1].on_response(msg.arbitration_id, data, now_s)  # a queue put: never blocks
+                else:
+                    self._bad(msg, "bad_frames", "SDO response outside boot", now_s)
         else:
             self.counters["bus_errors"] += 1
             self._event(0, None, "bus_error", f"more than {MAX_FRAMES_PER_READ} frames since the last cycle: "
@@ -853,20 +903,49 @@ class Drivers:
         for ax in self._select(joints):
             ax.sm.ask(cia402.QUICK_STOP)
 
-    def fault_reset(self) -> None:
+    def fault_reset(self, joints=None) -> None:
         """Reset drive faults (controlword bit 7 edge) and clear the faults the master latched. A cause that
-        persists (a node still silent, still not operational) is detected and reported again."""
-        for ax in self._axes:
+        persists (a node still silent, still not operational) is detected and reported again. With ``joints``,
+        only those axes: the others keep their state, and only the faults latched for those axes and their
+        nodes are cleared."""
+        axes = self._select(joints)
+        for ax in axes:
             if ax.sm.state in (cia402.FAULT, cia402.FAULT_REACTION):  # axes without a fault keep going
                 ax.sm.ask(cia402.FAULT_RESET)
             ax.fe_reported = False
             ax.missing_reported = False
-        self._faults.clear()
-        self._hb_lost.clear()
-        self._send_fail_since = None
-        for nid, state in self._nmt.items():
-            if state != NMT_OPERATIONAL:  # booted or stopped: only a new boot() brings it back
+        if joints is None:
+            self._faults.clear()
+            self._hb_lost.clear()
+            self._send_fail_since = None
+            nodes = set(self._nmt)
+        else:
+            nodes = {ax.joint.node_id for ax in axes}
+            names = {ax.joint.name for ax in axes}
+            self._faults -= {f for f in self._faults if f.split(" ", 1)[-1] in names
+                             or f.split(" ", 1)[-1] in {str(n) for n in nodes}}
+            self._hb_lost -= nodes
+        for nid in nodes:
+            if self._nmt.get(nid, NMT_OPERATIONAL) != NMT_OPERATIONAL:  # booted or stopped: only a new boot()
                 self._faults.add(f"nmt {nid}")
+
+    @contextlib.contextmanager
+    def sdo_client(self, node_id: int):
+        """canopen's SDO client for a configured node while the cycle runs, for any thread but the cycle's: its
+        requests go straight to the bus and ``read()`` hands it the node's answers (0x580+id), so a transfer
+        neither runs in the cycle nor holds it (the cycle keeps its SYNC and heartbeat cadence; an SDO frame
+        is one more 8-byte frame between cycles). One transfer at a time; it times out if no cycle runs."""
+        if node_id not in self._node_names:
+            raise DriveFault(f"sdo: node {node_id} is not in the cell (nodes: {sorted(self._node_names)})")
+        with self._sdo_lock:
+            client = SdoClient(0x600 + node_id, 0x580 + node_id, canopen.ObjectDictionary())
+            client.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+            client.network = _SdoSender(self)
+            self._sdo_pending = (0x580 + node_id, client)
+            try:
+                yield client
+            finally:
+                self._sdo_pending = None
 
     @property
     def positions(self) -> np.ndarray:

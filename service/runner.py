@@ -117,7 +117,7 @@ class Streamer:
         if zenoh:
             from ductpaint.service.zenoh_io import ZenohIO  # the session before any real-time thread
 
-            self.zio = ZenohIO(cell, self.port, listen, connect)
+            self.zio = ZenohIO(cell, self.port, listen, connect, drivers=drivers)
         self.record = record
         # the full-rate joint log only when there is a record to keep it
         tape = Tape(len(cell.joints)) if record is not None else None

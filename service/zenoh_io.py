@@ -39,6 +39,7 @@ import zenoh
 from ductpaint.cell import CellConfig
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.planfile import load_plan
+from ductpaint.service import sdo_verb
 from ductpaint.streamer.errors import StreamerError
 from ductpaint.streamer.interface import VERBS
 from ductpaint.streamer.mailbox import STOP_LANE, CommandPort
@@ -46,7 +47,8 @@ from ductpaint.streamer.prepared import prepare_plan
 
 MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0
-ARG_KEYS = {"load": ("plan",), "speed": ("percent",)}  # the keys a verb's payload may have (others: none)
+# the keys a verb's payload may have (others: none)
+ARG_KEYS = {"load": ("plan",), "speed": ("percent",), "reset": ("joint",)}
 MAX_PLAN_PATH = 1024  # bytes of a plan path in a load command (PATH_MAX is 4096: far more than a plan needs)
 MAX_NAME = 255  # bytes of one path component (NAME_MAX)
 PLAN_READ_TIMEOUT_S = 10.0  # a plan that takes longer to read (a hung network file system) is refused
@@ -253,9 +255,10 @@ class ZenohIO:
     """The embedded session: publishes what the cycle posts, serves commands, holds the liveliness token."""
 
     def __init__(self, cell: CellConfig, port: CommandPort, listen: list[str] | None = None,
-                 connect: list[str] | None = None) -> None:
+                 connect: list[str] | None = None, drivers: Any = None) -> None:
         self.prefix = cell.zenoh.prefix.rstrip("/")
         self.port = port
+        self.drivers = drivers  # for the sdo verb (ductpaint.service.sdo_verb); None: the verb is unknown
         self.plans = PlanReader(cell, cell.plans_dir)
         endpoints = list(listen if listen is not None else cell.zenoh.listen)
         try:
@@ -277,7 +280,7 @@ class ZenohIO:
         self._queued_lock = threading.Lock()
         self._stop_replies: queue.SimpleQueue[tuple[Any, str, Any, float]] = queue.SimpleQueue()
         self.limit = RateLimit()
-        self._keys = {v: f"{self.prefix}/cmd/{v}" for v in VERBS}  # reply keys, made once
+        self._keys = {v: f"{self.prefix}/cmd/{v}" for v in (*VERBS, "sdo")}  # reply keys, made once
         self._busy_replies: dict[str, bytes] = {}  # the rate limit's refusal per job state, made once each
         self._queryable = s.declare_queryable(f"{self.prefix}/cmd/*", self._on_query)
         self._token = s.liveliness().declare_token(f"{self.prefix}/alive")
@@ -388,6 +391,9 @@ class ZenohIO:
                 self._queued.pop(who, None)
 
     def _answer(self, verb: str, payload: bytes | None) -> str:
+        if verb == "sdo" and self.drivers is not None:  # in this thread, never the cycle's (ductpaint.service.sdo_verb)
+            ok, error, extra = sdo_verb.answer(self.drivers, self.port.last_state, payload)
+            return reply_json(ok, self.port.last_state, error, extra)
         args, error = parse_payload(verb, payload)
         if error is None and verb == "load":
             args, error = self.plans.read(args.get("plan"))

@@ -175,7 +175,7 @@ class Hardware(Protocol):
 
     def quick_stop(self, joints: Sequence[str] | None = None) -> None: ...
 
-    def fault_reset(self) -> None: ...
+    def fault_reset(self, joints: Sequence[str] | None = None) -> None: ...
 
     @property
     def positions(self) -> np.ndarray: ...
@@ -186,13 +186,14 @@ class Hardware(Protocol):
 def send_request(hw: Hardware, request: Request, joints: tuple[str, ...] | None) -> None:
     """One of the job's requests to the drives: a method of the Protocol each, no dispatch by name."""
     request = Request(request)  # ValueError for a request the drives do not have
+    named = list(joints) if joints else None  # None: every axis
     if request is Request.ENABLE:
-        hw.enable(list(joints) if joints else None)
+        hw.enable(joints=named)
     elif request is Request.DISABLE:
-        hw.disable(list(joints) if joints else None)
+        hw.disable(joints=named)
     elif request is Request.QUICK_STOP:
-        hw.quick_stop(joints=list(joints) if joints else None)
+        hw.quick_stop(joints=named)
     elif request is Request.FAULT_RESET:
-        hw.fault_reset()
+        hw.fault_reset(joints=named)
     else:  # a member added to Request without a branch here
         raise ValueError(f"no branch for request {request!r}")

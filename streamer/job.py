@@ -49,7 +49,8 @@ PATH_STATES = (State.RUNNING, State.PAUSING, State.RESUMING, State.STOPPING, Sta
 ENABLE_TIMEOUT_S = 5.0
 ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of q(s)
 # drive events that are reported, not faults (a garbage frame is counted and ignored by the drivers)
-INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning")  # "heartbeat": a lost heartbeat is back
+# "heartbeat": a lost heartbeat is back; "emcy_reset": a node's EMCY 0x0000 after its fault was reset
+INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning", "emcy_reset")
 
 class Job:
     def __init__(self, cell: CellConfig) -> None:
@@ -301,12 +302,25 @@ class Job:
         self._event(EventKind.SPEED, percent=float(value))
 
     def _cmd_reset(self, args: dict) -> None:
-        self._need(State.FAULT, State.DONE, verb="reset")
+        joint = args.get("joint")
+        if joint is not None and joint not in self.names:
+            raise Refused(f"reset: no joint {joint!r} (joints: {', '.join(self.names)})")
+        self._need(State.FAULT, *(() if joint else (State.DONE,)), verb="reset")
         if self.state == State.DONE:
             self._goto(State.READY)
             return
         if not self._at_rest():
             raise Refused("the arm is still stopping along the path; reset once it is at rest")
+        if joint is not None:  # that axis alone: fault reset and enable; the others are not touched
+            self.faults = [f for f in self.faults if f.get("joint") != joint]
+            self._requests.append((Request.FAULT_RESET, (joint,)))
+            self._requests.append((Request.ENABLE, (joint,)))
+            if self.faults:  # other faults remain: the job stays in fault
+                return
+            self._enable_since = self.t
+            self._after_enable = State.STOPPED if self.in_path else State.READY
+            self._goto(State.ENABLING)
+            return
         self.faults = []
         self._requests.append((Request.FAULT_RESET, None))
         self._start_enabling(State.STOPPED if self.in_path else State.READY)
@@ -350,7 +364,8 @@ class Job:
                         getattr(ev, "node", None))
         if inp.cycle_fault:
             self._fault("bus" if inp.cycle_fault.startswith("bus error") else "cycle", inp.cycle_fault)
-        if inp.faulted and self.state not in (State.IDLE, State.FAULT):
+        # while enabling after a reset the drives need a few cycles to leave fault: the enable timeout judges that
+        if inp.faulted and self.state not in (State.IDLE, State.FAULT, State.ENABLING):
             self._fault("drive", "a drive reports a fault (statusword)")
         if self.state in (State.APPROACH, *PATH_STATES, State.PAUSED, State.STOPPED, State.READY, State.DONE):
             over = (np.abs(self.fe) if fe_abs is None else fe_abs) > self.fe_window

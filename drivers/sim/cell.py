@@ -35,9 +35,17 @@ class SimCell:
         interface: str = "virtual",
         omega: float | None = None,
         initial_positions=None,
+        stored_heartbeat_ms: int | dict[int, int] | None = None,
+        true_zero: dict[int, int] | None = None,
         **bus_kwargs,
     ) -> None:
+        """``stored_heartbeat_ms``: the 0x1017 the nodes keep across resets (their heartbeat then runs from the
+        boot-up on), for every node or per node id; None: the device files' values. ``true_zero``: per drive node
+        id, the counts (as reported after power-on) at which its home reference lies (default: where it stands,
+        the initial position)."""
         self.cell = cell
+        stored = (stored_heartbeat_ms if isinstance(stored_heartbeat_ms, dict)
+                  else dict.fromkeys([j.node_id for j in cell.joints] + [cell.gun.node_id], stored_heartbeat_ms))
         ch = channel or cell.bus.channel
         self.bus = (virtual_bus(ch, **bus_kwargs) if interface == "virtual"
                     else can.Bus(interface=interface, channel=ch, **bus_kwargs))
@@ -60,10 +68,13 @@ class SimCell:
                     j.name,
                     master,
                     initial_counts=counts,
+                    stored_heartbeat_ms=stored.get(j.node_id),
+                    true_zero=(true_zero or {}).get(j.node_id, counts),
                     **kw,
                 )
             )
-        self.gun = SimGun(cell.gun, Path(cell.gun.eds or GUN_EDS), self._send, master)
+        self.gun = SimGun(cell.gun, Path(cell.gun.eds or GUN_EDS), self._send, master,
+                          stored_heartbeat_ms=stored.get(cell.gun.node_id))
         self.nodes: dict[int, SimNode] = {d.id: d for d in self.drives} | {self.gun.id: self.gun}
         self._master_hb = 0x700 + master
         self._rpdo_map: dict[int, list[SimNode]] | None = None
@@ -129,7 +140,12 @@ class SimCell:
 
     def _dispatch(self, msg: can.Message) -> None:
         self.frames_rx += 1
-        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+        if msg.is_extended_id or msg.is_error_frame:
+            return
+        if msg.is_remote_frame:  # node guarding: the node answers its NMT state
+            node = self.nodes.get(msg.arbitration_id - 0x700)
+            if node is not None and not node.silent:
+                node.on_guard()
             return
         cid = msg.arbitration_id
         data = bytes(msg.data)
