@@ -17,7 +17,7 @@ from ductpaint.drivers import DriveFault, bus_load
 from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, load_od
 from ductpaint.plans.planfile import load_plan
 
-# objects the boot writes or maps (drivers/master.py): a device file without them cannot run
+# objects the boot writes or maps (drivers/boot.py): a device file without them cannot run
 _DRIVE_OBJECTS = ((0x6040, None), (0x6041, None), (0x6064, None), (0x1400, None), (0x1600, None), (0x1800, None),
                   (0x1A00, None))
 _DRIVE_TARGETS = ((0x607A, None), (0x60C1, 1))  # one of: CSP target position, or interpolated position data

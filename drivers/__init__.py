@@ -15,10 +15,10 @@ _WHERE = {
     "bus_load": "busload",
     "frame_bits": "busload",
     "DriveFault": "errors",
-    "BootReport": "master",
-    "DriveEvent": "master",
+    "BootReport": "layout",
+    "DriveEvent": "layout",
     "Drivers": "master",
-    "Feedback": "master",
+    "Feedback": "layout",
 }
 __all__ = ["BootReport", "BusLoad", "DriveEvent", "DriveFault", "Drivers", "Feedback", "bus_load", "frame_bits",
            "open_bus"]
@@ -27,7 +27,8 @@ if TYPE_CHECKING:
     from ductpaint.drivers.bus import open_bus
     from ductpaint.drivers.busload import BusLoad, bus_load, frame_bits
     from ductpaint.drivers.errors import DriveFault
-    from ductpaint.drivers.master import BootReport, DriveEvent, Drivers, Feedback
+    from ductpaint.drivers.layout import BootReport, DriveEvent, Feedback
+    from ductpaint.drivers.master import Drivers
 
 
 def __getattr__(name: str) -> object:

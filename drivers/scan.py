@@ -26,7 +26,7 @@ NMT_NAMES = {0x00: "boot-up", 0x04: "stopped", 0x05: "operational", 0x7F: "pre-o
 SDO_TIMEOUT_S = 0.3  # per attempt; a node that answers does so in milliseconds
 ABORT_NO_OBJECT = (0x06020000, 0x06090011)  # object / sub-index does not exist
 
-# the objects the master reads, writes or maps (drivers/master.py): each must exist on the device where the
+# the objects the master reads, writes or maps (drivers/boot.py): each must exist on the device where the
 # device file lists it; the read-only ones must also have the file's value
 _DRIVE_USED = ((0x6041, 0), (0x6064, 0), (0x6060, 0), (0x1017, 0), (0x1016, 1), (0x1400, 1), (0x1600, 0),
                (0x1800, 1), (0x1A00, 0), (0x607A, 0), (0x60C1, 1), (0x60C2, 1), (0x60C2, 2), (0x6065, 0),
