@@ -53,6 +53,7 @@ class IoThread:
         self.tape, self._tape_info = tape, (period_s, names)
         self.events: list[dict[str, Any]] = []
         self.last_state: dict[str, Any] | None = None
+        self.job_info: dict[str, Any] = {}  # the cycle's latest "_job" hand-over: summary, plan rings, job time
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="ductpaint-io", daemon=True)
         self._seen = 0
@@ -86,6 +87,9 @@ class IoThread:
             if ev.get("kind") == "_trace":
                 if self.record is not None:
                     self.record.trace(snapshot_dict(ev["sample"]))
+                continue
+            if ev.get("kind") == "_job":
+                self.job_info = ev
                 continue
             self.events.append(ev)
             if self.record is not None:

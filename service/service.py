@@ -49,7 +49,6 @@ from ductpaint.service.runrecord import JOURNAL, RunRecord, read_journal
 from ductpaint.service.sdnotify import Notifier, Watchdog, watchdog_interval_s
 from ductpaint.service.supervisor import Problem, Supervisor
 from ductpaint.streamer.errors import StreamerError
-from ductpaint.streamer.job import Job
 from ductpaint.streamer.prepared import prepare_plan
 from ductpaint.streamer.snapshot import Sample
 
@@ -167,7 +166,7 @@ class JobRecords:
             if kind == "plan":
                 self.plan_dir = ev.get("source")
             if kind == "job" and ev.get("action") == "start":
-                self._close(abandon=True)
+                self._close(abandon=True, summary=self._job_summary())
                 self._open(resumes=None)
             elif kind == "rewind" and self.current is None:
                 self._open(resumes=self.resume_from)
@@ -176,23 +175,28 @@ class JobRecords:
                 del self.pending[:-1000]
                 return
             if kind == "state" and ev.get("state") == "done":
-                self._close(abandon=False)
+                self._close(abandon=False, summary=self._job_summary())
+
+    def _job_summary(self) -> dict[str, Any]:
+        """The job's summary as the cycle handed it over at its last change of state (this is the I/O thread:
+        it reads no field of the job)."""
+        return dict(self.streamer.io.job_info.get("summary") or {})
 
     def _open(self, resumes: Interrupted | None) -> None:
-        job: Job = self.streamer.job
-        plan = job.prepared.plan if job.prepared else None
+        info = self.streamer.io.job_info
+        plan_name = (info.get("summary") or {}).get("plan")
         plan_dir = self.plan_dir or (resumes.header.get("plan_dir") if resumes else None)
-        header = {**self.header, "service": True, "plan": plan.name if plan else None,
+        header = {**self.header, "service": True, "plan": plan_name,
                   "plan_dir": str(plan_dir) if plan_dir else None,
                   "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-                  "t_start": job.t}
+                  "t_start": info.get("t", 0.0)}
         if plan_dir and (Path(plan_dir) / MANIFEST).is_file():  # the manifest names and hashes the arrays
             header["plan_sha256"] = sha256(Path(plan_dir) / MANIFEST)
         if resumes is not None:
             header["resumes"] = str(resumes.folder)
-        rec = _Record(self.root, plan.name if plan else "job", header)
-        if plan is not None:
-            rec.journal.append({"kind": "plan", "rings": [r.ring for r in plan.rings], "duration_s": plan.duration_s})
+        rec = _Record(self.root, plan_name or "job", header)
+        if info.get("plan_rings") is not None:
+            rec.journal.append({"kind": "plan", "rings": info["plan_rings"], "duration_s": info["plan_duration_s"]})
         if resumes is not None:
             for r in resumes.rings:
                 if r.get("complete"):
@@ -204,14 +208,13 @@ class JobRecords:
         self._t_start_cycle = self.streamer.cycle.stats.cycles
         self.streamer.io.record = rec
 
-    def _close(self, abandon: bool) -> None:
+    def _close(self, abandon: bool, summary: dict[str, Any]) -> None:
         rec = self.current
         if rec is None:
             return
         self.streamer.io.record = None
         self.current = None
         s = self.streamer
-        summary = s.job.summary()
         summary["cycle"] = s.cycle.stats.figures()
         summary["run_dir"] = str(rec.folder)
         self._save_cycles(rec.folder)
@@ -233,8 +236,8 @@ class JobRecords:
 
     def close(self, job_state: str) -> None:
         """At exit: a job that is not done stays resumable (no end record)."""
-        with self._lock:
-            self._close(abandon=job_state != "done")
+        with self._lock:  # the cycle has ended: the job's own summary is the last word
+            self._close(abandon=job_state != "done", summary=self.streamer.job.summary())
 
 
 def status_line(snap: dict[str, Any] | None, job: Sample | None) -> str:

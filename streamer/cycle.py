@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from ductpaint.cell import CellConfig
-from ductpaint.streamer.interface import Command, Hardware, Inputs, Outputs, Reply, send_request
+from ductpaint.streamer.interface import Command, EventKind, Hardware, Inputs, Outputs, Reply, send_request
 from ductpaint.streamer.job import Job
 from ductpaint.streamer.mailbox import CommandPort, Mailbox, Outbox, Tape
 from ductpaint.streamer.snapshot import Sample, state_dict
@@ -286,9 +286,29 @@ class Cycle:
         replies = [Reply(c.token, False, "fault", f"not done: {text}") for c in commands]
         return Outputs(q, False, 0.0, requests, replies, [])
 
+    def _job_summary(self) -> dict | None:
+        try:
+            return self.job.summary()
+        except Exception as exc:  # a job too broken to sum itself up: the cycle goes on (as for job.sample)
+            self._raise("job.summary", exc)
+            return None
+
+    def _plan_rings(self) -> list[int] | None:
+        prepared = self.job.prepared
+        return None if prepared is None else [r.ring for r in prepared.plan.rings]
+
+    def _plan_duration(self) -> float | None:
+        prepared = self.job.prepared
+        return None if prepared is None else prepared.plan.duration_s
+
     def _hand_over(self, k: int, out: Outputs) -> None:
         """Snapshot, events and replies to the threads around; never blocks."""
         outbox = self.outbox
+        if any(ev["kind"] == EventKind.STATE for ev in out.events):
+            # what the run records need of the job, handed over at each change of state (before the event that
+            # tells of it), so that no other thread reads the job's fields
+            outbox.post({"kind": "_job", "t": self.job.t, "summary": self._job_summary(),
+                         "plan_rings": self._plan_rings(), "plan_duration_s": self._plan_duration()})
         for ev in out.events:
             outbox.post(ev)
         if self.tape is not None:  # the full-rate joint log: numbers into preallocated arrays
