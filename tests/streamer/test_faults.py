@@ -221,8 +221,14 @@ def test_drive_fault_reset_of_that_axis_alone(live, short_plan):
     s = c.wait(lambda s: s["state"] == "stopped", 30, "stopped after the reset of j7")
     assert not s["faults"]
     assert sim.drive(7).state == "operation_enabled" and sim.drive(7).error_code == 0
-    for nid, p in before.items():  # nothing jumped: every axis within a few counts of where it stood at rest
+    # nothing jumped: every axis within a few counts of where it stood at rest, except j7 when its quick stop
+    # left it off the path: then the job moves it back on (a "rejoin", a jerk-limited free move, no limit event)
+    rejoined = any(e["kind"] == "rejoin" for e in c.events)
+    for nid, p in before.items():
+        if nid == 7 and rejoined:
+            continue
         assert abs(sim.drive(nid).pos - p) < 50, nid
+    assert not [e for e in c.events if e["kind"] == "limit"]
     assert all(sim.drive(j.node_id).state == "operation_enabled" for j in live.rig.cell.joints)
     assert all(e.get("joint") == "j7" for e in c.events if e["kind"] == "fault")  # no fault came back
     assert c.cmd("retract")["ok"]
