@@ -242,9 +242,14 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"coating predicted ({c['resolution']}); 1 = design film {c['design_film_um']:g} µm:")
             for r in c["table"] + ([{"region": "painted", **c["painted"]}] if c.get("painted") else []):
+                if r["min"] is None or r["in_tolerance_pct"] is None:  # a region the run never reached
+                    print(f"  {r['region']:<13} not painted in this run")
+                    continue
                 print(f"  {r['region']:<13} min {r['min']:.3f}  max {r['max']:.3f}  mean {r['mean']:.3f}  "
                       f"{coating.deviation_text(r)}  in tolerance {r['in_tolerance_pct']:.1f} %")
             for name, spot in c.get("spots", {}).items():
+                if None in (spot.get("s_m"), spot.get("theta_deg"), spot.get("film_vs_mean")):
+                    continue  # no such spot in a run that painted too little (0/0)
                 print(f"  {name}: s {spot['s_m']:.3f} m, θ {spot['theta_deg']:.1f}°, "
                       f"{spot['film_vs_mean']:.4f} of the mean")
         for note in c.get("notes", []):
@@ -542,7 +547,18 @@ def _coating(rec: dict[str, Any], plan, out: Path, title: str, files: list[str])
               **({"planned": planned} if (planned := _planned_coating(rec)) else {}), "notes": notes + more}
     if model == "3-D":
         result["spots"] = spray3d.film_spots(coat, duct.length_m, process.edge_band_m)
-    return result
+    return _no_nan(result)
+
+
+def _no_nan(obj: Any) -> Any:
+    """A figure the film of a short or partial run cannot give (a region it never reached: 0/0) as null."""
+    if isinstance(obj, dict):
+        return {k: _no_nan(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_no_nan(v) for v in obj]
+    if isinstance(obj, float | np.floating) and not np.isfinite(obj):
+        return None
+    return obj
 
 
 def _planned_coating(rec: dict[str, Any]) -> list[dict[str, Any]] | None:
