@@ -1,3 +1,4 @@
+"""The report's JSON never holds NaN: figures a run cannot give are null."""
 
 
 def test_figures_a_short_run_cannot_give_are_null_not_nan():
