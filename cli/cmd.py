@@ -71,13 +71,18 @@ def cell_path(given: str | None) -> str:
                      f"./{local} exists)")
 
 
+def endpoints(cell, given: list[str] | None) -> tuple[list[str], str]:
+    """The service's endpoints (``--connect``, else the cell's zenoh.listen, else its zenoh.connect) and key
+    prefix."""
+    return list(given or cell.zenoh.listen or cell.zenoh.connect), cell.zenoh.prefix.rstrip("/")
+
+
 def connection(args: argparse.Namespace) -> tuple[list[str], str]:
     path = cell_path(args.cell)
-    cell = load_cell(path)
-    connect = list(args.connect or cell.zenoh.listen or cell.zenoh.connect)
+    connect, prefix = endpoints(load_cell(path), args.connect)
     if not connect:
         raise UsageError(f"{path}: zenoh.listen names no endpoint to connect to; use --connect ENDPOINT")
-    return connect, cell.zenoh.prefix.rstrip("/")
+    return connect, prefix
 
 
 def parse_args(verb: str, arg: str | None) -> dict[str, Any]:

@@ -69,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _through_service(args, cell, addr: sdo_io.Address, typ: str | None) -> int | None:
     """The transfer through the live service's ``sdo`` verb; None when no service is there."""
+    from ductpaint.cli.cmd import endpoints
     from ductpaint.service.operator import (
         NoService,
         SessionRefused,
@@ -78,8 +79,7 @@ def _through_service(args, cell, addr: sdo_io.Address, typ: str | None) -> int |
         service_alive,
     )
 
-    connect = list(args.connect or cell.zenoh.listen or cell.zenoh.connect)
-    prefix = cell.zenoh.prefix.rstrip("/")
+    connect, prefix = endpoints(cell, args.connect)
     try:
         session = open_session(connect, read_credentials(args.credentials), timeout_ms=1000)
     except NoService:

@@ -205,15 +205,9 @@ class Boot:
         ax.sm = cia402.Axis(mode=mode)
         report.modes[j.name] = MODES[mode]
         sdo.write(0x6060, 0, mode)
-        if sdo.has(0x60C2, 1) and sdo.has(0x60C2, 2):
-            value, index = _period_code(self.cell.period_s)
-            sdo.write(0x60C2, 1, value)
-            sdo.write(0x60C2, 2, index)
-        else:
-            report.warnings.append(
-                f"{sdo.who}: {eds.name} lacks 0x60C2 (interpolation time period): the drive "
-                "does not know the cycle period"
-            )
+        value, index = _period_code(self.cell.period_s)
+        sdo.write_optional([(0x60C2, 1, value), (0x60C2, 2, index)],
+                           "0x60C2 (interpolation time period): the drive does not know the cycle period")
         target = (0x60C1, 1) if mode == cia402.MODE_IP else (0x607A, 0)
         idx = self._axes.index(ax)
         pair = next((p for p in self._pairs if idx in p), None)
@@ -232,51 +226,26 @@ class Boot:
             sdo.disable_pdo(0x1400 + k)
         for k in (1, 2, 3):
             sdo.disable_pdo(0x1800 + k)
-        self._heartbeats(sdo, eds)
-        if sdo.has(0x6007):
-            sdo.write(0x6007, 0, ABORT_QUICK_STOP)
-        else:
-            report.warnings.append(
-                f"{sdo.who}: {eds.name} lacks 0x6007 (abort connection option): when the "
-                "master's heartbeat stops the drive reacts as its firmware does, not by a "
-                "configured quick stop"
-            )
-        if sdo.has(0x6065):
-            sdo.write(0x6065, 0, ax.scaling.distance_to_counts(j.following_error_window))
-        else:
-            report.warnings.append(
-                f"{sdo.who}: {eds.name} lacks 0x6065 (following error window): only the "
-                "master watches the following error"
-            )
-        if sdo.has(0x605A):
-            sdo.write(0x605A, 0, j.quick_stop_option)  # per joint, validated against CiA 402 by the config
-        else:
-            report.warnings.append(
-                f"{sdo.who}: {eds.name} lacks 0x605A (quick stop option code): the drive's "
-                "own quick-stop behaviour applies"
-            )
-        if sdo.has(0x607D, 1) and sdo.has(0x607D, 2):
-            lo, hi = ax.scaling.limits_to_counts(j.position_min, j.position_max)
-            sdo.write(0x607D, 1, lo)
-            sdo.write(0x607D, 2, hi)
-        else:
-            report.warnings.append(
-                f"{sdo.who}: {eds.name} lacks 0x607D (software position limits): only the "
-                "streamer's limits protect the axis"
-            )
+        self._heartbeats(sdo)
+        sdo.write_optional([(0x6007, 0, ABORT_QUICK_STOP)],
+                           "0x6007 (abort connection option): when the master's heartbeat stops the drive "
+                           "reacts as its firmware does, not by a configured quick stop")
+        sdo.write_optional([(0x6065, 0, ax.scaling.distance_to_counts(j.following_error_window))],
+                           "0x6065 (following error window): only the master watches the following error")
+        # the quick stop option code is per joint, validated against CiA 402 by the config
+        sdo.write_optional([(0x605A, 0, j.quick_stop_option)],
+                           "0x605A (quick stop option code): the drive's own quick-stop behaviour applies")
+        lo, hi = ax.scaling.limits_to_counts(j.position_min, j.position_max)
+        sdo.write_optional([(0x607D, 1, lo), (0x607D, 2, hi)],
+                           "0x607D (software position limits): only the streamer's limits protect the axis")
         # the first TPDO comes with the first SYNC, after the first cycle's RPDOs: until then the target sent to
         # the (not enabled) axis is the position it stands at, read here, never a stale 0
         ax.actual = ax.target = ax.target_in_effect = ax.target_followed = sdo.read(0x6064, 0)
 
-    def _heartbeats(self, sdo: _Sdo, eds: Path) -> None:
+    def _heartbeats(self, sdo: _Sdo) -> None:
         sdo.write(0x1017, 0, _ms(self._hb.node_period_s))
-        if sdo.has(0x1016, 1):
-            sdo.write(0x1016, 1, self._hb.master_node_id << 16 | _ms(self._hb.consumer_timeout_s))
-        else:
-            sdo.report.warnings.append(
-                f"{sdo.who}: {eds.name} lacks 0x1016 (heartbeat consumer): the node "
-                "cannot notice that the master stopped"
-            )
+        sdo.write_optional([(0x1016, 1, self._hb.master_node_id << 16 | _ms(self._hb.consumer_timeout_s))],
+                           "0x1016 (heartbeat consumer): the node cannot notice that the master stopped")
 
     def _configure_gun(self, network: _Network, report: BootReport) -> None:
         g = self._gun
@@ -296,17 +265,11 @@ class Boot:
             sdo.disable_pdo(0x1400 + k)
         for k in (0, 1, 2, 3):
             sdo.disable_pdo(0x1800 + k)
-        self._heartbeats(sdo, eds)
-        if sdo.has(0x6206, 1) and sdo.has(0x6207, 1):
-            sdo.write(
-                0x6206, 1, gun.GUN_ON_BIT
-            )  # on a communication error, output bit 0 takes its error value
-            sdo.write(0x6207, 1, 0)  # ... which is "gun off"
-        else:
-            report.warnings.append(
-                f"{sdo.who}: {eds.name} lacks 0x6206/0x6207 (error mode/value output): the "
-                "gun node's own default decides the gun state on a communication error"
-            )
+        self._heartbeats(sdo)
+        # on a communication error, output bit 0 takes its error value, which is "gun off"
+        sdo.write_optional([(0x6206, 1, gun.GUN_ON_BIT), (0x6207, 1, 0)],
+                           "0x6206/0x6207 (error mode/value output): the gun node's own default decides the gun "
+                           "state on a communication error")
 
 
 class _Sdo:
@@ -324,6 +287,15 @@ class _Sdo:
             return False
         obj = self.od[index]
         return isinstance(obj, canopen.objectdictionary.ODVariable) or sub in obj
+
+    def write_optional(self, writes: list[tuple[int, int, int]], lacks: str) -> None:
+        """Write an object the master can do without, or warn (``lacks``: the object and what its absence
+        costs) when the device file does not have all of it."""
+        if all(self.has(index, sub) for index, sub, _ in writes):
+            for index, sub, value in writes:
+                self.write(index, sub, value)
+        else:
+            self.report.warnings.append(f"{self.who}: {self.eds.name} lacks {lacks}")
 
     def _var(self, index: int, sub: int):
         obj = self.od[index]
