@@ -8,10 +8,25 @@ import json
 from pathlib import Path
 from typing import Any
 
+from ductpaint.cell import load_cell
+from ductpaint.cli import main
+from ductpaint.plans.planwrite import save_plan
+from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.runrecord import JOURNAL
 
 FILES = ("state.jsonl", "events.jsonl", JOURNAL, "cycles.npz")
 HOWS = ("truncate", "flip", "field", "garbage")
+CELL_YAML = Path(__file__).resolve().parents[2] / "config" / "cell.yaml"
+
+
+def short_demo_record(tmp: Path, *demo_args: str) -> Path:
+    """The run record of a short demo in ``tmp``: a synthetic plan of one ring (6 s), virtual time, no Zenoh;
+    ``demo_args`` add to the demo's command line (``--until 4``)."""
+    plan = save_plan(synthetic_plan(load_cell(CELL_YAML), duration_s=6.0, rings=1), tmp / "plan")
+    assert main(["demo", "--json", "--no-zenoh", "--plan", str(plan), "--run-dir", str(tmp / "runs"),
+                 *demo_args]) == 0
+    (folder,) = (tmp / "runs").iterdir()
+    return folder
 
 
 def damage_record(folder: Path, name: str, how: str, pos: int, value: Any, junk: bytes) -> None:

@@ -16,28 +16,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from ductpaint.cell import load_cell
 from ductpaint.cli import main
 from ductpaint.plans.planfile import load_plan
-from ductpaint.plans.planwrite import save_plan
-from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.mcaprecord import TOPICS
 from ductpaint.service.runrecord import JOURNAL, journal_line, read_journal
-from tests.fuzz.records import FILES, HOWS, damage_record
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.fuzz.records import FILES, HOWS, damage_record, short_demo_record
 
 
 @pytest.fixture(scope="module")
 def record(tmp_path_factory):
     """The run record of a short demo (a synthetic plan of one ring, virtual time, stopped at 4 s of plan)."""
-    tmp = tmp_path_factory.mktemp("rec")
-    cell = load_cell(ROOT / "config" / "cell.yaml")
-    plan = save_plan(synthetic_plan(cell, duration_s=6.0, rings=1), tmp / "plan")
-    assert main(["demo", "--json", "--no-zenoh", "--until", "4", "--plan", str(plan), "--run-dir",
-                 str(tmp / "runs")]) == 0
-    (folder,) = (tmp / "runs").iterdir()
-    return folder
+    return short_demo_record(tmp_path_factory.mktemp("rec"), "--until", "4")
 
 
 @pytest.fixture(scope="module")

@@ -12,24 +12,15 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from ductpaint.cell import load_cell
 from ductpaint.cli import main
-from ductpaint.plans.planwrite import save_plan
-from ductpaint.plans.synthetic import synthetic_plan
 from ductpaint.service.runrecord import JOURNAL, journal_line, read_journal
-from tests.fuzz.records import FILES, HOWS, damage_record
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.fuzz.records import FILES, HOWS, damage_record, short_demo_record
 
 
 @pytest.fixture(scope="module")
 def record(tmp_path_factory):
     """A real run record of a short demo, with the journal saying real time and a cycles.npz beside it."""
-    tmp = tmp_path_factory.mktemp("rec")
-    cell = load_cell(ROOT / "config" / "cell.yaml")
-    plan = save_plan(synthetic_plan(cell, duration_s=6.0, rings=1), tmp / "plan")
-    assert main(["demo", "--json", "--no-zenoh", "--plan", str(plan), "--run-dir", str(tmp / "runs")]) == 0
-    (folder,) = (tmp / "runs").iterdir()
+    folder = short_demo_record(tmp_path_factory.mktemp("rec"))
     _rewrite_header(folder, mode="realtime")
     np.savez(folder / "cycles.npz", compute_s=np.full(50, 2e-4), late_s=np.full(50, 5e-5), period_s=np.array(0.004))
     return folder
