@@ -20,6 +20,7 @@ from ductpaint.drivers.layout import (
     EVENT_DRIVEN,
     MODES,
     NMT_BOOTUP,
+    NMT_ENTER_PREOPERATIONAL,
     NMT_OPERATIONAL,
     NMT_RESET_COMM,
     NMT_START,
@@ -30,6 +31,33 @@ from ductpaint.drivers.layout import (
     BootReport,
     _Axis,
 )
+
+
+class _NmtWatch(can.Listener):
+    """What each node said since the master's NMT command: boot-ups latched as they arrive (the heartbeat that
+    follows must not hide one), the last frame heard (for the error), the NMT state of its last heartbeat."""
+
+    def __init__(self, record, expected: set[int]) -> None:
+        self.record = record
+        self.expected = expected
+        self.booted: set[int] = set()
+        self.heard: dict[int, str] = {}
+        self.nmt: dict[int, int] = {}
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.record(msg, True)
+        cob = msg.arbitration_id
+        nid, function = cob & 0x7F, cob & 0x780
+        if nid not in self.expected or msg.is_extended_id or function in (0x000, 0x600):
+            return  # NMT and SDO requests come from a master, not from the node
+        if function == 0x700 and msg.dlc >= 1 and not msg.is_remote_frame:
+            state = msg.data[0] & 0x7F
+            self.nmt[nid] = state
+            if state == NMT_BOOTUP:
+                self.booted.add(nid)
+            self.heard[nid] = f"heartbeat {NMT_STATE_NAMES.get(state, hex(state))}"
+        else:
+            self.heard[nid] = f"frame 0x{cob:03X}"
 
 
 class _Network(canopen.Network):
@@ -69,56 +97,58 @@ def _ms(seconds: float) -> int:
 class Boot:
     """The boot half of :class:`ductpaint.drivers.master.Drivers`."""
 
-    # --- boot ---------------------------------------------------------------------------------------------
+    # --- lifecycle: configure, activate, deactivate (ros2_control's names) --------------------------------
 
     def boot(self, timeout_s: float = 5.0) -> BootReport:
-        """Reset communication, wait for every boot-up, configure every node by SDO (verified by read-back),
-        start them. Raises DriveFault naming the node, the object and the abort code."""
+        """:meth:`configure`, then :meth:`activate`: what the service does before its cycle starts."""
+        t0 = time.monotonic()
+        report = self.configure(timeout_s)
+        self.activate(timeout_s)
+        report.duration_s = time.monotonic() - t0
+        return report
+
+    def configure(self, timeout_s: float = 5.0) -> BootReport:
+        """Reset communication, wait for every boot-up, configure every node by SDO (verified by read-back).
+        The nodes stay pre-operational (no PDOs) until :meth:`activate`. Raises DriveFault naming the node, the
+        object and the abort code."""
         t0 = time.monotonic()
         self._booted = False
         bus_load(self.cell).check()  # refused before a single frame goes out
         network = _Network(self.bus, self._record, self._log_lock, self._stamp)
         self._network = network
-        expected = set(self._node_names)
-        booted: set[int] = set()  # boot-ups latched as they arrive: the heartbeat that follows must not hide one
-        heard: dict[int, str] = {}  # node -> the last frame heard from it since the NMT command (what it was)
-        nmt: dict[int, int] = {}  # node -> NMT state of its last heartbeat
-
-        class _Watch(can.Listener):
-            def on_message_received(inner, msg: can.Message) -> None:
-                self._record(msg, True)
-                cob = msg.arbitration_id
-                nid, function = cob & 0x7F, cob & 0x780
-                if nid not in expected or msg.is_extended_id or function in (0x000, 0x600):
-                    return  # NMT and SDO requests come from a master, not from the node
-                if function == 0x700 and msg.dlc >= 1 and not msg.is_remote_frame:
-                    state = msg.data[0] & 0x7F
-                    nmt[nid] = state
-                    if state == NMT_BOOTUP:
-                        booted.add(nid)
-                    heard[nid] = f"heartbeat {NMT_STATE_NAMES.get(state, hex(state))}"
-                else:
-                    heard[nid] = f"frame 0x{cob:03X}"
-
+        watch = _NmtWatch(self._record, set(self._node_names))
         # the frame is logged before canopen hands it on: a request the boot sends in answer to it is logged after
-        notifier = can.Notifier(self.bus, [_Watch(), MessageListener(network)], timeout=0.005)
+        notifier = can.Notifier(self.bus, [watch, MessageListener(network)], timeout=0.005)
         report = BootReport([], {}, 0.0)
         try:
             network.send_message(0, bytes([NMT_RESET_COMM, 0]))
-            self._wait(lambda: booted >= expected, timeout_s,
-                       lambda: self._no_bootup([n for n in expected if n not in booted], heard, timeout_s))
+            self._wait(lambda: watch.booted >= watch.expected, timeout_s,
+                       lambda: self._no_bootup([n for n in watch.expected if n not in watch.booted], watch.heard,
+                                               timeout_s))
             for ax in self._axes:
                 self._configure_drive(network, ax, report)
             self._configure_gun(network, report)
-            nmt.clear()
-            network.send_message(0, bytes([NMT_START, 0]))
+        finally:
+            notifier.stop(timeout=1.0)
+        report.duration_s = time.monotonic() - t0
+        return report
+
+    def activate(self, timeout_s: float = 5.0) -> None:
+        """Start every configured node (NMT start) and wait for its operational heartbeat; from then on the
+        cycle's ``read``/``write``/``sync`` run. The axes stay disabled until ``enable``."""
+        if self._network is None:
+            raise DriveFault("activate() before configure(): configure the nodes first")
+        watch = _NmtWatch(self._record, set(self._node_names))
+        notifier = can.Notifier(self.bus, [watch], timeout=0.005)
+        try:
+            self._network.send_message(0, bytes([NMT_START, 0]))
             start_s = max(timeout_s, 3 * self._hb.node_period_s)
             self._wait(
-                lambda: all(nmt.get(n) == NMT_OPERATIONAL for n in expected),
+                lambda: all(watch.nmt.get(n) == NMT_OPERATIONAL for n in watch.expected),
                 start_s,
                 lambda: self._missing(
                     "no heartbeat in operational state",
-                    [n for n in expected if nmt.get(n) != NMT_OPERATIONAL],
+                    [n for n in watch.expected if watch.nmt.get(n) != NMT_OPERATIONAL],
                     start_s,
                     "the node did not start (NMT start) or does not produce its heartbeat",
                 ),
@@ -137,8 +167,15 @@ class Boot:
         self._last_now = None
         self._syncs = 0
         self._booted = True
-        report.duration_s = time.monotonic() - t0
-        return report
+
+    def deactivate(self) -> None:
+        """End the cyclic exchange: every node to pre-operational (NMT), so its PDOs stop by the master's word
+        rather than by a lost heartbeat; the cycle's calls are refused until the next :meth:`activate`. An axis
+        still enabled reacts as its 0x6007 (abort connection option) says: disable the axes first."""
+        if not self._booted:
+            return
+        self._booted = False
+        self._network.send_message(0, bytes([NMT_ENTER_PREOPERATIONAL, 0]))
 
     def _missing(self, what: str, nodes: list[int], timeout_s: float, hint: str) -> DriveFault:
         names = ", ".join(f"node {n} ({self._node_names[n]})" for n in sorted(nodes))

@@ -13,7 +13,7 @@ from ductpaint.cell import JointConfig
 from ductpaint.drivers import cia402
 from ductpaint.drivers.scaling import Scaling
 
-NMT_START, NMT_RESET_COMM = 0x01, 0x82
+NMT_START, NMT_ENTER_PREOPERATIONAL, NMT_RESET_COMM = 0x01, 0x80, 0x82
 NMT_OPERATIONAL, NMT_BOOTUP = 0x05, 0x00
 NMT_STATE_NAMES = {0x00: "boot-up", 0x04: "stopped", 0x05: "operational", 0x7F: "pre-operational"}
 SYNC_ID = 0x080

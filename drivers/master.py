@@ -228,7 +228,7 @@ class Drivers(Boot, Cyclic, Supervision):
                              or f.split(" ", 1)[-1] in {str(n) for n in nodes}}
             self._hb_lost -= nodes
         for nid in nodes:
-            if self._nmt.get(nid, NMT_OPERATIONAL) != NMT_OPERATIONAL:  # booted or stopped: only a new boot()
+            if self._nmt.get(nid, NMT_OPERATIONAL) != NMT_OPERATIONAL:  # booted or stopped: only a new configure()
                 self._faults.add(f"nmt {nid}")
 
     @contextlib.contextmanager
@@ -254,8 +254,12 @@ class Drivers(Boot, Cyclic, Supervision):
         return self._positions
 
     def close(self) -> None:
-        """Stop recording. The bus stays open (it belongs to the caller)."""
-        self._booted = False
+        """Deactivate (the nodes go pre-operational by the master's word), stop recording. The bus stays open (it
+        belongs to the caller)."""
+        try:
+            self.deactivate()
+        except (can.CanError, OSError):
+            self._booted = False  # a bus that is gone: the nodes' heartbeat consumers stop the axes instead
         with self._log_lock:
             if self._log is not None:
                 try:

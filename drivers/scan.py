@@ -21,9 +21,8 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 from ductpaint.cell import CellConfig, Identity
 from ductpaint.drivers.busload import DRIVE_EDS, GUN_EDS, load_od
 from ductpaint.drivers.errors import abort_text
+from ductpaint.drivers.layout import NMT_STATE_NAMES, SDO_TIMEOUT_S
 
-NMT_NAMES = {0x00: "boot-up", 0x04: "stopped", 0x05: "operational", 0x7F: "pre-operational"}
-SDO_TIMEOUT_S = 0.3  # per attempt; a node that answers does so in milliseconds
 ABORT_NO_OBJECT = (0x06020000, 0x06090011)  # object / sub-index does not exist
 
 # the objects the master reads, writes or maps (drivers/boot.py): each must exist on the device where the
@@ -84,7 +83,7 @@ class _Reader:
     def __init__(self, network: canopen.Network, node_id: int, od: canopen.ObjectDictionary | None) -> None:
         self.od = od
         self.node = canopen.RemoteNode(node_id, od or canopen.ObjectDictionary())
-        self.node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+        self.node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S  # the boot's: a loaded PC may answer late, not wrongly
         self.node.sdo.MAX_RETRIES = 1  # canopen counts attempts: one, no retry
         network.add_node(self.node)
 
@@ -141,6 +140,14 @@ def _scan_node(network, nid: int, name: str, eds: Path, identity: Identity | Non
         return out
     out.nmt = nmt.get(nid)
     out.device_type = device_type if isinstance(device_type, int) else None
+    try:
+        _read_node(r, out, eds, identity, used, device_type)
+    except SdoCommunicationError as exc:  # it answered 0x1000, then went silent: say so, the scan goes on
+        out.problems.append(f"stopped answering SDO during the scan ({exc})")
+    return out
+
+
+def _read_node(r: _Reader, out: NodeScan, eds: Path, identity: Identity | None, used, device_type) -> None:
     for key, sub in (("vendor_id", 1), ("product_code", 2), ("revision", 3), ("serial", 4)):
         v = r.read(0x1018, sub)
         if isinstance(v, int):
@@ -168,7 +175,6 @@ def _scan_node(network, nid: int, name: str, eds: Path, identity: Identity | Non
             continue  # not in the file: the boot skips it (and warns); write-only: cannot be read back
         if r.read(index, sub) is None:  # any other abort (no data right now...) says the object exists
             out.problems.append(f"0x{index:04X}:{sub:02X} ({var.name}) is in {eds.name} but not on the device")
-    return out
 
 
 def scan_bus(cell: CellConfig, bus: can.BusABC, listen_s: float = 0.3, search: bool = True) -> ScanReport:
@@ -179,7 +185,7 @@ def scan_bus(cell: CellConfig, bus: can.BusABC, listen_s: float = 0.3, search: b
 
     def heard(can_id: int, data: bytearray, timestamp: float) -> None:
         if data:
-            nmt[can_id - 0x700] = NMT_NAMES.get(data[0] & 0x7F, f"0x{data[0] & 0x7F:02X}")
+            nmt[can_id - 0x700] = NMT_STATE_NAMES.get(data[0] & 0x7F, f"0x{data[0] & 0x7F:02X}")
 
     for nid in range(1, 128):
         network.subscribe(0x700 + nid, heard)

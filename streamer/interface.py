@@ -154,12 +154,20 @@ class FeedbackLike(Protocol):
 class Hardware(Protocol):
     """The drivers as the cycle needs them: ros2_control's hardware interface, in CANopen terms.
 
-    Lifecycle: ``boot`` configures every node (NMT, SDO configuration read back, PDO mapping) and starts the
-    cycle's traffic; ``enable``/``disable`` activate and deactivate the axes (CiA 402 operation enabled / switched
-    on); ``close`` releases the bus. Each cycle: ``read`` the feedback that arrived since the last SYNC, the job
-    updates, ``write`` the setpoints and the gun output, ``sync``. ``quick_stop`` and ``fault_reset`` are the
-    job's other requests.
+    Lifecycle (ros2_control's): ``configure`` boots every node (NMT reset, SDO configuration read back, PDO
+    mapping; the nodes stay pre-operational); ``activate`` starts them (NMT start) and the cycle's traffic;
+    ``deactivate`` ends it (NMT pre-operational); ``boot`` is configure and activate in one call. ``enable`` and
+    ``disable`` switch the axes' power stages (CiA 402 operation enabled / switched on); ``close`` deactivates
+    and releases the bus. Each cycle: ``read`` the feedback that arrived since the last SYNC, the job updates,
+    ``write`` the setpoints and the gun output, ``sync``. ``quick_stop`` and ``fault_reset`` are the job's other
+    requests.
     """
+
+    def configure(self, timeout_s: float = ...) -> Any: ...
+
+    def activate(self, timeout_s: float = ...) -> None: ...
+
+    def deactivate(self) -> None: ...
 
     def boot(self, timeout_s: float = ...) -> Any: ...
 

@@ -46,6 +46,46 @@ def test_boot_configures_ten_drives_and_the_gun_node(rig):
     assert (g.value(0x6206, 1), g.value(0x6207, 1)) == (1, 0)
 
 
+def test_the_lifecycle_configures_activates_and_deactivates(rig):
+    """configure: every node configured and pre-operational, the cycle refused; activate: operational, the
+    cycle runs and the axes enable; deactivate: the master puts every node back to pre-operational by NMT and
+    the cycle is refused again."""
+    nodes = list(rig.sim.nodes.values())
+    rig.sim.start()
+    try:
+        report = rig.drv.configure(timeout_s=5.0)
+    finally:
+        rig.sim.stop()
+    assert report.modes == {j.name: "csp" for j in rig.cell.joints}
+    assert {n.nmt for n in nodes} == {NMT_PRE_OPERATIONAL}
+    with pytest.raises(DriveFault, match=r"read\(\) before activate\(\)"):
+        rig.drv.read(0.0)
+    rig.sim.start()
+    try:
+        rig.drv.activate(timeout_s=5.0)
+    finally:
+        rig.sim.stop()
+    assert {n.nmt for n in nodes} == {NMT_OPERATIONAL}
+    assert rig.enable().enabled
+    rig.drv.disable()
+    rig.run(5)
+    rig.drv.deactivate()
+    rig.sim.step(rig.t)
+    assert {n.nmt for n in nodes} == {NMT_PRE_OPERATIONAL}
+    with pytest.raises(DriveFault, match=r"sync\(\) before activate\(\)"):
+        rig.drv.sync(rig.t)
+
+
+def test_the_drivers_have_every_method_of_the_hardware_protocol():
+    from ductpaint.drivers import Drivers
+    from ductpaint.streamer.interface import Hardware
+
+    wanted = {name for name in vars(Hardware) if not name.startswith("_")}
+    assert {"configure", "activate", "deactivate", "read", "write", "sync"} <= wanted
+    assert [name for name in sorted(wanted) if not callable(getattr(Drivers, name, None))
+            and not isinstance(getattr(Drivers, name, None), property)] == []
+
+
 def test_missing_nodes_are_named_after_the_timeout(make_rig):
     rig = make_rig()
     rig.sim.silence(4)

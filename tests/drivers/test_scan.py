@@ -75,6 +75,25 @@ def test_silent_and_unknown_nodes(cell, vcell):
     assert [n.node_id for n in report.nodes if not n.ok] == [4]
 
 
+def test_a_node_that_goes_silent_mid_scan_is_a_problem_not_a_traceback(cell, vcell, monkeypatch):
+    from ductpaint.drivers import scan
+
+    sims = []
+    real_read = scan._Reader.read
+
+    def read(self, index, sub=0, string=False):
+        if self.node.id == 5 and index == 0x1018 and sub == 2:
+            sims[0].silence(5)  # node 5 answered 0x1000 and 0x1018:01, and then nothing
+        return real_read(self, index, sub, string)
+
+    monkeypatch.setattr(scan._Reader, "read", read)
+    report = _scan(vcell(cell), prepare=sims.append)
+    (node5,) = [n for n in report.nodes if not n.ok]
+    assert node5.node_id == 5 and node5.identity == {"vendor_id": 0xDC7}
+    assert len(node5.problems) == 1 and node5.problems[0].startswith("stopped answering SDO during the scan")
+    assert report.nodes[5].ok and report.nodes[-1].name == "gun"  # the scan went on to the next nodes
+
+
 @pytest.mark.parametrize("stored", [100])
 def test_heartbeats_give_the_nmt_state(cell, vcell, stored):
     c = vcell(cell)
