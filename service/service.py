@@ -48,6 +48,7 @@ from ductpaint.plans.planfile import MANIFEST, load_plan
 from ductpaint.service.runrecord import JOURNAL, RunRecord, read_journal
 from ductpaint.service.sdnotify import Notifier, Watchdog, watchdog_interval_s
 from ductpaint.service.supervisor import Problem, Supervisor
+from ductpaint.streamer.cycle import cycle_figures
 from ductpaint.streamer.errors import StreamerError
 from ductpaint.streamer.prepared import prepare_plan
 from ductpaint.streamer.snapshot import Sample
@@ -214,25 +215,19 @@ class JobRecords:
             return
         self.streamer.io.record = None
         self.current = None
-        s = self.streamer
-        summary["cycle"] = s.cycle.stats.figures()
+        stats = self.streamer.cycle.stats
+        summary["cycle"] = cycle_figures(stats.period_s, stats.window())
         summary["run_dir"] = str(rec.folder)
-        self._save_cycles(rec.folder)
+        w = stats.window(getattr(self, "_t_start_cycle", 0))  # this job's cycles (a copy: the cycle goes on)
+        if len(w["compute_s"]):
+            np.savez(rec.folder / "cycles.npz", compute_s=w["compute_s"], late_s=w["late_s"],
+                     period_s=np.array(stats.period_s))
         if abandon:
             summary["interrupted"] = True
             rec.abandon(summary)
         else:
             rec.close(summary)
         self.closed.append(rec.folder)
-
-    def _save_cycles(self, folder: Path) -> None:
-        st = self.streamer.cycle.stats
-        n = min(st.cycles - getattr(self, "_t_start_cycle", 0), st.cycles, len(st.compute_s))
-        if n <= 0:
-            return
-        idx = (np.arange(st.cycles - n, st.cycles)) % len(st.compute_s)
-        np.savez(folder / "cycles.npz", compute_s=st.compute_s[idx], late_s=st.late_s[idx],
-                 period_s=np.array(st.period_s))
 
     def close(self, job_state: str) -> None:
         """At exit: a job that is not done stays resumable (no end record)."""

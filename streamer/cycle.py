@@ -41,10 +41,15 @@ SNAPSHOT_PERIOD_S = 0.04  # 25 Hz state
 TRACE_PERIOD_S = 0.2  # the run record's decimated state trace
 OVERRUN_LIMIT = 5
 STATS_WINDOW = 1 << 16
+STATS_GUARD = 1 << 10  # rows a reader leaves out: 4 s of cycles at 4 ms, far longer than its copy takes
 
 
 @dataclass
 class CycleStats:
+    """The cycle's timing figures: rings written by the cycle alone (single writer). Another thread reads them
+    only through :meth:`window`, which copies the rows up to the count it read first and leaves out the
+    oldest ``STATS_GUARD`` rows of the ring, the ones the cycle could overwrite during the copy."""
+
     period_s: float
     cycles: int = 0
     overruns: int = 0
@@ -62,16 +67,16 @@ class CycleStats:
         self.update_s[i] = update
         self.cycles += 1
 
-    def figures(self) -> dict[str, Any]:
-        n = min(self.cycles, STATS_WINDOW)
-        c, w, u = self.compute_s[:n], self.late_s[:n], self.update_s[:n]
-        def pct(a: np.ndarray, p: float) -> float:
-            return float(np.percentile(a, p) * 1e3) if n else 0.0
-        return {"period_ms": self.period_s * 1e3, "cycles": self.cycles, "overruns": self.overruns,
-                "worst_overrun_streak": self.worst_streak,
-                "compute_ms": {"p50": pct(c, 50), "p99": pct(c, 99), "max": float(c.max() * 1e3) if n else 0.0},
-                "lateness_ms": {"p50": pct(w, 50), "p99": pct(w, 99), "max": float(w.max() * 1e3) if n else 0.0},
-                "update_ms": {"p50": pct(u, 50), "p99": pct(u, 99), "max": float(u.max() * 1e3) if n else 0.0}}
+    def window(self, since: int = 0) -> dict[str, Any]:
+        """Copies of the timed rows from cycle ``since`` on (at most the ring less its guard), with the counts."""
+        end, overruns, worst = self.cycles, self.overruns, self.worst_streak  # the count first, then the rows
+        n = max(0, min(end - since, STATS_WINDOW - STATS_GUARD))
+        idx = np.arange(end - n, end) % STATS_WINDOW
+        return {"cycles": end, "overruns": overruns, "worst_streak": worst, "compute_s": self.compute_s[idx],
+                "late_s": self.late_s[idx], "update_s": self.update_s[idx]}
+
+    def figures(self, since: int = 0) -> dict[str, Any]:
+        return cycle_figures(self.period_s, self.window(since))
 
     def brief(self) -> tuple[int, int, float, float]:
         """The last cycle's figures for the 25 Hz snapshot, raw (see :func:`snapshot_dict`)."""
@@ -79,6 +84,18 @@ class CycleStats:
             return 0, self.overruns, 0.0, 0.0
         i = (self.cycles - 1) % STATS_WINDOW
         return self.cycles, self.overruns, float(self.compute_s[i]), float(self.late_s[i])
+
+
+def cycle_figures(period_s: float, w: dict[str, Any]) -> dict[str, Any]:
+    """The summary's cycle figures (ms) from a :meth:`CycleStats.window`."""
+    def stat(a: np.ndarray) -> dict[str, float]:
+        if not len(a):
+            return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+        p50, p99 = np.percentile(a, [50, 99]) * 1e3
+        return {"p50": float(p50), "p99": float(p99), "max": float(a.max() * 1e3)}
+    return {"period_ms": period_s * 1e3, "cycles": w["cycles"], "overruns": w["overruns"],
+            "worst_overrun_streak": w["worst_streak"], "compute_ms": stat(w["compute_s"]),
+            "lateness_ms": stat(w["late_s"]), "update_ms": stat(w["update_s"])}
 
 
 def snapshot_dict(sample: tuple[Any, ...]) -> dict[str, Any]:

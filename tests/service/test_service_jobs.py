@@ -71,6 +71,12 @@ def test_a_short_job_end_to_end(svc):
     assert journal[-1]["kind"] == "end" and journal[-1]["state"] == "done"
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["rings_painted"] == 3 and summary["state"] == "done"
+    # the job's own cycle times (the cycle goes on after the job; the record holds a copy of the job's rows)
+    import numpy as np
+
+    with np.load(folder / "cycles.npz") as z:
+        n = len(z["compute_s"])
+        assert 0 < n < summary["cycle"]["cycles"] and (z["compute_s"] > 0).all() and float(z["period_s"]) > 0
     # systemd saw the job states and the watchdog while the cycle ran
     watch.wait(lambda w: any(s.startswith("done") for s in notify.fields("STATUS")), 5, "STATUS=done")
     assert any(s.startswith("running, plan short") for s in notify.fields("STATUS"))
