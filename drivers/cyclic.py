@@ -62,7 +62,7 @@ class Cyclic:
     def read(self, now_s: float) -> Feedback:
         """Take in every frame that arrived since the last call; advance each axis' state machine one step."""
         if not self._booted:
-            raise DriveFault("read() before activate(): configure and activate the drives first (boot)")
+            raise DriveFault("read() before boot: configure and activate the drives first")
         if self._last_now is None or now_s < self._last_now:
             self._rebase(now_s)
         self._last_now = now_s
@@ -183,7 +183,7 @@ class Cyclic:
         """Setpoints for the next SYNC (SI): pack and send the RPDOs. Axes not yet in operation enabled get
         their actual position as target. Raises DriveFault (and sends nothing) for a bad setpoint."""
         if not self._booted:
-            raise DriveFault("write() before activate(): configure and activate the drives first (boot)")
+            raise DriveFault("write() before boot: configure and activate the drives first")
         q = np.asarray(positions, dtype=float)
         if q.shape != (self._n,):
             raise DriveFault(f"write(): {q.shape} positions for {self._n} joints ({', '.join(self._names)})")
@@ -234,7 +234,7 @@ class Cyclic:
         """Send the SYNC (the RPDOs take effect on it) and the master heartbeat when due. Call it every cycle:
         if the loop stops, both stop, and the nodes' heartbeat consumers stop the axes and close the gun."""
         if not self._booted:
-            raise DriveFault("sync() before activate(): configure and activate the drives first (boot)")
+            raise DriveFault("sync() before boot: configure and activate the drives first")
         if not self._wrote:
             # nothing written this cycle (the write failed): hold the last setpoints, keep the state machines
             # going, close the gun (no paint without a setpoint the streamer stands behind)

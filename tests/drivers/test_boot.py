@@ -58,7 +58,7 @@ def test_the_lifecycle_configures_activates_and_deactivates(rig):
         rig.sim.stop()
     assert report.modes == {j.name: "csp" for j in rig.cell.joints}
     assert {n.nmt for n in nodes} == {NMT_PRE_OPERATIONAL}
-    with pytest.raises(DriveFault, match=r"read\(\) before activate\(\)"):
+    with pytest.raises(DriveFault, match=r"read\(\) before boot"):
         rig.drv.read(0.0)
     rig.sim.start()
     try:
@@ -72,7 +72,7 @@ def test_the_lifecycle_configures_activates_and_deactivates(rig):
     rig.drv.deactivate()
     rig.sim.step(rig.t)
     assert {n.nmt for n in nodes} == {NMT_PRE_OPERATIONAL}
-    with pytest.raises(DriveFault, match=r"sync\(\) before activate\(\)"):
+    with pytest.raises(DriveFault, match=r"sync\(\) before boot"):
         rig.drv.sync(rig.t)
 
 

@@ -31,9 +31,9 @@ def test_can_log_of_boot_and_cycles_parses_and_counts(cell, tmp_path, attempt):
             drv.write(q, False, 0.0)
             drv.sync(t)
             sim.step(t)
-        counters = dict(drv.counters)
     finally:
         rig.close()
+    counters = dict(drv.counters)  # after close: its NMT pre-operational is logged and counted too
     text = log.read_text(encoding="ascii")  # garbage bytes would not even decode
     lines = text.splitlines()
     bad = [(i + 1, ln) for i, ln in enumerate(lines) if not _LINE.match(ln)]
@@ -45,6 +45,8 @@ def test_can_log_of_boot_and_cycles_parses_and_counts(cell, tmp_path, attempt):
     assert sum(m.is_rx for m in msgs) == counters["frames_rx"]
     ids = [m.arbitration_id for m in msgs]
     assert ids.count(0x080) == CYCLES  # every SYNC of the cycles
+    last_tx = [m for m in msgs if not m.is_rx][-1]
+    assert (last_tx.arbitration_id, bytes(last_tx.data)) == (0x000, b"\x80\x00")  # close: every node pre-op
     assert any(0x600 <= i <= 0x67F for i in ids) and any(0x580 <= i <= 0x5FF for i in ids)  # boot's SDO
     assert np.all(np.diff([m.timestamp for m in msgs]) > -1.0)  # times in order (threads may swap by µs)
 
