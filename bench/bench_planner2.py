@@ -25,7 +25,8 @@ from ductpaint.cell import load_cell  # noqa: E402
 from ductpaint.plans.duct import load_duct  # noqa: E402
 from ductpaint.plans.errors import PlanError  # noqa: E402
 from ductpaint.plans.ik import IKSettings  # noqa: E402
-from ductpaint.plans.jointplan import JointPlanSettings, _Planner, plan_joints  # noqa: E402
+from ductpaint.plans.jointplan import plan_joints  # noqa: E402
+from ductpaint.plans.jointsolve import JointPlanSettings, Planner  # noqa: E402
 from ductpaint.plans.planfile import load_plan  # noqa: E402
 from ductpaint.plans.planwrite import save_plan  # noqa: E402
 from ductpaint.plans.process import load_process  # noqa: E402
@@ -37,11 +38,12 @@ def _compare(tp, duct, cell, rings: int) -> dict:
     out = {}
     for mode in ("intertwining", "posture", "none"):
         st = JointPlanSettings(ik=IKSettings(mode=mode), check_clearance=False)
-        pl = _Planner(tp, duct, cell, math.degrees(tp.process.hose_limit_rad), st, None)
+        pl = Planner(tp, duct, cell, math.degrees(tp.process.hose_limit_rad), st, None)
         from ductpaint.plans.clearance import Clearance
-        from ductpaint.plans.jointplan import _blocks, _seed
+        from ductpaint.plans.jointsolve import seed
+        from ductpaint.plans.ringpath import ring_blocks
 
-        blocks = _blocks(tp, st.runup_deg)
+        blocks = ring_blocks(tp, st.runup_deg)
         keep = []
         n_ring = 0
         for b in blocks:
@@ -50,7 +52,7 @@ def _compare(tp, duct, cell, rings: int) -> dict:
                 n_ring += 1
                 if n_ring >= rings:
                     break
-        q = _seed(pl.robot, float(tp.roll[0]))
+        q = seed(pl.robot, float(tp.roll[0]))
         first = keep[0].path.target(0)
         q = pl.ik.reach(q, first)
         q = pl.ik.relax(q, first, iters=st.relax_steps)

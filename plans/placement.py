@@ -26,7 +26,9 @@ import numpy as np
 
 from ductpaint.plans.clearance import Clearance
 from ductpaint.plans.errors import PlanError
-from ductpaint.plans.jointplan import JointPlanSettings, _blocks, _Planner, _seed, plan_joints
+from ductpaint.plans.jointplan import plan_joints
+from ductpaint.plans.jointsolve import JointPlanSettings, Planner, seed
+from ductpaint.plans.ringpath import ring_blocks
 
 MARGIN_WEIGHT = 0.1  # metres of clearance worth the whole limit margin (score = clearance + this × margin)
 
@@ -73,11 +75,11 @@ def score(tp, duct, cell, process, placement: Placement, settings: JointPlanSett
     st = placement.apply(settings or JointPlanSettings())
     st = dataclasses.replace(st, check_clearance=False, workers=0)
     hose = math.degrees(getattr(process, "hose_limit_rad", tp.process.hose_limit_rad))
-    pl = _Planner(tp, duct, cell, hose, st, None)
+    pl = Planner(tp, duct, cell, hose, st, None)
     robot = pl.robot
     clearance = Clearance(robot, duct, pl.centreline)
-    blocks = _blocks(tp, st.runup_deg)
-    q = _seed(robot, float(tp.roll[0]))
+    blocks = ring_blocks(tp, st.runup_deg)
+    q = seed(robot, float(tp.roll[0]))
     first = blocks[0].path.target(0)
     q = pl.ik.relax(pl.ik.reach(q, first), first, iters=st.relax_steps)
     least, margin, err = math.inf, 1.0, 0.0
