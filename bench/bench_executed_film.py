@@ -24,8 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ductpaint.cli import main as ductpaint  # noqa: E402
-from ductpaint.cli.report import load_record, make_report  # noqa: E402
+from ductpaint.cli.report import make_report  # noqa: E402
 from ductpaint.plans.coating import deviation_text  # noqa: E402
+from ductpaint.service.recordread import load_record  # noqa: E402
 
 
 def main() -> int:

@@ -36,11 +36,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ductpaint.cli import main as ductpaint  # noqa: E402
-from ductpaint.cli.report import _valve_record, executed_poses, load_record, spray_record  # noqa: E402
+from ductpaint.cli.report import spray_record  # noqa: E402
 from ductpaint.plans import coating, planfilm, spray3d  # noqa: E402
 from ductpaint.plans.coating import SprayRecord, region_masks  # noqa: E402
 from ductpaint.plans.planfile import load_plan  # noqa: E402
 from ductpaint.plans.provenance import rebuild  # noqa: E402
+from ductpaint.service.recordread import executed_poses, load_record, valve_record  # noqa: E402
 
 CELL = ROOT / "config" / "cell.yaml"
 PROCESS = ROOT / "config" / "process.yaml"
@@ -102,7 +103,7 @@ def full_rate_record(rec, robot) -> SprayRecord:
     """The 1-D model's input from the joint log: FK of every cycle's actual positions, the valve per cycle."""
     rows, meta = rec["joint_log"]
     q = np.where(np.isfinite(rows["q_act"]), rows["q_act"], rows["q_cmd"]).astype(float)
-    valve, _ = _valve_record(rec)
+    valve, _ = valve_record(rec)
     dt = float(meta["period_s"])
     flux, on_s = spray3d.gun_share(rows["t"], dt, valve)
     origin, rot = spray3d.nozzle_frames(robot, q)

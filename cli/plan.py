@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ductpaint.cell import load_cell
 from ductpaint.cli import COMMANDS, UsageError, emit_json
-from ductpaint.plans import coating, interlacing, provenance
+from ductpaint.plans import coating, coatingplot, interlacing, provenance
 from ductpaint.plans.duct import load_duct
 from ductpaint.plans.flux_follow import plan_tasks_followed
 from ductpaint.plans.process import check_against_cell, load_process
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         plan_made_by = provenance.made_by(duct, process, tasks, cell_path=args.cell)
         out.mkdir(parents=True, exist_ok=True)
         save_tasks(tasks, out / "tasks", made_by)
-        coating.figure(coat, out / "coating.png", f"{duct.name}, {process.ring_method}")
+        coatingplot.figure(coat, out / "coating.png", f"{duct.name}, {process.ring_method}")
         interlacing.figure(out / "interlacing.png", chosen=(tasks.c, tasks.d))
         plan = None
         if not args.tasks_only:

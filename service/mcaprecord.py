@@ -48,6 +48,7 @@ import can
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import Writer
 
+from ductpaint.service.recordread import NotARunRecord
 from ductpaint.service.runrecord import JOURNAL, read_journal
 from ductpaint.streamer.cycle import TRACE_PERIOD_S
 
@@ -56,10 +57,6 @@ TOPICS = ("/ductpaint/state", "/ductpaint/events", "/ductpaint/joints", "/ductpa
 BOUND = 1e7  # no time (s) or position (m | rad) in a record is this large: damage, not data (as the report)
 EPOCH_MAX_S = 1e10  # seconds since the epoch (year 2286; MCAP's unsigned 64-bit ns end in 2554): later is damage
 _NS = 1_000_000_000
-
-
-class NotARunRecord(ValueError):
-    """The folder is not a run record (no such folder, or no state.jsonl and events.jsonl in it)."""
 
 
 def _num(v: Any) -> bool:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ductpaint.plans import coating, interlacing
+from ductpaint.plans import coating, coatingplot, interlacing
 from ductpaint.plans.deposition import h
 from ductpaint.plans.duct import load_duct
 from ductpaint.plans.errors import PlanError
@@ -132,7 +132,7 @@ def test_the_alternatives_are_worse(reference):
 
 
 def test_coating_map_is_written(reference, tmp_path):
-    p = coating.figure(reference["chosen"], tmp_path / "coat.png", "test")
+    p = coatingplot.figure(reference["chosen"], tmp_path / "coat.png", "test")
     assert p.stat().st_size > 10_000
 
 

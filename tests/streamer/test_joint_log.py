@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ductpaint.cli.report import executed_poses, load_record
 from ductpaint.plans.robot import load_robot
+from ductpaint.service.recordread import executed_poses, load_record
 from ductpaint.service.runrecord import read_joint_log
 from ductpaint.streamer.mailbox import Tape
 from tests.streamer.test_frames import run_scripted
