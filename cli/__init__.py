@@ -36,6 +36,7 @@ COMMANDS = {
     "credentials": "write the Zenoh user dictionary and access-control configuration",
     "bus": "commissioning: scan the CAN bus",
     "sdo": "commissioning: read or write one object of a node by SDO",
+    "view": "a 3-D look at a plan in the browser: duct, film, arm, nozzle path, time slider",
 }
 
 # exit statuses: 1 a reply that refuses (cmd), a mismatch (bus scan), an SDO abort; 2 bad input; 3 no reply
