@@ -17,6 +17,7 @@ JavaScript, meshcat's wire format); there is no ZeroMQ socket at all.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import html
 import math
 import sys
@@ -92,12 +93,24 @@ def film_colours(film: np.ndarray, span: float = FILM_SPAN) -> np.ndarray:
     return colormaps["RdBu_r"](x)[..., :3]
 
 
-def wall_film(coating, s: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """The film (film/design) of ``coating`` at wall coordinates (s [m], θ [rad]): the nearest grid cell."""
+def wall_film(coating, k: int, m: int) -> np.ndarray:
+    """The film (film/design) of ``coating`` at the vertices of ``Duct.mesh``: k stations evenly from s = 0 to
+    the duct's end, m angles evenly from θ = 0, each the mean over the grid cells nearest to it (a vertex stands
+    for a 1 cm band: the mean, not one 2 mm cell, so that the ripple under the mesh's spacing does not alias)."""
     g = coating.grid
-    i = np.clip(np.rint((s - g.s[0]) / g.ds).astype(int), 0, g.s.size - 1)
-    j = np.rint(np.mod(theta, 2 * math.pi) / g.dtheta).astype(int) % g.theta.size
-    return coating.film[i, j]
+    f = coating.film
+    # rows: each station takes the grid rows halfway to its neighbours
+    edges = np.linspace(g.s[0], g.s[-1], 2 * k - 1)[1::2]
+    cut = np.concatenate([[0], np.searchsorted(g.s, edges), [g.s.size]])
+    cs = np.concatenate([np.zeros((1, f.shape[1])), np.cumsum(f, axis=0)])
+    rows = (cs[cut[1:]] - cs[cut[:-1]]) / np.maximum(cut[1:] - cut[:-1], 1)[:, None]
+    # columns, periodic: angle j takes the columns within half a mesh step of it
+    nt = g.theta.size
+    centre = np.rint(np.arange(m) * nt / m).astype(int)
+    half = max(0, int(nt / m) // 2)
+    cc = np.concatenate([np.zeros((k, 1)), np.cumsum(np.concatenate([rows, rows, rows], axis=1), axis=1)], axis=1)
+    lo, hi = centre + nt - half, centre + nt + half + 1
+    return (cc[:, hi] - cc[:, lo]) / (hi - lo)
 
 
 def key_times(duration_s: float) -> np.ndarray:
@@ -134,9 +147,7 @@ def build_scene(plan, duct, process, robot, design_m: float, notes: list[str]) -
     coating = predicted_film(plan, duct, process, robot, design_m)
     k = max(2, math.ceil(duct.length_m / WALL_DS_M) + 1)
     verts, tris = duct.mesh(ds_m=duct.length_m / (k - 1), m=WALL_AROUND)
-    s = np.repeat(np.linspace(0.0, duct.length_m, k), WALL_AROUND)
-    theta = np.tile(np.linspace(0.0, 2 * math.pi, WALL_AROUND, endpoint=False), k)
-    colours = film_colours(wall_film(coating, s, theta))
+    colours = film_colours(wall_film(coating, k, WALL_AROUND).reshape(-1))
     # front faces only: the mesh's faces look into the duct, so from outside the near wall is not drawn and
     # the arm shows against the inside of the far wall (a cut-away for free)
     root["wall"].set_object(mg.TriangularMeshGeometry(verts, tris, colours),
@@ -277,7 +288,12 @@ def make_app(served: Served):
             for cmd in served.scene.commands:  # the whole scene, in order; nothing changes after
                 self.write_message(cmd, binary=True)
 
+    class NoIcon(tornado.web.RequestHandler):
+        def get(self) -> None:  # the browser asks for one; a 404 would be logged on stderr every time
+            self.set_status(204)
+
     return tornado.web.Application([
+        (r"/favicon.ico", NoIcon),
         (r"/static/", Page),
         (r"/static/(main\.min\.js)", tornado.web.StaticFileHandler, {"path": VIEWER_ROOT}),
         (r"/", Socket),
@@ -285,23 +301,28 @@ def make_app(served: Served):
 
 
 def listen(app, port: int) -> int:
-    """Bind ``app`` to 127.0.0.1:``port`` (0: a free one); the port it got. A port in use is bad input."""
+    """Bind ``app`` to 127.0.0.1:``port`` (0: a free one) on the running event loop; the port it got. A port
+    that cannot be had (in use, not allowed) is bad input."""
     import errno
 
     import tornado.httpserver
+
+    from ductpaint.cell.yamlread import os_reason
 
     server = tornado.httpserver.HTTPServer(app)
     try:
         server.listen(port, address=HOST)
     except OSError as exc:
-        if exc.errno == errno.EADDRINUSE:
-            raise UsageError(f"--port {port}: {HOST}:{port} is in use (another ductpaint view?): choose another "
-                             "port") from None
-        if exc.errno == errno.EACCES:
-            raise UsageError(f"--port {port}: not allowed to listen on {HOST}:{port}: choose a port above 1023") \
-                from None
-        raise
+        why = "is in use (another ductpaint view?)" if exc.errno == errno.EADDRINUSE else f"refused: {os_reason(exc)}"
+        raise UsageError(f"--port {port}: {HOST}:{port} {why}: choose another port") from None
     return next(iter(server._sockets.values())).getsockname()[1]
+
+
+async def _serve(served: Served, port: int, build) -> None:
+    port = listen(make_app(served), port)  # before the scene is built: a port in use is refused at once
+    served.scene = build()  # nothing is served before it is done: this holds the loop
+    print(f"ductpaint view: {served.title} at http://{HOST}:{port}/static/ (Ctrl-C to stop)", flush=True)
+    await asyncio.Event().wait()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -314,17 +335,11 @@ def run(args: argparse.Namespace) -> int:
         duct, process, robot, design_m, notes = rebuild(plan.made_by or {})
     except PlanError as exc:
         raise PlanError(f"{args.plan}: cannot show it: {exc}") from None
-    import tornado.ioloop
-
     served = Served()
     served.title = plan.name
-    port = listen(make_app(served), args.port)  # before the scene is built: a port in use is refused at once
-    served.scene = build_scene(plan, duct, process, robot, design_m, notes)
-    url = f"http://{HOST}:{port}/static/"
-    print(f"ductpaint view: {plan.name} at {url} (Ctrl-C to stop)", flush=True)
     try:
-        tornado.ioloop.IOLoop.current().start()
-    except KeyboardInterrupt:
+        asyncio.run(_serve(served, args.port, lambda: build_scene(plan, duct, process, robot, design_m, notes)))
+    except KeyboardInterrupt:  # the way to stop it
         print("ductpaint view: stopped", file=sys.stderr)
     return 0
 

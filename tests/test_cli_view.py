@@ -297,10 +297,39 @@ def _listening(port: int) -> set[str]:
     return out
 
 
-def test_the_view_listens_on_loopback_only(tiny_plan):
+def test_the_view_listens_on_loopback_only_and_stops_on_ctrl_c(tiny_plan):
+    import signal
+
     view = View(tiny_plan, "--port", "0")
     try:
         port = int(view.url().rsplit(":", 1)[1].split("/")[0])
-        assert _listening(port) == {"127.0.0.1"}
+        assert _listening(port) == {"127.0.0.1"}  # meshcat's own server would add 0.0.0.0 and ::
+        view.proc.send_signal(signal.SIGINT)
+        assert view.proc.wait(timeout=WAIT_S) == 0
+        assert view.proc.stderr.read() == "ductpaint view: stopped\n"
+        assert _listening(port) == set()
     finally:
         view.close()
+
+
+def test_the_wall_takes_the_film_averaged_over_each_vertex_band():
+    from ductpaint.cli.view import film_colours, wall_film
+    from ductpaint.plans.coating import Coating, WallGrid
+    from tests.plans.p1_ducts import straight
+
+    duct = straight(0.3, 0.35)
+    grid = WallGrid.for_duct(duct, 0.002)
+    s, th = grid.s[:, None], grid.theta[None, :]
+    smooth = 1.0 + 0.05 * np.sin(2 * np.pi * s / duct.length_m) * np.cos(th)
+    stripes = np.where(np.arange(grid.s.size) % 2 == 0, 1.08, 0.92)[:, None]  # a 4 mm ripple: under the mesh
+    k, m = 36, 256
+    got = wall_film(Coating(grid, smooth * stripes * 1e-5, 1e-5), k, m)
+    sv = np.linspace(0.0, duct.length_m, k)[:, None]
+    tv = np.linspace(0.0, 2 * np.pi, m, endpoint=False)[None, :]
+    want = 1.0 + 0.05 * np.sin(2 * np.pi * sv / duct.length_m) * np.cos(tv)
+    assert got.shape == (k, m)
+    # the ripple averaged out to what an odd count of 2 mm rows in a 1 cm band leaves (0.08 / 5; one cell
+    # would give 0.08), the smooth film kept
+    assert np.abs(got[1:-1] - want[1:-1]).max() < 0.02
+    rgb = film_colours(np.array([0.9, 1.0, 1.1]))
+    assert rgb[0, 2] > rgb[0, 0] and rgb[2, 0] > rgb[2, 2] and rgb[1].min() > 0.9  # blue thin, white, red thick
