@@ -18,8 +18,11 @@ import threading
 import time
 from pathlib import Path
 
+import umsgpack
+
 from ductpaint.cli.view import Served, build_scene, listen, make_app
 from ductpaint.plans.planfile import load_plan
+from ductpaint.plans.planfilm import predicted_film
 from ductpaint.plans.provenance import rebuild
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,10 +63,19 @@ def main() -> int:
     t0, c0 = time.perf_counter(), time.process_time()
     scene = build_scene(plan, duct, process, robot, design_m, notes)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    c1 = time.process_time()
+    predicted_film(plan, duct, process, robot, design_m)  # the film alone, again: its share of the build
+    film_cpu = time.process_time() - c1
     sizes = sorted((len(c) for c in scene.commands), reverse=True)
+    kinds: dict[str, int] = {}
+    for c in scene.commands:
+        cmd = umsgpack.unpackb(c)
+        kind = "animation" if cmd["type"] == "set_animation" else "wall" if cmd["path"].endswith("/wall") else "rest"
+        kinds[kind] = kinds.get(kind, 0) + len(c)
     row = {"plan": plan.name, "plan_s": round(plan.duration_s, 1), "keys": int(scene.key_times.size),
-           "build_s": round(wall, 2), "build_cpu_s": round(cpu, 2), "commands": len(sizes),
-           "scene_mb": round(sum(sizes) / 1e6, 2), "largest_command_mb": round(sizes[0] / 1e6, 2)}
+           "build_s": round(wall, 2), "build_cpu_s": round(cpu, 2), "film_cpu_s": round(film_cpu, 2),
+           "commands": len(sizes), "scene_mb": round(sum(sizes) / 1e6, 2),
+           **{f"{k}_mb": round(v / 1e6, 2) for k, v in sorted(kinds.items())}}
     if CHROMEDRIVER.exists():
         import asyncio
 
@@ -91,8 +103,9 @@ def main() -> int:
         print(json.dumps(row))
     else:
         print(f"{row['plan']} ({row['plan_s']} s, {row['keys']} keys): scene built in {row['build_s']} s wall, "
-              f"{row['build_cpu_s']} s CPU; {row['commands']} commands, {row['scene_mb']} MB (largest "
-              f"{row['largest_command_mb']} MB: the animation)"
+              f"{row['build_cpu_s']} s CPU (the film {row['film_cpu_s']} s of it); {row['commands']} commands, "
+              f"{row['scene_mb']} MB (animation {row['animation_mb']}, wall {row['wall_mb']}, the rest "
+              f"{row['rest_mb']})"
               + (f"; headless chromium has it all {row['browser_load_s']} s after loading the page"
                  if "browser_load_s" in row else "; no chromedriver: browser load not measured"))
     return 0
