@@ -102,8 +102,10 @@ def wall_film(coating, k: int, m: int) -> np.ndarray:
     # rows: each station takes the grid rows halfway to its neighbours
     edges = np.linspace(g.s[0], g.s[-1], 2 * k - 1)[1::2]
     cut = np.concatenate([[0], np.searchsorted(g.s, edges), [g.s.size]])
+    lo = np.minimum(cut[:-1], g.s.size - 1)
+    hi = np.maximum(cut[1:], lo + 1)  # a band narrower than a grid row takes the row it falls in
     cs = np.concatenate([np.zeros((1, f.shape[1])), np.cumsum(f, axis=0)])
-    rows = (cs[cut[1:]] - cs[cut[:-1]]) / np.maximum(cut[1:] - cut[:-1], 1)[:, None]
+    rows = (cs[hi] - cs[lo]) / (hi - lo)[:, None]
     # columns, periodic: angle j takes the columns within half a mesh step of it
     nt = g.theta.size
     centre = np.rint(np.arange(m) * nt / m).astype(int)

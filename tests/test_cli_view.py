@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from tests.plans.p1_ducts import straight_doc
 
@@ -167,6 +169,7 @@ def _fk(plan_dir: Path, t: float) -> dict[str, np.ndarray]:
     return {g.name: vdata.oMg[i].homogeneous for i, g in enumerate(visual.geometryObjects)}
 
 
+@pytest.mark.slow  # a browser and a page of the tiny plan: about 25 s (the plan's fixture is shared)
 @needs_browser
 def test_the_view_shows_duct_film_and_arm_and_the_slider_moves_the_arm(tiny_plan, browser, tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
@@ -333,3 +336,26 @@ def test_the_wall_takes_the_film_averaged_over_each_vertex_band():
     assert np.abs(got[1:-1] - want[1:-1]).max() < 0.02
     rgb = film_colours(np.array([0.9, 1.0, 1.1]))
     assert rgb[0, 2] > rgb[0, 0] and rgb[2, 0] > rgb[2, 2] and rgb[1].min() > 0.9  # blue thin, white, red thick
+
+
+@pytest.fixture(scope="module")
+def tiny_grid():
+    from ductpaint.plans.coating import WallGrid
+    from tests.plans.p1_ducts import straight
+
+    return WallGrid.for_duct(straight(0.3, 0.35), 0.002)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(k=st.integers(2, 400), m=st.integers(8, 2000),  # also finer than the 2 mm grid
+       seed=st.integers(0, 2**32 - 1))
+def test_every_vertex_takes_a_mean_of_the_film_near_it(tiny_grid, k, m, seed):
+    from ductpaint.cli.view import wall_film
+    from ductpaint.plans.coating import Coating
+
+    film = np.random.default_rng(seed).uniform(0.5, 1.5, (tiny_grid.s.size, tiny_grid.theta.size))
+    got = wall_film(Coating(tiny_grid, film, 1.0), k, m)
+    assert got.shape == (k, m) and np.isfinite(got).all()
+    assert film.min() - 1e-9 <= got.min() and got.max() <= film.max() + 1e-9  # (cumulative sums round)
+    flat = wall_film(Coating(tiny_grid, np.full_like(film, 0.7), 1.0), k, m)
+    assert np.allclose(flat, 0.7)

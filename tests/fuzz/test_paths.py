@@ -31,6 +31,7 @@ COMMANDS = [
     ("run --cell", ["run", "--cell", "{}", "--sim"]),
     ("cmd --credentials", ["cmd", "status", "--cell", CELL, "--credentials", "{}"]),
     ("cmd --cell", ["cmd", "status", "--cell", "{}"]),
+    ("view PLAN", ["view", "{}", "--port", "0"]),
 ]
 
 
