@@ -37,6 +37,7 @@ WALL_DS_M = 0.01  # the wall mesh: a station every 1 cm, 256 vertices around
 WALL_AROUND = 256
 ROOT = "ductpaint"  # the scene's folder under meshcat's root: /meshcat/ductpaint/{wall,arm,path,path_done}
 ARM = f"{ROOT}/arm"
+GUN_LINK = "gun"  # the URDF's link of the spray gun
 GUN_ON_RGB = (0.95, 0.35, 0.05)
 GUN_OFF_RGB = (0.55, 0.55, 0.6)
 
@@ -69,7 +70,6 @@ class Scene:
     commands: tuple[bytes, ...]
     caption: str
     key_times: np.ndarray  # animation key times [s]
-    visuals: tuple[str, ...]  # the arm's meshcat node paths, under /meshcat
 
 
 class _Recorder:
@@ -160,9 +160,9 @@ def build_scene(plan, duct, process, robot, design_m: float, notes: list[str]) -
     viz = MeshcatVisualizer(robot.model, None, visual)
     viz.initViewer(viewer=vis)
     viz.loadViewerModel(rootNodeName=ARM, visual_color=[0.78, 0.79, 0.82, 1.0])
-    for name in ("gun_body_0", "gun_head_0"):
-        if visual.existGeometryName(name):
-            vis[f"{ARM}/visuals/{name}"].set_property("color", [0.95, 0.55, 0.1, 1.0])
+    for g in visual.geometryObjects:  # the gun in orange: where the paint comes from
+        if robot.model.frames[g.parentFrame].name == GUN_LINK:
+            vis[viz.getViewerNodeName(g, pin.GeometryType.VISUAL)].set_property("color", [0.95, 0.55, 0.1, 1.0])
     traj = plan.trajectory()
     ts = key_times(plan.duration_s)
     qs = traj.sample_many(ts)[0]
@@ -227,7 +227,7 @@ def build_scene(plan, duct, process, robot, design_m: float, notes: list[str]) -
                f"{dev}. Blue {1 - FILM_SPAN:.2f}, white 1.00, red {1 + FILM_SPAN:.2f} of the design film "
                f"{design_m * 1e6:.1f} µm. Nozzle path: orange gun on, grey off. Time: Open Controls → Animations"
                + "".join(f". Note: {n}" for n in notes))
-    return Scene(tuple(rec.commands), caption, ts, tuple(f"/meshcat/{p}" for p in paths))
+    return Scene(tuple(rec.commands), caption, ts)
 
 
 def _translation(p: np.ndarray) -> np.ndarray:
