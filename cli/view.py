@@ -212,7 +212,7 @@ def build_scene(plan, duct, process, robot, design_m: float, notes: list[str]) -
     centre = 0.5 * (lo + hi)
     root.set_transform(_translation(-centre))
     extent = hi - lo
-    dist = max(1.0 * extent[0], 2.0 * max(extent[1], extent[2]), 1.0)
+    dist = max(0.7 * extent[0], 1.6 * max(extent[1], extent[2]), 0.8)
     eye = dist * np.array([-0.35, -1.0, 0.45]) / np.linalg.norm([-0.35, -1.0, 0.45])
     # the camera's parent is y-up (three.js): world (x, y, z) is (x, z, −y) there
     vis["/Cameras/default/rotated/<object>"].set_property("position", [eye[0], eye[2], -eye[1]])
