@@ -47,6 +47,26 @@ class Identity:
     revision_min: int | None = None  # 0x1018:03 at least this (major revision in the high 16 bits)
 
 
+# CiA 402 homing methods (0x6098): 1..35 and 37 (36 is reserved); negative ones are manufacturer-specific
+HOMING_METHODS = (*range(1, 36), 37)
+HOMING_TIMEOUT_S = 60.0
+JOG_VELOCITY_SHARE = 0.1  # jog.max_velocity when cell.yaml gives none: this share of velocity_max
+
+
+@dataclass(frozen=True)
+class Homing:
+    """How a joint with an incremental encoder finds its reference (CiA 402 homing mode 6). SI units; the drivers
+    turn them into the drive's objects: 0x6098 method, 0x6099:01 / :02 search and zero speeds, 0x609A
+    acceleration, 0x607C home offset (the counts of ``offset``)."""
+
+    method: int
+    speed_search: float  # [m/s | rad/s] to find the switch
+    speed_zero: float  # [m/s | rad/s] to find the zero (index pulse, switch edge)
+    acceleration: float  # [m/s² | rad/s²]
+    offset: float  # [m | rad] the joint position of the home reference
+    timeout_s: float = HOMING_TIMEOUT_S  # a homing that takes longer is stopped and reported failed
+
+
 @dataclass(frozen=True)
 class JointConfig:
     """One axis. ``counts = sign * counts_per_unit * position + offset_counts`` (position in m or rad)."""
@@ -66,6 +86,13 @@ class JointConfig:
     eds: Path | None  # device file of the drive; None = the drive shipped with ductpaint
     quick_stop_option: int = 2  # 0x605A, written at boot: one of QUICK_STOP_OPTIONS
     identity: Identity | None = None
+    homing: Homing | None = None  # None: the encoder is absolute (``absolute: true``, the default)
+    jog_max_velocity: float = 0.0  # [m/s | rad/s] hold-to-run jog (0: JOG_VELOCITY_SHARE of velocity_max)
+
+    @property
+    def absolute(self) -> bool:
+        """The drive reports the true position from power-on: no homing needed before a job."""
+        return self.homing is None
 
     @property
     def unit(self) -> str:
@@ -132,6 +159,7 @@ class CellConfig:
     run_dir: Path
     plans_dir: Path  # the only folder ``load`` over Zenoh takes plans from; relative plan paths resolve here
     source: Path | None = None
+    homing_order: tuple[str, ...] = ()  # the joints with ``homing``, in the order ``cmd home all`` homes them
     update_failure_cycles: int = 50  # the job's update failing this many cycles in a row disables the drives
     fixture: FixtureConfig = FixtureConfig()
 
@@ -149,9 +177,11 @@ class CellConfig:
 _JOINT_KEYS = {
     "name", "kind", "node_id", "counts_per_unit", "sign", "offset_counts", "position_min", "position_max",
     "velocity_max", "acceleration_max", "jerk_max", "following_error_window", "eds",
-    "quick_stop_option", "identity",
+    "quick_stop_option", "identity", "homing", "absolute", "jog",
 }
-_JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign", "quick_stop_option", "identity"}
+_JOINT_REQUIRED = _JOINT_KEYS - {"eds", "offset_counts", "sign", "quick_stop_option", "identity", "homing",
+                                 "absolute", "jog"}
+_HOMING_KEYS = {"method", "speed_search", "speed_zero", "acceleration", "offset", "timeout_s"}
 _U32 = 2**32 - 1
 
 
@@ -162,6 +192,44 @@ def _identity(r: Reader) -> Identity | None:
     ir.mapping({"vendor_id", "product_code", "revision_min"}, set())
     return Identity(ir.opt_int("vendor_id", lo=0, hi=_U32), ir.opt_int("product_code", lo=0, hi=_U32),
                     ir.opt_int("revision_min", lo=0, hi=_U32))
+
+
+def _homing(r: Reader, kind: str, vmax: float, amax: float, counts: float, sign: int, offset: int
+            ) -> Homing | None:
+    absolute = r.bool("absolute", not r.has("homing"))
+    if not r.has("homing"):
+        if not absolute:
+            raise r.fail("false needs a homing block (homing: {method, speed_search, speed_zero, acceleration, "
+                         "offset})", "absolute")
+        return None
+    if r.has("absolute") and absolute:
+        raise r.fail("a joint has either homing (an incremental encoder) or absolute: true, not both", "absolute")
+    hr = r.sub("homing")
+    hr.mapping(_HOMING_KEYS, _HOMING_KEYS - {"timeout_s"})
+    method = hr.int("method")
+    if method not in HOMING_METHODS:
+        raise hr.fail(f"must be a CiA 402 homing method 1..35 or 37 (0x6098), got {method}", "method")
+    h = Homing(method=method,
+               speed_search=hr.num("speed_search", lo=0.0, lo_open=True, hi=vmax),
+               speed_zero=hr.num("speed_zero", lo=0.0, lo_open=True, hi=vmax),
+               acceleration=hr.num("acceleration", lo=0.0, lo_open=True, hi=amax),
+               offset=hr.num("offset", lo=-_POSITION_MAX[kind], hi=_POSITION_MAX[kind]),
+               timeout_s=hr.num("timeout_s", HOMING_TIMEOUT_S, lo=0.1, hi=3600.0))
+    c = sign * counts * h.offset + offset
+    if not -(2**31) <= c <= 2**31 - 1:
+        raise hr.fail(f"{h.offset:g} maps to {c:.0f} counts, outside INTEGER32 (0x607C)", "offset")
+    for key in ("speed_search", "speed_zero", "acceleration"):
+        if getattr(h, key) * counts > _U32:
+            raise hr.fail(f"{getattr(h, key):g} maps to more than UNSIGNED32 counts", key)
+    return h
+
+
+def _jog(r: Reader, vmax: float) -> float:
+    if not r.has("jog"):
+        return JOG_VELOCITY_SHARE * vmax
+    jr = r.sub("jog")
+    jr.mapping({"max_velocity"}, {"max_velocity"})
+    return jr.num("max_velocity", lo=0.0, lo_open=True, hi=vmax)
 
 
 def _joint(r: Reader, base: Path) -> JointConfig:
@@ -186,6 +254,8 @@ def _joint(r: Reader, base: Path) -> JointConfig:
         got = repr(option) if not isinstance(option, int) or abs(option) < 1000 else kind_of(option)
         raise r.fail(f"must be a CiA 402 quick stop option code (0x605A) that stops the axis, got {got}; "
                      f"allowed: {allowed}", "quick_stop_option")
+    vmax = r.num("velocity_max", lo=0.0, lo_open=True, hi=_VELOCITY_MAX[kind])
+    amax = r.num("acceleration_max", lo=0.0, lo_open=True, hi=_ACCELERATION_MAX[kind])
     return JointConfig(
         name=r.str("name"),
         kind=kind,
@@ -195,13 +265,15 @@ def _joint(r: Reader, base: Path) -> JointConfig:
         offset_counts=offset,
         position_min=pmin,
         position_max=pmax,
-        velocity_max=r.num("velocity_max", lo=0.0, lo_open=True, hi=_VELOCITY_MAX[kind]),
-        acceleration_max=r.num("acceleration_max", lo=0.0, lo_open=True, hi=_ACCELERATION_MAX[kind]),
+        velocity_max=vmax,
+        acceleration_max=amax,
         jerk_max=r.num("jerk_max", lo=0.0, lo_open=True, hi=_JERK_MAX[kind]),
         following_error_window=r.num("following_error_window", lo=0.0, lo_open=True, hi=pmax - pmin),
         eds=r.path_or_none("eds", base),
         quick_stop_option=option,
         identity=_identity(r),
+        homing=_homing(r, kind, vmax, amax, counts, sign, offset),
+        jog_max_velocity=_jog(r, vmax),
     )
 
 
@@ -290,7 +362,27 @@ def _fixture(r: Reader) -> FixtureConfig:
 
 
 _TOP_KEYS = {"name", "period_s", "joints", "gun", "bus", "heartbeat", "zenoh", "run_dir", "plans_dir",
-             "update_failure_cycles", "fixture"}
+             "update_failure_cycles", "fixture", "homing_order"}
+
+
+def _homing_order(r: Reader, joints: tuple[JointConfig, ...]) -> tuple[str, ...]:
+    """The order ``cmd home all`` homes in: as cell.yaml states it, else the boom stages (prismatic) first, then
+    the wrist (revolute), each in the joints' order. It names every joint with ``homing`` once, and no other."""
+    homed = [j.name for j in joints if j.homing is not None]
+    if not r.has("homing_order"):
+        kinds = {j.name: j.kind for j in joints}
+        return tuple(sorted(homed, key=lambda n: kinds[n] != "prismatic"))
+    order = r.str_list("homing_order")
+    for name in order:
+        if name not in homed:
+            why = "has no homing block" if name in {j.name for j in joints} else "is not a joint"
+            raise r.fail(f"{name!r} {why} (joints with homing: {', '.join(homed) or 'none'})", "homing_order")
+        if order.count(name) > 1:
+            raise r.fail(f"{name!r} named twice", "homing_order")
+    missing = [n for n in homed if n not in order]
+    if missing:
+        raise r.fail(f"does not name {', '.join(missing)} (every joint with homing, once)", "homing_order")
+    return order
 
 
 def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> CellConfig:
@@ -335,6 +427,7 @@ def parse_cell(data: Any, file: str = "<cell>", base: Path | None = None) -> Cel
         run_dir=run_dir,
         plans_dir=plans_dir,
         source=None,
+        homing_order=_homing_order(r, joints),
         update_failure_cycles=update_failure_cycles,
         fixture=_fixture(r.sub("fixture")) if r.has("fixture") else FixtureConfig(),
     )

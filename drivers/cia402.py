@@ -24,6 +24,8 @@ SW_TARGET_REACHED = 1 << 10
 SW_INTERNAL_LIMIT = 1 << 11
 SW_OP_MODE_12 = 1 << 12  # CSP: drive follows the target; IP: interpolation active
 SW_FOLLOWING_ERROR = 1 << 13
+SW_HOMING_ATTAINED = 1 << 12  # in homing mode (6)
+SW_HOMING_ERROR = 1 << 13  # in homing mode (6)
 
 # Controlword commands (0x6040)
 CW_DISABLE_VOLTAGE = 0x0000
@@ -33,6 +35,7 @@ CW_SWITCH_ON = 0x0007
 CW_ENABLE_OPERATION = 0x000F
 CW_FAULT_RESET = 0x0080
 CW_IP_ENABLE = 0x0010  # bit 4 in interpolated position mode: interpolation active
+CW_HOMING_START = 0x0010  # bit 4 in homing mode: homing operation start (on its rising edge)
 
 NOT_READY = "not_ready_to_switch_on"
 SWITCH_ON_DISABLED = "switch_on_disabled"
@@ -44,8 +47,12 @@ FAULT_REACTION = "fault_reaction_active"
 FAULT = "fault"
 UNKNOWN = "unknown"  # no statusword received yet
 
+MODE_HOMING = 6
 MODE_IP = 7
 MODE_CSP = 8
+# cycles after the homing start before the statusword's homing bits are believed: a drive that homed before
+# may still show "attained" from then until it has taken the new start
+HOMING_SETTLE_CYCLES = 4  # the start goes out in the 2nd cycle of the request
 
 
 def decode_state(sw: int) -> str:
@@ -73,6 +80,9 @@ def decode_state(sw: int) -> str:
 _STATE_OF = tuple(decode_state(v) for v in range(0x70))
 
 ENABLE, DISABLE, QUICK_STOP, FAULT_RESET = "enable", "disable", "quick_stop", "fault_reset"
+# enable, then start homing (controlword bit 4): the drive runs its homing method; the master only watches. The
+# drive must be in homing mode (0x6060 = 6, set by SDO outside the cycle); any other request ends it
+HOME = "home"
 
 
 @dataclass
@@ -84,14 +94,31 @@ class Axis:
     state: str = UNKNOWN
     _reset_phase: int = 0  # fault reset: 0 = bit 7 low, then 1 = bit 7 high (the rising edge)
     _after_reset: str = DISABLE  # what a pending fault reset leads to
+    home_cycles: int = 0  # cycles since the homing start went out (0: not started)
 
     def ask(self, request: str) -> None:
         if request == ENABLE and self.request == FAULT_RESET and self.state in (FAULT, FAULT_REACTION):
             self._after_reset = ENABLE  # reset, then enable (an enable must not cancel the pending reset)
             return
+        if request == HOME and self.request == HOME:
+            return  # homing under way: not started again
         self.request = request
         self._reset_phase = 0
         self._after_reset = DISABLE
+        self.home_cycles = 0
+
+    def homing_status(self, statusword: int | None) -> str:
+        """What a homing axis' statusword says: "homing", "homed" (attained and target reached) or "error";
+        "" when the axis is not asked to home."""
+        if self.request != HOME:
+            return ""
+        if self.home_cycles < HOMING_SETTLE_CYCLES or statusword is None:
+            return "homing"
+        if statusword & SW_HOMING_ERROR:
+            return "error"
+        if statusword & (SW_HOMING_ATTAINED | SW_TARGET_REACHED) == SW_HOMING_ATTAINED | SW_TARGET_REACHED:
+            return "homed"
+        return "homing"
 
     def update(self, statusword: int | None) -> int:
         """Decode ``statusword`` (None: none received yet) and return the next controlword."""
@@ -100,6 +127,9 @@ class Axis:
         s, r = self.state, self.request
         if s == OPERATION_ENABLED and r == ENABLE:  # the usual case, every cycle of a job
             return (CW_ENABLE_OPERATION | CW_IP_ENABLE) if self.mode == MODE_IP else CW_ENABLE_OPERATION
+        if r == HOME and s == OPERATION_ENABLED:  # bit 4 low for one cycle, then high: the rising edge starts it
+            self.home_cycles += 1
+            return CW_ENABLE_OPERATION | (CW_HOMING_START if self.home_cycles > 1 else 0)
         if r == FAULT_RESET:
             if s not in (FAULT, FAULT_REACTION):
                 self.request, self._after_reset = self._after_reset, DISABLE
@@ -128,6 +158,8 @@ class Axis:
         return self.enabled_word()
 
     def enabled_word(self) -> int:
+        if self.request == HOME:  # homing starts on the next cycle's rising edge of bit 4
+            return CW_ENABLE_OPERATION
         return CW_ENABLE_OPERATION | (CW_IP_ENABLE if self.mode == MODE_IP else 0)
 
     @property

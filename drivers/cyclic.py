@@ -144,6 +144,7 @@ class Cyclic:
         # is not enabled follows nothing: its "target" is its actual position, so its following error is 0
         # ten values: plain floats (the same IEEE operations numpy would do, a tenth of the cost each)
         states, pos, fe, over = [], [], [], []
+        homing: list[str] | None = None
         enabled = True
         _, _, gains, offsets = self._counts_of
         for i, (ax, gain, offset, window) in enumerate(zip(self._axes, gains, offsets, self._window_of,
@@ -152,7 +153,14 @@ class Cyclic:
             states.append(s)
             p = (ax.actual - offset) / gain
             pos.append(p)
-            if s == cia402.OPERATION_ENABLED:
+            if ax.sm.request == cia402.HOME:  # the drive runs its own homing demand: no setpoint to follow
+                homing = homing or [""] * len(self._axes)
+                homing[i] = ax.sm.homing_status(ax.statusword)
+                fe.append(0.0)
+                enabled = False
+            elif s == cia402.OPERATION_ENABLED and ax.sm.request != cia402.ENABLE:
+                fe.append(0.0)  # being disabled or quick-stopped: the drive stops on its own ramp, not a target
+            elif s == cia402.OPERATION_ENABLED:
                 e = (ax.target_followed - offset) / gain - p
                 fe.append(e)
                 if abs(e) > window:
@@ -177,7 +185,8 @@ class Cyclic:
                 )
         events, self._events = self._events, []
         faulted = bool(self._faults) or cia402.FAULT in states or cia402.FAULT_REACTION in states
-        return Feedback(positions, tuple(states), enabled, faulted, np.array(fe), events, dict(self.counters))
+        return Feedback(positions, tuple(states), enabled, faulted, np.array(fe), events, dict(self.counters),
+                        tuple(homing) if homing else ())
 
     def write(self, positions, gun_on: bool, flux_l_min: float) -> None:
         """Setpoints for the next SYNC (SI): pack and send the RPDOs. Axes not yet in operation enabled get

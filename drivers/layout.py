@@ -55,6 +55,8 @@ class Feedback:
     following_error: np.ndarray  # (n,) target followed until the last SYNC minus actual, SI (0: not enabled)
     events: list[DriveEvent]
     counters: dict[str, int]
+    # per axis: "" (not homing), "homing", "homed" or "error" (ductpaint.drivers.cia402.Axis.homing_status)
+    homing: tuple[str, ...] = ()
 
 
 @dataclass

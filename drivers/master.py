@@ -201,6 +201,17 @@ class Drivers(Boot, Cyclic, Supervision):
         for ax in self._select(joints):
             ax.sm.ask(cia402.DISABLE)
 
+    def home(self, joints=None) -> None:
+        """Enable these axes and start their homing (controlword bit 4); each drive must be in homing mode
+        already (0x6060 = 6, by SDO outside the cycle). ``read()`` reports each one's progress
+        (``Feedback.homing``); disable or quick-stop ends it."""
+        for ax in self._select(joints):
+            ax.sm.ask(cia402.HOME)
+
+    def mode_of(self, joint: str) -> int:
+        """The mode of operation the boot chose for a joint (CSP 8, or IP 7): what homing hands back to."""
+        return self._select([joint])[0].sm.mode
+
     def quick_stop(self, joints=None) -> None:
         for ax in self._select(joints):
             ax.sm.ask(cia402.QUICK_STOP)

@@ -63,7 +63,8 @@ SIM_HEARTBEAT_TIMEOUT_S = 1.0
 SIM_FE_WINDOW_SCALE = 5.0
 STOP_TIMEOUT_S = 60.0  # longest wait for the arm to come to rest along the path on SIGTERM
 AT_REST_STATES = ("idle", "ready", "stopped", "done", "fault", "paused")
-MOVING_STATES = ("approach", "running", "pausing", "resuming", "stopping", "retracting", "rewinding", "enabling")
+MOVING_STATES = ("approach", "running", "pausing", "resuming", "stopping", "retracting", "rewinding", "enabling",
+                 "homing", "jogging")
 
 
 @dataclass
@@ -490,7 +491,7 @@ class Service:
 
     def _stop_step(self, job: Sample | None) -> None:
         st = job.state if job is not None else "idle"
-        if st in ("running", "pausing", "resuming", "retracting", "rewinding", "approach"):
+        if st in ("running", "pausing", "resuming", "retracting", "rewinding", "approach", "homing", "jogging"):
             self.streamer.port.post("stop")  # along the path; the gun closes
         elif st in AT_REST_STATES and (job is None or (job.at_rest and not job.gun_on)):
             self.exit_now = True

@@ -33,9 +33,12 @@ class SimRig:
 
 
 def boot_sim(cell: CellConfig, can_log: str | Path | None = None, realtime: bool = False,
-             initial_positions: Any = None, timeout_s: float = 10.0) -> SimRig:
+             initial_positions: Any = None, timeout_s: float = 10.0,
+             true_zero: dict[int, int] | None = None) -> SimRig:
+    """``true_zero``: per drive node id, where its home reference lies in the counts it reports at power-on
+    (``ductpaint.drivers.sim.SimCell``): until homed, its position is off by the difference."""
     vcell = virtual_cell(cell)
-    sim = SimCell(vcell, vcell.bus.channel, initial_positions=initial_positions)
+    sim = SimCell(vcell, vcell.bus.channel, initial_positions=initial_positions, true_zero=true_zero)
     sim.start()
     bus = open_bus(vcell.bus)
     try:

@@ -40,6 +40,7 @@ from ductpaint.cell import CellConfig
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.planfile import load_plan
 from ductpaint.service import sdo_verb
+from ductpaint.service.homing import Homer
 from ductpaint.streamer.errors import StreamerError
 from ductpaint.streamer.interface import VERBS
 from ductpaint.streamer.mailbox import STOP_LANE, CommandPort
@@ -48,7 +49,8 @@ from ductpaint.streamer.prepared import prepare_plan
 MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0
 # the keys a verb's payload may have (others: none)
-ARG_KEYS = {"load": ("plan",), "speed": ("percent",), "reset": ("joint",)}
+ARG_KEYS = {"load": ("plan",), "speed": ("percent",), "reset": ("joint",), "home": ("joint",),
+            "jog": ("joint", "direction", "speed_percent")}
 MAX_PLAN_PATH = 1024  # bytes of a plan path in a load command (PATH_MAX is 4096: far more than a plan needs)
 MAX_NAME = 255  # bytes of one path component (NAME_MAX)
 PLAN_READ_TIMEOUT_S = 10.0  # a plan that takes longer to read (a hung network file system) is refused
@@ -259,6 +261,7 @@ class ZenohIO:
         self.prefix = cell.zenoh.prefix.rstrip("/")
         self.port = port
         self.drivers = drivers  # for the sdo verb (ductpaint.service.sdo_verb); None: the verb is unknown
+        self.homer = Homer(cell, drivers, port) if drivers is not None else None  # the home verb's SDO part
         self.plans = PlanReader(cell, cell.plans_dir)
         endpoints = list(listen if listen is not None else cell.zenoh.listen)
         try:
@@ -399,6 +402,9 @@ class ZenohIO:
             args, error = self.plans.read(args.get("plan"))
         if error is not None:
             return reply_json(False, self.port.last_state, error)
+        if verb == "home" and self.homer is not None:  # SDO in its own thread, never the cycle's
+            ok, error, extra = self.homer.request(args)
+            return reply_json(ok, self.port.last_state, error, extra)
         r = self.port.submit(verb, args, REPLY_TIMEOUT_S)
         return reply_json(r.ok, r.state, r.error, r.extra)
 

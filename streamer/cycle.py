@@ -184,6 +184,7 @@ class Cycle:
             inp.enabled = bool(fb.enabled)
             inp.faulted = bool(fb.faulted)
             inp.drive_events = fb.events
+            inp.homing = fb.homing
         u0 = time.perf_counter()
         try:
             out = self.job.update(inp)

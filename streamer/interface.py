@@ -33,6 +33,8 @@ class State(StrEnum):
     RESUMING = "resuming"
     STOPPING = "stopping"
     STOPPED = "stopped"
+    HOMING = "homing"
+    JOGGING = "jogging"
     RETRACTING = "retracting"
     REWINDING = "rewinding"
     DONE = "done"
@@ -51,6 +53,8 @@ class Verb(StrEnum):
     SPEED = "speed"
     RESET = "reset"
     STATUS = "status"
+    HOME = "home"
+    JOG = "jog"
 
 
 VERBS = tuple(Verb)
@@ -65,6 +69,7 @@ class Request(StrEnum):
     DISABLE = "disable"
     QUICK_STOP = "quick_stop"
     FAULT_RESET = "fault_reset"
+    HOME = "home"  # enable and start the drive's homing (the drive already in homing mode)
 
 
 class EventKind(StrEnum):
@@ -84,6 +89,8 @@ class EventKind(StrEnum):
     RING_DONE = "ring_done"
     RING_INCOMPLETE = "ring_incomplete"
     LIMIT = "limit"
+    HOMING = "homing"
+    JOG = "jog"
 
 
 @dataclass(frozen=True)
@@ -122,6 +129,7 @@ class Inputs:
     faulted: bool = False
     drive_events: Sequence[DriveEventLike] = ()
     commands: Sequence[Command] = ()
+    homing: Sequence[str] = ()  # per joint "", "homing", "homed" or "error" while the drives home (else empty)
     cycle_fault: str | None = None  # overrun streak, bus error: set by the cycle
     job_error: str | None = None  # an earlier update raised (the cycle held the last setpoints): set by the cycle
 
@@ -148,6 +156,7 @@ class FeedbackLike(Protocol):
     enabled: bool
     faulted: bool
     events: Sequence[DriveEventLike]
+    homing: Sequence[str]
 
 
 @runtime_checkable
@@ -157,8 +166,8 @@ class Hardware(Protocol):
     Lifecycle: ``boot`` configures every node (NMT, SDO configuration read back, PDO mapping) and starts the
     cycle's traffic; ``enable``/``disable`` activate and deactivate the axes (CiA 402 operation enabled / switched
     on); ``close`` releases the bus. Each cycle: ``read`` the feedback that arrived since the last SYNC, the job
-    updates, ``write`` the setpoints and the gun output, ``sync``. ``quick_stop`` and ``fault_reset`` are the
-    job's other requests.
+    updates, ``write`` the setpoints and the gun output, ``sync``. ``quick_stop``, ``fault_reset`` and ``home``
+    (start the homing of drives already in homing mode) are the job's other requests.
     """
 
     def boot(self, timeout_s: float = ...) -> Any: ...
@@ -174,6 +183,8 @@ class Hardware(Protocol):
     def disable(self, joints: Sequence[str] | None = None) -> None: ...
 
     def quick_stop(self, joints: Sequence[str] | None = None) -> None: ...
+
+    def home(self, joints: Sequence[str] | None = None) -> None: ...
 
     def fault_reset(self, joints: Sequence[str] | None = None) -> None: ...
 
@@ -195,5 +206,7 @@ def send_request(hw: Hardware, request: Request, joints: tuple[str, ...] | None)
         hw.quick_stop(joints=named)
     elif request is Request.FAULT_RESET:
         hw.fault_reset(joints=named)
+    elif request is Request.HOME:
+        hw.home(joints=named)
     else:  # a member added to Request without a branch here
         raise ValueError(f"no branch for request {request!r}")

@@ -11,6 +11,13 @@ States (DESIGN.md §3: in the duct every stop is along the path)::
     running ─pause→ pausing ─(ṡ = 0)→ paused ─resume→ resuming ─(ṡ = override)→ running
     running/pausing/resuming ─stop→ stopping ─(ṡ = 0)→ stopped ─retract→ retracting ─(s = 0)→ done
     running ─(end of plan)→ done;  any ─fault→ fault ─reset→ enabling → ready | stopped | approach (rejoin)
+    idle ─home→ homing ─(every joint homed, or one failed, or stop)→ idle
+    idle ─jog→ enabling → jogging;  ready | stopped ─jog→ jogging ─(no jog for 0.2 s, at rest)→ ready
+
+Homing (CiA 402 mode 6): the service sets each drive's homing objects and mode by SDO, outside the cycle, and
+steps the job through ``home`` commands (``_step``: begin, run, poll, failed, end); the job asks the drives to
+home one joint at a time, watches their statusword (``Inputs.homing``), times each joint out, and keeps each
+joint's homing state. ``start`` is refused until every joint is homed or absolute. Jog: see :mod:`.jog`.
 
 A command that does not fit the state is refused with the reason and changes nothing. The vocabulary (states,
 verbs, requests, event kinds) and the plain data in and out are in :mod:`.interface`; the books (rings, paint)
@@ -40,6 +47,7 @@ from ductpaint.streamer.interface import (
     State,
     Verb,
 )
+from ductpaint.streamer.jog import HOLD_S, Jog, jog_caps, nozzle_levers
 from ductpaint.streamer.limitmonitor import LimitMonitor
 from ductpaint.streamer.prepared import PreparedPlan
 from ductpaint.streamer.snapshot import Sample, index_of_max, segment_of, state_dict
@@ -51,6 +59,7 @@ ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of 
 # drive events that are reported, not faults (a garbage frame is counted and ignored by the drivers)
 # "heartbeat": a lost heartbeat is back; "emcy_reset": a node's EMCY 0x0000 after its fault was reset
 INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning", "emcy_reset")
+JOG_STATES = (State.IDLE, State.READY, State.STOPPED)  # where a jog may begin
 
 class Job:
     def __init__(self, cell: CellConfig) -> None:
@@ -81,6 +90,23 @@ class Job:
         self._events: list[dict[str, Any]] = []
         self._requests: list[tuple[Request, tuple[str, ...] | None]] = []
         self.books = Accounting(self.period_s, self._event)
+        # homing: per joint unhomed | homing | homed | absolute | failed, for this run of the service (a drive
+        # that boots again forgets its reference: back to unhomed)
+        self.homing = {j.name: "absolute" if j.absolute else "unhomed" for j in cell.joints}
+        self.homing_reason: dict[str, str] = {}
+        self._home_queue: list[str] = []
+        self._home_current: str | None = None
+        self._home_since = 0.0
+        self._home_busy = False  # from begin to end: the service still has drive modes to set back
+        try:
+            self._jog_caps: np.ndarray | None = jog_caps(cell, nozzle_levers(cell))
+            self._jog_refusal = ""
+        except ValueError as exc:  # a cell of other joints than the shipped model: no bound, no jog
+            self._jog_caps, self._jog_refusal = None, str(exc)
+        self.jog = Jog(cell, self.period_s)
+        self._jog_want = np.zeros(n)
+        self._jog_until = -1.0
+        self._jog_cmd: tuple[int, int, float] | None = None  # (joint, direction, percent) of the latest jog
         self.interrupted: dict[str, Any] | None = None  # a job restored after a crash (see restore)
         self._rewind_ring: int | None = None
         self._sent: tuple[np.ndarray, float | None] = (self.q_cmd, None)  # the last setpoint returned, its s
@@ -88,7 +114,8 @@ class Job:
             Verb.ENABLE: self._cmd_enable, Verb.DISABLE: self._cmd_disable, Verb.LOAD: self._cmd_load,
             Verb.START: self._cmd_start, Verb.PAUSE: self._cmd_pause, Verb.RESUME: self._cmd_resume,
             Verb.STOP: self._cmd_stop, Verb.RETRACT: self._cmd_retract, Verb.SPEED: self._cmd_speed,
-            Verb.RESET: self._cmd_reset, Verb.STATUS: self._cmd_status,
+            Verb.RESET: self._cmd_reset, Verb.STATUS: self._cmd_status, Verb.HOME: self._cmd_home,
+            Verb.JOG: self._cmd_jog,
         }
 
     def restore(self, prepared: PreparedPlan, s: float, rings_done: Sequence[dict[str, Any]],
@@ -181,7 +208,8 @@ class Job:
         except Refused as exc:
             self._event(EventKind.COMMAND, verb=c.verb, ok=False, error=str(exc))
             return Reply(c.token, False, self.state, str(exc))
-        if c.verb != Verb.STATUS:
+        # status, jog repeats and the service's homing polls come many times a second: no event for each
+        if c.verb not in (Verb.STATUS, Verb.JOG) and c.args.get("_step") != "poll":
             self._event(EventKind.COMMAND, verb=c.verb, ok=True)
         return Reply(c.token, True, self.state, None, extra)
 
@@ -192,8 +220,14 @@ class Job:
     def _cmd_status(self, args: dict) -> dict:
         return {"status": self.snapshot()}
 
+    def _not_homing(self, verb: str) -> None:
+        if self._home_busy:
+            raise Refused(f"{verb}: homing is under way or ending (the drives' modes are being set back); "
+                          "try again once the job is idle")
+
     def _cmd_enable(self, args: dict) -> None:
         self._need(State.IDLE, verb="enable")
+        self._not_homing("enable")
         self._start_enabling(State.STOPPED if self.in_path else State.READY)
 
     def _start_enabling(self, then: str) -> None:
@@ -227,6 +261,10 @@ class Job:
         self._need(State.READY, State.DONE, verb="start")
         if self.prepared is None or self.ts is None:
             raise Refused("no plan loaded: load one first ({\"plan\": \"<plan folder>\"})")
+        unhomed = [f"{n} ({st})" for n, st in self.homing.items() if st not in ("homed", "absolute")]
+        if unhomed:
+            raise Refused(f"not homed in this power cycle: {', '.join(unhomed)}; home them first "
+                          "(ductpaint cmd home all)")
         self._plan_approach(self.prepared.traj.position(0.0))  # refused before anything changes
         self.ts.reset(0.0)
         self.books.clear()
@@ -273,7 +311,13 @@ class Job:
 
     def _cmd_stop(self, args: dict) -> None:
         self._need(State.APPROACH, State.RUNNING, State.PAUSING, State.PAUSED, State.RESUMING, State.RETRACTING,
-                   State.REWINDING, verb="stop")
+                   State.REWINDING, State.HOMING, State.JOGGING, verb="stop")
+        if self.state == State.HOMING:
+            self._home_failed("stopped by the operator: the drive halted (quick stop)")
+            return
+        if self.state == State.JOGGING:
+            self._jog_until = -1.0  # brake now
+            return
         if self.state == State.APPROACH:
             self.free.start(self.free.q, self.free.v, self.free.a, None)
             self._after_approach = State.READY
@@ -306,6 +350,7 @@ class Job:
         if joint is not None and joint not in self.names:
             raise Refused(f"reset: no joint {joint!r} (joints: {', '.join(self.names)})")
         self._need(State.FAULT, *(() if joint else (State.DONE,)), verb="reset")
+        self._not_homing("reset")
         if self.state == State.DONE:
             self._goto(State.READY)
             return
@@ -324,6 +369,141 @@ class Job:
         self.faults = []
         self._requests.append((Request.FAULT_RESET, None))
         self._start_enabling(State.STOPPED if self.in_path else State.READY)
+
+    # --- homing (the service does the SDO part: ductpaint.service.homing) -----------------------------------
+    def _cmd_home(self, args: dict) -> dict | None:
+        step = args.get("_step")
+        if step == "begin":
+            return self._home_begin(args.get("joints"))
+        joint = args.get("joint")
+        if step == "end":
+            self._home_busy = False
+            failed = args.get("failed") or {}
+            for j, why in failed.items():
+                if j in self.homing:
+                    self.homing[j], self.homing_reason[j] = "failed", str(why)
+                    self._event(EventKind.HOMING, action="failed", joint=j, reason=str(why))
+            if self.state == State.HOMING:
+                self._event(EventKind.HOMING, action="done", homing=dict(self.homing))
+                self._goto(State.IDLE, "homing done")
+            return {"homing": dict(self.homing)}
+        if step not in ("run", "poll", "failed") or joint not in self.homing:
+            raise Refused("home runs through the service, which sets the drives' homing mode by SDO: "
+                          "ductpaint cmd home [JOINT|all]")
+        if step == "poll":
+            return {"homing": self.homing[joint], "reason": self.homing_reason.get(joint)}
+        if self.state != State.HOMING or not self._home_queue or self._home_queue[0] != joint:
+            raise Refused(f"home: {joint} is not the joint to home next (state {self.state})")
+        if step == "failed":
+            self._home_current = joint
+            self._home_failed(str(args.get("reason") or "the service could not set the drive up for homing"))
+            return None
+        self._home_current, self._home_since = joint, self.t
+        self.homing[joint] = "homing"
+        self._requests.append((Request.HOME, (joint,)))
+        self._event(EventKind.HOMING, action="start", joint=joint)
+        return None
+
+    def _home_begin(self, joints: Any) -> None:
+        self._need(State.IDLE, verb="home")
+        if self._home_busy:
+            raise Refused("home: the last homing is still ending; try again in a moment")
+        if self.in_path:
+            raise Refused("home: the arm stands on a plan's path in the duct; retract it first")
+        if not isinstance(joints, list) or not joints or any(j not in self.homing for j in joints):
+            raise Refused(f"home: joints to home must be a list of joints of {', '.join(self.names)}")
+        absolute = [j for j in joints if self.homing[j] == "absolute"]
+        if absolute:
+            raise Refused(f"home: {', '.join(absolute)} declared absolute in cell.yaml: nothing to home")
+        for j in joints:
+            self.homing[j] = "unhomed"
+            self.homing_reason.pop(j, None)
+        self._home_queue = list(joints)
+        self._home_current = None
+        self._home_busy = True
+        self._event(EventKind.HOMING, action="begin", joints=list(joints))
+        self._goto(State.HOMING, f"homing {', '.join(joints)}")
+
+    def _home_watch(self, inp: Inputs) -> None:
+        """The joint that homes: done, failed, or out of time (on the job's clock)."""
+        joint = self._home_current
+        if joint is None:
+            return
+        i = self.names.index(joint)
+        status = inp.homing[i] if len(inp.homing) > i else ""
+        timeout = self.cell.joints[i].homing.timeout_s
+        if status == "homed":
+            self.homing[joint] = "homed"
+            self._home_queue.pop(0)
+            self._home_current = None
+            self._requests.append((Request.DISABLE, (joint,)))
+            at = float(self.q_act[i]) if self.q_act is not None else None
+            self._event(EventKind.HOMING, action="homed", joint=joint, position=at)
+        elif status == "error":
+            self._home_failed("the drive reports a homing error (statusword bit 13): check the method 0x6098 and "
+                              "the speeds 0x6099")
+        elif self.t - self._home_since > timeout:
+            self._home_failed(f"not homed within {timeout:g} s (homing.timeout_s): halted")
+
+    def _home_failed(self, reason: str, then: State | None = State.IDLE) -> None:
+        """The joint that homes (or the next one) failed: it halts (quick stop), the others stay as they are, the
+        homing ends (the service then sets the drive modes back and sends ``end``)."""
+        joint = self._home_current or (self._home_queue[0] if self._home_queue else None)
+        if joint is not None:
+            self.homing[joint] = "failed"
+            self.homing_reason[joint] = reason
+            self._event(EventKind.HOMING, action="failed", joint=joint, reason=reason)
+            if self._home_current is not None:
+                self._requests.append((Request.QUICK_STOP, (joint,)))
+        self._home_queue = []
+        self._home_current = None
+        if then is not None:
+            self._goto(then, f"homing {joint} failed: {reason}")
+
+    # --- jog ---------------------------------------------------------------------------------------------------
+    def _cmd_jog(self, args: dict) -> dict:
+        joint, direction, pct = args.get("joint"), args.get("direction"), args.get("speed_percent", 100)
+        if joint not in self.names:
+            raise Refused(f"jog: no joint {joint!r} (joints: {', '.join(self.names)})")
+        if direction not in (1, -1) or isinstance(direction, bool):
+            raise Refused(f"jog: direction must be 1 or -1, got {direction!r}")
+        if isinstance(pct, bool) or not isinstance(pct, (int, float)) or not 0 < pct <= 100:
+            raise Refused(f"jog: speed_percent must be a number in (0, 100], got {pct!r}")
+        jogging = self.state == State.JOGGING or (self.state == State.ENABLING
+                                                  and self._after_enable == State.JOGGING)
+        if not jogging and self.state not in JOG_STATES:
+            raise Refused(f"jog is not possible in state {self.state} (possible in: {', '.join(JOG_STATES)})")
+        self._not_homing("jog")
+        if self._jog_caps is None:
+            raise Refused(self._jog_refusal)
+        i = self.names.index(joint)
+        q = self.q_cmd[i]
+        j = self.cell.joints[i]
+        if (direction > 0 and q >= j.position_max - 1e-6) or (direction < 0 and q <= j.position_min + 1e-6):
+            raise Refused(f"jog: {joint} is at its {'upper' if direction > 0 else 'lower'} limit "
+                          f"{j.position_max if direction > 0 else j.position_min:g} {j.unit}: jog the other way")
+        cmd = (i, int(direction), float(pct))
+        if cmd != self._jog_cmd:
+            self._event(EventKind.JOG, action="jog", joint=joint, direction=int(direction), speed_percent=float(pct))
+        self._jog_cmd = cmd
+        self._jog_want = np.zeros(len(self.names))
+        self._jog_want[i] = direction * pct / 100.0 * self._jog_caps[i]
+        self._jog_until = self.t + HOLD_S
+        if self.state == State.IDLE:
+            self._start_enabling(State.JOGGING)
+        elif self.state in (State.READY, State.STOPPED):
+            if self.state == State.STOPPED and self.in_path:
+                self.in_path = False
+                self.interrupted = None
+                self._event(EventKind.JOB, action="ended", reason="jog: the arm leaves the plan's path")
+            self._begin_jog()
+        return {"jog": {"joint": joint, "velocity": float(self._jog_want[i]),
+                        "position_min": j.position_min, "position_max": j.position_max}}
+
+    def _begin_jog(self) -> None:
+        self.jog.start(self.q_cmd)
+        self.monitor.at_rest(self.q_cmd, 3)
+        self._goto(State.JOGGING, "hold-to-run jog")
 
     # --- faults --------------------------------------------------------------------------------------------
     def _fault(self, source: str, text: str, joint: str | None = None, node: int | None = None) -> None:
@@ -347,7 +527,11 @@ class Job:
             self._requests.append((Request.QUICK_STOP, (joint,)))
         elif source == "bus":
             self._requests.append((Request.QUICK_STOP, None))
-        if self.state == State.APPROACH or (self.state == State.STOPPING and not self.free.finished):
+        if self.state == State.HOMING:
+            self._home_failed(f"fault: {text}", then=None)
+        if self.state == State.JOGGING:  # the jog's motion hands over to the brake of a free move
+            self.free.start(self.jog.q, self.jog.v, self.jog.a, None)
+        elif self.state == State.APPROACH or (self.state == State.STOPPING and not self.free.finished):
             self.free.start(self.free.q, self.free.v, self.free.a, None)
         elif self.ts is not None and self.state in PATH_STATES:
             self.ts.set_rate(0.0)
@@ -356,6 +540,9 @@ class Job:
     def _check_faults(self, inp: Inputs, fe_abs: np.ndarray | None) -> None:
         for ev in inp.drive_events:
             kind = str(getattr(ev, "kind", "fault"))
+            joint = getattr(ev, "joint", None)
+            if kind == "bootup" and self.homing.get(joint) == "homed":  # the drive reset: its reference is gone
+                self.homing[joint] = "unhomed"
             if kind in INFO_EVENTS:
                 self._event(EventKind.DRIVE, event=kind, text=str(getattr(ev, "text", "")),
                             joint=getattr(ev, "joint", None), node=getattr(ev, "node", None))
@@ -367,7 +554,8 @@ class Job:
         # while enabling after a reset the drives need a few cycles to leave fault: the enable timeout judges that
         if inp.faulted and self.state not in (State.IDLE, State.FAULT, State.ENABLING):
             self._fault("drive", "a drive reports a fault (statusword)")
-        if self.state in (State.APPROACH, *PATH_STATES, State.PAUSED, State.STOPPED, State.READY, State.DONE):
+        if self.state in (State.APPROACH, *PATH_STATES, State.PAUSED, State.STOPPED, State.READY, State.DONE,
+                          State.JOGGING):
             over = (np.abs(self.fe) if fe_abs is None else fe_abs) > self.fe_window
             for i in np.flatnonzero(over) if over.any() else ():
                 self._fault("following_error", f"joint {self.names[i]}: following error {self.fe[i]:.4g} "
@@ -394,10 +582,17 @@ class Job:
                         self._fault("limit_guard", f"moving back onto the path: {exc}")
                         return
                     self._event(EventKind.REJOIN, reason="an axis left the path while stopped: moving back onto it")
+                elif self._after_enable == State.JOGGING:
+                    self._begin_jog()
                 else:
                     self._goto(self._after_enable)
+            elif self._after_enable == State.JOGGING and self.t > self._jog_until:
+                self._requests.append((Request.DISABLE, None))  # the jog was let go before the drives were on
+                self._goto(State.IDLE, "jog released while enabling")
             elif self.t - self._enable_since > ENABLE_TIMEOUT_S:
                 self._fault("enable", f"the drives did not reach operation enabled within {ENABLE_TIMEOUT_S:g} s")
+        elif st == State.HOMING:
+            self._home_watch(inp)
         elif st == State.APPROACH and self.free.finished:
             if self._after_approach == State.RUNNING:
                 assert self.ts is not None
@@ -417,7 +612,15 @@ class Job:
     def _setpoint(self) -> np.ndarray:
         st = self.state
         free_active = st == State.APPROACH or (st in (State.STOPPING, State.FAULT) and not self.free.finished)
-        if st in (State.IDLE, State.ENABLING):
+        if st == State.JOGGING:
+            want = self._jog_want if self.t <= self._jog_until else np.zeros(len(self.names))
+            self.q_cmd = self.jog.step(want)
+            if self.t > self._jog_until and self.jog.at_rest:
+                self._jog_cmd = None
+                self._event(EventKind.JOG, action="stopped", joint=None)
+                self._goto(State.READY, "jog released: no jog command for 0.2 s, at rest")
+            return self.q_cmd
+        if st in (State.IDLE, State.ENABLING, State.HOMING):  # homing: the drive runs its own motion
             if self.q_act is not None:
                 self.q_cmd = self.q_act.copy()
             self.monitor.restart()
@@ -515,7 +718,10 @@ class Job:
         return Sample(self.t, self.state, self.prepared, r.s if r else None, r.sd if r else None, self.speed,
                       self.q_cmd.copy(), self.q_act.copy() if self.q_act is not None else None, self.fe.copy(),
                       self.fe_max_job, self._gun_on, self._flux, len(self.books.rings_done), tuple(self.faults),
-                      self.interrupted, self.names, limited, self._at_rest() and self.free.finished)
+                      self.interrupted, self.names, limited,
+                      self._at_rest() and self.free.finished and (self.state != State.JOGGING or self.jog.at_rest),
+                      tuple(self.homing.values()),
+                      None if self._jog_cmd is None or self.state != State.JOGGING else self._jog_cmd)
 
     def snapshot(self) -> dict[str, Any]:
         """The state as plain JSON-able data (the …/state payload, without the cycle figures)."""

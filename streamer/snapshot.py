@@ -47,6 +47,8 @@ class Sample(NamedTuple):
     names: Sequence[str]  # the cell's joint names
     limited: tuple[int, int, float] | None = None  # the override limited: (joint, LIMIT_KINDS index, allowed rate)
     at_rest: bool = True  # no motion under way (path at rest and no free move): what the service waits for
+    homing: tuple[str, ...] = ()  # per joint: unhomed, homing, homed, absolute or failed
+    jog: tuple[int, int, float] | None = None  # the jog under way: (joint, direction, speed percent)
 
 
 def segment_of(prepared: PreparedPlan | None, s: float | None) -> dict[str, Any] | None:
@@ -84,6 +86,9 @@ def state_dict(x: Sample) -> dict[str, Any]:
         "rings_done": x.rings_done,
         "faults": list(x.faults),
         "interrupted": x.interrupted,
+        "homing": dict(zip(x.names, x.homing, strict=True)) if x.homing else None,
+        "jog": None if x.jog is None else {"joint": x.names[x.jog[0]], "direction": x.jog[1],
+                                           "speed_percent": x.jog[2]},
         "speed_limited": None if x.limited is None else {
             "joint": x.names[x.limited[0]], "by": LIMIT_KINDS[x.limited[1]],
             "allowed_percent": round(x.limited[2] * 100, 3)},

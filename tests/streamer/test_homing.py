@@ -1,0 +1,166 @@
+"""Homing (CiA 402 mode 6) on the simulated cell, in virtual time: the service's SDO part (``Homer``) in its own
+thread, the job in the cycle. Boom stages with incremental encoders, their home switches 0.2 m below where they
+stand at power-on."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+import yaml
+
+from ductpaint.cell import parse_cell
+from ductpaint.plans.planfile import load_plan
+from ductpaint.service.homing import Homer
+from ductpaint.service.runner import Streamer
+from ductpaint.service.sim_rig import boot_sim
+from ductpaint.streamer.interface import Command
+from ductpaint.streamer.prepared import prepare_plan
+from tests.conftest import CELL_YAML
+
+OFF_M = 0.2  # the switch lies this far below the power-on position
+
+
+def homing_cell(speed=0.1, timeout_s=30.0, order=None):
+    data = yaml.safe_load(CELL_YAML.read_text())
+    for j in data["joints"][:3]:
+        j["homing"] = {"method": 17, "speed_search": speed, "speed_zero": 0.01, "acceleration": 0.5,
+                       "offset": 0.0, "timeout_s": timeout_s}
+    if order:
+        data["homing_order"] = order
+    return parse_cell(data, "cell.yaml", CELL_YAML.parent)
+
+
+def _rig(cell):
+    zero = {}
+    for j in cell.joints[:3]:
+        start = round(0.5 * (j.position_min + j.position_max) * j.counts_per_unit)
+        zero[j.node_id] = start - round(OFF_M * j.counts_per_unit)
+    return boot_sim(cell, true_zero=zero)
+
+
+def _home(rig, joint=None, script=None, max_s=60.0):
+    """Runs the cycle in this thread while the homing's SDO thread works; returns the streamer and the reply."""
+    st = Streamer(rig.cell, rig.drivers, sim=rig.sim, zenoh=False, script=script)
+    homer = Homer(rig.cell, rig.drivers, st.port)
+    reply, asked = {}, threading.Event()
+
+    def ask():
+        reply["r"] = homer.request({} if joint is None else {"joint": joint})
+        asked.set()
+
+    threading.Thread(target=ask, daemon=True).start()
+    st.run(lambda job: asked.is_set() and (not reply["r"][0] or homer.done.is_set()) and job.state == "idle",
+           max_job_s=max_s)
+    st.io.flush()
+    return st, reply["r"]
+
+
+def test_home_all_homes_the_boom_stages_in_order_then_the_job_may_start(short_plan):
+    cell = homing_cell()
+    assert cell.homing_order == ("j1", "j2", "j3")  # boom stages first (the prismatic ones)
+    rig = _rig(cell)
+    try:
+        d1 = rig.sim.drive(1)
+        # not homed: the position the drive reports is 0.2 m off the true one
+        assert (d1.reported_position - d1.true_zero) / 1e6 == pytest.approx(OFF_M, abs=1e-5)
+        st, (ok, error, extra) = _home(rig)
+        assert ok, error
+        assert extra["homing"]["joints"] == ["j1", "j2", "j3"]
+        job = st.job
+        assert job.homing["j1"] == job.homing["j2"] == job.homing["j3"] == "homed"
+        assert job.homing["j4"] == "absolute"
+        for node in (1, 2, 3):
+            d = rig.sim.drive(node)
+            assert d.true_zero == 0 and d.mode == 8  # the switch reads the offset; back in CSP
+            assert d.reported_position == pytest.approx(0, abs=3)
+        hom = [e for e in st.io.events if e["kind"] == "homing"]
+        assert [(e["action"], e.get("joint")) for e in hom] == [
+            ("begin", None), ("start", "j1"), ("homed", "j1"), ("start", "j2"), ("homed", "j2"),
+            ("start", "j3"), ("homed", "j3"), ("done", None)]
+        snap = job.snapshot()
+        assert snap["homing"]["j1"] == "homed" and snap["homing"]["j10"] == "absolute"
+        # homed: the job takes a plan and starts
+        folder, _ = short_plan
+        prepared = prepare_plan(load_plan(folder, rig.cell), rig.cell, source=str(folder))
+        st2 = st
+        st2.port.post("load", {"prepared": prepared})
+        st2.port.post("enable")
+        st2.run(lambda j: j.state == "ready", max_job_s=10)
+        r = st2.job._command(Command("start"))
+        assert r.ok, r.error
+    finally:
+        rig.close()
+
+
+def test_start_is_refused_until_homed_naming_the_joints(short_plan):
+    cell = homing_cell()
+    rig = _rig(cell)
+    try:
+        st = Streamer(rig.cell, rig.drivers, sim=rig.sim, zenoh=False)
+        folder, _ = short_plan
+        prepared = prepare_plan(load_plan(folder, rig.cell), rig.cell, source=str(folder))
+        st.port.post("load", {"prepared": prepared})
+        st.port.post("enable")
+        st.run(lambda j: j.state == "ready", max_job_s=10)
+        r = st.job._command(Command("start"))
+        assert not r.ok
+        assert r.error.startswith("not homed in this power cycle: j1 (unhomed), j2 (unhomed), j3 (unhomed)")
+        assert st.job.state == "ready"  # nothing moved
+    finally:
+        rig.close()
+
+
+def test_a_stop_during_homing_halts_the_drive():
+    cell = homing_cell(speed=0.05)  # 4 s to the switch
+    rig = _rig(cell)
+    sent = []
+
+    def stop_once_moving(job, t):
+        d = rig.sim.drive(1)
+        if not sent and job.homing["j1"] == "homing" and d.homing is not None and abs(d.vel) > 40_000:
+            sent.append((t, d.reported_position))
+            return [Command("stop")]
+        return []
+
+    try:
+        st, (ok, _, _) = _home(rig, script=stop_once_moving)
+        assert ok and sent
+        d1 = rig.sim.drive(1)
+        assert st.job.homing["j1"] == "failed" and "stopped by the operator" in st.job.homing_reason["j1"]
+        assert st.job.homing["j2"] == "unhomed"  # the others were not started
+        assert d1.homing is None and not d1.homed and abs(d1.vel) < 1.0 and d1.mode == 8
+        # halted on the way: well short of the switch (0.2 m below the start)
+        travelled = sent[0][1] - d1.reported_position
+        assert 0 <= travelled < 0.05 * 1e6
+        assert d1.true_zero != 0  # never homed: the reference still reads where it did
+    finally:
+        rig.close()
+
+
+def test_a_homing_that_takes_too_long_fails_and_halts():
+    cell = homing_cell(speed=0.01, timeout_s=1.0)  # 20 s to the switch; 1 s allowed
+    rig = _rig(cell)
+    try:
+        st, (ok, _, _) = _home(rig, joint="j2")
+        assert ok
+        assert st.job.homing["j2"] == "failed"
+        assert st.job.homing_reason["j2"] == "not homed within 1 s (homing.timeout_s): halted"
+        d2 = rig.sim.drive(2)
+        assert d2.homing is None and d2.mode == 8
+    finally:
+        rig.close()
+
+
+def test_home_refuses_an_absolute_joint_and_an_unknown_one():
+    cell = homing_cell()
+    rig = _rig(cell)
+    try:
+        st = Streamer(rig.cell, rig.drivers, sim=rig.sim, zenoh=False)
+        homer = Homer(rig.cell, rig.drivers, st.port)
+        assert homer.request({"joint": "j5"}) == (
+            False, "home: j5 has no homing block in cell.yaml (absolute: nothing to home)", {})
+        assert homer.request({"joint": "j99"})[1].startswith("home: no joint 'j99'")
+        assert st.job.state == "idle"
+    finally:
+        rig.close()
