@@ -226,6 +226,6 @@ def test_several_faults_are_one_error_listing_them_all(tmp_path, cell_yaml_text)
                              "heartbeat, joints, name, period_s, plans_dir, run_dir, update_failure_cycles, zenoh) " \
                              "(and 2 more)"
     assert [p.split(": ", 1)[1] for p in problems_of(err.value)] == [
-        "colour: unknown key (allowed: bus, fixture, gun, heartbeat, joints, name, period_s, plans_dir, run_dir, "
-        "update_failure_cycles, zenoh)",
+        "colour: unknown key (allowed: bus, fixture, gun, heartbeat, homing_order, joints, name, period_s, "
+        "plans_dir, run_dir, update_failure_cycles, zenoh)",
         "perod_s: unknown key (did you mean 'period_s'?)", "gun: missing key"]
