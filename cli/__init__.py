@@ -36,6 +36,7 @@ COMMANDS = {
     "credentials": "write the Zenoh user dictionary and access-control configuration",
     "bus": "commissioning: scan the CAN bus",
     "sdo": "commissioning: read or write one object of a node by SDO",
+    "jog": "commissioning: a terminal jog pendant (hold-to-run, reduced speed) for the cell service",
 }
 
 # exit statuses: 1 a reply that refuses (cmd), a mismatch (bus scan), an SDO abort; 2 bad input; 3 no reply

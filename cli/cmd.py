@@ -1,6 +1,7 @@
 """``ductpaint cmd VERB [ARG] [--json]``: send one command to the cell service over Zenoh.
 
-Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset [JOINT], status. ``load``
+Verbs: enable, disable, load PLAN, start, pause, resume, stop, retract, speed PCT, reset [JOINT], status, home
+[JOINT|all] (follows the homing's progress events until it ends; exit 1 if a joint failed). ``load``
 takes a plan folder here (sent as its absolute path) or a name in the service's plans folder (``plans_dir``
 of its cell.yaml; the service loads plans from there only).
 
@@ -12,9 +13,12 @@ password); 2 bad input (unknown verb, missing or malformed argument, unreadable 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
+import queue
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +41,8 @@ CELL_ENV = "DUCTPAINT_CELL"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("cmd", help=COMMANDS["cmd"])
     p.add_argument("verb", help=f"one of: {', '.join(VERBS)}")
-    p.add_argument("arg", nargs="?", help="load: plan folder; speed: percent (10-120); reset: one joint")
+    p.add_argument("arg", nargs="?", help="load: plan folder; speed: percent (10-120); reset: one joint; "
+                                         "home: one joint or all (the default)")
     add_connection_args(p)
     p.add_argument("--timeout", type=float, default=8.0, metavar="S", help="seconds to wait for the reply (8)")
     p.add_argument("--json", action="store_true", help="print the reply as one JSON object")
@@ -103,6 +108,11 @@ def parse_args(verb: str, arg: str | None) -> dict[str, Any]:
         if not math.isfinite(pct) or not 10.0 <= pct <= 120.0:
             raise UsageError(f"cmd speed: {arg} is outside 10-120 %")
         return {"percent": pct}
+    if verb == "home":
+        return {} if arg in (None, "all") else {"joint": arg}  # the service names the joints with homing
+    if verb == "jog":
+        raise UsageError("cmd jog: hold-to-run needs a client that repeats it while a key is held: "
+                         "ductpaint jog --cell CELL (the terminal pendant)")
     if verb == "reset" and arg is not None:
         return {"joint": arg}  # that axis alone (the service names the joints it knows)
     if arg is not None:
@@ -115,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"cmd: --timeout {args.timeout:g}: must be a positive number of seconds")
     body = parse_args(args.verb, args.arg)
     connect, prefix = connection(args)
+    home_wait_s = _homing_time(args.cell) if args.verb == "home" else 0.0
     creds = read_credentials(args.credentials)
     try:
         session = open_session(connect, creds)
@@ -126,7 +137,12 @@ def run(args: argparse.Namespace) -> int:
         if not service_alive(session, prefix):
             return _fail(args, EXIT_NO_SERVICE, f"no ductpaint service for {prefix} at {', '.join(connect)} "
                                                 f"(no {prefix}/alive token)")
+        events: queue.SimpleQueue = queue.SimpleQueue()
+        sub = (session.declare_subscriber(f"{prefix}/event", lambda s: events.put(s.payload.to_bytes()))
+               if args.verb == "home" else None)  # before the command: no progress event is missed
         reply = send_command(session, prefix, args.verb, body, args.timeout)
+        if sub is not None and reply.get("ok"):
+            reply = _follow_homing(reply, events, home_wait_s, quiet=args.json)
     except NoService as exc:
         return _fail(args, EXIT_NO_SERVICE, str(exc))
     finally:
@@ -139,6 +155,39 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"ductpaint: {args.verb} refused: {reply.get('error')} (state {reply.get('state')})", file=sys.stderr)
     return EXIT_OK if ok else EXIT_FAIL
+
+
+def _homing_time(cell: str | None) -> float:
+    """How long ``cmd home`` follows the progress: every joint's homing timeout, and some slack."""
+    c = load_cell(cell_path(cell))
+    return sum(j.homing.timeout_s for j in c.joints if j.homing is not None) + 30.0
+
+
+def _follow_homing(reply: dict[str, Any], events: queue.SimpleQueue, wait_s: float, quiet: bool) -> dict[str, Any]:
+    """Print the homing's progress events until its end; the reply then says how each joint ended."""
+    joints = (reply.get("homing") or {}).get("joints") or []
+    deadline = time.monotonic() + wait_s
+    state = reply.get("state")
+    while time.monotonic() < deadline:
+        try:
+            ev = json.loads(events.get(timeout=max(0.0, deadline - time.monotonic())))
+        except queue.Empty:
+            break
+        if ev.get("kind") == "state":
+            state = ev.get("state")
+        if ev.get("kind") != "homing":
+            continue
+        action, joint = ev.get("action"), ev.get("joint")
+        if not quiet and action in ("start", "homed", "failed"):
+            at = f" at {ev['position']:.6g}" if action == "homed" and ev.get("position") is not None else ""
+            why = f": {ev.get('reason')}" if action == "failed" else ""
+            print(f"home: {joint} {'homing' if action == 'start' else action}{at}{why}", flush=True)
+        if action == "done":
+            final = ev.get("homing") or {}
+            failed = [j for j in joints if final.get(j) != "homed"]
+            return {**reply, "ok": not failed, "homing": final, "state": state,
+                    "error": f"not homed: {', '.join(failed)}" if failed else None}
+    return {**reply, "ok": False, "error": f"no end of the homing within {wait_s:g} s (see ductpaint monitor)"}
 
 
 def _fail(args: argparse.Namespace, code: int, message: str) -> int:

@@ -48,30 +48,13 @@ class Homer:
         self.done = threading.Event()  # set when the last homing has ended (tests wait on it)
         self.done.set()
 
-    def joints_of(self, joint: Any) -> list[str]:
-        """The joints ``home`` names: one, or every joint with ``homing`` (``all`` or none given)."""
-        order = list(self.cell.homing_order)
-        if joint is None or joint == "all":
-            if not order:
-                raise DriveFault("home: no joint of the cell has a homing block (every encoder is absolute)")
-            return order
-        if not isinstance(joint, str) or joint not in self.cell.joint_names:
-            raise DriveFault(f"home: no joint {joint!r} (joints: {', '.join(self.cell.joint_names)}, or all)")
-        if joint not in order:
-            raise DriveFault(f"home: {joint} has no homing block in cell.yaml (absolute: nothing to home)")
-        return [joint]
-
     def request(self, args: dict[str, Any]) -> tuple[bool, str | None, dict[str, Any]]:
-        """(ok, error, extra) for the reply to ``home``: the job has begun homing, or why not."""
-        try:
-            joints = self.joints_of(args.get("joint"))
-        except DriveFault as exc:
-            return False, str(exc), {}
-        if self._thread is not None and self._thread.is_alive():
-            return False, "home: a homing is under way", {}
-        r = self.port.submit("home", {"_step": "begin", "joints": joints}, STEP_TIMEOUT_S)
+        """(ok, error, extra) for the reply to ``home``: the job has begun homing (it checks the joint and its
+        state, and names the joints in order), or why not."""
+        r = self.port.submit("home", {"_step": "begin", "joint": args.get("joint")}, STEP_TIMEOUT_S)
         if not r.ok:
             return False, r.error, {}
+        joints = (r.extra or {})["homing"]["joints"]
         self.done.clear()
         self._thread = threading.Thread(target=self._run, args=(joints,), name="ductpaint-home", daemon=True)
         self._thread.start()

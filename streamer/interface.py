@@ -129,9 +129,9 @@ class Inputs:
     faulted: bool = False
     drive_events: Sequence[DriveEventLike] = ()
     commands: Sequence[Command] = ()
-    homing: Sequence[str] = ()  # per joint "", "homing", "homed" or "error" while the drives home (else empty)
     cycle_fault: str | None = None  # overrun streak, bus error: set by the cycle
     job_error: str | None = None  # an earlier update raised (the cycle held the last setpoints): set by the cycle
+    homing: Sequence[str] = ()  # per joint "", "homing", "homed" or "error" while the drives home (else empty)
 
 
 @dataclass

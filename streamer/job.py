@@ -222,8 +222,8 @@ class Job:
 
     def _not_homing(self, verb: str) -> None:
         if self._home_busy:
-            raise Refused(f"{verb}: homing is under way or ending (the drives' modes are being set back); "
-                          "try again once the job is idle")
+            raise Refused(f"{verb} is not possible while a homing is under way or ending (the drives' modes are "
+                          "being set back); try again once the job is idle")
 
     def _cmd_enable(self, args: dict) -> None:
         self._need(State.IDLE, verb="enable")
@@ -373,9 +373,13 @@ class Job:
     # --- homing (the service does the SDO part: ductpaint.service.homing) -----------------------------------
     def _cmd_home(self, args: dict) -> dict | None:
         step = args.get("_step")
-        if step == "begin":
-            return self._home_begin(args.get("joints"))
         joint = args.get("joint")
+        if step is None:
+            self._need(State.IDLE, verb="home")
+            raise Refused("home runs through the service, which sets the drives' homing mode by SDO: "
+                          "ductpaint cmd home [JOINT|all]")
+        if step == "begin":
+            return self._home_begin(joint)
         if step == "end":
             self._home_busy = False
             failed = args.get("failed") or {}
@@ -384,12 +388,11 @@ class Job:
                     self.homing[j], self.homing_reason[j] = "failed", str(why)
                     self._event(EventKind.HOMING, action="failed", joint=j, reason=str(why))
             if self.state == State.HOMING:
-                self._event(EventKind.HOMING, action="done", homing=dict(self.homing))
                 self._goto(State.IDLE, "homing done")
+            self._event(EventKind.HOMING, action="done", homing=dict(self.homing))  # what cmd home waits for
             return {"homing": dict(self.homing)}
         if step not in ("run", "poll", "failed") or joint not in self.homing:
-            raise Refused("home runs through the service, which sets the drives' homing mode by SDO: "
-                          "ductpaint cmd home [JOINT|all]")
+            raise Refused(f"home: no step {step!r} for joint {joint!r}")
         if step == "poll":
             return {"homing": self.homing[joint], "reason": self.homing_reason.get(joint)}
         if self.state != State.HOMING or not self._home_queue or self._home_queue[0] != joint:
@@ -404,17 +407,25 @@ class Job:
         self._event(EventKind.HOMING, action="start", joint=joint)
         return None
 
-    def _home_begin(self, joints: Any) -> None:
+    def _home_begin(self, joint: Any) -> dict:
+        """The joints a ``home`` names (one, or every joint with ``homing`` in the cell's order), checked."""
         self._need(State.IDLE, verb="home")
         if self._home_busy:
-            raise Refused("home: the last homing is still ending; try again in a moment")
+            raise Refused("home is not possible while the last homing is still ending; try again in a moment")
         if self.in_path:
-            raise Refused("home: the arm stands on a plan's path in the duct; retract it first")
-        if not isinstance(joints, list) or not joints or any(j not in self.homing for j in joints):
-            raise Refused(f"home: joints to home must be a list of joints of {', '.join(self.names)}")
-        absolute = [j for j in joints if self.homing[j] == "absolute"]
-        if absolute:
-            raise Refused(f"home: {', '.join(absolute)} declared absolute in cell.yaml: nothing to home")
+            raise Refused("home is not possible with the arm on a plan's path in the duct; retract it first")
+        order = list(self.cell.homing_order)
+        if joint is None or joint == "all":
+            if not order:
+                raise Refused("home needs a joint with a homing block in cell.yaml: every encoder of this cell "
+                              "is absolute")
+            joints = order
+        elif joint not in self.homing:
+            raise Refused(f"home {joint}: no such joint (joints: {', '.join(self.names)}, or all)")
+        elif joint not in order:
+            raise Refused(f"home {joint}: no homing block in cell.yaml (absolute: nothing to home)")
+        else:
+            joints = [joint]
         for j in joints:
             self.homing[j] = "unhomed"
             self.homing_reason.pop(j, None)
@@ -423,6 +434,7 @@ class Job:
         self._home_busy = True
         self._event(EventKind.HOMING, action="begin", joints=list(joints))
         self._goto(State.HOMING, f"homing {', '.join(joints)}")
+        return {"homing": {"joints": list(joints)}}
 
     def _home_watch(self, inp: Inputs) -> None:
         """The joint that homes: done, failed, or out of time (on the job's clock)."""
@@ -463,16 +475,17 @@ class Job:
     # --- jog ---------------------------------------------------------------------------------------------------
     def _cmd_jog(self, args: dict) -> dict:
         joint, direction, pct = args.get("joint"), args.get("direction"), args.get("speed_percent", 100)
-        if joint not in self.names:
-            raise Refused(f"jog: no joint {joint!r} (joints: {', '.join(self.names)})")
-        if direction not in (1, -1) or isinstance(direction, bool):
-            raise Refused(f"jog: direction must be 1 or -1, got {direction!r}")
-        if isinstance(pct, bool) or not isinstance(pct, (int, float)) or not 0 < pct <= 100:
-            raise Refused(f"jog: speed_percent must be a number in (0, 100], got {pct!r}")
         jogging = self.state == State.JOGGING or (self.state == State.ENABLING
                                                   and self._after_enable == State.JOGGING)
         if not jogging and self.state not in JOG_STATES:
             raise Refused(f"jog is not possible in state {self.state} (possible in: {', '.join(JOG_STATES)})")
+        if joint not in self.names:
+            raise Refused(f"jog needs {{\"joint\", \"direction\": 1 | -1, \"speed_percent\"}}: no joint {joint!r} "
+                          f"(joints: {', '.join(self.names)})")
+        if direction not in (1, -1) or isinstance(direction, bool):
+            raise Refused(f"jog direction must be 1 or -1, got {direction!r}")
+        if isinstance(pct, bool) or not isinstance(pct, (int, float)) or not 0 < pct <= 100:
+            raise Refused(f"jog speed_percent must be a number in (0, 100], got {pct!r}")
         self._not_homing("jog")
         if self._jog_caps is None:
             raise Refused(self._jog_refusal)
@@ -480,7 +493,7 @@ class Job:
         q = self.q_cmd[i]
         j = self.cell.joints[i]
         if (direction > 0 and q >= j.position_max - 1e-6) or (direction < 0 and q <= j.position_min + 1e-6):
-            raise Refused(f"jog: {joint} is at its {'upper' if direction > 0 else 'lower'} limit "
+            raise Refused(f"jog {joint}: at its {'upper' if direction > 0 else 'lower'} limit "
                           f"{j.position_max if direction > 0 else j.position_min:g} {j.unit}: jog the other way")
         cmd = (i, int(direction), float(pct))
         if cmd != self._jog_cmd:

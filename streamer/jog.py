@@ -34,8 +34,8 @@ def nozzle_levers(cell: CellConfig) -> np.ndarray:
     bounds the distance from its axis to the nozzle by it, whatever the joints after it do."""
     names, levers = _model_levers()
     if cell.joint_names != names:
-        raise ValueError(f"jog: the cell's joints {', '.join(cell.joint_names)} are not the robot model's "
-                         f"({', '.join(names)}): the nozzle speed cannot be bounded")
+        raise ValueError(f"jog is not possible: the cell's joints {', '.join(cell.joint_names)} are not the robot "
+                         f"model's ({', '.join(names)}): the nozzle speed cannot be bounded")
     return np.array([1.0 if j.kind == "prismatic" else lever for j, lever in zip(cell.joints, levers, strict=True)])
 
 

@@ -156,11 +156,12 @@ def test_home_refuses_an_absolute_joint_and_an_unknown_one():
     cell = homing_cell()
     rig = _rig(cell)
     try:
-        st = Streamer(rig.cell, rig.drivers, sim=rig.sim, zenoh=False)
-        homer = Homer(rig.cell, rig.drivers, st.port)
-        assert homer.request({"joint": "j5"}) == (
-            False, "home: j5 has no homing block in cell.yaml (absolute: nothing to home)", {})
-        assert homer.request({"joint": "j99"})[1].startswith("home: no joint 'j99'")
-        assert st.job.state == "idle"
+        st, reply = _home(rig, joint="j5")
+        assert reply == (False, "home j5: no homing block in cell.yaml (absolute: nothing to home)", {})
+        st, reply = _home(rig, joint="j99")
+        assert reply[1].startswith("home j99: no such joint (joints: j1, j2")
+        assert st.job.state == "idle" and set(st.job.homing.values()) == {"unhomed", "absolute"}
+        refused = [e for e in st.io.events if e["kind"] == "command"]
+        assert refused[-1]["verb"] == "home" and not refused[-1]["ok"]
     finally:
         rig.close()

@@ -90,11 +90,11 @@ def to_state(h: Harness, target: str) -> None:
 
 
 ALLOWED = {
-    "idle": {"enable", "load", "speed", "status"},
-    "ready": {"disable", "load", "start", "speed", "status"},
+    "idle": {"enable", "load", "speed", "status", "home", "jog"},  # home: only through the service
+    "ready": {"disable", "load", "start", "speed", "status", "jog"},
     "running": {"pause", "stop", "speed", "status"},
     "paused": {"resume", "stop", "retract", "disable", "speed", "status"},
-    "stopped": {"retract", "disable", "speed", "status"},
+    "stopped": {"retract", "disable", "speed", "status", "jog"},
     "done": {"start", "load", "disable", "reset", "speed", "status"},
 }
 
@@ -145,7 +145,8 @@ def test_a_whole_job_passes_every_working_state(cell, plan):
     assert h.cmd("start").ok
     h.run_until("done")
     seen = {e["state"] for o in h.outs for e in o.events if e["kind"] == "state"}
-    assert seen >= set(State) - {"fault", "idle", "rewinding"}  # rewinding: only after a restore (service)
+    # rewinding: only after a restore (service); homing and jogging: tests/streamer/test_homing.py, test_jog.py
+    assert seen >= set(State) - {"fault", "idle", "rewinding", "homing", "jogging"}
 
 
 def test_a_fault_closes_the_gun_at_once_and_stops_along_the_path(cell, plan):
