@@ -27,6 +27,14 @@ joints:
   # 0 (disable the drive function: the axis coasts) and manufacturer codes are refused
   # identity (optional): what `ductpaint bus scan` expects in the drive's 0x1018, each key optional:
   #   identity: {vendor_id: 0x00000DC7, product_code: 0x00000402, revision_min: 0x00010000}
+  # absolute: true (the default) or homing: the drive reports its true position from power-on, or its encoder
+  # is incremental and `ductpaint cmd home` finds the reference (CiA 402 homing mode 6; SI units; a job's
+  # start is refused until homed), e.g. for a boom stage on its negative limit switch:
+  #   homing: {method: 17, speed_search: 0.05, speed_zero: 0.005, acceleration: 0.5, offset: 0.0, timeout_s: 60}
+  # Every joint here is absolute: the simulated arm reports its position from power-on (ductpaint demo paints
+  # out of the box). The order `cmd home all` homes in: homing_order (top level), default the boom stages first.
+  # jog (optional): {max_velocity: ...} for the hold-to-run jog (default 10 % of velocity_max); the nozzle is
+  # held to 250 mm/s whatever it says
   - name: j1
     kind: prismatic
     node_id: 1
@@ -39,6 +47,7 @@ joints:
     acceleration_max: 1.0
     jerk_max: 8.0
     following_error_window: 0.005
+    absolute: true
   - name: j2
     kind: prismatic
     node_id: 2
@@ -51,6 +60,7 @@ joints:
     acceleration_max: 1.0
     jerk_max: 8.0
     following_error_window: 0.005
+    absolute: true
   - name: j3
     kind: prismatic
     node_id: 3
@@ -63,6 +73,7 @@ joints:
     acceleration_max: 1.0
     jerk_max: 8.0
     following_error_window: 0.005
+    absolute: true
   - name: j4  # bend, +/-100 deg
     kind: revolute
     node_id: 4
@@ -75,6 +86,7 @@ joints:
     acceleration_max: 4.0
     jerk_max: 40.0
     following_error_window: 0.02
+    absolute: true
   - name: j5  # bend, +/-100 deg
     kind: revolute
     node_id: 5
@@ -87,6 +99,7 @@ joints:
     acceleration_max: 4.0
     jerk_max: 40.0
     following_error_window: 0.02
+    absolute: true
   - name: j6  # roll about the link, +/-180 deg
     kind: revolute
     node_id: 6
@@ -99,6 +112,7 @@ joints:
     acceleration_max: 4.0
     jerk_max: 80.0  # light hollow-shaft roll: the gun's wrist
     following_error_window: 0.02
+    absolute: true
   - name: j7  # bend, +/-100 deg
     kind: revolute
     node_id: 7
@@ -111,6 +125,7 @@ joints:
     acceleration_max: 4.0
     jerk_max: 40.0
     following_error_window: 0.02
+    absolute: true
   - name: j8  # roll about the link, +/-180 deg
     kind: revolute
     node_id: 8
@@ -123,6 +138,7 @@ joints:
     acceleration_max: 4.0
     jerk_max: 80.0  # light hollow-shaft roll: the gun's wrist
     following_error_window: 0.02
+    absolute: true
   - name: j9  # bend, +/-100 deg
     kind: revolute
     node_id: 9
@@ -135,6 +151,7 @@ joints:
     acceleration_max: 4.0
     jerk_max: 40.0
     following_error_window: 0.02
+    absolute: true
   - name: j10  # roll about the link, +/-210 deg
     kind: revolute
     node_id: 10
@@ -147,6 +164,7 @@ joints:
     acceleration_max: 4.0
     jerk_max: 80.0  # light hollow-shaft roll: the gun's wrist
     following_error_window: 0.02
+    absolute: true
 gun:
   node_id: 11
   valve_on_delay_s: 0.040

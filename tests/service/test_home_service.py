@@ -14,6 +14,7 @@ HOMING = {"method": 35, "speed_search": 0.05, "speed_zero": 0.01, "acceleration"
 def test_cmd_home_all_homes_the_boom_and_the_state_shows_it(cell_dir, start_service):
     data = yaml.safe_load(cell_dir.cell_file.read_text())
     for j in data["joints"][:3]:
+        j.pop("absolute", None)
         j["homing"] = dict(HOMING)
     cell_dir.cell_file.write_text(yaml.safe_dump(data))
     _, watch = start_service(cell_dir)
@@ -39,6 +40,7 @@ def test_cmd_home_all_homes_the_boom_and_the_state_shows_it(cell_dir, start_serv
 
 def test_cmd_home_text_shows_the_progress(cell_dir, start_service):
     data = yaml.safe_load(cell_dir.cell_file.read_text())
+    data["joints"][1].pop("absolute", None)
     data["joints"][1]["homing"] = dict(HOMING)
     cell_dir.cell_file.write_text(yaml.safe_dump(data))
     start_service(cell_dir)

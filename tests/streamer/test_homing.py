@@ -24,6 +24,7 @@ OFF_M = 0.2  # the switch lies this far below the power-on position
 def homing_cell(speed=0.1, timeout_s=30.0, order=None):
     data = yaml.safe_load(CELL_YAML.read_text())
     for j in data["joints"][:3]:
+        j.pop("absolute", None)
         j["homing"] = {"method": 17, "speed_search": speed, "speed_zero": 0.01, "acceleration": 0.5,
                        "offset": 0.0, "timeout_s": timeout_s}
     if order:
