@@ -4,7 +4,9 @@ state's homing per joint, and the refusals."""
 from __future__ import annotations
 
 import subprocess
+import time
 
+import pytest
 import yaml
 from svc_harness import CMD_TIMEOUT_S, PY, env
 
@@ -58,3 +60,29 @@ def test_cmd_jog_is_bad_input_pointing_at_the_pendant(cell_dir):
     p = subprocess.run(argv, capture_output=True, text=True, timeout=CMD_TIMEOUT_S, env=env(), cwd=cell_dir.folder)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "ductpaint jog --cell CELL" in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_jog_through_the_live_service_stops_when_the_repeats_stop(cell_dir, start_service):
+    from svc_harness import Watcher
+
+    from ductpaint.service.operator import send_command
+
+    _, watch = start_service(cell_dir)
+    q0 = watch.state["q_act"][5]
+    op = Watcher(cell_dir, who="operator")
+    try:
+        body = {"joint": "j6", "direction": 1, "speed_percent": 100}
+        mark = watch.mark()
+        replies = []
+        for _ in range(15):  # the client's side of hold-to-run: a repeat every 0.1 s
+            replies.append(send_command(op.session, cell_dir.prefix, "jog", body, 5.0))
+            time.sleep(0.1)
+        assert replies[0]["ok"] and replies[-1]["ok"], replies[-1]
+        assert replies[-1]["jog"]["joint"] == "j6" and replies[-1]["jog"]["velocity"] == pytest.approx(0.12)
+        ev = watch.wait_entered("ready", mark + 1, 30)
+        assert ev["reason"].startswith("jog released")
+        assert watch.entered(mark)[:3] == ["enabling", "jogging", "ready"]
+        assert watch.wait(lambda w: w.state.get("q_act") and w.state["q_act"][5] > q0 + 0.05, 10, "j6 moved")
+        assert all(not s["gun"]["on"] for s in watch.states)
+    finally:
+        op.close()
