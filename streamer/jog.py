@@ -104,6 +104,8 @@ class Jog:
 
     def step(self, want: np.ndarray) -> np.ndarray:
         """The next setpoint toward the velocities ``want`` [m/s | rad/s], braking where a limit is near."""
+        if not want.any() and self.at_rest:
+            return self.q  # nothing asked, nothing moving: no Ruckig to run
         target = [float(x) for x in want]
         out = self._advance(target)
         over = self._brake_passes(out)
