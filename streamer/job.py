@@ -107,6 +107,7 @@ class Job:
         self._jog_want = np.zeros(n)
         self._jog_until = -1.0
         self._jog_cmd: tuple[int, int, float] | None = None  # (joint, direction, percent) of the latest jog
+        self._jog_refused = ""  # the last jog refusal's reason (said once while it repeats)
         self.interrupted: dict[str, Any] | None = None  # a job restored after a crash (see restore)
         self._rewind_ring: int | None = None
         self._sent: tuple[np.ndarray, float | None] = (self.q_cmd, None)  # the last setpoint returned, its s
@@ -206,7 +207,11 @@ class Job:
                 raise Refused(f"unknown command {c.verb!r}; commands: {', '.join(VERBS)}")
             extra = handler(c.args)
         except Refused as exc:
-            self._event(EventKind.COMMAND, verb=c.verb, ok=False, error=str(exc))
+            # a jog held against a refusal repeats it 10 times a second: one event per reason
+            if c.verb != Verb.JOG or str(exc) != self._jog_refused:
+                self._event(EventKind.COMMAND, verb=c.verb, ok=False, error=str(exc))
+            if c.verb == Verb.JOG:
+                self._jog_refused = str(exc)
             return Reply(c.token, False, self.state, str(exc))
         # status, jog repeats and the service's homing polls come many times a second: no event for each
         if c.verb not in (Verb.STATUS, Verb.JOG) and c.args.get("_step") != "poll":
@@ -496,6 +501,7 @@ class Job:
             raise Refused(f"jog {joint}: at its {'upper' if direction > 0 else 'lower'} limit "
                           f"{j.position_max if direction > 0 else j.position_min:g} {j.unit}: jog the other way")
         cmd = (i, int(direction), float(pct))
+        self._jog_refused = ""
         if cmd != self._jog_cmd:
             self._event(EventKind.JOG, action="jog", joint=joint, direction=int(direction), speed_percent=float(pct))
         self._jog_cmd = cmd

@@ -102,7 +102,8 @@ def test_the_position_limit_holds(rig, cell):
     assert not st.job.faults and st.job.limit_violations == 0
     # held at the limit: the repeats that came after it were refused with the reason
     refused = [e for e in st.io.events if e["kind"] == "command" and e["verb"] == "jog" and not e["ok"]]
-    assert refused and refused[0]["error"] == "jog j1: at its upper limit 1.25 m: jog the other way"
+    assert len(refused) == 1  # said once, though the repeats went on for seconds
+    assert refused[0]["error"] == "jog j1: at its upper limit 1.25 m: jog the other way"
     assert rig.sim.drive(1).reported_position <= round(j1.position_max * j1.counts_per_unit)
 
 
