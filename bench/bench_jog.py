@@ -1,5 +1,6 @@
-"""The jog's cost in the control cycle: ``Job.update`` while jogging (Ruckig's velocity interface plus the brake
-computed whole before each step) against ``Job.update`` of the same job at rest in ``ready``, in the same run.
+"""The jog's cost in the control cycle: ``Job.update`` while jogging a joint (Ruckig's velocity interface plus the
+brake computed whole before each step) and the nozzle (plus the Jacobian's solve every 10 cycles) against
+``Job.update`` of the same job at rest in ``ready``, in the same run.
 
     python bench/bench_jog.py [--cycles N] [--json]
 
@@ -25,13 +26,13 @@ from ductpaint.streamer.interface import Command, Inputs  # noqa: E402
 from ductpaint.streamer.job import Job  # noqa: E402
 
 
-def _update_times(job: Job, cycles: int, jog: bool) -> np.ndarray:
+def _update_times(job: Job, cycles: int, jog: dict | None) -> np.ndarray:
     out = np.zeros(cycles)
     q = job.q_cmd.copy()
     fe = np.zeros_like(q)
     for k in range(cycles):
         t = job.t + job.period_s
-        cmds = [Command("jog", {"joint": "j4", "direction": 1 if (k // 2000) % 2 == 0 else -1,
+        cmds = [Command("jog", {**jog, "direction": 1 if (k // 2000) % 2 == 0 else -1,
                                 "speed_percent": 100})] if jog and k % 25 == 0 else []
         t0 = time.thread_time()  # CPU time of this thread: a shared machine's preemptions left out
         o = job.update(Inputs(t, q, fe, True, False, (), cmds))
@@ -51,15 +52,16 @@ def main() -> int:
     job.update(Inputs(0.0, q0, np.zeros(len(q0)), False, False, (), [Command("enable")]))
     job.update(Inputs(0.004, q0, np.zeros(len(q0)), True, False))
     assert job.state == "ready", job.state
-    rest = _update_times(job, args.cycles, jog=False)
-    jog = _update_times(job, args.cycles, jog=True)
+    rest = _update_times(job, args.cycles, None)
+    jog = _update_times(job, args.cycles, {"joint": "j4"})
+    nozzle = _update_times(job, args.cycles, {"axis": "spray"})
     assert not job.faults and job.limit_violations == 0, job.faults
 
     def fig(a: np.ndarray) -> dict[str, float]:
         return {"p50_us": float(np.percentile(a, 50) * 1e6), "p99_us": float(np.percentile(a, 99) * 1e6),
                 "max_us": float(a.max() * 1e6)}
 
-    res = {"cycles": args.cycles, "ready": fig(rest), "jogging": fig(jog),
+    res = {"cycles": args.cycles, "ready": fig(rest), "jogging": fig(jog), "nozzle_jog": fig(nozzle),
            "ratio_p50": float(np.percentile(jog, 50) / np.percentile(rest, 50)),
            "jogging_p99_share_of_4ms": float(np.percentile(jog, 99) / cell.period_s)}
     if args.json:
@@ -69,7 +71,8 @@ def main() -> int:
               f"{res['ready']['p99_us']:.1f} µs; jogging p50 {res['jogging']['p50_us']:.1f} µs, p99 "
               f"{res['jogging']['p99_us']:.1f} µs, max {res['jogging']['max_us']:.0f} µs "
               f"(×{res['ratio_p50']:.1f} at p50; p99 = {res['jogging_p99_share_of_4ms'] * 100:.2f} % of the "
-              f"{cell.period_s * 1e3:g} ms cycle)")
+              f"{cell.period_s * 1e3:g} ms cycle); nozzle jog along the spray axis p50 "
+              f"{res['nozzle_jog']['p50_us']:.1f} µs, p99 {res['nozzle_jog']['p99_us']:.1f} µs")
     return 0
 
 

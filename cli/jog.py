@@ -1,8 +1,9 @@
 """``ductpaint jog --cell CELL``: a terminal jog pendant for the cell service (hold-to-run, ``cmd/jog``).
 
-Keys: 1-9 and 0 pick joint j1..j10 (Tab / n, p: next, previous), ↑ or → jog the joint the positive way, ↓ or ← the
-negative way, + and - change the speed (10-100 % of the joint's jog speed), space stops, q quits. The view shows
-each joint's position, limits and homing state, and the job's state.
+Keys: 1-9 and 0 pick joint j1..j10, s the nozzle along its spray axis, b the nozzle along the boom axis (Tab / n,
+p: next, previous), ↑ or → jog it the positive way, ↓ or ← the negative way, + and - change the speed (10-100 % of
+the jog speed), space stops, q quits. The view shows each joint's position, limits and homing state, and the
+job's state.
 
 A terminal reports key presses, not releases: a held key repeats (after its repeat delay, then some 30 times a
 second). :class:`Pendant` therefore counts a key as held for :data:`FIRST_HOLD_S` after the first press (longer
@@ -35,7 +36,8 @@ SPEED_STEP = 10.0
 ESCAPES = {b"\x1b[A": "up", b"\x1b[B": "down", b"\x1b[C": "right", b"\x1b[D": "left",
            b"\x1bOA": "up", b"\x1bOB": "down", b"\x1bOC": "right", b"\x1bOD": "left"}
 SINGLE = {b"\t": "next", b"n": "next", b"p": "previous", b"+": "faster", b"=": "faster", b"-": "slower",
-          b" ": "stop", b"q": "quit", b"\x03": "quit", b"\x04": "quit"}
+          b" ": "stop", b"q": "quit", b"\x03": "quit", b"\x04": "quit", b"s": "spray", b"b": "boom"}
+AXES = ("spray", "boom")  # the nozzle jogs, after the joints in the pendant's list
 
 
 def parse_keys(data: bytes) -> list[str]:
@@ -62,7 +64,7 @@ class Pendant:
     """The pendant without a terminal: :meth:`key` for each key event, :meth:`tick` for the command to send."""
 
     names: tuple[str, ...]
-    joint: int = 0
+    joint: int = 0  # the joint picked, or len(names) + k for the nozzle along AXES[k]
     percent: float = 50.0
     direction: int = 0
     held_until: float = -1.0
@@ -87,8 +89,10 @@ class Pendant:
             i = (int(name) - 1) % 10
             if i < len(self.names):
                 self.joint = i
+        elif name in AXES:
+            self.joint = len(self.names) + AXES.index(name)
         elif name in ("next", "previous"):
-            self.joint = (self.joint + (1 if name == "next" else -1)) % len(self.names)
+            self.joint = (self.joint + (1 if name == "next" else -1)) % (len(self.names) + len(AXES))
         elif name in ("faster", "slower"):
             step = SPEED_STEP if name == "faster" else -SPEED_STEP
             self.percent = min(100.0, max(SPEED_STEP, self.percent + step))
@@ -109,7 +113,9 @@ class Pendant:
         if now - self.last_sent < SEND_S:
             return None
         self.last_sent = now
-        body = {"joint": self.names[self.joint], "direction": self.direction, "speed_percent": self.percent}
+        target = ({"joint": self.names[self.joint]} if self.joint < len(self.names)
+                  else {"axis": AXES[self.joint - len(self.names)]})
+        body = {**target, "direction": self.direction, "speed_percent": self.percent}
         self.sent.append(body)
         return body
 
@@ -126,14 +132,18 @@ def view(p: Pendant, cell: CellConfig, state: dict[str, Any] | None) -> Any:
     q = (state or {}).get("q_act") or [None] * len(cell.joints)
     homing = (state or {}).get("homing") or {}
     t = Table(title=f"ductpaint jog — {cell.name}: state {(state or {}).get('state', '?')}, "
-                    f"speed {p.percent:.0f} %", caption=p.message or "1-0 joint, arrows jog, +/- speed, space stop, "
-                                                                  "q quit")
+                    f"speed {p.percent:.0f} %",
+              caption=p.message or "1-0 joint, s/b nozzle, arrows jog, +/- speed, space stop, q quit")
     for col in ("", "joint", "position", "min", "max", "homing"):
         t.add_column(col, justify="right" if col in ("position", "min", "max") else "left")
+    def mark(i: int) -> str:
+        return ("▶ " + ("+" if p.direction > 0 else "-" if p.direction < 0 else "")) if i == p.joint else ""
+
     for i, j in enumerate(cell.joints):
-        mark = ("▶ " + ("+" if p.direction > 0 else "-" if p.direction < 0 else "")) if i == p.joint else ""
         pos = "?" if q[i] is None else f"{q[i]:.4f} {j.unit}"
-        t.add_row(mark, j.name, pos, f"{j.position_min:g}", f"{j.position_max:g}", homing.get(j.name, ""))
+        t.add_row(mark(i), j.name, pos, f"{j.position_min:g}", f"{j.position_max:g}", homing.get(j.name, ""))
+    for k, axis in enumerate(AXES):
+        t.add_row(mark(len(cell.joints) + k), f"nozzle along the {axis} axis ({axis[0]})", "", "", "", "")
     return t
 
 

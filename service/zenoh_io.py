@@ -50,7 +50,7 @@ MAX_PAYLOAD = 4096  # bytes of a command's JSON body
 REPLY_TIMEOUT_S = 5.0
 # the keys a verb's payload may have (others: none)
 ARG_KEYS = {"load": ("plan",), "speed": ("percent",), "reset": ("joint",), "home": ("joint",),
-            "jog": ("joint", "direction", "speed_percent")}
+            "jog": ("joint", "axis", "direction", "speed_percent")}
 MAX_PLAN_PATH = 1024  # bytes of a plan path in a load command (PATH_MAX is 4096: far more than a plan needs)
 MAX_NAME = 255  # bytes of one path component (NAME_MAX)
 PLAN_READ_TIMEOUT_S = 10.0  # a plan that takes longer to read (a hung network file system) is refused

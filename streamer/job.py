@@ -47,7 +47,16 @@ from ductpaint.streamer.interface import (
     State,
     Verb,
 )
-from ductpaint.streamer.jog import HOLD_S, Jog, jog_caps, nozzle_levers
+from ductpaint.streamer.jog import (
+    HOLD_S,
+    NOZZLE_AXES,
+    NOZZLE_JOG_M_S,
+    NOZZLE_UPDATE_CYCLES,
+    Jog,
+    NozzleJog,
+    jog_caps,
+    nozzle_levers,
+)
 from ductpaint.streamer.limitmonitor import LimitMonitor
 from ductpaint.streamer.prepared import PreparedPlan
 from ductpaint.streamer.snapshot import Sample, index_of_max, segment_of, state_dict
@@ -101,12 +110,16 @@ class Job:
         try:
             self._jog_caps: np.ndarray | None = jog_caps(cell, nozzle_levers(cell))
             self._jog_refusal = ""
+            self._nozzle: NozzleJog | None = NozzleJog(self._jog_caps)
         except ValueError as exc:  # a cell of other joints than the shipped model: no bound, no jog
-            self._jog_caps, self._jog_refusal = None, str(exc)
+            self._jog_caps, self._jog_refusal, self._nozzle = None, str(exc), None
         self.jog = Jog(cell, self.period_s)
         self._jog_want = np.zeros(n)
         self._jog_until = -1.0
-        self._jog_cmd: tuple[int, int, float] | None = None  # (joint, direction, percent) of the latest jog
+        self._jog_cmd: tuple[str, int, float] | None = None  # (joint or axis, direction, percent) of the latest
+        self._jog_axis: str | None = None  # a nozzle jog: along "spray" or "boom"
+        self._nozzle_k = 0  # cycles of the nozzle jog
+        self._nozzle_for: tuple[str, int, float] | None = None  # the jog its joint velocities were made for
         self._jog_refused = ""  # the last jog refusal's reason (said once while it repeats)
         self.interrupted: dict[str, Any] | None = None  # a job restored after a crash (see restore)
         self._rewind_ring: int | None = None
@@ -484,29 +497,42 @@ class Job:
                                                   and self._after_enable == State.JOGGING)
         if not jogging and self.state not in JOG_STATES:
             raise Refused(f"jog is not possible in state {self.state} (possible in: {', '.join(JOG_STATES)})")
-        if joint not in self.names:
-            raise Refused(f"jog needs {{\"joint\", \"direction\": 1 | -1, \"speed_percent\"}}: no joint {joint!r} "
-                          f"(joints: {', '.join(self.names)})")
+        axis = args.get("axis")
+        if (joint is None) == (axis is None) or (joint is not None and joint not in self.names) or (
+                axis is not None and axis not in NOZZLE_AXES):
+            raise Refused(f"jog needs {{\"joint\" or \"axis\", \"direction\": 1 | -1, \"speed_percent\"}}: "
+                          f"joint one of {', '.join(self.names)}, or axis one of {', '.join(NOZZLE_AXES)}; got "
+                          f"joint {joint!r}, axis {axis!r}")
         if direction not in (1, -1) or isinstance(direction, bool):
             raise Refused(f"jog direction must be 1 or -1, got {direction!r}")
         if isinstance(pct, bool) or not isinstance(pct, (int, float)) or not 0 < pct <= 100:
             raise Refused(f"jog speed_percent must be a number in (0, 100], got {pct!r}")
         self._not_homing("jog")
-        if self._jog_caps is None:
+        if self._jog_caps is None or self._nozzle is None:
             raise Refused(self._jog_refusal)
-        i = self.names.index(joint)
-        q = self.q_cmd[i]
-        j = self.cell.joints[i]
-        if (direction > 0 and q >= j.position_max - 1e-6) or (direction < 0 and q <= j.position_min + 1e-6):
-            raise Refused(f"jog {joint}: at its {'upper' if direction > 0 else 'lower'} limit "
-                          f"{j.position_max if direction > 0 else j.position_min:g} {j.unit}: jog the other way")
-        cmd = (i, int(direction), float(pct))
+        reply: dict[str, Any] = {"direction": int(direction), "speed_percent": float(pct)}
+        if joint is not None:
+            i = self.names.index(joint)
+            q = self.q_cmd[i]
+            j = self.cell.joints[i]
+            if (direction > 0 and q >= j.position_max - 1e-6) or (direction < 0 and q <= j.position_min + 1e-6):
+                raise Refused(f"jog {joint}: at its {'upper' if direction > 0 else 'lower'} limit "
+                              f"{j.position_max if direction > 0 else j.position_min:g} {j.unit}: jog the other way")
+            self._jog_want = np.zeros(len(self.names))
+            self._jog_want[i] = direction * pct / 100.0 * self._jog_caps[i]
+            reply |= {"joint": joint, "velocity": float(self._jog_want[i]), "position_min": j.position_min,
+                      "position_max": j.position_max}
+        else:
+            reply |= {"axis": axis, "speed_m_s": pct / 100.0 * NOZZLE_JOG_M_S}
+        cmd = (joint or axis, int(direction), float(pct))
+        if axis is not None and cmd != self._jog_cmd:
+            self._nozzle_for = None  # its joint velocities are made in the next cycle
         self._jog_refused = ""
         if cmd != self._jog_cmd:
-            self._event(EventKind.JOG, action="jog", joint=joint, direction=int(direction), speed_percent=float(pct))
+            self._event(EventKind.JOG, action="jog", **({"joint": joint} if joint else {"axis": axis}),
+                        direction=int(direction), speed_percent=float(pct))
         self._jog_cmd = cmd
-        self._jog_want = np.zeros(len(self.names))
-        self._jog_want[i] = direction * pct / 100.0 * self._jog_caps[i]
+        self._jog_axis = axis
         self._jog_until = self.t + HOLD_S
         if self.state == State.IDLE:
             self._start_enabling(State.JOGGING)
@@ -516,8 +542,7 @@ class Job:
                 self.interrupted = None
                 self._event(EventKind.JOB, action="ended", reason="jog: the arm leaves the plan's path")
             self._begin_jog()
-        return {"jog": {"joint": joint, "velocity": float(self._jog_want[i]),
-                        "position_min": j.position_min, "position_max": j.position_max}}
+        return {"jog": reply}
 
     def _begin_jog(self) -> None:
         self.jog.start(self.q_cmd)
@@ -632,8 +657,20 @@ class Job:
         st = self.state
         free_active = st == State.APPROACH or (st in (State.STOPPING, State.FAULT) and not self.free.finished)
         if st == State.JOGGING:
-            want = self._jog_want if self.t <= self._jog_until else np.zeros(len(self.names))
-            self.q_cmd = self.jog.step(want)
+            want = np.zeros(len(self.names))
+            if self.t <= self._jog_until:
+                want = self._jog_want
+                if self._jog_axis is not None and self._nozzle is not None and self._jog_cmd is not None:
+                    # the Jacobian's solve costs ~0.1 ms on a loaded machine: every NOZZLE_UPDATE_CYCLES (the
+                    # nozzle moves 4 mm at 0.1 m/s between them; Ruckig blends the joint velocities)
+                    if self._nozzle_k % NOZZLE_UPDATE_CYCLES == 0 or self._nozzle_for != self._jog_cmd:
+                        _, direction, pct = self._jog_cmd
+                        self._jog_want = self._nozzle.velocities(self.q_cmd, self._jog_axis, direction,
+                                                                 pct / 100 * NOZZLE_JOG_M_S)
+                        self._nozzle_for = self._jog_cmd
+                    self._nozzle_k += 1
+                    want = self._jog_want
+            self.q_cmd = self.jog.step(want, together=self._jog_axis is not None)
             if self.t > self._jog_until and self.jog.at_rest:
                 self._jog_cmd = None
                 self._event(EventKind.JOG, action="stopped", joint=None)

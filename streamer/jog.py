@@ -23,6 +23,10 @@ from ductpaint.cell import CellConfig
 from ductpaint.streamer.freemove import SAFETY
 
 NOZZLE_MAX_M_S = 0.25  # ISO 10218-1 reduced speed at the tool
+NOZZLE_JOG_M_S = 0.1  # a nozzle jog at 100 %: along the spray axis or the boom axis
+NOZZLE_AXES = ("spray", "boom")
+DAMPING = 0.05  # damped least squares near singular configurations [m]
+NOZZLE_UPDATE_CYCLES = 10  # a nozzle jog's joint velocities are made again every this many cycles
 HOLD_S = 0.2  # a jog command holds this long: the client repeats it sooner, or the axis stops (deadman)
 REST = 1e-9  # [m/s | rad/s, m/s² ...] at rest below this
 
@@ -40,11 +44,21 @@ def nozzle_levers(cell: CellConfig) -> np.ndarray:
 
 
 @functools.cache
-def _model_levers() -> tuple[tuple[str, ...], tuple[float, ...]]:
-    from ductpaint.plans.robot import JOINTS, NOZZLE_FRAME, Robot  # pinocchio: once, when a job is first made
+def _model() -> tuple:
+    """The shipped robot model (pinocchio), loaded once per process when a job is first made, and the id of its
+    nozzle frame."""
+    from ductpaint.plans.robot import NOZZLE_FRAME, Robot
 
     model = Robot().model
-    nozzle = float(np.linalg.norm(model.frames[model.getFrameId(NOZZLE_FRAME)].placement.translation))
+    return model, model.getFrameId(NOZZLE_FRAME)
+
+
+@functools.cache
+def _model_levers() -> tuple[tuple[str, ...], tuple[float, ...]]:
+    from ductpaint.plans.robot import JOINTS
+
+    model, nozzle_id = _model()
+    nozzle = float(np.linalg.norm(model.frames[nozzle_id].placement.translation))
     levers = []
     for jid in range(1, model.njoints):  # pinocchio's joint ids: 0 is the universe
         after = sum(float(np.linalg.norm(model.jointPlacements[k].translation)) for k in range(jid + 1, model.njoints))
@@ -102,15 +116,16 @@ class Jog:
     def at_rest(self) -> bool:
         return bool(np.all(np.abs(self.v) < REST) and np.all(np.abs(self.a) < REST))
 
-    def step(self, want: np.ndarray) -> np.ndarray:
-        """The next setpoint toward the velocities ``want`` [m/s | rad/s], braking where a limit is near."""
+    def step(self, want: np.ndarray, together: bool = False) -> np.ndarray:
+        """The next setpoint toward the velocities ``want`` [m/s | rad/s], braking where a limit is near (every
+        joint at once when ``together``: a nozzle jog whose joints must keep to their ratio)."""
         if not want.any() and self.at_rest:
             return self.q  # nothing asked, nothing moving: no Ruckig to run
         target = [float(x) for x in want]
         out = self._advance(target)
         over = self._brake_passes(out)
         if over:
-            for i in over:
+            for i in range(self.n) if together else over:
                 target[i] = 0.0
             out = self._advance(target)
         out.pass_to_input(self._inp)
@@ -136,3 +151,29 @@ class Jog:
             raise ArithmeticError("jog: Ruckig could not compute the brake")
         return [i for i, ext in enumerate(self._traj.position_extrema)
                 if ext.min < self.q_min[i] or ext.max > self.q_max[i]]
+
+
+class NozzleJog:
+    """The joint velocities that move the nozzle along the spray axis (the nozzle frame's z) or the boom axis (the
+    robot base's x: the duct's inlet axis) with its orientation held: damped least squares on the shipped model's
+    6-D nozzle Jacobian, q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ [v e; 0] (it never makes the nozzle faster than v), then scaled
+    down together until every joint is within its jog cap."""
+
+    def __init__(self, caps: np.ndarray) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model, self.nozzle_id = _model()
+        self.data = self.model.createData()  # this job's own: pinocchio's Data is not shared between threads
+        self.caps = np.asarray(caps, dtype=float)
+
+    def velocities(self, q: np.ndarray, axis: str, direction: int, speed_m_s: float) -> np.ndarray:
+        pin, model, data = self._pin, self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        jac = pin.getFrameJacobian(model, data, self.nozzle_id, pin.LOCAL_WORLD_ALIGNED)
+        e = data.oMf[self.nozzle_id].rotation[:, 2] if axis == "spray" else np.array([1.0, 0.0, 0.0])
+        xd = np.concatenate([direction * speed_m_s * e, np.zeros(3)])
+        qd = jac.T @ np.linalg.solve(jac @ jac.T + DAMPING**2 * np.eye(6), xd)
+        peak = np.max(np.abs(qd) / self.caps)
+        return qd / peak if peak > 1.0 else qd

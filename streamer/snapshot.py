@@ -48,7 +48,7 @@ class Sample(NamedTuple):
     limited: tuple[int, int, float] | None = None  # the override limited: (joint, LIMIT_KINDS index, allowed rate)
     at_rest: bool = True  # no motion under way (path at rest and no free move): what the service waits for
     homing: tuple[str, ...] = ()  # per joint: unhomed, homing, homed, absolute or failed
-    jog: tuple[int, int, float] | None = None  # the jog under way: (joint, direction, speed percent)
+    jog: tuple[str, int, float] | None = None  # the jog under way: (joint or nozzle axis, direction, speed %)
 
 
 def segment_of(prepared: PreparedPlan | None, s: float | None) -> dict[str, Any] | None:
@@ -87,8 +87,8 @@ def state_dict(x: Sample) -> dict[str, Any]:
         "faults": list(x.faults),
         "interrupted": x.interrupted,
         "homing": dict(zip(x.names, x.homing, strict=True)) if x.homing else None,
-        "jog": None if x.jog is None else {"joint": x.names[x.jog[0]], "direction": x.jog[1],
-                                           "speed_percent": x.jog[2]},
+        "jog": None if x.jog is None else {("joint" if x.jog[0] in x.names else "axis"): x.jog[0],
+                                           "direction": x.jog[1], "speed_percent": x.jog[2]},
         "speed_limited": None if x.limited is None else {
             "joint": x.names[x.limited[0]], "by": LIMIT_KINDS[x.limited[1]],
             "allowed_percent": round(x.limited[2] * 100, 3)},

@@ -28,8 +28,8 @@ def _sent_between(p: Pendant, t0: float, t1: float, keys=()) -> list[tuple[float
 
 
 def test_parse_keys_reads_arrows_digits_and_commands():
-    assert parse_keys(b"\x1b[A\x1b[B\x1bOC\x1b[D3+-\t q\x03x") == [
-        "up", "down", "right", "left", "3", "faster", "slower", "next", "stop", "quit", "quit"]
+    assert parse_keys(b"\x1b[A\x1b[B\x1bOC\x1b[D3+-\t q\x03xsb") == [
+        "up", "down", "right", "left", "3", "faster", "slower", "next", "stop", "quit", "quit", "spray", "boom"]
 
 
 def test_a_held_key_repeats_the_jog_and_its_release_stops_it():
@@ -55,7 +55,8 @@ def test_joint_choice_speed_and_refusal():
     p = Pendant(NAMES)
     p.key("0", 0.0)
     assert p.joint == 9
-    p.key("next", 0.0)
+    for _ in range(3):  # j10, the nozzle along the spray axis, along the boom axis, j1 again
+        p.key("next", 0.0)
     assert p.joint == 0
     for _ in range(10):
         p.key("faster", 0.0)
@@ -68,6 +69,18 @@ def test_joint_choice_speed_and_refusal():
     p.refused("jog is not possible in state running (possible in: idle, ready, stopped)")
     assert p.tick(1.2) is None and p.message.startswith("jog is not possible")  # no more until a new press
     assert p.key("stop", 1.3) == "stop" and p.key("quit", 1.4) == "quit"
+
+
+def test_the_nozzle_jogs_are_picked_by_s_and_b():
+    p = Pendant(NAMES)
+    p.key("spray", 0.0)
+    p.key("down", 0.0)
+    assert p.tick(0.0) == {"axis": "spray", "direction": -1, "speed_percent": 50.0}
+    p.key("boom", 0.1)
+    p.key("up", 0.2)
+    assert p.tick(0.2) == {"axis": "boom", "direction": 1, "speed_percent": 50.0}
+    p.key("next", 0.3)
+    assert p.joint == 0  # round again to j1
 
 
 def test_picking_another_joint_while_jogging_stops_sending():

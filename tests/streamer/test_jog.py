@@ -173,3 +173,30 @@ def test_a_fast_jog_max_velocity_is_held_to_the_nozzle_speed(cell):
     caps = jog_caps(fast, levers)
     assert caps[3] == pytest.approx(NOZZLE_MAX_M_S / levers[3]) and caps[3] < fast.joints[3].velocity_max
     assert caps[0] == NOZZLE_MAX_M_S  # the boom at 0.3 m/s would move the nozzle at 0.3 m/s: held to 0.25
+
+
+@pytest.mark.parametrize("axis", ["spray", "boom"])
+def test_a_nozzle_jog_moves_along_its_axis_with_the_orientation_held(cell, axis):
+    q0 = [0.6, 0.6, 0.6, 0.4, -0.3, 0.2, 0.5, 0.1, 0.3, 0.0]  # bent: away from the straight arm's singularity
+    rig = boot_sim(cell, initial_positions=q0)
+    try:
+        p = Pendant(hold_s=1.0)
+        p.jog = lambda: Command("jog", {"axis": axis, "direction": 1, "speed_percent": 100})
+        st = _run(rig, p, lambda job: p.t_from is not None and job.t > p.t_last + 1.0 and job.state == "ready")
+    finally:
+        rig.close()
+    rows = [r for r in p.rows if r[0] >= p.t_from]
+    robot = _robot()
+    poses = [robot.nozzle(r[1]).copy() for r in rows]  # oMf is overwritten by each update
+    x = np.array([m.translation for m in poses])
+    axis_dir = poses[0].rotation[:, 2] if axis == "spray" else np.array([1.0, 0.0, 0.0])
+    moved = x[-1] - x[0]
+    assert np.linalg.norm(moved) > 0.08  # about 0.1 m/s for 1 s, and the brake
+    assert moved @ axis_dir / np.linalg.norm(moved) > 0.99  # along the axis
+    speed = np.linalg.norm(np.diff(x, axis=0), axis=1) / cell.period_s
+    assert speed.max() <= NOZZLE_MAX_M_S and speed.max() > 0.09
+    turn = np.degrees(np.arccos(np.clip((np.trace(poses[0].rotation.T @ poses[-1].rotation) - 1) / 2, -1, 1)))
+    assert turn < 1.0  # the orientation held
+    assert not any(r[2] for r in p.rows) and not st.job.faults and st.job.limit_violations == 0
+    jogs = [e for e in st.io.events if e["kind"] == "jog"]
+    assert jogs[0]["axis"] == axis and jogs[-1]["action"] == "stopped"
