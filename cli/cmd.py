@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"cmd: --timeout {args.timeout:g}: must be a positive number of seconds")
     body = parse_args(args.verb, args.arg)
     connect, prefix = connection(args)
-    home_wait_s = _homing_time(args.cell) if args.verb == "home" else 0.0
+    home_wait_s = _homing_time(args.cell, args.arg) if args.verb == "home" else 0.0
     creds = read_credentials(args.credentials)
     try:
         session = open_session(connect, creds)
@@ -157,9 +157,13 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_OK if ok else EXIT_FAIL
 
 
-def _homing_time(cell: str | None) -> float:
-    """How long ``cmd home`` follows the progress: every joint's homing timeout, and some slack."""
+def _homing_time(cell: str | None, joint: str | None) -> float:
+    """How long ``cmd home`` follows the progress: every joint's homing timeout, and some slack. A joint the
+    cell does not have is bad input: nothing is sent."""
     c = load_cell(cell_path(cell))
+    if joint not in (None, "all") and joint not in c.joint_names:
+        raise UsageError(f"cmd home: no joint {joint!r} in {cell_path(cell)} (joints: {', '.join(c.joint_names)}, "
+                         "or all)")
     return sum(j.homing.timeout_s for j in c.joints if j.homing is not None) + 30.0
 
 

@@ -108,3 +108,10 @@ def test_the_pendant_needs_a_terminal():
     p = subprocess.run([sys.executable, "-m", "ductpaint.cli", "jog", "--cell", "config/cell.yaml"],
                        capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=60)
     assert p.returncode == 2 and p.stderr == "ductpaint: jog: the pendant needs a terminal (stdin is not a tty)\n"
+
+
+def test_a_bad_speed_is_bad_input():
+    p = subprocess.run([sys.executable, "-m", "ductpaint.cli", "jog", "--cell", "config/cell.yaml", "--speed", "500"],
+                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr == "ductpaint: jog: --speed 500: must be 10-100 (% of each joint's jog speed)\n"

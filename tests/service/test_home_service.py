@@ -86,3 +86,9 @@ def test_jog_through_the_live_service_stops_when_the_repeats_stop(cell_dir, star
         assert all(not s["gun"]["on"] for s in watch.states)
     finally:
         op.close()
+
+
+def test_cmd_home_of_an_unknown_joint_is_bad_input_and_sends_nothing(cell_dir):
+    code, out, err = cell_dir.cmd("home", "j99")  # no service runs: refused before any session opens
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("ductpaint: cmd home: no joint 'j99' in ") and out["ok"] is False

@@ -200,3 +200,29 @@ def test_a_nozzle_jog_moves_along_its_axis_with_the_orientation_held(cell, axis)
     assert not any(r[2] for r in p.rows) and not st.job.faults and st.job.limit_violations == 0
     jogs = [e for e in st.io.events if e["kind"] == "jog"]
     assert jogs[0]["axis"] == axis and jogs[-1]["action"] == "stopped"
+
+
+@pytest.mark.parametrize(("body", "error"), [
+    ({"joint": "j4", "direction": 2}, "jog direction must be 1 or -1, got 2"),
+    ({"joint": "j4", "direction": True}, "jog direction must be 1 or -1, got True"),
+    ({"joint": "j4", "direction": 1, "speed_percent": 150}, "jog speed_percent must be a number in (0, 100], got 150"),
+    ({"joint": "j4", "direction": 1, "speed_percent": "fast"}, "jog speed_percent must be a number"),
+    ({"joint": "j11", "direction": 1}, "jog needs {\"joint\" or \"axis\""),
+    ({"axis": "sideways", "direction": 1}, "axis one of spray, boom; got joint None, axis 'sideways'"),
+    ({"joint": "j4", "axis": "spray", "direction": 1}, "jog needs {\"joint\" or \"axis\""),
+])
+def test_a_bad_jog_is_refused_with_the_reason_and_nothing_moves(cell, body, error):
+    from ductpaint.streamer.interface import Inputs
+    from ductpaint.streamer.job import Job
+
+    job = Job(cell)
+    q = np.array([0.5 * (j.position_min + j.position_max) for j in cell.joints])
+    z = np.zeros(len(q))
+    job.update(Inputs(0.0, q, z, False, False, (), [Command("enable")]))
+    job.update(Inputs(0.004, q, z, True, False))
+    out = job.update(Inputs(0.008, q, z, True, False, (), [Command("jog", body, 5)]))
+    r = out.replies[0]
+    assert not r.ok and error in r.error and r.state == "ready"
+    for k in range(50):
+        out = job.update(Inputs(0.012 + k * 0.004, q, z, True, False))
+        assert np.array_equal(out.positions, q) and job.state == "ready"
