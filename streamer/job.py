@@ -279,10 +279,7 @@ class Job:
         self._need(State.READY, State.DONE, verb="start")
         if self.prepared is None or self.ts is None:
             raise Refused("no plan loaded: load one first ({\"plan\": \"<plan folder>\"})")
-        unhomed = [f"{n} ({st})" for n, st in self.homing.items() if st not in ("homed", "absolute")]
-        if unhomed:
-            raise Refused(f"not homed in this power cycle: {', '.join(unhomed)}; home them first "
-                          "(ductpaint cmd home all)")
+        self._need_homed()
         self._plan_approach(self.prepared.traj.position(0.0))  # refused before anything changes
         self.ts.reset(0.0)
         self.books.clear()
@@ -290,6 +287,12 @@ class Job:
         self.fe_max_job = 0.0
         self._event(EventKind.JOB, action="start", plan=self.prepared.plan.name)
         self._begin_approach(State.RUNNING)
+
+    def _need_homed(self) -> None:
+        unhomed = [f"{n} ({st})" for n, st in self.homing.items() if st not in ("homed", "absolute")]
+        if unhomed:
+            raise Refused(f"not homed in this power cycle: {', '.join(unhomed)}; home them first "
+                          "(ductpaint cmd home all)")
 
     def _plan_approach(self, target: np.ndarray) -> None:
         """The free move from the setpoint at rest to ``target``, checked against the position limits."""
@@ -315,6 +318,8 @@ class Job:
 
     def _cmd_resume(self, args: dict) -> None:
         if self.state == State.STOPPED and self.interrupted is not None and self.in_path and self.ts is not None:
+            # the service restarted: drives with incremental encoders may have lost power and their reference
+            self._need_homed()
             ring, s0 = self._resume_point()
             self.books.rings_done = [r for r in self.books.rings_done if r.get("complete")]
             self._rewind_ring = ring

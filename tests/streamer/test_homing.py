@@ -166,3 +166,24 @@ def test_home_refuses_an_absolute_joint_and_an_unknown_one():
         assert refused[-1]["verb"] == "home" and not refused[-1]["ok"]
     finally:
         rig.close()
+
+
+def test_a_restored_job_does_not_resume_on_unhomed_stages(cell_yaml_text, short_plan):
+    """After a restart the drives may have lost power: an interrupted job resumes only once homed."""
+    from ductpaint.streamer.interface import Inputs
+    from ductpaint.streamer.job import Job
+
+    cell = homing_cell()
+    folder, _ = short_plan
+    prepared = prepare_plan(load_plan(folder, cell), cell, source=str(folder))
+    job = Job(cell)
+    job.restore(prepared, 3.0, [], {"run_dir": "x"})
+    q = prepared.traj.position(3.0)
+    z = q * 0
+    job.update(Inputs(0.0, q, z, False, False, (), [Command("enable")]))
+    for k in range(1, 5):
+        job.update(Inputs(k * 0.004, q, z, True, False))
+    assert job.state == "stopped"
+    r = job.update(Inputs(0.02, q, z, True, False, (), [Command("resume", {}, 3)])).replies[0]
+    assert not r.ok and r.error.startswith("not homed in this power cycle: j1 (unhomed)")
+    assert job.state == "stopped"
