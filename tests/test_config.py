@@ -223,8 +223,8 @@ def test_several_faults_are_one_error_listing_them_all(tmp_path, cell_yaml_text)
     with pytest.raises(ConfigError) as err:
         _load(tmp_path, data)
     assert str(err.value) == f"{tmp_path / 'cell.yaml'}: colour: unknown key (allowed: bus, fixture, gun, " \
-                             "heartbeat, joints, name, period_s, plans_dir, run_dir, update_failure_cycles, zenoh) " \
-                             "(and 2 more)"
+                             "heartbeat, homing_order, joints, name, period_s, plans_dir, run_dir, " \
+                             "update_failure_cycles, zenoh) (and 2 more)"
     assert [p.split(": ", 1)[1] for p in problems_of(err.value)] == [
         "colour: unknown key (allowed: bus, fixture, gun, heartbeat, homing_order, joints, name, period_s, "
         "plans_dir, run_dir, update_failure_cycles, zenoh)",
