@@ -37,6 +37,7 @@ COMMANDS = {
     "bus": "commissioning: scan the CAN bus",
     "sdo": "commissioning: read or write one object of a node by SDO",
     "view": "a 3-D look at a plan in the browser: duct, film, arm, nozzle path, time slider",
+    "jog": "commissioning: a terminal jog pendant (hold-to-run, reduced speed) for the cell service",
 }
 
 # exit statuses: 1 a reply that refuses (cmd), a mismatch (bus scan), an SDO abort; 2 bad input; 3 no reply

@@ -33,6 +33,8 @@ class State(StrEnum):
     RESUMING = "resuming"
     STOPPING = "stopping"
     STOPPED = "stopped"
+    HOMING = "homing"
+    JOGGING = "jogging"
     RETRACTING = "retracting"
     REWINDING = "rewinding"
     DONE = "done"
@@ -51,6 +53,8 @@ class Verb(StrEnum):
     SPEED = "speed"
     RESET = "reset"
     STATUS = "status"
+    HOME = "home"
+    JOG = "jog"
 
 
 VERBS = tuple(Verb)
@@ -65,6 +69,7 @@ class Request(StrEnum):
     DISABLE = "disable"
     QUICK_STOP = "quick_stop"
     FAULT_RESET = "fault_reset"
+    HOME = "home"  # enable and start the drive's homing (the drive already in homing mode)
 
 
 class EventKind(StrEnum):
@@ -84,6 +89,8 @@ class EventKind(StrEnum):
     RING_DONE = "ring_done"
     RING_INCOMPLETE = "ring_incomplete"
     LIMIT = "limit"
+    HOMING = "homing"
+    JOG = "jog"
 
 
 @dataclass(frozen=True)
@@ -124,6 +131,7 @@ class Inputs:
     commands: Sequence[Command] = ()
     cycle_fault: str | None = None  # overrun streak, bus error: set by the cycle
     job_error: str | None = None  # an earlier update raised (the cycle held the last setpoints): set by the cycle
+    homing: Sequence[str] = ()  # per joint "", "homing", "homed" or "error" while the drives home (else empty)
 
 
 @dataclass
@@ -148,6 +156,7 @@ class FeedbackLike(Protocol):
     enabled: bool
     faulted: bool
     events: Sequence[DriveEventLike]
+    homing: Sequence[str]
 
 
 @runtime_checkable
@@ -159,8 +168,8 @@ class Hardware(Protocol):
     ``deactivate`` ends it (NMT pre-operational); ``boot`` is configure and activate in one call. ``enable`` and
     ``disable`` switch the axes' power stages (CiA 402 operation enabled / switched on); ``close`` deactivates
     and releases the bus. Each cycle: ``read`` the feedback that arrived since the last SYNC, the job updates,
-    ``write`` the setpoints and the gun output, ``sync``. ``quick_stop`` and ``fault_reset`` are the job's other
-    requests.
+    ``write`` the setpoints and the gun output, ``sync``. ``quick_stop``, ``fault_reset`` and ``home`` (start the
+    homing of drives already in homing mode) are the job's other requests.
     """
 
     def configure(self, timeout_s: float = ...) -> Any: ...
@@ -183,6 +192,8 @@ class Hardware(Protocol):
 
     def quick_stop(self, joints: Sequence[str] | None = None) -> None: ...
 
+    def home(self, joints: Sequence[str] | None = None) -> None: ...
+
     def fault_reset(self, joints: Sequence[str] | None = None) -> None: ...
 
     @property
@@ -203,5 +214,7 @@ def send_request(hw: Hardware, request: Request, joints: tuple[str, ...] | None)
         hw.quick_stop(joints=named)
     elif request is Request.FAULT_RESET:
         hw.fault_reset(joints=named)
+    elif request is Request.HOME:
+        hw.home(joints=named)
     else:  # a member added to Request without a branch here
         raise ValueError(f"no branch for request {request!r}")
