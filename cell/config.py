@@ -86,13 +86,11 @@ class JointConfig:
     eds: Path | None  # device file of the drive; None = the drive shipped with ductpaint
     quick_stop_option: int = 2  # 0x605A, written at boot: one of QUICK_STOP_OPTIONS
     identity: Identity | None = None
-    homing: Homing | None = None  # None: the encoder is absolute (``absolute: true``, the default)
+    homing: Homing | None = None  # how the drive finds its zero (an incremental encoder); None: no homing block
+    # ``absolute: true``: the drive reports the true position from power-on, no homing before a job. A joint
+    # with neither is undeclared: the cell loads, but no job starts until cell.yaml says which it is
+    absolute: bool = False
     jog_max_velocity: float = 0.0  # [m/s | rad/s] hold-to-run jog (0: JOG_VELOCITY_SHARE of velocity_max)
-
-    @property
-    def absolute(self) -> bool:
-        """The drive reports the true position from power-on: no homing needed before a job."""
-        return self.homing is None
 
     @property
     def unit(self) -> str:
@@ -196,13 +194,13 @@ def _identity(r: Reader) -> Identity | None:
 
 def _homing(r: Reader, kind: str, vmax: float, amax: float, counts: float, sign: int, offset: int
             ) -> Homing | None:
-    absolute = r.bool("absolute", not r.has("homing"))
+    absolute = r.bool("absolute", False)
     if not r.has("homing"):
-        if not absolute:
+        if r.has("absolute") and not absolute:
             raise r.fail("false needs a homing block (homing: {method, speed_search, speed_zero, acceleration, "
                          "offset})", "absolute")
         return None
-    if r.has("absolute") and absolute:
+    if absolute:
         raise r.fail("a joint has either homing (an incremental encoder) or absolute: true, not both", "absolute")
     hr = r.sub("homing")
     hr.mapping(_HOMING_KEYS, _HOMING_KEYS - {"timeout_s"})
@@ -273,6 +271,7 @@ def _joint(r: Reader, base: Path) -> JointConfig:
         quick_stop_option=option,
         identity=_identity(r),
         homing=_homing(r, kind, vmax, amax, counts, sign, offset),
+        absolute=r.bool("absolute", False),
         jog_max_velocity=_jog(r, vmax),
     )
 

@@ -40,6 +40,9 @@ def cell_summary(cell) -> dict:
         "bus": {"interface": cell.bus.interface, "channel": cell.bus.channel, "bitrate": cell.bus.bitrate},
         "gun_node": cell.gun.node_id,
         "zenoh_prefix": cell.zenoh.prefix,
+        # how each joint finds its zero: a job starts only when none is undeclared
+        "referencing": {j.name: "absolute" if j.absolute else f"homing method {j.homing.method}" if j.homing
+                        else "undeclared" for j in cell.joints},
     }
 
 
@@ -166,6 +169,10 @@ def _print(out: dict) -> None:
                   f"worst-case bits, {b['frames_per_cycle']} frames"
                   f"{', frame sharing' if b['frame_sharing'] else ''} (budget {b['budget']:.0%})",
                   highlight=False)
+    undeclared = [n for n, how in c["referencing"].items() if how == "undeclared"]
+    if undeclared:
+        console.print(f"[bold]no job can start[/]: {', '.join(undeclared)} declare neither absolute: true nor a "
+                      "homing block (how the drive finds its zero)", highlight=False)
     ctl = c["control"]
     console.print(f"control is [bold]OPEN[/]: {ctl['why']}; ductpaint run refuses it on the bus (ductpaint "
                   "credentials init writes a configuration with access control)" if ctl["open"] else

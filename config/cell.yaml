@@ -27,7 +27,8 @@ joints:
   # 0 (disable the drive function: the axis coasts) and manufacturer codes are refused
   # identity (optional): what `ductpaint bus scan` expects in the drive's 0x1018, each key optional:
   #   identity: {vendor_id: 0x00000DC7, product_code: 0x00000402, revision_min: 0x00010000}
-  # absolute: true (the default) or homing: the drive reports its true position from power-on, or its encoder
+  # absolute: true or homing (one of them; a joint with neither stops every job's start until cell.yaml says): the
+  # drive reports its true position from power-on, or its encoder
   # is incremental and `ductpaint cmd home` finds the reference (CiA 402 homing mode 6; SI units; a job's
   # start is refused until homed), e.g. for a boom stage on its negative limit switch:
   #   homing: {method: 17, speed_search: 0.05, speed_zero: 0.005, acceleration: 0.5, offset: 0.0, timeout_s: 60}

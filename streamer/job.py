@@ -101,7 +101,9 @@ class Job:
         self.books = Accounting(self.period_s, self._event)
         # homing: per joint unhomed | homing | homed | absolute | failed, for this run of the service (a drive
         # that boots again forgets its reference: back to unhomed)
-        self.homing = {j.name: "absolute" if j.absolute else "unhomed" for j in cell.joints}
+        # (a joint cell.yaml declares neither absolute nor with a homing block: "undeclared", never startable)
+        self.homing = {j.name: "absolute" if j.absolute else "unhomed" if j.homing else "undeclared"
+                       for j in cell.joints}
         self.homing_reason: dict[str, str] = {}
         self._home_queue: list[str] = []
         self._home_current: str | None = None
@@ -289,6 +291,10 @@ class Job:
         self._begin_approach(State.RUNNING)
 
     def _need_homed(self) -> None:
+        undeclared = [n for n, st in self.homing.items() if st == "undeclared"]
+        if undeclared:
+            raise Refused(f"cell.yaml does not say how {', '.join(undeclared)} find their zero: give each "
+                          "absolute: true (an absolute encoder) or a homing block (ductpaint check names them)")
         unhomed = [f"{n} ({st})" for n, st in self.homing.items() if st not in ("homed", "absolute")]
         if unhomed:
             raise Refused(f"not homed in this power cycle: {', '.join(unhomed)}; home them first "
@@ -446,7 +452,8 @@ class Job:
         elif joint not in self.homing:
             raise Refused(f"home {joint}: no such joint (joints: {', '.join(self.names)}, or all)")
         elif joint not in order:
-            raise Refused(f"home {joint}: no homing block in cell.yaml (absolute: nothing to home)")
+            raise Refused(f"home {joint}: no homing block in cell.yaml "
+                          f"({'absolute: nothing to home' if self.homing[joint] == 'absolute' else 'undeclared'})")
         else:
             joints = [joint]
         for j in joints:

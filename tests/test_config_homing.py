@@ -34,7 +34,8 @@ def test_homing_block_gives_the_drive_its_objects_in_counts(base):
     c = _cell(d)
     j2 = c.joint("j2")
     assert not j2.absolute and j2.homing.timeout_s == 20 and c.homing_order == ("j2",)
-    assert c.joint("j1").absolute  # no homing block: the encoder is taken as absolute
+    j1 = c.joint("j1")
+    assert not j1.absolute and j1.homing is None  # neither: undeclared (the cell loads; no job starts)
     assert homing_objects(c, "j2") == [(0x6098, 0, "i8", 17), (0x6099, 1, "u32", 50_000), (0x6099, 2, "u32", 5000),
                                        (0x609A, 0, "u32", 500_000), (0x607C, 0, "i32", -2000 + 1000),
                                        (0x6060, 0, "i8", 6)]

@@ -112,6 +112,35 @@ def test_start_is_refused_until_homed_naming_the_joints(short_plan):
         rig.close()
 
 
+def test_a_joint_declared_neither_absolute_nor_homed_refuses_start_and_check_names_it(short_plan, tmp_path, capsys):
+    from ductpaint.cli import main
+    from ductpaint.streamer.job import Job
+
+    data = yaml.safe_load(CELL_YAML.read_text())
+    data["joints"][3].pop("absolute")
+    for j in data["joints"]:
+        if j.get("eds"):
+            j["eds"] = str((CELL_YAML.parent / j["eds"]).resolve())
+    cell = parse_cell(data, "cell.yaml", CELL_YAML.parent)
+    job = Job(cell)
+    assert job.homing["j4"] == "undeclared" and job.homing["j1"] == "absolute"
+    folder, _ = short_plan
+    job._command(Command("load", {"prepared": prepare_plan(load_plan(folder, cell), cell, source=str(folder))}))
+    job.state = "ready"  # as after enable: start is judged on the homing alone
+    r = job._command(Command("start"))
+    assert not r.ok and r.error.startswith("cell.yaml does not say how j4 find their zero")
+    assert job.state == "ready"
+    assert not job._command(Command("home", {"joint": "j4"})).ok
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(data))
+    capsys.readouterr()
+    assert main(["check", "--cell", str(path), "--json"]) == 0
+    import json
+
+    how = json.loads(capsys.readouterr().out)["cell"]["referencing"]
+    assert how["j4"] == "undeclared" and how["j1"] == "absolute"
+
+
 def test_a_stop_during_homing_halts_the_drive():
     cell = homing_cell(speed=0.05)  # 4 s to the switch
     rig = _rig(cell)
