@@ -14,10 +14,8 @@ States (DESIGN.md §3: in the duct every stop is along the path)::
     idle ─home→ homing ─(every joint homed, or one failed, or stop)→ idle
     idle ─jog→ enabling → jogging;  ready | stopped ─jog→ jogging ─(no jog for 0.2 s, at rest)→ ready
 
-Homing (CiA 402 mode 6): the service sets each drive's homing objects and mode by SDO, outside the cycle, and
-steps the job through ``home`` commands (``_step``: begin, run, poll, failed, end); the job asks the drives to
-home one joint at a time, watches their statusword (``Inputs.homing``), times each joint out, and keeps each
-joint's homing state. ``start`` is refused until every joint is homed or absolute. Jog: see :mod:`.jog`.
+Homing: see :mod:`.homing` (a mixin of the job); ``start`` is refused until every joint is homed or absolute.
+Jog: see :mod:`.jog`.
 
 A command that does not fit the state is refused with the reason and changes nothing. The vocabulary (states,
 verbs, requests, event kinds) and the plain data in and out are in :mod:`.interface`; the books (rings, paint)
@@ -35,6 +33,7 @@ import numpy as np
 from ductpaint.cell import CellConfig
 from ductpaint.streamer.accounting import GUN_STATES, Accounting
 from ductpaint.streamer.freemove import FreeMove, OutsideLimits
+from ductpaint.streamer.homing import Homing
 from ductpaint.streamer.interface import (
     VERBS,
     Command,
@@ -70,7 +69,8 @@ ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of 
 INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning", "emcy_reset")
 JOG_STATES = (State.IDLE, State.READY, State.STOPPED)  # where a jog may begin
 
-class Job:
+
+class Job(Homing):
     def __init__(self, cell: CellConfig) -> None:
         self.cell = cell
         self.period_s = cell.period_s
@@ -99,16 +99,7 @@ class Job:
         self._events: list[dict[str, Any]] = []
         self._requests: list[tuple[Request, tuple[str, ...] | None]] = []
         self.books = Accounting(self.period_s, self._event)
-        # homing: per joint unhomed | homing | homed | absolute | failed, for this run of the service (a drive
-        # that boots again forgets its reference: back to unhomed)
-        # (a joint cell.yaml declares neither absolute nor with a homing block: "undeclared", never startable)
-        self.homing = {j.name: "absolute" if j.absolute else "unhomed" if j.homing else "undeclared"
-                       for j in cell.joints}
-        self.homing_reason: dict[str, str] = {}
-        self._home_queue: list[str] = []
-        self._home_current: str | None = None
-        self._home_since = 0.0
-        self._home_busy = False  # from begin to end: the service still has drive modes to set back
+        self._init_homing(cell)
         try:
             self._jog_caps: np.ndarray | None = jog_caps(cell, nozzle_levers(cell))
             self._jog_refusal = ""
@@ -240,11 +231,6 @@ class Job:
     def _cmd_status(self, args: dict) -> dict:
         return {"status": self.snapshot()}
 
-    def _not_homing(self, verb: str) -> None:
-        if self._home_busy:
-            raise Refused(f"{verb} is not possible while a homing is under way or ending (the drives' modes are "
-                          "being set back); try again once the job is idle")
-
     def _cmd_enable(self, args: dict) -> None:
         self._need(State.IDLE, verb="enable")
         self._not_homing("enable")
@@ -289,16 +275,6 @@ class Job:
         self.fe_max_job = 0.0
         self._event(EventKind.JOB, action="start", plan=self.prepared.plan.name)
         self._begin_approach(State.RUNNING)
-
-    def _need_homed(self) -> None:
-        undeclared = [n for n, st in self.homing.items() if st == "undeclared"]
-        if undeclared:
-            raise Refused(f"cell.yaml does not say how {', '.join(undeclared)} find their zero: give each "
-                          "absolute: true (an absolute encoder) or a homing block (ductpaint check names them)")
-        unhomed = [f"{n} ({st})" for n, st in self.homing.items() if st not in ("homed", "absolute")]
-        if unhomed:
-            raise Refused(f"not homed in this power cycle: {', '.join(unhomed)}; home them first "
-                          "(ductpaint cmd home all)")
 
     def _plan_approach(self, target: np.ndarray) -> None:
         """The free move from the setpoint at rest to ``target``, checked against the position limits."""
@@ -398,109 +374,6 @@ class Job:
         self.faults = []
         self._requests.append((Request.FAULT_RESET, None))
         self._start_enabling(State.STOPPED if self.in_path else State.READY)
-
-    # --- homing (the service does the SDO part: ductpaint.service.homing) -----------------------------------
-    def _cmd_home(self, args: dict) -> dict | None:
-        step = args.get("_step")
-        joint = args.get("joint")
-        if step is None:
-            self._need(State.IDLE, verb="home")
-            raise Refused("home runs through the service, which sets the drives' homing mode by SDO: "
-                          "ductpaint cmd home [JOINT|all]")
-        if step == "begin":
-            return self._home_begin(joint)
-        if step == "end":
-            self._home_busy = False
-            failed = args.get("failed") or {}
-            for j, why in failed.items():
-                if j in self.homing:
-                    self.homing[j], self.homing_reason[j] = "failed", str(why)
-                    self._event(EventKind.HOMING, action="failed", joint=j, reason=str(why))
-            if self.state == State.HOMING:
-                self._goto(State.IDLE, "homing done")
-            self._event(EventKind.HOMING, action="done", homing=dict(self.homing))  # what cmd home waits for
-            return {"homing": dict(self.homing)}
-        if step not in ("run", "poll", "failed") or joint not in self.homing:
-            raise Refused(f"home: no step {step!r} for joint {joint!r}")
-        if step == "poll":
-            return {"homing": self.homing[joint], "reason": self.homing_reason.get(joint)}
-        if self.state != State.HOMING or not self._home_queue or self._home_queue[0] != joint:
-            raise Refused(f"home: {joint} is not the joint to home next (state {self.state})")
-        if step == "failed":
-            self._home_current = joint
-            self._home_failed(str(args.get("reason") or "the service could not set the drive up for homing"))
-            return None
-        self._home_current, self._home_since = joint, self.t
-        self.homing[joint] = "homing"
-        self._requests.append((Request.HOME, (joint,)))
-        self._event(EventKind.HOMING, action="start", joint=joint)
-        return None
-
-    def _home_begin(self, joint: Any) -> dict:
-        """The joints a ``home`` names (one, or every joint with ``homing`` in the cell's order), checked."""
-        self._need(State.IDLE, verb="home")
-        if self._home_busy:
-            raise Refused("home is not possible while the last homing is still ending; try again in a moment")
-        if self.in_path:
-            raise Refused("home is not possible with the arm on a plan's path in the duct; retract it first")
-        order = list(self.cell.homing_order)
-        if joint is None or joint == "all":
-            if not order:
-                raise Refused("home needs a joint with a homing block in cell.yaml: every encoder of this cell "
-                              "is absolute")
-            joints = order
-        elif joint not in self.homing:
-            raise Refused(f"home {joint}: no such joint (joints: {', '.join(self.names)}, or all)")
-        elif joint not in order:
-            raise Refused(f"home {joint}: no homing block in cell.yaml "
-                          f"({'absolute: nothing to home' if self.homing[joint] == 'absolute' else 'undeclared'})")
-        else:
-            joints = [joint]
-        for j in joints:
-            self.homing[j] = "unhomed"
-            self.homing_reason.pop(j, None)
-        self._home_queue = list(joints)
-        self._home_current = None
-        self._home_busy = True
-        self._event(EventKind.HOMING, action="begin", joints=list(joints))
-        self._goto(State.HOMING, f"homing {', '.join(joints)}")
-        return {"homing": {"joints": list(joints)}}
-
-    def _home_watch(self, inp: Inputs) -> None:
-        """The joint that homes: done, failed, or out of time (on the job's clock)."""
-        joint = self._home_current
-        if joint is None:
-            return
-        i = self.names.index(joint)
-        status = inp.homing[i] if len(inp.homing) > i else ""
-        timeout = self.cell.joints[i].homing.timeout_s
-        if status == "homed":
-            self.homing[joint] = "homed"
-            self._home_queue.pop(0)
-            self._home_current = None
-            self._requests.append((Request.DISABLE, (joint,)))
-            at = float(self.q_act[i]) if self.q_act is not None else None
-            self._event(EventKind.HOMING, action="homed", joint=joint, position=at)
-        elif status == "error":
-            self._home_failed("the drive reports a homing error (statusword bit 13): check the method 0x6098 and "
-                              "the speeds 0x6099")
-        elif self.t - self._home_since > timeout:
-            self._home_failed(f"not homed within {timeout:g} s (homing.timeout_s): halted")
-
-    def _home_failed(self, reason: str, then: State | None = State.IDLE) -> None:
-        """The joint that homes (or the next one) failed: it halts (quick stop), the others stay as they are, the
-        homing ends (the service then sets the drive modes back and sends ``end``)."""
-        joint = self._home_current or (self._home_queue[0] if self._home_queue else None)
-        if joint is not None:
-            self.homing[joint] = "failed"
-            self.homing_reason[joint] = reason
-            self._event(EventKind.HOMING, action="failed", joint=joint, reason=reason)
-            if self._home_current is not None:
-                self._requests.append((Request.QUICK_STOP, (joint,)))
-        self._home_queue = []
-        self._home_current = None
-        if then is not None:
-            self._goto(then, f"homing {joint} failed: {reason}")
 
     # --- jog ---------------------------------------------------------------------------------------------------
     def _cmd_jog(self, args: dict) -> dict:
