@@ -32,6 +32,7 @@ COMMANDS = {
     "run": "the cell service: streamer, Zenoh interface, run records (systemd unit)",
     "cmd": "send a command to the cell service (enable, load PLAN, start, ...)",
     "monitor": "live view of the cell service (survives its restarts)",
+    "hmi": "the operator's screen in a browser: a web server that is a Zenoh client of the service",
     "report": "PNG figures of a job's run record (positions, errors, speed, gun, cycle), or an MCAP file",
     "credentials": "write the Zenoh user dictionary and access-control configuration",
     "bus": "commissioning: scan the CAN bus",

@@ -1,0 +1,224 @@
+"""What the operator's screen draws of a job: the planned rings on the unrolled duct wall (station × angle),
+each painted, in progress or to do, and the film predicted from the executed motion so far.
+
+The film is Planner I's 1-D stroke model (:mod:`ductpaint.plans.coating`: every gun-on interval a stroke,
+parabolic across it, the wall's transfer efficiency and the actual spray-centre speed) on the actual joint
+positions of the ``…/state`` stream (25 Hz) through the arm's FK (the plan's ``made_by`` rebuilds duct,
+process and arm, :func:`ductpaint.plans.provenance.rebuild`). Strokes add, so the film is updated ring by ring:
+when the job leaves a ring, that ring's samples are deposited onto the film so far. The 3-D model of
+``ductpaint report`` takes every cycle's positions from the run record's joint log, which a screen on another
+machine does not have, and about 30 s of CPU per job; the 1-D model costs milliseconds a ring.
+
+No Zenoh, no web here: :class:`FilmView` takes the state dictionaries and gives plain data for the page.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ductpaint.plans.errors import PlanError
+from ductpaint.plans.planfile import Plan, load_plan
+
+GRID_M = 0.005  # the screen's wall grid: a fifth of a pattern's 23 cm width is plenty for the eye
+IMAGE_MAX = (96, 160)  # rows (angle) × columns (station) of the film image sent to the page
+RING_POINTS = 90  # points of a ring's trace on the unrolled wall
+FILM_SPAN = 2.0  # the image's bytes 1..255 map film 0 … FILM_SPAN (1 = the design film); 0 = no paint
+MIN_STEP_M = 1e-4  # samples whose spray centre moved less than this are dropped (a pause with the gun on)
+
+
+@dataclass
+class _Sample:
+    t: float
+    q: np.ndarray
+    on: bool
+    flux: float
+
+
+@dataclass
+class FilmView:
+    """The rings and film of one plan, fed by the states of a job of it."""
+
+    plan: Plan
+    source: str
+    duct: Any = None
+    process: Any = None
+    robot: Any = None
+    design_m: float = 0.0
+    note: str | None = None
+    layout: dict[str, Any] = field(default_factory=dict)
+    version: int = 0  # counts film updates
+    _grid: Any = None
+    _thickness: np.ndarray | None = None
+    _pending: list[_Sample] = field(default_factory=list)
+    _ring: int | None = None
+    _rings_painted: set[int] = field(default_factory=set)
+    _painted_s: list[float] = field(default_factory=list)  # stations of the spray centres with the gun on
+
+    @classmethod
+    def open(cls, folder: str | Path) -> FilmView:
+        """The view of the plan in ``folder``; a plan without the record of its duct (a synthetic one) gets the
+        rings by plan time only, and :attr:`note` says why. Raises PlanError/OSError for a folder that is no
+        plan."""
+        plan = load_plan(Path(folder))
+        v = cls(plan, str(folder))
+        try:
+            from ductpaint.plans.provenance import rebuild
+
+            v.duct, v.process, v.robot, v.design_m, _ = rebuild(plan.made_by or {})
+        except PlanError as exc:
+            v.note = f"no unrolled wall and no film: {exc}"
+        v.layout = v._layout()
+        return v
+
+    # --- the plan ------------------------------------------------------------------------------------------------
+    def _spray_centres(self, q: np.ndarray) -> np.ndarray:
+        out = np.empty((len(q), 3))
+        for k, qk in enumerate(q):
+            m = self.robot.nozzle(qk)
+            out[k] = m.translation + self.process.standoff_m * m.rotation[:, 2]
+        return out
+
+    def _layout(self) -> dict[str, Any]:
+        rings = []
+        traj = self.plan.trajectory()
+        for seg in self.plan.rings:
+            r: dict[str, Any] = {"ring": seg.ring, "pass": seg.pass_, "t0": round(seg.t_start, 3),
+                                 "t1": round(seg.t_end, 3)}
+            if self.duct is not None:
+                ts = np.linspace(seg.t_start, seg.t_end, RING_POINTS)
+                q = traj.sample_many(ts)[0]
+                s, th, _ = self.duct.wall_coords(self._spray_centres(q))
+                r["pts"] = [[round(float(a), 4), round(math.degrees(float(b)), 2)] for a, b in zip(s, th, strict=True)]
+            rings.append(r)
+        out: dict[str, Any] = {"plan": self.plan.name, "source": self.source, "duration_s": self.plan.duration_s,
+                               "rings": rings, "note": self.note, "duct": None}
+        if self.duct is not None:
+            out["duct"] = {"name": self.duct.name, "length_m": round(self.duct.length_m, 4),
+                           "edge_band_m": self.process.edge_band_m, "tolerance": self.process.tolerance,
+                           "film_span": FILM_SPAN}
+        return out
+
+    def ring_status(self, state: dict[str, Any]) -> dict[int, str]:
+        """Each planned ring: "painted" (its ring_done said complete, or before the job's count of rings done),
+        "in progress" (the job is on it) or "to do"."""
+        done = int(state.get("rings_done") or 0)
+        now = state.get("ring") if state.get("segment") == "ring" else None
+        out = {}
+        for k, seg in enumerate(self.plan.rings):
+            if seg.ring in self._rings_painted or k < done:
+                out[seg.ring] = "painted"
+            elif seg.ring == now:
+                out[seg.ring] = "in progress"
+            else:
+                out[seg.ring] = "to do"
+        return out
+
+    def ring_done(self, ring: int, complete: bool) -> None:
+        if complete:
+            self._rings_painted.add(ring)
+
+    # --- the film -----------------------------------------------------------------------------------------------
+    def add_state(self, state: dict[str, Any]) -> bool:
+        """Take one state of the job; True when a ring was left and its samples are ready for :meth:`update`."""
+        if self.duct is None or state.get("plan") != self.plan.name:
+            return False
+        q = state.get("q_act") or state.get("q_cmd")
+        t = state.get("t")
+        if not isinstance(t, int | float) or not isinstance(q, list) or len(q) != len(self.plan.joints):
+            return False
+        gun = state.get("gun") or {}
+        on = bool(gun.get("on"))
+        ring = state.get("ring") if state.get("segment") == "ring" else None
+        left = self._ring is not None and ring != self._ring
+        self._ring = ring
+        if self._pending and t <= self._pending[-1].t:
+            return left
+        if on or (self._pending and self._pending[-1].on):  # the off sample closes the stroke
+            self._pending.append(_Sample(float(t), np.asarray(q, float), on, float(gun.get("flux_l_min") or 0.0)))
+        return left or (not on and bool(self._pending) and state.get("state") not in ("running", "pausing"))
+
+    def update(self) -> bool:
+        """Deposit the samples taken since the last update; True when the film changed."""
+        from ductpaint.plans import coating
+
+        samples = self._pending
+        self._pending = samples[-1:] if samples and samples[-1].on else []  # an open stroke goes on from there
+        if len(samples) < 2 or not any(x.on for x in samples):
+            return False
+        centres = self._spray_centres(np.array([x.q for x in samples]))
+        keep = [0]
+        for k in range(1, len(samples)):
+            if np.linalg.norm(centres[k] - centres[keep[-1]]) >= MIN_STEP_M:
+                keep.append(k)
+        if len(keep) < 2:
+            return False
+        sel = [samples[k] for k in keep]
+        q = np.array([x.q for x in sel])
+        frames = [self.robot.nozzle(qk).copy() for qk in q]  # nozzle() returns pinocchio's own, updated in place
+        record = coating.SprayRecord(np.array([x.t for x in sel]), np.array([m.translation for m in frames]),
+                                     np.array([m.rotation[:, 2] for m in frames]), np.array([x.on for x in sel]),
+                                     np.array([x.flux for x in sel]), np.array([m.rotation[:, 0] for m in frames]))
+        if self._grid is None:
+            self._grid = coating.WallGrid.for_duct(self.duct, GRID_M)
+            self._thickness = np.zeros((self._grid.s.size, self._grid.theta.size))
+        try:
+            strokes = coating.strokes_on_duct(self.duct, record, self.process)
+        except PlanError as exc:
+            self.note = f"film: samples up to t = {sel[-1].t:.2f} s left out: {exc}"
+            return False
+        self._thickness += coating.deposit(self._grid, strokes)
+        s, _, _ = self.duct.wall_coords(centres[[k for k in keep if samples[k].on]])
+        self._painted_s += [float(s.min()), float(s.max())]
+        self.version += 1
+        return True
+
+    def film(self) -> dict[str, Any] | None:
+        """The film so far for the page: a byte image (rows = angle 0…360°, columns = station 0…L), the band
+        judged so far (between the painted rings' spray centres, less half a pattern width, within the edge
+        bands) with its thin and thick cells flagged, and the thinnest and thickest spot there."""
+        if self._thickness is None or not self._painted_s:
+            return None
+        g, p = self._grid, self.process
+        f = self._thickness / self.design_m  # (ns, nt)
+        lo = max(min(self._painted_s) + p.width_m / 2, p.edge_band_m)
+        hi = min(max(self._painted_s) - p.width_m / 2, self.duct.length_m - p.edge_band_m)
+        band = (g.s >= lo) & (g.s <= hi)
+        img = np.where(f > 0.02, 1 + np.round(np.clip(f / FILM_SPAN, 0, 1) * 254), 0).T  # (nt, ns): angle rows
+        flags = np.zeros_like(f, np.uint8)
+        tol = p.tolerance
+        flags[band[:, None] & (f < 1 - tol)] = 1
+        flags[band[:, None] & (f > 1 + tol)] = 2
+        out: dict[str, Any] = {"version": self.version, "band_m": None, "spots": None}
+        img_ds, flags_ds = _downsample(img, IMAGE_MAX, np.mean), _downsample(flags.T, IMAGE_MAX, np.max)
+        out["image"] = {"rows": img_ds.shape[0], "cols": img_ds.shape[1],
+                        "film": base64.b64encode(np.round(img_ds).astype(np.uint8).tobytes()).decode(),
+                        "flags": base64.b64encode(flags_ds.astype(np.uint8).tobytes()).decode()}
+        if band.any():
+            fb = f[band]
+            area = g.area[band]
+            sb = g.s[band]
+            spots = {}
+            for name, pick in (("thinnest", np.argmin), ("thickest", np.argmax)):
+                i, j = divmod(int(pick(fb)), fb.shape[1])
+                spots[name] = {"s_m": round(float(sb[i]), 3), "theta_deg": round(math.degrees(float(g.theta[j])), 1),
+                               "film": round(float(fb[i, j]), 4)}
+            out["band_m"] = [round(lo, 3), round(hi, 3)]
+            out["spots"] = spots
+            out["mean"] = round(float(np.sum(fb * area) / np.sum(area)), 4)
+            out["in_tolerance"] = round(float(np.sum(area[np.abs(fb - 1) <= tol]) / np.sum(area)), 4)
+            out["thin_share"] = round(float(np.sum(area[fb < 1 - tol]) / np.sum(area)), 4)
+            out["thick_share"] = round(float(np.sum(area[fb > 1 + tol]) / np.sum(area)), 4)
+        return out
+
+
+def _downsample(a: np.ndarray, shape: tuple[int, int], how) -> np.ndarray:
+    """``a`` reduced by whole blocks to at most ``shape`` (block mean or max)."""
+    fr, fc = max(1, math.ceil(a.shape[0] / shape[0])), max(1, math.ceil(a.shape[1] / shape[1]))
+    r, c = a.shape[0] // fr * fr, a.shape[1] // fc * fc
+    return how(how(a[:r, :c].astype(float).reshape(r // fr, fr, c // fc, fc), axis=3), axis=1)
