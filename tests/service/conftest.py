@@ -39,3 +39,27 @@ def start_service():
     yield start
     for m in reversed(made):
         m.close()
+
+
+@pytest.fixture(scope="session")
+def tiny_plan(tmp_path_factory):
+    """A plan made by ``ductpaint plan`` (so it records its duct, process and arm): a straight duct Ø 0.6 m ×
+    0.35 m, 5 rings, about 98 s of plan (some 15 s to plan)."""
+    import json
+    import subprocess
+
+    import yaml
+    from svc_harness import PY, ROOT, env
+
+    from tests.plans.p1_ducts import straight_doc
+
+    d = tmp_path_factory.mktemp("tiny-plan")
+    (d / "tiny.yaml").write_text(yaml.safe_dump(straight_doc(0.3, 0.35)))
+    (d / "process.yaml").write_text(yaml.safe_dump({"rings": {"samples_per_ring": 120},
+                                                    "coating": {"edge_band_m": 0.05}}))
+    p = subprocess.run([PY, "-m", "ductpaint.cli", "plan", "--duct", str(d / "tiny.yaml"), "--process",
+                        str(d / "process.yaml"), "--cell", "config/cell.yaml", "-o", str(d / "plan"), "--json"],
+                       capture_output=True, text=True, timeout=600, env=env(), cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    json.loads(p.stdout)
+    return d / "plan"

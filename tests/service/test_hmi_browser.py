@@ -135,7 +135,7 @@ def shown(driver) -> list[float]:
 def assert_nothing_reached_the_job(cell, w: Watcher, mark: int) -> None:
     """No command reached the job since event ``mark``: a command of ``ductpaint cmd`` after the refused ones
     marks the end of the reliable, ordered event stream to look at."""
-    code, reply, err = cell.cmd("speed", "90")
+    code, _reply, err = cell.cmd("speed", "90")
     assert code == 0, err
     end = w.wait(lambda w: next((i for i, e in enumerate(w.events) if i >= mark and e.get("kind") == "command"
                                  and e.get("verb") == "speed" and e.get("ok")), None) is not None and len(w.events),
@@ -145,7 +145,7 @@ def assert_nothing_reached_the_job(cell, w: Watcher, mark: int) -> None:
 
 
 def test_the_operator_runs_a_job_from_the_page(cell_dir, start_service, screens, browser, tmp_path):
-    svc, w = start_service(cell_dir, extra=("--plan", str(cell_dir.plan)))
+    _svc, w = start_service(cell_dir, extra=("--plan", str(cell_dir.plan)))
     scr = screens(cell_dir, "operator")
     scr.wait_role(w, "operator")
     browser.get(scr.url + "/")
@@ -220,7 +220,7 @@ def test_the_operator_runs_a_job_from_the_page(cell_dir, start_service, screens,
 
 
 def test_a_monitor_only_page_has_no_controls_and_cannot_command(cell_dir, start_service, screens, browser):
-    svc, w = start_service(cell_dir, extra=("--plan", str(cell_dir.plan)))
+    _svc, w = start_service(cell_dir, extra=("--plan", str(cell_dir.plan)))
     scr = screens(cell_dir, "monitor")
     scr.wait_role(w, "monitor")
     browser.get(scr.url + "/")
@@ -263,3 +263,43 @@ def test_the_page_survives_a_service_restart(cell_dir, start_service, screens, b
         assert len(set(after)) == len(after) and after != before[-len(after):]
     finally:
         svc2.close()
+
+
+@pytest.mark.slow
+def test_the_page_shows_the_rings_and_the_film_of_a_planned_duct(cell_dir, tiny_plan, start_service, screens,
+                                                                 browser, tmp_path):
+    import shutil
+
+    import yaml
+
+    name = yaml.safe_load((tiny_plan / "manifest.yaml").read_text())["name"]
+    plan = cell_dir.folder / "plans" / name  # the screen finds it in the cell's plans folder by its name
+    shutil.copytree(tiny_plan, plan)
+    _svc, w = start_service(cell_dir, extra=("--plan", str(plan)))
+    scr = screens(cell_dir, "operator")
+    scr.wait_role(w, "operator")
+    browser.get(scr.url + "/")
+    wait_page(browser, lambda d: d.execute_script("return hmi.layout && hmi.layout.duct !== null"),
+              "the unrolled duct")
+    layout = browser.execute_script("return hmi.layout")
+    assert layout["plan"] == name and len(layout["rings"]) == 5 and layout["duct"]["length_m"] == 0.35
+    assert all(len(r["pts"]) > 10 and 0 <= r["pts"][0][0] <= 0.35 for r in layout["rings"])
+    mark = w.mark()
+    click(browser, "enable")
+    w.wait_entered("ready", mark)
+    click(browser, "start")
+    w.wait_entered("running", mark)
+    wait_page(browser, lambda d: d.execute_script("return hmi.status['0']") == "in progress", "ring 0 in progress")
+    w.wait(lambda w: any(e.get("kind") == "ring_done" and e.get("ring") == 0 for e in w.events[mark:]), 120,
+           "ring 0 done")
+    wait_page(browser, lambda d: d.execute_script("return hmi.status['0']") == "painted", "ring 0 painted")
+    wait_page(browser, lambda d: d.execute_script("return hmi.film && hmi.film.version >= 1"), "the film of ring 0")
+    assert browser.execute_script("return hmi.status['4']") == "to do"
+    film = browser.execute_script("return hmi.film")
+    assert film["image"]["rows"] > 10 and film["image"]["cols"] > 10
+    out = artefacts(tmp_path) / "hmi-film.png"
+    browser.save_screenshot(str(out))
+    print(f"screenshot of the film after ring 0: {out}")
+    mark = w.mark()
+    browser.find_element("id", "btn-stop").click()
+    w.wait_entered("stopped", mark)

@@ -1,0 +1,123 @@
+"""The operator's screen without a browser: the page per role, the checks of a command from the page, the film
+model fed with the states of a job, and ``ductpaint hmi``'s bad input."""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from svc_harness import PY, ROOT, env
+
+from ductpaint.hmi.bridge import Role
+from ductpaint.hmi.film import FilmView
+from ductpaint.hmi.server import command_args, page
+
+
+def test_the_controls_are_in_the_page_only_for_an_identity_that_may_command():
+    op = page(Role.OPERATOR, "ductpaint/cell1")
+    assert 'id="controls"' in op and "STOP" in op and 'id="speed-slider"' in op and 'min="10" max="120"' in op
+    for role in (Role.MONITOR, Role.UNKNOWN):
+        html = page(role, "ductpaint/cell1")
+        assert "controls" not in html and "<button" not in html and "STOP" not in html
+        assert f'data-role="{role}"' in html and 'id="wall"' in html and 'id="events"' in html
+
+
+def test_a_command_from_the_page_is_checked_before_it_is_sent():
+    assert command_args("speed", b'{"percent": 80}') == {"percent": 80}
+    assert command_args("stop", b"") == {} and command_args("reset", b'{"joint": "j7"}') == {"joint": "j7"}
+    for verb, body, why in (("load", b'{"plan": "x"}', "unknown command 'load'"),
+                            ("speed", b'{"percent": true}', "10 to 120"),
+                            ("speed", b"{}", "10 to 120"),
+                            ("start", b'{"force": 1}', "unknown key 'force'"),
+                            ("start", b"[1]", "JSON object"),
+                            ("reset", b'{"joint": 7}', "joint name")):
+        with pytest.raises(ValueError, match=why):
+            command_args(verb, body)
+    with pytest.raises(ValueError):
+        command_args("start", b"{not json")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(allow_nan=True, allow_infinity=True))
+def test_the_speed_is_taken_only_from_10_to_120_percent(pct):
+    body = f'{{"percent": {pct!r}}}'.replace("nan", "NaN").replace("inf", "Infinity").encode()
+    if math.isfinite(pct) and 10 <= pct <= 120:
+        assert command_args("speed", body) == {"percent": pct}
+    else:
+        with pytest.raises(ValueError, match="10 to 120"):
+            command_args("speed", body)
+
+
+def _states(plan, dt: float = 0.04):
+    """The states a job of ``plan`` at full speed would publish (the plan's joints, its gun events)."""
+    traj = plan.trajectory()
+    events = sorted(plan.gun_events, key=lambda e: e.t)
+    done = 0
+    for t in np.arange(0.0, plan.duration_s, dt):
+        seg = next(s for s in plan.segments if s.t_start <= t < s.t_end)
+        on = [e for e in events if e.t <= t]
+        gun = {"on": bool(on and on[-1].on), "flux_l_min": on[-1].flux_l_min if on else 0.0}
+        done = sum(1 for r in plan.rings if r.t_end <= t)
+        yield {"t": round(float(t), 6), "state": "running", "plan": plan.name, "segment": seg.kind, "ring": seg.ring,
+               "q_act": traj.sample_many(np.array([t]))[0][0].tolist(), "gun": gun, "rings_done": done}
+
+
+def test_a_plan_without_its_duct_gets_its_rings_by_plan_time(cell_dir):
+    v = FilmView.open(cell_dir.plan)  # a synthetic plan: no made_by record of a duct
+    assert "no unrolled wall" in v.note and v.layout["duct"] is None
+    assert [(r["ring"], "pts" in r) for r in v.layout["rings"]] == [(0, False), (1, False), (2, False)]
+    states = list(_states(v.plan))
+    assert not any(v.add_state(s) for s in states)  # no film without a duct
+    ring1 = next(s for s in states if s["ring"] == 1)
+    assert v.ring_status(ring1) == {0: "painted", 1: "in progress", 2: "to do"}
+
+
+@pytest.mark.slow
+def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
+    v = FilmView.open(tiny_plan)
+    assert v.note is None and v.layout["duct"]["length_m"] == 0.35 and len(v.layout["rings"]) == 5
+    films = []
+    for s in _states(v.plan):
+        if v.add_state(s) and v.update():
+            films.append(v.film())
+    assert [f["version"] for f in films] == [1, 2, 3, 4, 5]  # one update per ring
+    last = films[-1]
+    # both passes painted: the film on the judged band is the design film within the tolerance (the plan's
+    # own prediction from its joints: ±6 %)
+    assert 0.95 <= last["mean"] <= 1.05 and last["in_tolerance"] > 0.95
+    assert last["thin_share"] < 0.05 and last["thick_share"] < 0.05
+    assert 0.9 < last["spots"]["thinnest"]["film"] <= last["spots"]["thickest"]["film"] < 1.1
+    # after pass A alone the film there is half the design: thin everywhere, and marked so
+    after_a = films[2]
+    assert 0.4 < after_a["mean"] < 0.6 and after_a["thin_share"] > 0.95
+    import base64
+
+    flags = np.frombuffer(base64.b64decode(after_a["image"]["flags"]), np.uint8)
+    assert (flags == 1).any() and not (flags == 2).any()
+
+
+def _hmi(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-m", "ductpaint.cli", "hmi", *args], capture_output=True, text=True, timeout=60,
+                          env=env(), cwd=ROOT)
+
+
+def test_bad_input_to_ductpaint_hmi_is_one_line_and_exit_2(cell_dir):
+    cell = str(cell_dir.cell_file)
+    cred = str(cell_dir.cred["operator"])
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        for argv, why in ((["--listen", "localhost"], "expected HOST:PORT"),
+                          (["--listen", "127.0.0.1:99999"], "expected HOST:PORT"),
+                          (["--listen", f"127.0.0.1:{port}"], "cannot listen there"),
+                          (["--credentials", "/nonexistent/cred"], "does not exist")):
+            p = _hmi("--cell", cell, "--credentials", cred, *argv)
+            assert p.returncode == 2, (argv, p.stderr)
+            lines = p.stderr.strip().splitlines()
+            assert len(lines) == 1 and why in lines[0] and "Traceback" not in p.stderr, (argv, p.stderr)
