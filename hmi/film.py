@@ -7,7 +7,8 @@ positions of the ``…/state`` stream (25 Hz) through the arm's FK (the plan's `
 process and arm, :func:`ductpaint.plans.provenance.rebuild`). Strokes add, so the film is updated ring by ring:
 when the job leaves a ring, that ring's samples are deposited onto the film so far. The 3-D model of
 ``ductpaint report`` takes every cycle's positions from the run record's joint log, which a screen on another
-machine does not have, and about 30 s of CPU per job; the 1-D model costs milliseconds a ring.
+machine does not have, and about 30 s of CPU per whole reference job (``python bench/bench_film.py``); the 1-D
+model on a ring's 25 Hz samples is cheap enough to run as each ring ends.
 
 No Zenoh, no web here: :class:`FilmView` takes the state dictionaries and gives plain data for the page.
 """
