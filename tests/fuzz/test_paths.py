@@ -31,6 +31,8 @@ COMMANDS = [
     ("run --cell", ["run", "--cell", "{}", "--sim"]),
     ("cmd --credentials", ["cmd", "status", "--cell", CELL, "--credentials", "{}"]),
     ("cmd --cell", ["cmd", "status", "--cell", "{}"]),
+    ("hmi --credentials", ["hmi", "--cell", CELL, "--credentials", "{}", "--listen", "127.0.0.1:0"]),
+    ("hmi --cell", ["hmi", "--cell", "{}", "--listen", "127.0.0.1:0"]),
 ]
 
 
