@@ -36,6 +36,11 @@ PROBE_TIMEOUT_S = 2.0
 EVENTS_KEPT = 500
 
 
+def _null(constant: str) -> None:
+    """NaN and ±Infinity in a payload (Python's json writes them) become null: the browser's JSON has none."""
+    return None
+
+
 class Role:
     UNKNOWN, OPERATOR, MONITOR = "unknown", "operator", "monitor"
 
@@ -158,7 +163,7 @@ class Bridge:
     # --- Zenoh's callbacks: parse, store, hand over -------------------------------------------------------------
     def _on_state(self, sample: Any) -> None:
         try:
-            snap = json.loads(sample.payload.to_bytes())
+            snap = json.loads(sample.payload.to_bytes(), parse_constant=_null)
         except ValueError:
             return
         if not isinstance(snap, dict):
@@ -172,7 +177,7 @@ class Bridge:
 
     def _on_event(self, sample: Any) -> None:
         try:
-            ev = json.loads(sample.payload.to_bytes())
+            ev = json.loads(sample.payload.to_bytes(), parse_constant=_null)
         except ValueError:
             return
         if not isinstance(ev, dict):
@@ -206,6 +211,8 @@ class Bridge:
                 if kind == "event":
                     if obj.get("kind") == "plan" and obj.get("plan") and obj.get("source"):
                         self._plan_sources[str(obj["plan"])] = str(obj["source"])
+                    elif obj.get("kind") == "job" and obj.get("action") == "start":
+                        self._plan_name = None  # a new job: its film starts from a bare wall
                     elif obj.get("kind") == "ring_done" and self.film_view is not None:
                         self.film_view.ring_done(obj.get("ring"), bool(obj.get("complete")))
                     continue

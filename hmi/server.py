@@ -18,8 +18,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import json
 import math
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +52,19 @@ def page(role: str, prefix: str) -> str:
         i, j = html.index(a), html.index(b) + len(b)
         html = html[:i] + html[j:]
     return html.replace("{{role}}", role).replace("{{prefix}}", prefix)
+
+
+def own_host(host: str) -> bool:
+    """The Host of a request names this machine: an address, localhost, or its host name. Another name (one
+    that a web page's own DNS points here: DNS rebinding) would make another site this page's origin."""
+    name = host.rsplit(":", 1)[0] if not host.endswith("]") else host
+    name = name.strip("[]").lower()
+    try:
+        ipaddress.ip_address(name)
+        return True
+    except ValueError:
+        pass
+    return name in {"localhost", socket.gethostname().lower(), socket.getfqdn().lower()}
 
 
 def command_args(verb: str, body: bytes) -> dict[str, Any]:
@@ -123,9 +138,12 @@ class Screen:
 
     async def api_cmd(self, request: Request) -> JSONResponse:
         verb = request.path_params["verb"]
+        host = request.headers.get("host", "")
         origin = request.headers.get("origin")
-        if origin is not None and origin.split("://", 1)[-1] != request.headers.get("host"):
+        if origin is not None and origin.split("://", 1)[-1] != host:
             return JSONResponse({"ok": False, "error": f"refused: a request from another origin ({origin})"}, 403)
+        if not own_host(host):
+            return JSONResponse({"ok": False, "error": f"refused: {host!r} is not a name of this machine"}, 403)
         if self.bridge.role != Role.OPERATOR:
             return JSONResponse({"ok": False, "state": None, "error": "refused: this screen is monitor-only (no "
                                  "operator credentials: start ductpaint hmi with --credentials of the operator)"},

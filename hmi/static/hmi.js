@@ -13,6 +13,7 @@ function setLink(up, why) {
   const el = $("link");
   el.textContent = up ? "connected" : "disconnected" + (why ? " — " + why : "");
   el.className = "link " + (up ? "up" : "down");
+  document.body.classList.toggle("down", !up);  // what the page shows is then the last known, dimmed
 }
 
 function connect() {

@@ -209,6 +209,8 @@ def test_the_operator_runs_a_job_from_the_page(cell_dir, start_service, screens,
     mark = w.mark()
     code, reply = scr.post("retract", {}, {"Origin": "http://evil.example"})
     assert code == 403 and "another origin" in reply["error"]
+    code, reply = scr.post("retract", {}, {"Host": "evil.example", "Origin": "http://evil.example"})  # DNS rebinding
+    assert code == 403 and "not a name of this machine" in reply["error"]
     # a bad body is refused by the screen before anything is sent
     code, reply = scr.post("speed", {"percent": 500})
     assert code == 400 and "10 to 120" in reply["error"]

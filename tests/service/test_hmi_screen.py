@@ -15,7 +15,7 @@ from svc_harness import PY, ROOT, env
 
 from ductpaint.hmi.bridge import Role
 from ductpaint.hmi.film import FilmView
-from ductpaint.hmi.server import command_args, page
+from ductpaint.hmi.server import command_args, own_host, page
 
 
 def test_the_controls_are_in_the_page_only_for_an_identity_that_may_command():
@@ -25,6 +25,13 @@ def test_the_controls_are_in_the_page_only_for_an_identity_that_may_command():
         html = page(role, "ductpaint/cell1")
         assert "controls" not in html and "<button" not in html and "STOP" not in html
         assert f'data-role="{role}"' in html and 'id="wall"' in html and 'id="events"' in html
+
+
+def test_commands_come_only_to_a_name_of_this_machine():
+    for host in ("127.0.0.1:8080", "localhost:8080", "[::1]:8080", "192.168.1.20", socket.gethostname()):
+        assert own_host(host), host
+    for host in ("evil.example", "evil.example:8080", "", "127.0.0.1.evil.example:80"):
+        assert not own_host(host), host
 
 
 def test_a_command_from_the_page_is_checked_before_it_is_sent():
