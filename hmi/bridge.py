@@ -137,21 +137,27 @@ class Bridge:
                 next_open = now + REOPEN_S
                 self.notify()
             if self.session is not None and not probed and self.connected:
-                probed = True
-                self._probe()
+                probed = self._probe()
             self._stop.wait(0.1)
 
-    def _probe(self) -> None:
+    def _probe(self) -> bool:
+        """Ask the service whether this identity may command; True once it is decided for this session.
+
+        Once an operator, always one in this process (the credentials do not change): a status that got no reply
+        (a busy service) must not take the stop button off the operator's page."""
         try:
             send_command(self.session, self.prefix, "status", {}, PROBE_TIMEOUT_S)
             role = Role.OPERATOR
         except NoService:
-            role = Role.MONITOR if self.alive else Role.UNKNOWN
-        except Exception:  # the session closed under the query: the next session asks again
-            return
+            if not self.alive:
+                return False
+            role = Role.OPERATOR if self.role == Role.OPERATOR else Role.MONITOR
+        except Exception:  # the session closed under the query: ask again
+            return False
         if role != self.role:
             self.role = role
             self.notify()
+        return True
 
     def command(self, verb: str, args: dict[str, Any], timeout_s: float) -> dict[str, Any]:
         """One command to the service and its reply (blocking: call it from a worker thread)."""

@@ -166,11 +166,14 @@ class Screen:
         await websocket.accept()
         wake = asyncio.Event()
         self.clients.add(wake)
+        gone = asyncio.Event()
+        refusals: list[str] = []
+        reader = asyncio.create_task(self._ws_read(websocket, wake, gone, refusals))
         b = self.bridge
         sent = {"state": -1, "event": 0, "film": -1}
         last_link = None
         try:
-            while True:
+            while not gone.is_set():
                 msg: dict[str, Any] = {}
                 link = self.link()
                 if link != last_link:
@@ -184,6 +187,8 @@ class Screen:
                 if b.film_seq != sent["film"] and b.film_data is not None:
                     sent["film"] = b.film_seq
                     msg["film"] = b.film_data
+                if refusals:
+                    msg["refused"], refusals[:] = refusals[-1], []
                 if msg:
                     await websocket.send_text(json.dumps(msg, separators=(",", ":"), allow_nan=False))
                 with contextlib.suppress(TimeoutError):
@@ -193,3 +198,17 @@ class Screen:
             pass  # the browser went away
         finally:
             self.clients.discard(wake)
+            reader.cancel()
+
+    @staticmethod
+    async def _ws_read(websocket: WebSocket, wake: asyncio.Event, gone: asyncio.Event, refusals: list[str]) -> None:
+        """The page sends nothing on its WebSocket; whatever comes is read (so it cannot pile up), answered with a
+        refusal and dropped: commands go by POST only, where the role and the origin are checked."""
+        try:
+            while True:
+                await websocket.receive_text()
+                refusals.append("refused: this WebSocket takes no commands (they go by POST /api/cmd/<verb>)")
+                wake.set()
+        except (WebSocketDisconnect, RuntimeError, KeyError, OSError):
+            gone.set()
+            wake.set()

@@ -242,6 +242,12 @@ def test_a_monitor_only_page_has_no_controls_and_cannot_command(cell_dir, start_
         "fetch('/api/cmd/enable', {method: 'POST', headers: {'Content-Type': 'application/json'}, body: '{}'})"
         ".then(r => done(r.status));")
     assert status == 403
+    refused = browser.execute_async_script(  # a command forged on the page's WebSocket
+        "const done = arguments[arguments.length - 1];"
+        "const ws = new WebSocket('ws://' + location.host + '/ws');"
+        "ws.onopen = () => ws.send(JSON.stringify({verb: 'start', cmd: 'start'}));"
+        "ws.onmessage = (m) => { const j = JSON.parse(m.data); if (j.refused) { ws.close(); done(j.refused); } };")
+    assert "takes no commands" in refused
     assert_nothing_reached_the_job(cell_dir, w, mark)
     assert not [e for e in w.events[mark:] if e.get("kind") == "state"], "nothing may move"
 
