@@ -39,6 +39,7 @@ class _Sample:
     q: np.ndarray
     on: bool
     flux: float
+    pass_: str | None
 
 
 @dataclass
@@ -59,7 +60,7 @@ class FilmView:
     _pending: list[_Sample] = field(default_factory=list)
     _ring: int | None = None
     _rings_painted: set[int] = field(default_factory=set)
-    _painted_s: list[float] = field(default_factory=list)  # stations of the spray centres with the gun on
+    _painted_s: dict[str | None, list[float]] = field(default_factory=dict)  # per pass: spray-centre stations, gun on
 
     @classmethod
     def open(cls, folder: str | Path) -> FilmView:
@@ -141,7 +142,8 @@ class FilmView:
         if self._pending and t <= self._pending[-1].t:
             return left
         if on or (self._pending and self._pending[-1].on):  # the off sample closes the stroke
-            self._pending.append(_Sample(float(t), np.asarray(q, float), on, float(gun.get("flux_l_min") or 0.0)))
+            self._pending.append(_Sample(float(t), np.asarray(q, float), on, float(gun.get("flux_l_min") or 0.0),
+                                         state.get("pass")))
         return left or (not on and bool(self._pending) and state.get("state") not in ("running", "pausing"))
 
     def update(self) -> bool:
@@ -174,21 +176,33 @@ class FilmView:
             self.note = f"film: samples up to t = {sel[-1].t:.2f} s left out: {exc}"
             return False
         self._thickness += coating.deposit(self._grid, strokes)
-        s, _, _ = self.duct.wall_coords(centres[[k for k in keep if samples[k].on]])
-        self._painted_s += [float(s.min()), float(s.max())]
+        for k in keep:
+            if samples[k].on:
+                station = float(self.duct.wall_coords(centres[k][None, :])[0][0])
+                span = self._painted_s.setdefault(samples[k].pass_, [station, station])
+                span[0], span[1] = min(span[0], station), max(span[1], station)
         self.version += 1
         return True
 
     def film(self) -> dict[str, Any] | None:
         """The film so far for the page: a byte image (rows = angle 0…360°, columns = station 0…L), the band
-        judged so far (between the painted rings' spray centres, less half a pattern width, within the edge
-        bands) with its thin and thick cells flagged, and the thinnest and thickest spot there."""
-        if self._thickness is None or not self._painted_s:
+        judged so far with its thin and thick cells flagged, and the thinnest and thickest spot there.
+
+        The band is where every pass of the plan has painted: the stations between the painted spray centres of
+        each pass (a pass's overlapping rings leave an even film between their centres), the intersection over
+        the passes, within the edge bands. Only there is the design film due: after pass A alone there is no
+        band yet, and the map shows about half the design film."""
+        if self._thickness is None:
             return None
         g, p = self._grid, self.process
         f = self._thickness / self.design_m  # (ns, nt)
-        lo = max(min(self._painted_s) + p.width_m / 2, p.edge_band_m)
-        hi = min(max(self._painted_s) - p.width_m / 2, self.duct.length_m - p.edge_band_m)
+        passes = {seg.pass_ for seg in self.plan.rings}
+        spans = [self._painted_s[x] for x in passes if x in self._painted_s]
+        if len(spans) == len(passes):
+            lo = max(max(a for a, _ in spans), p.edge_band_m)
+            hi = min(min(b for _, b in spans), self.duct.length_m - p.edge_band_m)
+        else:
+            lo, hi = 1.0, 0.0  # not every pass painted yet: nothing to judge
         band = (g.s >= lo) & (g.s <= hi)
         img = np.where(f > 0.02, 1 + np.round(np.clip(f / FILM_SPAN, 0, 1) * 254), 0).T  # (nt, ns): angle rows
         flags = np.zeros_like(f, np.uint8)

@@ -71,6 +71,7 @@ def _states(plan, dt: float = 0.04):
         gun = {"on": bool(on and on[-1].on), "flux_l_min": on[-1].flux_l_min if on else 0.0}
         done = sum(1 for r in plan.rings if r.t_end <= t)
         yield {"t": round(float(t), 6), "state": "running", "plan": plan.name, "segment": seg.kind, "ring": seg.ring,
+               "pass": seg.pass_,
                "q_act": traj.sample_many(np.array([t]))[0][0].tolist(), "gun": gun, "rings_done": done}
 
 
@@ -99,13 +100,18 @@ def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
     assert 0.95 <= last["mean"] <= 1.05 and last["in_tolerance"] > 0.95
     assert last["thin_share"] < 0.05 and last["thick_share"] < 0.05
     assert 0.9 < last["spots"]["thinnest"]["film"] <= last["spots"]["thickest"]["film"] < 1.1
-    # after pass A alone the film there is half the design: thin everywhere, and marked so
-    after_a = films[2]
-    assert 0.4 < after_a["mean"] < 0.6 and after_a["thin_share"] > 0.95
+    # after pass A alone the film is about half the design, and nothing is judged yet: the design film is due
+    # only where both passes painted
     import base64
 
-    flags = np.frombuffer(base64.b64decode(after_a["image"]["flags"]), np.uint8)
-    assert (flags == 1).any() and not (flags == 2).any()
+    after_a = films[2]
+    assert after_a["spots"] is None and after_a["band_m"] is None
+    film = np.frombuffer(base64.b64decode(after_a["image"]["film"]), np.uint8)
+    painted = (film[film > 0] - 1) / 254 * 2.0  # the image's bytes: film 0 … FILM_SPAN (2)
+    assert 0.3 < np.median(painted) < 0.7
+    assert not np.frombuffer(base64.b64decode(after_a["image"]["flags"]), np.uint8).any()
+    # at the end both passes painted between s 0.04 and 0.20 m (pass B's ring centres): that band is judged
+    assert last["band_m"][0] == 0.05 and 0.19 < last["band_m"][1] < 0.21  # from the edge band on
 
 
 def _hmi(*args: str) -> subprocess.CompletedProcess:
