@@ -3,8 +3,9 @@
     python bench/bench_hmi.py [--plan PLAN] [--seconds S] [--no-browser] [--json]
 
 1. The film (``ductpaint.hmi.film.FilmView``): the plan's rings laid out on the unrolled wall (FK of the
-   plan), then the states a job of the plan would publish at 25 Hz fed in, and the film updated as each ring
-   ends: the time of each update (1-D model on the ring's samples, the screen's 5 mm grid). PLAN defaults to
+   plan), then the states (25 Hz) and gun events a job of the plan would publish fed in, and the film updated
+   as each ring ends: the CPU time of each update (1-D model on the ring's samples, the screen's 5 mm grid)
+   and the film at the end; again without the gun events (strokes from the states' gun flag alone). PLAN defaults to
    the reference plan that ``ductpaint demo`` caches in ``runs/reference-plan`` (planned here if missing).
 2. The page (unless ``--no-browser`` or no /usr/bin/chromedriver): ``ductpaint run --sim`` with a synthetic
    plan, ``ductpaint hmi`` and headless chromium on loopback; a job started, then over S seconds of the
@@ -33,40 +34,44 @@ sys.path.insert(0, str(ROOT / "tests" / "service"))
 from ductpaint.hmi.film import FilmView  # noqa: E402
 
 
-def states_of(plan, dt: float = 0.04):
-    traj = plan.trajectory()
+def feed(v: FilmView, gun_events: bool, dt: float = 0.04):
+    """Feed ``v`` the states (25 Hz) and gun events a job of its plan would publish; yields the CPU seconds of
+    every film update and the film after it."""
+    plan = v.plan
     ev = sorted(plan.gun_events, key=lambda e: e.t)
     ts = np.arange(0.0, plan.duration_s, dt)
-    q = traj.sample_many(ts)[0]
+    q = plan.trajectory().sample_many(ts)[0]
     k = 0
     on, flux = False, 0.0
     for i, t in enumerate(ts):
         while k < len(ev) and ev[k].t <= t:
             on, flux = ev[k].on, ev[k].flux_l_min
+            if gun_events:
+                v.gun_event(ev[k].t, on, flux)
             k += 1
         seg = next(s for s in plan.segments if s.t_start <= t < s.t_end)
-        yield {"t": float(t), "state": "running", "plan": plan.name, "segment": seg.kind, "ring": seg.ring,
-               "pass": seg.pass_, "q_act": q[i].tolist(), "gun": {"on": on, "flux_l_min": flux}, "rings_done": 0}
+        state = {"t": float(t), "state": "running", "plan": plan.name, "segment": seg.kind, "ring": seg.ring,
+                 "pass": seg.pass_, "q_act": q[i].tolist(), "gun": {"on": on, "flux_l_min": flux}, "rings_done": 0}
+        if v.add_state(state):
+            t0 = time.process_time()
+            if v.update():
+                yield time.process_time() - t0, v.film()
 
 
 def film_bench(plan_dir: Path) -> dict:
     t0 = time.process_time()
     v = FilmView.open(plan_dir)
     open_s = time.process_time() - t0
-    times, films = [], []
-    for s in states_of(v.plan):
-        if v.add_state(s):
-            t0 = time.process_time()
-            if v.update():
-                times.append(time.process_time() - t0)
-                films.append(v.film())
-    a = np.array(times) * 1e3
-    last = films[-1] if films else {}
-    return {"plan": v.plan.name, "rings": len(v.plan.rings), "open_cpu_s": round(open_s, 3),
-            "updates": len(times), "update_cpu_ms": {"median": round(float(np.median(a)), 1),
-                                                     "max": round(float(a.max()), 1)} if a.size else None,
-            "film_at_end": {k: last.get(k) for k in ("band_m", "mean", "in_tolerance", "thin_share", "thick_share",
-                                                    "spots")}}
+    runs = {}
+    for name, with_events in (("valve", True), ("states_only", False)):
+        got = list(feed(v if with_events else FilmView.open(plan_dir), with_events))
+        a = np.array([c for c, _ in got]) * 1e3
+        last = got[-1][1] if got else {}
+        runs[name] = {"updates": len(got), "update_cpu_ms": {"median": round(float(np.median(a)), 1),
+                                                             "max": round(float(a.max()), 1)} if a.size else None,
+                      "film_at_end": {k: last.get(k) for k in ("band_m", "mean", "in_tolerance", "thin_share",
+                                                              "thick_share", "spots")}}
+    return {"plan": v.plan.name, "rings": len(v.plan.rings), "open_cpu_s": round(open_s, 3), **runs}
 
 
 def page_bench(seconds: float) -> dict:
@@ -156,9 +161,14 @@ def main() -> int:
         print(json.dumps(out))
         return 0
     f = out["film"]
-    print(f"film: plan {f['plan']} ({f['rings']} rings): layout {f['open_cpu_s']} s CPU; {f['updates']} updates, "
-          f"CPU per ring median {f['update_cpu_ms']['median']} ms, max {f['update_cpu_ms']['max']} ms")
-    print(f"      at the end: {f['film_at_end']}")
+    print(f"film: plan {f['plan']} ({f['rings']} rings): layout {f['open_cpu_s']} s CPU")
+    for name, what in (("valve", "strokes from the gun events"), ("states_only", "strokes from the states' gun flag")):
+        r = f[name]
+        e = r["film_at_end"]
+        sp = e["spots"] or {}
+        print(f"  {what}: {r['updates']} updates, CPU per ring median {r['update_cpu_ms']['median']} ms, max "
+              f"{r['update_cpu_ms']['max']} ms; at the end band {e['band_m']} m, mean {e['mean']}, in tolerance "
+              f"{e['in_tolerance']}, thinnest {sp.get('thinnest')}, thickest {sp.get('thickest')}")
     if "page" in out:
         p = out["page"]
         print(f"page: over {p['service_s']} s of service time: published {p['published_per_s']}/s, screen received "

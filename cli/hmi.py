@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
 
     connect, prefix = connection(args)
     creds = read_credentials(args.credentials)
-    plans_dir = load_cell(cell_path(args.cell)).plans_dir
+    cell = load_cell(cell_path(args.cell))
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     try:
@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     from ductpaint.hmi.bridge import Bridge
     from ductpaint.hmi.server import Screen
 
-    screen = Screen(Bridge(connect, prefix, creds, plans_dir))
+    screen = Screen(Bridge(connect, prefix, creds, cell.plans_dir,
+                           (cell.gun.valve_on_delay_s, cell.gun.valve_off_delay_s)))
     bound = sock.getsockname()
     who = f"as {creds.user}" if creds else "without credentials"
     print(f"ductpaint hmi: http://{bound[0]}:{bound[1]}/ for {prefix} at {', '.join(connect)} ({who})",

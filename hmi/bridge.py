@@ -20,6 +20,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import json
+import math
 import queue
 import threading
 import time
@@ -41,6 +42,10 @@ def _null(constant: str) -> None:
     return None
 
 
+def _number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
 class Role:
     UNKNOWN, OPERATOR, MONITOR = "unknown", "operator", "monitor"
 
@@ -50,8 +55,9 @@ class Bridge:
     the keeper's) whenever something changed: it must not block."""
 
     def __init__(self, connect: list[str], prefix: str, creds: Any, plans_dir: Path | None,
-                 notify: Callable[[], None] = lambda: None) -> None:
+                 valve_delays_s: tuple[float, float] = (0.0, 0.0), notify: Callable[[], None] = lambda: None) -> None:
         self.connect, self.prefix, self.creds, self.plans_dir = connect, prefix, creds, plans_dir
+        self.valve_delays_s = valve_delays_s  # the cell's: the film's strokes start and end where the valve did
         self.notify = notify
         self.session: Any = None
         self.state: dict[str, Any] | None = None
@@ -221,6 +227,9 @@ class Bridge:
                         self._plan_name = None  # a new job: its film starts from a bare wall
                     elif obj.get("kind") == "ring_done" and self.film_view is not None:
                         self.film_view.ring_done(obj.get("ring"), bool(obj.get("complete")))
+                    elif obj.get("kind") == "gun" and self.film_view is not None and _number(obj.get("t")):
+                        self.film_view.gun_event(obj["t"], bool(obj.get("on")),
+                                                 obj["flux_l_min"] if _number(obj.get("flux_l_min")) else 0.0)
                     continue
                 changed = self._follow_plan(obj)
                 v = self.film_view
@@ -256,7 +265,7 @@ class Bridge:
                               "note": f"plan {name}: its folder is not known here (no plans_dir)"}
             return True
         try:
-            self.film_view = FilmView.open(folder)
+            self.film_view = FilmView.open(folder, self.valve_delays_s)
         except Exception as exc:
             self.film_data = {"layout": None, "film": None, "status": {},
                               "note": f"plan {name}: cannot be read here ({folder}): {exc}"}

@@ -16,6 +16,7 @@ No Zenoh, no web here: :class:`FilmView` takes the state dictionaries and gives 
 from __future__ import annotations
 
 import base64
+import bisect
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,7 @@ GRID_M = 0.005  # the screen's wall grid: a fifth of a pattern's 23 cm width is 
 IMAGE_MAX = (96, 160)  # rows (angle) × columns (station) of the film image sent to the page
 RING_POINTS = 90  # points of a ring's trace on the unrolled wall
 FILM_SPAN = 2.0  # the image's bytes 1..255 map film 0 … FILM_SPAN (1 = the design film); 0 = no paint
+SETTLE_S = 0.3  # a ring is deposited this long after the job left it: its gun-off event and valve delay are in
 MIN_STEP_M = 1e-4  # samples whose spray centre moved less than this are dropped (a pause with the gun on)
 
 
@@ -60,15 +62,19 @@ class FilmView:
     _pending: list[_Sample] = field(default_factory=list)
     _ring: int | None = None
     _rings_painted: set[int] = field(default_factory=set)
+    valve_delays_s: tuple[float, float] = (0.0, 0.0)  # the cell's valve on and off delays
+    _valve: list[tuple[float, bool, float]] = field(default_factory=list)  # (valve time, on, flux), sorted
+    _due: float | None = None
+    _before: _Sample | None = None  # the latest sample  # service time at which a ring that was left is deposited
     _painted_s: dict[str | None, list[float]] = field(default_factory=dict)  # per pass: spray-centre stations, gun on
 
     @classmethod
-    def open(cls, folder: str | Path) -> FilmView:
+    def open(cls, folder: str | Path, valve_delays_s: tuple[float, float] = (0.0, 0.0)) -> FilmView:
         """The view of the plan in ``folder``; a plan without the record of its duct (a synthetic one) gets the
         rings by plan time only, and :attr:`note` says why. Raises PlanError/OSError for a folder that is no
         plan."""
         plan = load_plan(Path(folder))
-        v = cls(plan, str(folder))
+        v = cls(plan, str(folder), valve_delays_s=valve_delays_s)
         try:
             from ductpaint.plans.provenance import rebuild
 
@@ -126,25 +132,74 @@ class FilmView:
             self._rings_painted.add(ring)
 
     # --- the film -----------------------------------------------------------------------------------------------
+    def gun_event(self, t: float, on: bool, flux_l_min: float) -> None:
+        """A gun event of the job (the valve command at service time ``t``): the valve follows it by the cell's
+        on or off delay. With these the strokes start and end where the valve did, not at the next state."""
+        tv = float(t) + self.valve_delays_s[0 if on else 1]
+        bisect.insort(self._valve, (tv, bool(on), float(flux_l_min)))
+
+    def _valve_at(self, t: float) -> tuple[bool, float] | None:
+        k = bisect.bisect_right(self._valve, (t, True, math.inf)) - 1
+        return (self._valve[k][1], self._valve[k][2]) if k >= 0 else None
+
     def add_state(self, state: dict[str, Any]) -> bool:
-        """Take one state of the job; True when a ring was left and its samples are ready for :meth:`update`."""
+        """Take one state of the job; True when a ring was left (and the gun events of its end are in: a
+        :data:`SETTLE_S` later) or the job came to rest, and its samples are ready for :meth:`update`."""
         if self.duct is None or state.get("plan") != self.plan.name:
             return False
         q = state.get("q_act") or state.get("q_cmd")
         t = state.get("t")
-        if not isinstance(t, int | float) or not isinstance(q, list) or len(q) != len(self.plan.joints):
+        if isinstance(t, bool) or not isinstance(t, int | float) or not isinstance(q, list) \
+                or len(q) != len(self.plan.joints):
             return False
+        t = float(t)
         gun = state.get("gun") or {}
-        on = bool(gun.get("on"))
         ring = state.get("ring") if state.get("segment") == "ring" else None
-        left = self._ring is not None and ring != self._ring
+        if self._ring is not None and ring != self._ring and self._due is None:
+            self._due = t + SETTLE_S
         self._ring = ring
         if self._pending and t <= self._pending[-1].t:
-            return left
-        if on or (self._pending and self._pending[-1].on):  # the off sample closes the stroke
-            self._pending.append(_Sample(float(t), np.asarray(q, float), on, float(gun.get("flux_l_min") or 0.0),
-                                         state.get("pass")))
-        return left or (not on and bool(self._pending) and state.get("state") not in ("running", "pausing"))
+            return False
+        valve = self._valve_at(t)
+        on = bool(gun.get("on")) or bool(valve and valve[0])
+        sample = _Sample(t, np.asarray(q, float), on, float(gun.get("flux_l_min") or 0.0), state.get("pass"))
+        if on and not self._pending and self._before is not None:
+            self._pending.append(self._before)  # the valve may have opened since the sample before
+        if on or (self._pending and self._pending[-1].on):  # the first sample after closes the stroke
+            self._pending.append(sample)
+        self._before = sample
+        if self._due is not None and t >= self._due:
+            self._due = None
+            return bool(self._pending)
+        return not on and bool(self._pending) and state.get("state") not in ("running", "pausing")
+
+    def _with_valve(self, samples: list[_Sample]) -> list[_Sample]:
+        """The samples as the valve sprayed: every interval the valve record has the gun open within the samples'
+        span, sampled at the states' own spacing from the moment the valve opened to the moment it closed
+        (joints linear between the states), the closing sample off. Evenly spaced, so that the spray centre's
+        speed (the film's 1/V) is as good at a stroke's ends as within it. Samples the screen has no gun event
+        for (it joined mid-ring) keep the states' own gun flags."""
+        t = np.array([x.t for x in samples])
+        inside = [v for v in self._valve if t[0] < v[0] < t[-1]]
+        start = self._valve_at(t[0])
+        if start is None:  # no gun event before: closed until the first one if that one opens it
+            if not inside or not inside[0][1]:
+                return samples
+            start = (False, 0.0)
+        changes = [(t[0], *start), *inside]
+        dt = float(np.median(np.diff(t)))
+        q = np.array([x.q for x in samples])
+        out: list[_Sample] = []
+        for (ta, on, flux), nxt in zip(changes, [*changes[1:], (t[-1], False, 0.0)], strict=True):
+            tb = nxt[0]
+            if not on or tb - ta <= 1e-6:
+                continue
+            ts = np.append(np.arange(ta, tb - dt / 4, dt), tb)
+            qs = np.column_stack([np.interp(ts, t, q[:, j]) for j in range(q.shape[1])])
+            near = np.clip(np.searchsorted(t, ts), 0, len(samples) - 1)
+            out += [_Sample(float(tk), qk, k < len(ts) - 1, flux, samples[n].pass_)
+                    for k, (tk, qk, n) in enumerate(zip(ts, qs, near, strict=True))]
+        return out
 
     def update(self) -> bool:
         """Deposit the samples taken since the last update; True when the film changed."""
@@ -152,7 +207,10 @@ class FilmView:
 
         samples = self._pending
         self._pending = samples[-1:] if samples and samples[-1].on else []  # an open stroke goes on from there
-        if len(samples) < 2 or not any(x.on for x in samples):
+        if len(samples) < 2:
+            return False
+        samples = self._with_valve(samples)
+        if not any(x.on for x in samples):
             return False
         centres = self._spray_centres(np.array([x.q for x in samples]))
         keep = [0]
@@ -176,11 +234,11 @@ class FilmView:
             self.note = f"film: samples up to t = {sel[-1].t:.2f} s left out: {exc}"
             return False
         self._thickness += coating.deposit(self._grid, strokes)
-        for k in keep:
-            if samples[k].on:
-                station = float(self.duct.wall_coords(centres[k][None, :])[0][0])
-                span = self._painted_s.setdefault(samples[k].pass_, [station, station])
-                span[0], span[1] = min(span[0], station), max(span[1], station)
+        on = [k for k in keep if samples[k].on]
+        stations = self.duct.wall_coords(centres[on])[0] if on else []
+        for k, station in zip(on, stations, strict=True):
+            span = self._painted_s.setdefault(samples[k].pass_, [float(station)] * 2)
+            span[0], span[1] = min(span[0], float(station)), max(span[1], float(station))
         self.version += 1
         return True
 

@@ -60,39 +60,45 @@ def test_the_speed_is_taken_only_from_10_to_120_percent(pct):
             command_args("speed", body)
 
 
-def _states(plan, dt: float = 0.04):
-    """The states a job of ``plan`` at full speed would publish (the plan's joints, its gun events)."""
+def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True):
+    """Feed ``v`` what a job of its plan at full speed would publish: a state every ``dt`` (the plan's joints, the
+    gun as the plan switches it) and the gun events; yields the film after every update."""
+    plan = v.plan
     traj = plan.trajectory()
     events = sorted(plan.gun_events, key=lambda e: e.t)
-    done = 0
+    k = 0
     for t in np.arange(0.0, plan.duration_s, dt):
+        while k < len(events) and events[k].t <= t:
+            if gun_events:
+                v.gun_event(events[k].t, events[k].on, events[k].flux_l_min)
+            k += 1
         seg = next(s for s in plan.segments if s.t_start <= t < s.t_end)
-        on = [e for e in events if e.t <= t]
-        gun = {"on": bool(on and on[-1].on), "flux_l_min": on[-1].flux_l_min if on else 0.0}
-        done = sum(1 for r in plan.rings if r.t_end <= t)
-        yield {"t": round(float(t), 6), "state": "running", "plan": plan.name, "segment": seg.kind, "ring": seg.ring,
-               "pass": seg.pass_,
-               "q_act": traj.sample_many(np.array([t]))[0][0].tolist(), "gun": gun, "rings_done": done}
+        gun = {"on": bool(k and events[k - 1].on), "flux_l_min": events[k - 1].flux_l_min if k else 0.0}
+        state = {"t": round(float(t), 6), "state": "running", "plan": plan.name, "segment": seg.kind,
+                 "ring": seg.ring, "pass": seg.pass_, "q_act": traj.sample_many(np.array([t]))[0][0].tolist(),
+                 "gun": gun, "rings_done": sum(1 for r in plan.rings if r.t_end <= t)}
+        if v.add_state(state) and v.update():
+            yield v.film()
+        yield None
 
 
 def test_a_plan_without_its_duct_gets_its_rings_by_plan_time(cell_dir):
     v = FilmView.open(cell_dir.plan)  # a synthetic plan: no made_by record of a duct
     assert "no unrolled wall" in v.note and v.layout["duct"] is None
     assert [(r["ring"], "pts" in r) for r in v.layout["rings"]] == [(0, False), (1, False), (2, False)]
-    states = list(_states(v.plan))
-    assert not any(v.add_state(s) for s in states)  # no film without a duct
-    ring1 = next(s for s in states if s["ring"] == 1)
+    assert not any(_feed(v))  # no film without a duct
+    seg = v.plan.rings[1]
+    ring1 = {"segment": "ring", "ring": seg.ring, "rings_done": 1}
     assert v.ring_status(ring1) == {0: "painted", 1: "in progress", 2: "to do"}
+    v.ring_done(1, True)
+    assert v.ring_status({"rings_done": 1}) == {0: "painted", 1: "painted", 2: "to do"}
 
 
 @pytest.mark.slow
 def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
     v = FilmView.open(tiny_plan)
     assert v.note is None and v.layout["duct"]["length_m"] == 0.35 and len(v.layout["rings"]) == 5
-    films = []
-    for s in _states(v.plan):
-        if v.add_state(s) and v.update():
-            films.append(v.film())
+    films = [f for f in _feed(v) if f is not None]
     assert [f["version"] for f in films] == [1, 2, 3, 4, 5]  # one update per ring
     last = films[-1]
     # both passes painted: the film on the judged band is the design film within the tolerance (the plan's
@@ -112,6 +118,21 @@ def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
     assert not np.frombuffer(base64.b64decode(after_a["image"]["flags"]), np.uint8).any()
     # at the end both passes painted between s 0.04 and 0.20 m (pass B's ring centres): that band is judged
     assert last["band_m"][0] == 0.05 and 0.19 < last["band_m"][1] < 0.21  # from the edge band on
+    # the job ran as planned, so its film is the plan's own (Planner I's 1-D model on the plan's knots), here
+    # judged on the same band
+    from ductpaint.hmi.film import GRID_M
+    from ductpaint.plans.coating import WallGrid
+    from ductpaint.plans.planfilm import predicted_film
+
+    planned = predicted_film(v.plan, v.duct, v.process, v.robot, v.design_m, WallGrid.for_duct(v.duct, GRID_M))
+    rows = (planned.grid.s >= last["band_m"][0]) & (planned.grid.s <= last["band_m"][1])
+    assert abs(last["spots"]["thinnest"]["film"] - planned.film[rows].min()) < 0.01
+    assert abs(last["spots"]["thickest"]["film"] - planned.film[rows].max()) < 0.01
+    # the strokes start and end where the valve did (the gun events), not at the state after: without the
+    # events the seams where the rings start and end are worse
+    coarse = [f for f in _feed(FilmView.open(tiny_plan), gun_events=False) if f is not None][-1]
+    spread = last["spots"]["thickest"]["film"] - last["spots"]["thinnest"]["film"]
+    assert spread < coarse["spots"]["thickest"]["film"] - coarse["spots"]["thinnest"]["film"]
 
 
 def _hmi(*args: str) -> subprocess.CompletedProcess:
