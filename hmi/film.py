@@ -162,7 +162,9 @@ class FilmView:
             return False
         valve = self._valve_at(t)
         on = bool(gun.get("on")) or bool(valve and valve[0])
-        sample = _Sample(t, np.asarray(q, float), on, float(gun.get("flux_l_min") or 0.0), state.get("pass"))
+        flux = gun.get("flux_l_min") if gun.get("on") else 0.0
+        flux = float(flux) if isinstance(flux, int | float) and not isinstance(flux, bool) else 0.0
+        sample = _Sample(t, np.asarray(q, float), on, flux, state.get("pass"))
         if on and not self._pending and self._before is not None:
             self._pending.append(self._before)  # the valve may have opened since the sample before
         if on or (self._pending and self._pending[-1].on):  # the first sample after closes the stroke
@@ -176,7 +178,7 @@ class FilmView:
     def _with_valve(self, samples: list[_Sample]) -> list[_Sample]:
         """The samples as the valve sprayed: every interval the valve record has the gun open within the samples'
         span, sampled at the states' own spacing from the moment the valve opened to the moment it closed
-        (joints linear between the states), the closing sample off. Evenly spaced, so that the spray centre's
+        (joints and flux linear between the states), the closing sample off. Evenly spaced, so that the spray centre's
         speed (the film's 1/V) is as good at a stroke's ends as within it. Samples the screen has no gun event
         for (it joined mid-ring) keep the states' own gun flags."""
         t = np.array([x.t for x in samples])
@@ -189,6 +191,10 @@ class FilmView:
         changes = [(t[0], *start), *inside]
         dt = float(np.median(np.diff(t)))
         q = np.array([x.q for x in samples])
+        # the flux as the states report it: it follows the nozzle's actual speed (a speed override), which the
+        # gun event's flux, taken when the valve opened, does not
+        fl = np.array([x.flux for x in samples])
+        t_fl, fl = t[fl > 0], fl[fl > 0]
         out: list[_Sample] = []
         for (ta, on, flux), nxt in zip(changes, [*changes[1:], (t[-1], False, 0.0)], strict=True):
             tb = nxt[0]
@@ -196,9 +202,10 @@ class FilmView:
                 continue
             ts = np.append(np.arange(ta, tb - dt / 4, dt), tb)
             qs = np.column_stack([np.interp(ts, t, q[:, j]) for j in range(q.shape[1])])
+            fs = np.interp(ts, t_fl, fl) if t_fl.size else np.full(ts.size, flux)
             near = np.clip(np.searchsorted(t, ts), 0, len(samples) - 1)
-            out += [_Sample(float(tk), qk, k < len(ts) - 1, flux, samples[n].pass_)
-                    for k, (tk, qk, n) in enumerate(zip(ts, qs, near, strict=True))]
+            out += [_Sample(float(tk), qk, k < len(ts) - 1, float(fk), samples[n].pass_)
+                    for k, (tk, qk, fk, n) in enumerate(zip(ts, qs, fs, near, strict=True))]
         return out
 
     def update(self) -> bool:

@@ -133,7 +133,8 @@ function drawWall() {
   if (!lay) { ctx.fillStyle = "#ccc"; ctx.fillText("no plan", 10, 20); return; }
   if (!lay.duct) { drawStrip(ctx, W, H, lay); return; }
   const L = lay.duct.length_m, tol = lay.duct.tolerance, span = lay.duct.film_span;
-  const X = (s) => s / L * W, Y = (deg) => deg / 360 * H;
+  const M = 14, WW = W - 2 * M;  // a margin: a ring at either end of the duct stays visible
+  const X = (s) => M + s / L * WW, Y = (deg) => deg / 360 * H;
   const f = hmi.film;
   if (f && f.image) {
     const { rows, cols } = f.image, film = b64bytes(f.image.film), flags = b64bytes(f.image.flags);
@@ -146,12 +147,12 @@ function drawWall() {
     const off = document.createElement("canvas"); off.width = cols; off.height = rows;
     off.getContext("2d").putImageData(img, 0, 0);
     ctx.imageSmoothingEnabled = false;
-    ctx.drawImage(off, 0, 0, W, H);
+    ctx.drawImage(off, M, 0, WW, H);
     ctx.strokeStyle = "rgba(255,255,255,0.7)"; ctx.lineWidth = 1;  // thin and thick cells hatched
-    const cw = W / cols, ch = H / rows;
+    const cw = WW / cols, ch = H / rows;
     ctx.beginPath();
     for (let r = 0; r < rows; r++) for (let c = 0; c < cols; c++) {
-      if (flags[r * cols + c]) { ctx.moveTo(c * cw, (r + 1) * ch); ctx.lineTo((c + 1) * cw, r * ch); }
+      if (flags[r * cols + c]) { ctx.moveTo(M + c * cw, (r + 1) * ch); ctx.lineTo(M + (c + 1) * cw, r * ch); }
     }
     ctx.stroke();
     if (f.band_m) {
@@ -182,7 +183,7 @@ function drawWall() {
     }
   }
   ctx.fillStyle = "#ccc";
-  ctx.fillText(`0 m`, 2, H - 4); ctx.fillText(`${L.toFixed(2)} m`, W - 45, H - 4);
+  ctx.fillText(`0 m`, M + 2, H - 4); ctx.fillText(`${L.toFixed(2)} m`, W - M - 45, H - 4);
 }
 
 function drawStrip(ctx, W, H, lay) {  // a plan without its duct: the rings along the plan time

@@ -308,6 +308,16 @@ def test_the_page_shows_the_rings_and_the_film_of_a_planned_duct(cell_dir, tiny_
     out = artefacts(tmp_path) / "hmi-film.png"
     browser.save_screenshot(str(out))
     print(f"screenshot of the film after ring 0: {out}")
-    mark = w.mark()
-    browser.find_element("id", "btn-stop").click()
-    w.wait_entered("stopped", mark)
+    # the whole job, at 120 %: every ring painted, and the film judged where both passes painted
+    browser.execute_script("const s = document.getElementById('speed-slider'); s.value = 120;"
+                           "s.dispatchEvent(new Event('change'));")
+    w.wait_entered("done", mark, timeout=300)
+    wait_page(browser, lambda d: d.execute_script("return hmi.film && hmi.film.band_m !== null"), "a judged band")
+    status = browser.execute_script("return hmi.status")
+    assert status == {str(r): "painted" for r in range(5)}, status
+    film = browser.execute_script("return hmi.film")
+    assert 0.9 < film["spots"]["thinnest"]["film"] <= film["spots"]["thickest"]["film"] < 1.1, film["spots"]
+    assert "in tolerance" in text(browser, "film-figures")
+    out = artefacts(tmp_path) / "hmi-film-done.png"
+    browser.save_screenshot(str(out))
+    print(f"screenshot of the film at the end of the job: {out}")

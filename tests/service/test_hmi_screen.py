@@ -60,21 +60,23 @@ def test_the_speed_is_taken_only_from_10_to_120_percent(pct):
             command_args("speed", body)
 
 
-def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True):
-    """Feed ``v`` what a job of its plan at full speed would publish: a state every ``dt`` (the plan's joints, the
-    gun as the plan switches it) and the gun events; yields the film after every update."""
+def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True, speed: float = 1.0):
+    """Feed ``v`` what a job of its plan would publish at ``speed`` (the override): a state every ``dt`` of
+    service time (the plan's joints, the gun as the plan switches it, its flux following the speed) and the gun
+    events (their flux the plan's, as the valve opened); yields the film after every update."""
     plan = v.plan
     traj = plan.trajectory()
     events = sorted(plan.gun_events, key=lambda e: e.t)
     k = 0
-    for t in np.arange(0.0, plan.duration_s, dt):
+    for t_service in np.arange(0.0, plan.duration_s / speed, dt):
+        t = t_service * speed  # plan time
         while k < len(events) and events[k].t <= t:
             if gun_events:
-                v.gun_event(events[k].t, events[k].on, events[k].flux_l_min)
+                v.gun_event(events[k].t / speed, events[k].on, events[k].flux_l_min)
             k += 1
         seg = next(s for s in plan.segments if s.t_start <= t < s.t_end)
-        gun = {"on": bool(k and events[k - 1].on), "flux_l_min": events[k - 1].flux_l_min if k else 0.0}
-        state = {"t": round(float(t), 6), "state": "running", "plan": plan.name, "segment": seg.kind,
+        gun = {"on": bool(k and events[k - 1].on), "flux_l_min": events[k - 1].flux_l_min * speed if k else 0.0}
+        state = {"t": round(float(t_service), 6), "state": "running", "plan": plan.name, "segment": seg.kind,
                  "ring": seg.ring, "pass": seg.pass_, "q_act": traj.sample_many(np.array([t]))[0][0].tolist(),
                  "gun": gun, "rings_done": sum(1 for r in plan.rings if r.t_end <= t)}
         if v.add_state(state) and v.update():
@@ -128,6 +130,11 @@ def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
     rows = (planned.grid.s >= last["band_m"][0]) & (planned.grid.s <= last["band_m"][1])
     assert abs(last["spots"]["thinnest"]["film"] - planned.film[rows].min()) < 0.01
     assert abs(last["spots"]["thickest"]["film"] - planned.film[rows].max()) < 0.01
+    # at 120 % the flux follows the speed (the states say so; the gun events keep the flux the valve opened
+    # with): the same film
+    fast = [f for f in _feed(FilmView.open(tiny_plan), speed=1.2) if f is not None][-1]
+    for spot in ("thinnest", "thickest"):
+        assert abs(fast["spots"][spot]["film"] - last["spots"][spot]["film"]) < 0.01, (fast["spots"], last["spots"])
     # the strokes start and end where the valve did (the gun events), not at the state after: without the
     # events the seams where the rings start and end are worse
     coarse = [f for f in _feed(FilmView.open(tiny_plan), gun_events=False) if f is not None][-1]
