@@ -163,23 +163,29 @@ function drawWall() {
   }
   for (const r of lay.rings) {  // the planned rings: painted, in progress, to do
     const st = hmi.status[String(r.ring)] || "to do";
-    ctx.strokeStyle = RING_COLOURS[st]; ctx.lineWidth = st === "in progress" ? 4 : 2;
+    const width = st === "in progress" ? 4 : 2;
     ctx.beginPath();
     let prev = null;
     for (const [s, deg] of r.pts) {
       if (prev === null || Math.abs(deg - prev) > 180) ctx.moveTo(X(s), Y(deg)); else ctx.lineTo(X(s), Y(deg));
       prev = deg;
     }
-    ctx.stroke();
-    ctx.fillStyle = RING_COLOURS[st];
-    ctx.fillText(`${r.ring}${r.pass || ""}`, X(r.pts[0][0]) + 3, 12 + 14 * (r.ring % 2));
+    ctx.strokeStyle = "#000"; ctx.lineWidth = width + 3; ctx.stroke();  // dark edge: readable on any film colour
+    ctx.strokeStyle = RING_COLOURS[st]; ctx.lineWidth = width; ctx.stroke();
+    const label = `${r.ring}${r.pass || ""}`, lx = X(r.pts[0][0]) + 3, ly = 12 + 14 * (r.ring % 2);
+    ctx.fillStyle = "rgba(0,0,0,0.7)"; ctx.fillRect(lx - 1, ly - 11, ctx.measureText(label).width + 3, 14);
+    ctx.fillStyle = RING_COLOURS[st]; ctx.fillText(label, lx, ly);
   }
   if (f && f.spots) {
-    for (const [name, colour] of [["thinnest", "#36f"], ["thickest", "#e33"]]) {
+    for (const [name, colour, dy] of [["thinnest", "#36f", -14], ["thickest", "#e33", 22]]) {
       const p = f.spots[name];
-      ctx.strokeStyle = colour; ctx.lineWidth = 3;
-      ctx.beginPath(); ctx.arc(X(p.s_m), Y(p.theta_deg), 9, 0, 2 * Math.PI); ctx.stroke();
-      ctx.fillStyle = "#fff"; ctx.fillText(`${name} ${p.film.toFixed(3)}`, X(p.s_m) + 12, Y(p.theta_deg) + 4);
+      ctx.lineWidth = 3;
+      ctx.beginPath(); ctx.arc(X(p.s_m), Y(p.theta_deg), 9, 0, 2 * Math.PI);
+      ctx.strokeStyle = "#000"; ctx.lineWidth = 5; ctx.stroke();
+      ctx.strokeStyle = colour; ctx.lineWidth = 3; ctx.stroke();
+      const label = `${name} ${p.film.toFixed(3)}`, x = Math.min(X(p.s_m) + 12, W - 130), y = Math.max(14, Math.min(Y(p.theta_deg) + dy, H - 6));
+      ctx.fillStyle = "rgba(0,0,0,0.7)"; ctx.fillRect(x - 2, y - 11, ctx.measureText(label).width + 4, 15);
+      ctx.fillStyle = "#fff"; ctx.fillText(label, x, y);
     }
   }
   ctx.fillStyle = "#ccc";
