@@ -32,6 +32,8 @@ COMMANDS = [
     ("cmd --credentials", ["cmd", "status", "--cell", CELL, "--credentials", "{}"]),
     ("cmd --cell", ["cmd", "status", "--cell", "{}"]),
     ("view PLAN", ["view", "{}", "--port", "0"]),
+    ("hmi --credentials", ["hmi", "--cell", CELL, "--credentials", "{}", "--listen", "127.0.0.1:0"]),
+    ("hmi --cell", ["hmi", "--cell", "{}", "--listen", "127.0.0.1:0"]),
 ]
 
 

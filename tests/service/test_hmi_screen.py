@@ -1,0 +1,164 @@
+"""The operator's screen without a browser: the page per role, the checks of a command from the page, the film
+model fed with the states of a job, and ``ductpaint hmi``'s bad input."""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from svc_harness import PY, ROOT, env
+
+from ductpaint.hmi.bridge import Role
+from ductpaint.hmi.film import FilmView
+from ductpaint.hmi.server import command_args, own_host, page
+
+
+def test_the_controls_are_in_the_page_only_for_an_identity_that_may_command():
+    op = page(Role.OPERATOR, "ductpaint/cell1")
+    assert 'id="controls"' in op and "STOP" in op and 'id="speed-slider"' in op and 'min="10" max="120"' in op
+    for role in (Role.MONITOR, Role.UNKNOWN):
+        html = page(role, "ductpaint/cell1")
+        assert "controls" not in html and "<button" not in html and "STOP" not in html
+        assert f'data-role="{role}"' in html and 'id="wall"' in html and 'id="events"' in html
+
+
+def test_commands_come_only_to_a_name_of_this_machine():
+    for host in ("127.0.0.1:8080", "localhost:8080", "[::1]:8080", "192.168.1.20", socket.gethostname()):
+        assert own_host(host), host
+    for host in ("evil.example", "evil.example:8080", "", "127.0.0.1.evil.example:80"):
+        assert not own_host(host), host
+
+
+def test_a_command_from_the_page_is_checked_before_it_is_sent():
+    assert command_args("speed", b'{"percent": 80}') == {"percent": 80}
+    assert command_args("stop", b"") == {} and command_args("reset", b'{"joint": "j7"}') == {"joint": "j7"}
+    for verb, body, why in (("load", b'{"plan": "x"}', "unknown command 'load'"),
+                            ("speed", b'{"percent": true}', "10 to 120"),
+                            ("speed", b"{}", "10 to 120"),
+                            ("start", b'{"force": 1}', "unknown key 'force'"),
+                            ("start", b"[1]", "JSON object"),
+                            ("reset", b'{"joint": 7}', "joint name")):
+        with pytest.raises(ValueError, match=why):
+            command_args(verb, body)
+    with pytest.raises(ValueError):
+        command_args("start", b"{not json")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(allow_nan=True, allow_infinity=True))
+def test_the_speed_is_taken_only_from_10_to_120_percent(pct):
+    body = f'{{"percent": {pct!r}}}'.replace("nan", "NaN").replace("inf", "Infinity").encode()
+    if math.isfinite(pct) and 10 <= pct <= 120:
+        assert command_args("speed", body) == {"percent": pct}
+    else:
+        with pytest.raises(ValueError, match="10 to 120"):
+            command_args("speed", body)
+
+
+def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True, speed: float = 1.0):
+    """Feed ``v`` what a job of its plan would publish at ``speed`` (the override): a state every ``dt`` of
+    service time (the plan's joints, the gun as the plan switches it, its flux following the speed) and the gun
+    events (their flux the plan's, as the valve opened); yields the film after every update."""
+    plan = v.plan
+    traj = plan.trajectory()
+    events = sorted(plan.gun_events, key=lambda e: e.t)
+    k = 0
+    for t_service in np.arange(0.0, plan.duration_s / speed, dt):
+        t = t_service * speed  # plan time
+        while k < len(events) and events[k].t <= t:
+            if gun_events:
+                v.gun_event(events[k].t / speed, events[k].on, events[k].flux_l_min)
+            k += 1
+        seg = next(s for s in plan.segments if s.t_start <= t < s.t_end)
+        gun = {"on": bool(k and events[k - 1].on), "flux_l_min": events[k - 1].flux_l_min * speed if k else 0.0}
+        state = {"t": round(float(t_service), 6), "state": "running", "plan": plan.name, "segment": seg.kind,
+                 "ring": seg.ring, "pass": seg.pass_, "q_act": traj.sample_many(np.array([t]))[0][0].tolist(),
+                 "gun": gun, "rings_done": sum(1 for r in plan.rings if r.t_end <= t)}
+        if v.add_state(state) and v.update():
+            yield v.film()
+        yield None
+
+
+def test_a_plan_without_its_duct_gets_its_rings_by_plan_time(cell_dir):
+    v = FilmView.open(cell_dir.plan)  # a synthetic plan: no made_by record of a duct
+    assert "no unrolled wall" in v.note and v.layout["duct"] is None
+    assert [(r["ring"], "pts" in r) for r in v.layout["rings"]] == [(0, False), (1, False), (2, False)]
+    assert not any(_feed(v))  # no film without a duct
+    seg = v.plan.rings[1]
+    ring1 = {"segment": "ring", "ring": seg.ring, "rings_done": 1}
+    assert v.ring_status(ring1) == {0: "painted", 1: "in progress", 2: "to do"}
+    v.ring_done(1, True)
+    assert v.ring_status({"rings_done": 1}) == {0: "painted", 1: "painted", 2: "to do"}
+
+
+@pytest.mark.slow
+def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
+    v = FilmView.open(tiny_plan)
+    assert v.note is None and v.layout["duct"]["length_m"] == 0.35 and len(v.layout["rings"]) == 5
+    films = [f for f in _feed(v) if f is not None]
+    assert [f["version"] for f in films] == [1, 2, 3, 4, 5]  # one update per ring
+    last = films[-1]
+    # both passes painted: the film on the judged band is the design film within the tolerance (the plan's
+    # own prediction from its joints: ±6 %)
+    assert 0.95 <= last["mean"] <= 1.05 and last["in_tolerance"] > 0.95
+    assert last["thin_share"] < 0.05 and last["thick_share"] < 0.05
+    assert 0.9 < last["spots"]["thinnest"]["film"] <= last["spots"]["thickest"]["film"] < 1.1
+    # after pass A alone the film is about half the design, and nothing is judged yet: the design film is due
+    # only where both passes painted
+    import base64
+
+    after_a = films[2]
+    assert after_a["spots"] is None and after_a["band_m"] is None
+    film = np.frombuffer(base64.b64decode(after_a["image"]["film"]), np.uint8)
+    painted = (film[film > 0] - 1) / 254 * 2.0  # the image's bytes: film 0 … FILM_SPAN (2)
+    assert 0.3 < np.median(painted) < 0.7
+    assert not np.frombuffer(base64.b64decode(after_a["image"]["flags"]), np.uint8).any()
+    # at the end both passes painted between s 0.04 and 0.20 m (pass B's ring centres): that band is judged
+    assert last["band_m"][0] == 0.05 and 0.19 < last["band_m"][1] < 0.21  # from the edge band on
+    # the job ran as planned, so its film is the plan's own (Planner I's 1-D model on the plan's knots), here
+    # judged on the same band
+    from ductpaint.hmi.film import GRID_M
+    from ductpaint.plans.coating import WallGrid
+    from ductpaint.plans.planfilm import predicted_film
+
+    planned = predicted_film(v.plan, v.duct, v.process, v.robot, v.design_m, WallGrid.for_duct(v.duct, GRID_M))
+    rows = (planned.grid.s >= last["band_m"][0]) & (planned.grid.s <= last["band_m"][1])
+    assert abs(last["spots"]["thinnest"]["film"] - planned.film[rows].min()) < 0.01
+    assert abs(last["spots"]["thickest"]["film"] - planned.film[rows].max()) < 0.01
+    # at 120 % the flux follows the speed (the states say so; the gun events keep the flux the valve opened
+    # with): the same film
+    fast = [f for f in _feed(FilmView.open(tiny_plan), speed=1.2) if f is not None][-1]
+    for spot in ("thinnest", "thickest"):
+        assert abs(fast["spots"][spot]["film"] - last["spots"][spot]["film"]) < 0.01, (fast["spots"], last["spots"])
+    # the strokes start and end where the valve did (the gun events), not at the state after: without the
+    # events the seams where the rings start and end are worse
+    coarse = [f for f in _feed(FilmView.open(tiny_plan), gun_events=False) if f is not None][-1]
+    spread = last["spots"]["thickest"]["film"] - last["spots"]["thinnest"]["film"]
+    assert spread < coarse["spots"]["thickest"]["film"] - coarse["spots"]["thinnest"]["film"]
+
+
+def _hmi(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-m", "ductpaint.cli", "hmi", *args], capture_output=True, text=True, timeout=60,
+                          env=env(), cwd=ROOT)
+
+
+def test_bad_input_to_ductpaint_hmi_is_one_line_and_exit_2(cell_dir):
+    cell = str(cell_dir.cell_file)
+    cred = str(cell_dir.cred["operator"])
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        for argv, why in ((["--listen", "localhost"], "expected HOST:PORT"),
+                          (["--listen", "127.0.0.1:99999"], "expected HOST:PORT"),
+                          (["--listen", f"127.0.0.1:{port}"], "cannot listen there"),
+                          (["--credentials", "/nonexistent/cred"], "does not exist")):
+            p = _hmi("--cell", cell, "--credentials", cred, *argv)
+            assert p.returncode == 2, (argv, p.stderr)
+            lines = p.stderr.strip().splitlines()
+            assert len(lines) == 1 and why in lines[0] and "Traceback" not in p.stderr, (argv, p.stderr)
