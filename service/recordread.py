@@ -4,6 +4,7 @@ the full-rate joint log, or from the state trace in older records) and the valve
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 from collections import Counter
@@ -231,4 +232,10 @@ def executed_poses(rec: dict[str, Any], robot, n_joints: int):
     if meta.get("rows_lost"):
         notes.append(f"the joint log lost {meta['rows_lost']} cycles (the I/O thread fell a whole buffer behind)")
     valve, vnotes = valve_record(rec)
-    return spray3d.poses_from_joints(robot, rows["t"], q, valve, float(period)), notes + vnotes
+    poses = spray3d.poses_from_joints(robot, rows["t"], q, valve, float(period))
+    # the flux as the cycle commanded it (it follows a speed override mid-ring), not the one the gun event gave
+    # when the valve opened; where the command is already off but the valve still closes, the event's
+    k = np.clip(np.searchsorted(rows["t"], poses.t), 0, rows.size - 1)
+    commanded = rows["flux"][k].astype(float)
+    flux = np.where(np.isfinite(commanded) & (commanded > 0), commanded, poses.flux_l_min)
+    return dataclasses.replace(poses, flux_l_min=flux), notes + vnotes

@@ -63,3 +63,22 @@ def test_the_report_takes_the_executed_motion_from_the_joint_log(cell, run):
     m = robot.nozzle(rows["q_act"][k].astype(float))
     assert np.allclose(poses.origin[len(poses.t) // 2], m.translation, atol=1e-6)
 
+
+
+def test_the_executed_flux_is_the_cycles_own_not_the_gun_events(cell):
+    """A speed override mid-ring changes the commanded flux (it follows the nozzle's speed): the executed film
+    takes each cycle's flux from the joint log, not the one the gun event gave when the valve opened."""
+    from ductpaint.service.runrecord import joint_log_dtype
+
+    n, dt = 400, cell.period_s
+    rows = np.zeros(n, joint_log_dtype(len(cell.joints)))
+    rows["t"] = np.arange(n) * dt
+    rows["q_cmd"] = rows["q_act"] = 0.0
+    rows["gun"] = 1
+    rows["flux"] = np.where(np.arange(n) < n // 2, 0.12, 0.144)  # 120 % from the middle on
+    rec = {"joint_log": (rows, {"period_s": dt}), "header": {"valve_delays_s": [0.0, 0.0]},
+           "events": [{"kind": "gun", "t": 0.0, "on": True, "flux_l_min": 0.12},
+                      {"kind": "gun", "t": float(rows["t"][-1]) + dt, "on": False, "flux_l_min": 0.0}]}
+    poses, _ = executed_poses(rec, load_robot(), len(cell.joints))
+    first, last = poses.flux_l_min[: n // 2 - 1], poses.flux_l_min[n // 2 + 1:]
+    assert np.allclose(first, 0.12) and np.allclose(last, 0.144)
