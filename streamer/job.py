@@ -19,6 +19,7 @@ in :mod:`.accounting`; the last guard on the setpoints in :mod:`.limitmonitor`; 
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -42,6 +43,7 @@ from ductpaint.streamer.interface import (
 )
 from ductpaint.streamer.limitmonitor import LimitMonitor
 from ductpaint.streamer.prepared import PreparedPlan
+from ductpaint.streamer.resume import PaintStop, backup_point, hold_closed
 from ductpaint.streamer.snapshot import Sample, index_of_max, segment_of, state_dict
 from ductpaint.streamer.timescale import SPEED_MAX, SPEED_MIN, TimeScale
 
@@ -83,6 +85,9 @@ class Job:
         self.books = Accounting(self.period_s, self._event)
         self.interrupted: dict[str, Any] | None = None  # a job restored after a crash (see restore)
         self._rewind_ring: int | None = None
+        self._paint_stop = PaintStop()  # where a pause closed the valve mid-ring (streamer/resume.py)
+        self._reopen_s: float | None = None  # the gun stays closed until the valve would open here
+        self._resume_on_rest = False  # resume asked while pausing after the gun closed: back up once at rest
         self._sent: tuple[np.ndarray, float | None] = (self.q_cmd, None)  # the last setpoint returned, its s
         self._handlers: dict[str, Callable[[dict], dict | None]] = {
             Verb.ENABLE: self._cmd_enable, Verb.DISABLE: self._cmd_disable, Verb.LOAD: self._cmd_load,
@@ -229,6 +234,7 @@ class Job:
             raise Refused("no plan loaded: load one first ({\"plan\": \"<plan folder>\"})")
         self._plan_approach(self.prepared.traj.position(0.0))  # refused before anything changes
         self.ts.reset(0.0)
+        self._forget_paint_stop()
         self.books.clear()
         self.monitor.clear()
         self.fe_max_job = 0.0
@@ -268,8 +274,36 @@ class Job:
             return
         self._need(State.PAUSED, State.PAUSING, verb="resume")
         assert self.ts is not None
+        if self._paint_stop.s is not None or self._reopen_s is not None:
+            if self.state == State.PAUSING:  # backing up needs rest: once there
+                self._resume_on_rest = True
+                return
+            self._back_up_to_reopen()
+            return
         self.ts.set_rate(self.speed)
         self._goto(State.RESUMING)
+
+    def _back_up_to_reopen(self) -> None:
+        """Resume a ring the pause interrupted: back along the path, gun closed, far enough to be at the ring's
+        speed again where the paint stopped, and hold the gun closed until its valve opens there."""
+        assert self.ts is not None and self.prepared is not None
+        gun = self.prepared.gun
+        x = self._paint_stop.s if self._paint_stop.s is not None else self._reopen_s
+        assert x is not None
+        i = bisect.bisect_right(gun.starts, x) - 1
+        floor = gun.ends[i - 1] if i >= 1 else 0.0  # never back into the paint of the ring before
+        back = min(backup_point(self.ts, x, self.speed, gun.d_on, floor), self.ts.state.s)
+        self._paint_stop.clear()
+        self._reopen_s = x
+        self._rewind_ring = gun.rings[i] if i >= 0 else None
+        self.ts.goto(back)
+        self._event(EventKind.REWIND, ring=self._rewind_ring, to_plan_time=round(back, 6), reopen_plan_time=round(x, 6))
+        self._goto(State.REWINDING, "back along the path, gun closed, to reopen it where the pause closed it")
+
+    def _forget_paint_stop(self) -> None:
+        self._paint_stop.clear()
+        self._reopen_s = None
+        self._resume_on_rest = False
 
     def _cmd_stop(self, args: dict) -> None:
         self._need(State.APPROACH, State.RUNNING, State.PAUSING, State.PAUSED, State.RESUMING, State.RETRACTING,
@@ -281,6 +315,7 @@ class Job:
             return
         assert self.ts is not None
         self.ts.set_rate(0.0)
+        self._forget_paint_stop()
         self._goto(State.STOPPING)
 
     def _cmd_retract(self, args: dict) -> None:
@@ -450,6 +485,9 @@ class Job:
             self._goto(State.DONE, "end of plan")
         elif st in (State.PAUSING, State.STOPPING) and ts.at_rest:
             self._goto(State.PAUSED if st == State.PAUSING else State.STOPPED)
+            if st == State.PAUSING and self._resume_on_rest:
+                self._resume_on_rest = False
+                self._back_up_to_reopen()
         elif st == State.RESUMING and abs(r.sd - ts.want) < 1e-9 and abs(r.sdd) < 1e-9:
             self._goto(State.RUNNING)
         elif st == State.REWINDING and ts.at_rest and ts.goal is not None and abs(r.s - ts.goal) < 1e-9:
@@ -468,8 +506,19 @@ class Job:
             self._set_gun(False, 0.0)
             return
         r = self.ts.state
-        cmd = self.prepared.gun.command(r.s, r.sd, allowed=self.state in GUN_STATES)
+        gun = self.prepared.gun
+        cmd = gun.command(r.s, r.sd, allowed=self.state in GUN_STATES)
+        if self._reopen_s is not None:  # resuming a paused ring: the valve opens where it closed
+            if cmd.on and hold_closed(self._reopen_s, r.s, r.sd, gun.d_on, self.period_s):
+                cmd = cmd._replace(on=False, flux_l_min=0.0)
+            elif cmd.on or r.s >= self._reopen_s:
+                self._reopen_s = None
+        was_on = self._gun_on
         self._set_gun(cmd.on, cmd.flux_l_min)
+        if was_on and not cmd.on and cmd.low_flux and self.state == State.PAUSING:
+            self._paint_stop.closed(self.t, r.s, gun.d_off)  # the pause closed the gun mid-ring
+        else:
+            self._paint_stop.follow(self.t, r.s)
         self.books.progress(self.prepared, r.s, self.state, self.speed, cmd)
 
     def _set_gun(self, on: bool, flux: float) -> None:
