@@ -37,6 +37,9 @@ class Process:
     standoff_m: float = 0.16  # nozzle to wall along the spray axis
     flux_l_min: float = 0.17  # paint flux while the gun is on
     solids_fraction: float = 0.3  # ζ, volume fraction of solids (only scales the absolute film)
+    # the spray axis may leave the wall normal by this much, across the stroke, to make up a ring's curvature
+    # within the wall (plans/tasks.py spray_pose); 0: always on the normal (the paper's rule)
+    tilt_max_rad: float = math.radians(5.0)
     base_speed_m_s: float = 0.125  # V0, sweep speed of the spray centre on a plane
     speed_min_m_s: float = 0.05  # paint sags below this
     speed_max_m_s: float = 0.20  # the gun vibrates above this
@@ -77,7 +80,7 @@ class Process:
 
 
 _SECTIONS: dict[str, set[str]] = {
-    "spray": {"width_m", "pattern_length_m", "standoff_m", "flux_l_min", "solids_fraction"},
+    "spray": {"width_m", "pattern_length_m", "standoff_m", "flux_l_min", "solids_fraction", "tilt_max_deg"},
     "speed": {"base_m_s", "min_m_s", "max_m_s", "transition_m_s", "axis_rate_max_rad_s", "flux_following_rounds"},
     "transfer_efficiency": {"curvature_per_m", "efficiency"},
     "interlacing": {"enabled", "overlap_d", "interlacing_c"},
@@ -99,6 +102,7 @@ def parse_process(data: Any, file: str = "<process>") -> Process:
     kw["standoff_m"] = s.num("standoff_m", d.standoff_m, lo=0.02, hi=0.5)
     kw["flux_l_min"] = s.num("flux_l_min", d.flux_l_min, lo=0.0, lo_open=True, hi=5.0)
     kw["solids_fraction"] = s.num("solids_fraction", d.solids_fraction, lo=0.0, lo_open=True, hi=1.0)
+    kw["tilt_max_rad"] = math.radians(s.num("tilt_max_deg", math.degrees(d.tilt_max_rad), lo=0.0, hi=15.0))
     v = r.sub_or_empty("speed")
     v.mapping(_SECTIONS["speed"], set())
     kw["base_speed_m_s"] = v.num("base_m_s", d.base_speed_m_s, lo=0.0, lo_open=True, hi=2.0)

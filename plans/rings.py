@@ -280,6 +280,20 @@ def ring_path(duct: Duct, plane: RingPlane, samples: int, direction: int) -> Rin
     return RingPath(plane, direction, s, th, X, N, T, D, arc)
 
 
+def geodesic_curvature(path: RingPath) -> np.ndarray:
+    """κg [1/m] of the spray centre's path within the wall at each sample: the component of dT/d(arc) along the
+    across direction (> 0: the ring curves downstream, the centre of its curvature lies on the ``across``
+    side). The same in either painting direction."""
+    T = np.gradient(path.wall, path.arc, axis=0)
+    T /= np.linalg.norm(T, axis=1, keepdims=True)
+    # the ring is closed: its first and last samples are one point, so the ends take the periodic difference
+    t_ext = np.concatenate([T[-2:-1], T, T[1:2]])
+    a_ext = np.concatenate([[path.arc[0] - (path.arc[-1] - path.arc[-2])], path.arc,
+                            [path.arc[-1] + path.arc[1] - path.arc[0]]])
+    dT = np.gradient(t_ext, a_ext, axis=0)[1:-1]
+    return np.sum(dT * path.across, axis=1)
+
+
 def wall_pitch_ratio(duct: Duct, path: RingPath, pitch_m: float, prev_ring: RingPlane | None,
                      next_ring: RingPlane | None) -> np.ndarray:
     """Local wall pitch / nominal pitch at each sample of ``path``: the mean of the wall distances to the

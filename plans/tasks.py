@@ -37,7 +37,7 @@ from ductpaint.plans.errors import PlanError
 from ductpaint.plans.planfile import ARRAYS_MAX_BYTES, MANIFEST_MAX_BYTES
 from ductpaint.plans.planwrite import plain, swap_in
 from ductpaint.plans.process import Process, parse_process
-from ductpaint.plans.rings import RingPath, RingPlane, ring_path, ring_planes, wall_pitch_ratio
+from ductpaint.plans.rings import RingPath, RingPlane, geodesic_curvature, ring_path, ring_planes, wall_pitch_ratio
 from ductpaint.plans.speeds import axis_rate_factor, ring_speeds
 
 FORMAT = "ductpaint-tasks"
@@ -207,6 +207,30 @@ def _off_move(b: _Builder, path_pts: np.ndarray, axis0, axis1, pattern0, pattern
           roll=np.full(n, roll), s=duct.locate(spot))
 
 
+def spray_pose(path: RingPath, process: Process) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nozzle, spray axis and pattern long axis along a ring: the axis on the inward wall normal at the
+    standoff, tilted about the spray centre, across the stroke, towards the centre of the ring's geodesic
+    curvature κg by α = atan(h0 κg / 4), at most ``process.tilt_max_rad`` (0: no tilt).
+
+    Why that angle: a stroke that curves within the wall sweeps its inner side more slowly than the spray
+    centre, so its profile p(x) across it (x towards the centre of curvature) becomes p(x) / (1 − κg x) ≈
+    p(x) (1 + κg x): besides a shift, which moves neighbouring rings alike and leaves the interlaced film,
+    a skew −4 κg x³ / W² for the parabola p = 1 − 4x²/W². A cone tilted by α towards +x lays
+    p(h0 tan(φ − α)) cos²φ / cos²(φ − α) on the wall (x = h0 tan φ): to first order in α a shift and a skew
+    +16 α x³ / (h0 W²), the near side compressed and denser. They cancel at α = h0 κg / 4, independent of
+    W; the 3-D model (:mod:`.spray3d`) judges it (docs/planner1.md, curvature compensation).
+    """
+    spot, normal, across = path.wall, path.normal, path.across
+    axis = -normal
+    if process.tilt_max_rad > 0.0:
+        kg = geodesic_curvature(path)
+        alpha = np.clip(np.arctan(process.standoff_m * kg / 4.0), -process.tilt_max_rad, process.tilt_max_rad)
+        axis = -np.cos(alpha)[:, None] * normal + np.sin(alpha)[:, None] * across
+    pattern = across - np.sum(across * axis, axis=1, keepdims=True) * axis
+    pattern /= np.linalg.norm(pattern, axis=1, keepdims=True)
+    return spot - process.standoff_m * axis, axis, pattern
+
+
 def plan_tasks(duct: Duct, process: Process,
                progress: Callable[[int, int, str], None] | None = None,
                speed_factor: list[np.ndarray] | None = None) -> TaskPlan:
@@ -267,13 +291,12 @@ def plan_tasks(duct: Duct, process: Process,
         k_slow, warn = axis_rate_factor(path, v, process, i)
         if warn:
             warnings.append(warn)
-        paths.append((path, v * k_slow, process.flux_l_min * k_slow))
+        paths.append((path, v * k_slow, process.flux_l_min * k_slow, spray_pose(path, process)))
         if progress:
             progress(i + 1, total, f"ring {i} (pass {pass_})")
     # entry: along the centreline from outside the inlet to the first ring's station, then out to the nozzle
     first_path = paths[0][0]
-    nozzle0 = first_path.wall[0] + standoff * first_path.normal[0]
-    axis0, pat0 = -first_path.normal[0], first_path.across[0]
+    nozzle0, axis0, pat0 = (a[0] for a in paths[0][3])
     s_in = np.linspace(-process.entry_m, first_path.plane.s_centre, 50)
     entry_pts = np.concatenate([duct.centre(s_in), nozzle0[None, :]])
     spot0 = entry_pts[:1] + standoff * axis0
@@ -283,13 +306,13 @@ def plan_tasks(duct: Duct, process: Process,
     _off_move(b, entry_pts, axis0, axis0, pat0, pat0, process.transition_speed_m_s, standoff,
               float(first_path.roll[0]), 0, duct)
     segments.append(TaskSegment("entry", 0, b.n - 1, 0.0, b.t_end))
-    for i, ((pass_, _k, plane, _, _), (path, v, flux)) in enumerate(zip(order, paths, strict=True)):
-        noz = path.wall + standoff * path.normal
+    for i, ((pass_, _k, plane, _, _), (path, v, flux, (noz, axis, pattern))) in enumerate(zip(order, paths,
+                                                                                           strict=True)):
         if i > 0:
             i0 = b.n - 1
             prev_axis, prev_pat = b.last("axis"), b.last("pattern")
-            _off_move(b, np.stack([b.last("nozzle"), noz[0]]), prev_axis, -path.normal[0], prev_pat,
-                      path.across[0], process.transition_speed_m_s, standoff, float(path.roll[0]),
+            _off_move(b, np.stack([b.last("nozzle"), noz[0]]), prev_axis, axis[0], prev_pat,
+                      pattern[0], process.transition_speed_m_s, standoff, float(path.roll[0]),
                       len(segments), duct)
             segments.append(TaskSegment("transition", i0, b.n - 1, 0.0, 0.0))
         i0 = b.n - 1
@@ -298,7 +321,7 @@ def plan_tasks(duct: Duct, process: Process,
         t = t_start + np.concatenate([[0.0], np.cumsum(dt)])
         m = t.size
         seg = len(segments)
-        b.add(True, t=t, nozzle=noz, axis=-path.normal, pattern=path.across, spot=path.wall,
+        b.add(True, t=t, nozzle=noz, axis=axis, pattern=pattern, spot=path.wall,
               spot_speed=v, gun_on=np.ones(m, bool), flux=np.full(m, flux),
               ring=np.full(m, i), segment=np.full(m, seg), roll=path.roll, s=path.s)
         segments.append(TaskSegment("ring", i0, b.n - 1, t_start, b.t_end, pass_, i, path.direction,
@@ -508,10 +531,12 @@ def _process(r: Reader) -> Process:
     """The process as the task plan recorded it (every field, of its type; the ranges were checked when the
     process file was read)."""
     fields = {f.name: f.default for f in dataclasses.fields(Process) if f.name != "source"}
-    r.mapping(set(fields), set(fields))
+    r.mapping(set(fields), set(fields) - {"tilt_max_rad"})
     kw: dict[str, Any] = {}
     for k, default in fields.items():
-        if isinstance(default, bool):
+        if k == "tilt_max_rad" and k not in r.data:
+            kw[k] = 0.0  # a task plan from before the spray axis tilted (issue 15): it never did
+        elif isinstance(default, bool):
             kw[k] = r.bool(k)
         elif isinstance(default, int):
             kw[k] = r.int(k, lo=0)  # the ranges: parse_process below
@@ -527,7 +552,8 @@ def _process(r: Reader) -> Process:
     # the ranges and relations of a process file, checked by its own parser on the same figures
     doc = {
         "spray": {"width_m": p.width_m, "pattern_length_m": p.pattern_length_m, "standoff_m": p.standoff_m,
-                  "flux_l_min": p.flux_l_min, "solids_fraction": p.solids_fraction},
+                  "flux_l_min": p.flux_l_min, "solids_fraction": p.solids_fraction,
+                  "tilt_max_deg": math.degrees(p.tilt_max_rad)},
         "speed": {"base_m_s": p.base_speed_m_s, "min_m_s": p.speed_min_m_s, "max_m_s": p.speed_max_m_s,
                   "transition_m_s": p.transition_speed_m_s, "axis_rate_max_rad_s": p.axis_rate_max_rad_s,
                   "flux_following_rounds": p.flux_following_rounds},
