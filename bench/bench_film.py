@@ -15,6 +15,13 @@ files and the planner's source: planning takes about a minute a duct), then
 each as +/− (largest deviations above and below the whole duct's mean), % of the wall within ±5 % and ±10 %
 of the mean, the thinnest and thickest spot (s, θ) and the time the model took (wall and CPU seconds; the
 3-D times include FK and the wall's set-up).
+
+With the demo, a pause mid-ring (``--pause-ring``, default the ring whose spray-centre path curves most within
+the wall; paused 60 % along it, resumed 3 s later; the demo runs to the end of that ring): where the valve
+closed and where it reopened (the spray centre on the wall from the commanded positions of the joint log at
+the valve's changes: command time plus the valve delays), their distance on the wall and along the nozzle
+path, the nozzle's speed at both, and the whole duct's 3-D film with that ring painted as the paused run
+painted it instead of as the full run did (the joint within the same +/−).
 """
 
 from __future__ import annotations
@@ -109,7 +116,7 @@ def full_rate_record(rec, robot) -> SprayRecord:
     return SprayRecord(rows["t"], origin, rot[:, :, 2], on_s > dt / 2, flux, rot[:, :, 0])
 
 
-def bench_duct(name: str, cache: Path, demo: bool) -> dict:
+def bench_duct(name: str, cache: Path, demo: bool, pause: str | None = None) -> dict:
     folder, plan_s = planned(name, cache)
     plan = load_plan(folder)
     duct, process, robot, design_m, _ = rebuild(plan.made_by)
@@ -128,10 +135,19 @@ def bench_duct(name: str, cache: Path, demo: bool) -> dict:
     if not demo:
         return out
     runs = cache / name / "runs"
-    d, t_demo = timed(lambda: cli(["demo", "--plan", str(folder), "--run-dir", str(runs), "--no-zenoh"]))
+    done = cache / name / "demo.json"  # the demo of this very plan, kept (a whole job takes minutes)
+    fp = (cache / name / "fingerprint").read_text()
+    kept = json.loads(done.read_text()) if done.is_file() else {}
+    if kept.get("fingerprint") == fp and Path(kept["demo"]["run_dir"]).is_dir():
+        d, t_demo = kept["demo"], kept["time"]
+    else:
+        d, t_demo = timed(lambda: cli(["demo", "--plan", str(folder), "--run-dir", str(runs), "--no-zenoh"]))
+        done.write_text(json.dumps({"fingerprint": fp, "demo": d, "time": t_demo}))
     out["demo"] = {"rings": f"{d['rings_painted']}/{d['rings_planned']}", "run_dir": d["run_dir"],
                    "time": t_demo}
     rec = load_record(Path(d["run_dir"]))
+    pause_ring = None if pause in (None, "none") else (most_curved_ring(plan, robot, duct) if pause == "auto"
+                                                       else int(pause))
     ct, tt = timed(lambda: coating.simulate(duct, spray_record(rec, robot)[0], process, design_m))
     out["executed_1d_trace"] = {**figures(ct, duct, process), "time": tt}
     cf, tf = timed(lambda: coating.simulate(duct, full_rate_record(rec, robot), process, design_m))
@@ -144,7 +160,88 @@ def bench_duct(name: str, cache: Path, demo: bool) -> dict:
     ce, te = timed(exec3d)
     te = {k: round(v + t_wall[k], 2) for k, v in te.items()}
     out["executed_3d"] = {**figures(ce, duct, process), "time": te}
+    if pause_ring is not None:
+        out["pause"] = bench_pause(plan, folder, cache / name, rec, robot, wall, duct, process, design_m, ce,
+                                   pause_ring)
     return out
+
+
+def most_curved_ring(plan, robot, duct) -> int:
+    """The ring whose spray-centre path curves most within the wall (the largest geodesic curvature at its
+    knots, from the plan's FK)."""
+    best, ring = -1.0, plan.rings[0].ring
+    for seg in plan.rings:
+        k = np.flatnonzero((plan.t >= seg.t_start) & (plan.t <= seg.t_end))
+        origin, rot = spray3d.nozzle_frames(robot, plan.q[k])
+        spot = origin + rot[:, :, 2] * coating._ray_to_wall(duct, origin, rot[:, :, 2], 0.16)[:, None]
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(spot, axis=0), axis=1))])
+        tan = np.gradient(spot, arc, axis=0)
+        tan /= np.linalg.norm(tan, axis=1, keepdims=True)
+        kg = float(np.abs(np.sum(np.gradient(tan, arc, axis=0) * rot[:, :, 0], axis=1)).max())
+        if kg > best:
+            best, ring = kg, seg.ring
+    return ring
+
+
+def ring_window(rec, ring: int) -> tuple[float, float]:
+    """Job times of a ring's start and done events in a run record."""
+    ev = rec["events"]
+    t0 = next(e["t"] for e in ev if e.get("kind") == "ring_start" and e.get("ring") == ring)
+    t1 = next(e["t"] for e in ev if e.get("kind") == "ring_done" and e.get("ring") == ring)
+    return float(t0), float(t1)
+
+
+def bench_pause(plan, folder: Path, cache: Path, rec, robot, wall, duct, process, design_m, full, ring) -> dict:
+    seg = next(r for r in plan.rings if r.ring == ring)
+    t_start, _ = ring_window(rec, ring)
+    start_plan = next(e["plan_time"] for e in rec["events"] if e.get("kind") == "ring_start" and e.get("ring") == ring)
+    t_pause = t_start + 0.6 * (seg.t_end - seg.t_start) + (seg.t_start - float(start_plan))
+    script = cache / "pause.txt"
+    script.write_text(f"{t_pause:.3f} pause\n{t_pause + 3:.3f} resume\n")
+    d, t_demo = timed(lambda: cli(["demo", "--plan", str(folder), "--run-dir", str(cache / "runs-pause"), "--no-zenoh",
+                                   "--script", str(script), "--until", f"{seg.t_end + 1.0:.3f}"]))
+    prec = load_record(Path(d["run_dir"]))
+    rows, _ = prec["joint_log"]
+    valve, _ = _valve_record(prec)
+    paused_at = next(e["t"] for e in prec["events"] if e.get("kind") == "state" and e.get("state") == "paused")
+    close = max(v[0] for v in valve if not v[1] and v[0] < paused_at)
+    reopen = min(v[0] for v in valve if v[1] and v[0] > paused_at)
+    t = rows["t"].astype(float)
+    q = rows["q_cmd"].astype(float)
+
+    def at(x: float):
+        qx = np.array([np.interp(x, t, q[:, i]) for i in range(q.shape[1])])
+        m = robot.nozzle(qx)
+        ax = m.rotation[:, 2]
+        lam = coating._ray_to_wall(duct, m.translation[None], ax[None], process.standoff_m)[0]
+        return m.translation + lam * ax, m.translation.copy()
+
+    def speed(x: float) -> float:
+        return float(np.linalg.norm(at(x + 0.002)[1] - at(x - 0.002)[1]) / 0.004)
+
+    (w_close, n_close), (w_open, n_open) = at(close), at(reopen)
+    # the ring as the paused run painted it against the full run's, in the whole duct's film
+    a0, a1 = ring_window(rec, ring)
+    b0, b1 = ring_window(prec, ring)
+    full_poses, _ = executed_poses(rec, robot, len(plan.joint_names))
+    paused_poses, _ = executed_poses(prec, robot, len(plan.joint_names))
+
+    def part(p, lo, hi):
+        k = (p.t >= lo - 1.0) & (p.t <= hi + 1.0)
+        return spray3d.Poses(p.t[k], p.origin[k], p.rotation[k], p.flux_l_min[k], p.dt[k])
+
+    h_full = spray3d.deposit(wall, part(full_poses, a0, a1), process)
+    h_paused = spray3d.deposit(wall, part(paused_poses, b0, b1), process)
+    joined = coating.Coating(wall.grid, full.thickness_m + h_paused - h_full, design_m)
+    for region, mask in region_masks(wall.grid, duct.length_m, process.edge_band_m).items():
+        joined.stats[region] = coating.statistics(joined.film, wall.grid.area, mask, process.tolerance)
+    return {"ring": ring, "script": script.read_text().strip().replace("\n", "; "), "time": t_demo,
+            "close_t": round(close, 4), "reopen_t": round(reopen, 4),
+            "gap_wall_mm": round(1e3 * float(np.linalg.norm(w_open - w_close)), 3),
+            "gap_nozzle_mm": round(1e3 * float(np.linalg.norm(n_open - n_close)), 3),
+            "nozzle_speed_close_mm_s": round(1e3 * speed(close), 1),
+            "nozzle_speed_reopen_mm_s": round(1e3 * speed(reopen), 1),
+            "film_with_joint": figures(joined, duct, process)}
 
 
 ROWS = (("plan_1d", "plan, 1-D (joint FK at the knots)"), ("plan_3d", "plan, 3-D (spline every 4 ms)"),
@@ -158,13 +255,16 @@ def main() -> int:
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "ductpaint-bench-film"),
                     help="plan cache and run records")
     ap.add_argument("--no-demo", action="store_true", help="the plan's films only")
+    ap.add_argument("--pause-ring", default="auto",
+                    help="with the demo: the ring paused mid-way for the resume figures (auto: the most curved "
+                         "one, of the first duct only; none: no pause run)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     cache = Path(args.cache)
     results = []
-    for name in args.ducts.split(","):
+    for i, name in enumerate(args.ducts.split(",")):
         (cache / name).mkdir(parents=True, exist_ok=True)
-        r = bench_duct(name, cache, not args.no_demo)
+        r = bench_duct(name, cache, not args.no_demo, args.pause_ring if i == 0 else None)
         results.append(r)
         if not args.json:
             print(f"{name}: gun on {r['gun_on_s']} s" + (f", planned in {r['planning_s']} s" if r["planning_s"] else
@@ -179,6 +279,12 @@ def main() -> int:
                 print(f"  {label:<36} +{f['dev_pos_pct']:.2f} % / −{f['dev_neg_pct']:.2f} %, within ±5 % "
                       f"{f['within_5_pct']:.1f} %, ±10 % {f['within_10_pct']:.1f} %{spots}; "
                       f"{f['time']['wall_s']} s wall, {f['time']['cpu_s']} s CPU")
+            if "pause" in r:
+                p, f = r["pause"], r["pause"]["film_with_joint"]
+                print(f"  pause mid-ring {p['ring']} ({p['script']}): the valve reopens {p['gap_wall_mm']} mm on the "
+                      f"wall ({p['gap_nozzle_mm']} mm of nozzle path) from where it closed; nozzle "
+                      f"{p['nozzle_speed_close_mm_s']} mm/s at the close, {p['nozzle_speed_reopen_mm_s']} mm/s at the "
+                      f"reopening; whole duct with the joint +{f['dev_pos_pct']:.2f} % / −{f['dev_neg_pct']:.2f} %")
     if args.json:
         print(json.dumps({"ducts": results, "load_average": os.getloadavg()}))
     else:
