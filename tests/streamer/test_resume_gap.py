@@ -46,7 +46,7 @@ def test_a_paused_ring_reopens_where_it_closed(cell, short_plan, tmp_path):
     k_rest = (paused_at - t0) / cell.period_s
     close = max(x for x, on in changes if not on and x < k_rest)
     reopen = min(x for x, on in changes if on and x > k_rest)
-    c_close, n_close = spray_centre(robot, dec, close, h0)
+    c_close, _ = spray_centre(robot, dec, close, h0)
     c_open, n_open = spray_centre(robot, dec, reopen, h0)
     gap = float(np.linalg.norm(c_open - c_close))
     assert gap <= 0.5e-3, f"the paint reopens {gap * 1e3:.2f} mm from where it closed"
