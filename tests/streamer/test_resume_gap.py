@@ -4,6 +4,7 @@ reopens within 0.5 mm of where it closed, at the ring's speed."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ductpaint.plans.process import Process
 from ductpaint.plans.robot import load_robot
@@ -102,3 +103,50 @@ def test_run_up_distance_of_the_jerk_limited_ramp():
     # with a constant-acceleration phase: u/a + a/j long
     assert abs(run_up_s(1.0, 0.5, 5.0) - 0.5 * (1.0 / 0.5 + 0.5 / 5.0)) < 1e-12
     assert run_up_s(0.0, 1.0, 1.0) == 0.0
+
+
+def _pause_in_ring(cell, resume_while_pausing: bool):
+    """A job in lock-step (drives that follow exactly): paused 40 % into ring 0 of a short plan, resumed at rest or,
+    once the gun has closed, while still braking. Returns the harness, the rewind event and the (s, ṡ) of the
+    cycle that opened the gun again."""
+    from ductpaint.plans.synthetic import synthetic_plan
+    from tests.streamer.test_job import Harness, to_state
+
+    plan = synthetic_plan(cell, duration_s=12.0, rings=2)
+    h = Harness(cell, plan)
+    to_state(h, "running")
+    ring = plan.rings[0]
+    while h.job.ts.state.s < ring.t_start + 0.4 * (ring.t_end - ring.t_start):
+        h.step()
+    assert h.job.gun_on and h.cmd("pause").ok
+    while h.job.gun_on:
+        h.step()
+    if resume_while_pausing:
+        n0 = len(h.outs)
+        assert h.job.state == "pausing" and h.cmd("resume").ok and h.job.state == "pausing"
+    else:
+        h.run_until("paused")
+        n0 = len(h.outs)
+        assert h.cmd("resume").ok
+    opened = None
+    for _ in range(int(30 / h.dt)):
+        out = h.step()
+        if out.gun_on and opened is None:
+            opened = (h.job.ts.state.s, h.job.ts.state.sd)
+        if h.job.state == "running" and opened is not None:
+            break
+    events = [e for o in h.outs[n0:] for e in o.events]
+    states = [e["state"] for e in events if e["kind"] == "state"]
+    (rewind,) = [e for e in events if e["kind"] == "rewind"]
+    assert states[-3:] == ["rewinding", "resuming", "running"] and opened is not None
+    return h, rewind, opened
+
+
+@pytest.mark.parametrize("while_pausing", [False, True])
+def test_the_job_reopens_the_valve_at_the_close_point_at_full_rate(cell, while_pausing):
+    h, rewind, (s, sd) = _pause_in_ring(cell, while_pausing)
+    d_on = cell.gun.valve_on_delay_s
+    assert rewind["to_plan_time"] < rewind["reopen_plan_time"]
+    # the valve opens d_on after the command, the path then at s + ṡ·d_on: within half a cycle of the point
+    assert abs(s + sd * d_on - rewind["reopen_plan_time"]) <= 0.5 * sd * h.dt + 1e-6
+    assert sd == pytest.approx(1.0, abs=1e-6)  # at the plan's own rate: the run-up was over
