@@ -280,18 +280,26 @@ def ring_path(duct: Duct, plane: RingPlane, samples: int, direction: int) -> Rin
     return RingPath(plane, direction, s, th, X, N, T, D, arc)
 
 
-def geodesic_curvature(path: RingPath) -> np.ndarray:
+def geodesic_curvature(path: RingPath, smooth_m: float = 0.0) -> np.ndarray:
     """κg [1/m] of the spray centre's path within the wall at each sample: the component of dT/d(arc) along the
     across direction (> 0: the ring curves downstream, the centre of its curvature lies on the ``across``
-    side). The same in either painting direction."""
-    T = np.gradient(path.wall, path.arc, axis=0)
+    side). The same in either painting direction. The ring is closed (its last sample is its first): the
+    differences run round it. ``smooth_m``: averaged over that length of ring (a Hann window)."""
+    X = path.wall[:-1]
+    arc = path.arc[:-1]
+    m = X.shape[0]
+    step = np.diff(path.arc)  # step k: from sample k to k + 1 (the last back to the first)
+    fwd = (np.roll(X, -1, axis=0) - X) / step[:, None]
+    T = 0.5 * (fwd + np.roll(fwd, 1, axis=0))
     T /= np.linalg.norm(T, axis=1, keepdims=True)
-    # the ring is closed: its first and last samples are one point, so the ends take the periodic difference
-    t_ext = np.concatenate([T[-2:-1], T, T[1:2]])
-    a_ext = np.concatenate([[path.arc[0] - (path.arc[-1] - path.arc[-2])], path.arc,
-                            [path.arc[-1] + path.arc[1] - path.arc[0]]])
-    dT = np.gradient(t_ext, a_ext, axis=0)[1:-1]
-    return np.sum(dT * path.across, axis=1)
+    mid = np.concatenate([step[-1:], step[:-1]]) + step  # the two steps round each sample
+    dT = (np.roll(T, -1, axis=0) - np.roll(T, 1, axis=0)) / mid[:, None]
+    kg = np.sum(dT * path.across[:-1], axis=1)
+    if smooth_m > 0.0:
+        half = max(1, int(np.rint(0.5 * smooth_m / (arc[-1] / m))))
+        w = np.hanning(2 * half + 3)[1:-1]
+        kg = np.convolve(np.concatenate([kg[-half:], kg, kg[:half]]), w / w.sum(), mode="valid")
+    return np.append(kg, kg[0])
 
 
 def wall_pitch_ratio(duct: Duct, path: RingPath, pitch_m: float, prev_ring: RingPlane | None,

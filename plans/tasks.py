@@ -223,7 +223,7 @@ def spray_pose(path: RingPath, process: Process) -> tuple[np.ndarray, np.ndarray
     spot, normal, across = path.wall, path.normal, path.across
     axis = -normal
     if process.tilt_max_rad > 0.0:
-        kg = geodesic_curvature(path)
+        kg = geodesic_curvature(path, process.pattern_length_m)  # the footprint's length averages it anyway
         alpha = np.clip(np.arctan(process.standoff_m * kg / 4.0), -process.tilt_max_rad, process.tilt_max_rad)
         axis = -np.cos(alpha)[:, None] * normal + np.sin(alpha)[:, None] * across
     pattern = across - np.sum(across * axis, axis=1, keepdims=True) * axis

@@ -103,13 +103,21 @@ def test_a_hose_limit_below_one_turn_is_refused():
 
 
 def test_gun_axis_is_the_inward_wall_normal_at_the_standoff(plan, duct):
+    """On the normal, or tilted from it across the stroke by the curvature tilt (at most the allowed angle;
+    tests/plans/test_curvature_tilt.py has its size), the spray centre on the wall at the standoff."""
     on = plan.gun_on | np.isin(np.arange(plan.t.size), [r.i_end for r in plan.rings])
     spot, noz, axis = plan.spot[on], plan.nozzle[on], plan.axis[on]
     s, th, rho = duct.wall_coords(spot)
     np.testing.assert_allclose(rho, duct.radius(s, th)[0], atol=1e-7)  # the spray centre is on the wall
     np.testing.assert_allclose(np.linalg.norm(noz - spot, axis=1), plan.process.standoff_m, atol=1e-9)
-    np.testing.assert_allclose(axis, -duct.wall_normal(s, th), atol=1e-6)
-    np.testing.assert_allclose(noz, spot + plan.process.standoff_m * duct.wall_normal(s, th), atol=1e-6)
+    np.testing.assert_allclose(noz, spot - plan.process.standoff_m * axis, atol=1e-9)
+    normal = duct.wall_normal(s, th)
+    tilt = np.arccos(np.clip(-np.sum(axis * normal, axis=1), -1.0, 1.0))
+    assert tilt.max() <= plan.process.tilt_max_rad + 1e-3
+    # the tilt is across the stroke: the axis stays in the plane of the normal and the pattern's long axis
+    across = plan.pattern[on] - np.sum(plan.pattern[on] * normal, axis=1)[:, None] * normal
+    along = np.cross(normal, across / np.linalg.norm(across, axis=1)[:, None])
+    assert np.abs(np.sum(axis * along, axis=1)).max() < 1e-3
     assert duct.inside(noz, margin_m=0.05).all()
     # the pattern's long axis lies in the wall, across the stroke
     np.testing.assert_allclose(np.sum(plan.pattern[on] * axis, axis=1), 0.0, atol=1e-6)
