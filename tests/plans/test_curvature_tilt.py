@@ -105,7 +105,7 @@ def test_on_the_reference_duct_the_axis_tilts_towards_the_centre_of_the_rings_cu
     seg = tp.rings[11]
     sl = slice(seg.i_start, seg.i_end + 1)
     path = ring_path(reference_duct, tp_plane(reference_duct, seg), PROC.samples_per_ring, seg.direction)
-    kg = geodesic_curvature(path)
+    kg = geodesic_curvature(path, PROC.pattern_length_m)
     alpha = np.arctan2(np.sum(tp.axis[sl] * path.across, axis=1), -np.sum(tp.axis[sl] * path.normal, axis=1))
     assert np.allclose(alpha, np.arctan(PROC.standoff_m * kg / 4), atol=1e-9)
     assert kg.max() > 1.0
