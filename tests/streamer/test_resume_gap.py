@@ -150,3 +150,17 @@ def test_the_job_reopens_the_valve_at_the_close_point_at_full_rate(cell, while_p
     # the valve opens d_on after the command, the path then at s + ṡ·d_on: within half a cycle of the point
     assert abs(s + sd * d_on - rewind["reopen_plan_time"]) <= 0.5 * sd * h.dt + 1e-6
     assert sd == pytest.approx(1.0, abs=1e-6)  # at the plan's own rate: the run-up was over
+
+
+def test_the_executed_film_takes_the_flux_the_gun_was_commanded_while_a_pause_brakes(cell, short_plan, tmp_path):
+    """The report's executed poses carry each cycle's commanded flux (it follows the speed while braking): the paint
+    the poses put out is the paint the job booked, not the opening flux held through the braking."""
+    from ductpaint.cli.report import executed_poses, load_record
+
+    _, plan = short_plan
+    summary, _, st = run_scripted(cell, plan, tmp_path, script=PAUSE)
+    rec = load_record(st.record.folder)
+    poses, _ = executed_poses(rec, load_robot(None), len(cell.joints))
+    booked_m3 = summary["paint_l"] / 1000.0
+    assert poses.paint_m3() == pytest.approx(booked_m3, rel=0.01)
+    assert poses.flux_l_min.min() < 0.5 * poses.flux_l_min.max()  # the braking's flux is in them
