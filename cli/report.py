@@ -495,25 +495,23 @@ def executed_poses(rec: dict[str, Any], robot, n_joints: int):
         notes.append(f"the joint log lost {meta['rows_lost']} cycles (the I/O thread fell a whole buffer behind)")
     valve, vnotes = _valve_record(rec)
     poses = spray3d.poses_from_joints(robot, rows["t"], q, valve, float(period))
-    return _logged_flux(poses, rows, rec), notes + vnotes
+    return _logged_flux(poses, rows), notes + vnotes
 
 
-def _logged_flux(poses, rows, rec: dict[str, Any]):
-    """The poses with the flux the gun was commanded at each cycle (the joint log's), one valve opening delay
-    later, instead of the valve record's flux at the opening: the flux follows the speed while a pause brakes
-    or a speed change ramps, and with the opening's flux held the film there came out up to 1/ṡ too thick
-    (+30 % at a pause's joint in the reference). Where the command already closed and the valve has not yet,
-    the last commanded flux."""
+def _logged_flux(poses, rows):
+    """The poses with the flux the gun was commanded at each cycle (the joint log's) instead of the valve
+    record's flux at the opening: the flux follows the speed while a pause brakes or a speed change ramps, and
+    with the opening's flux held the film there came out up to 1/ṡ too thick (+30 % at a pause's joint in the
+    reference). The valve delays shift the opening and closing (the valve record), not the flux setpoint;
+    where the command already closed and the valve has not yet, the last commanded flux."""
     from ductpaint.plans import spray3d
 
     flux = rows["flux"].astype(float)
     if poses.t.size == 0 or not np.all(np.isfinite(flux)):
         return poses
-    delays = rec["header"].get("valve_delays_s")
-    d_on = float(delays[0]) if isinstance(delays, list) and len(delays) == 2 else 0.0
     t = rows["t"].astype(float)
     last = np.maximum.accumulate(np.where(flux > 0, np.arange(flux.size), 0))  # the last cycle with flux
-    k = np.clip(np.searchsorted(t, poses.t - d_on + 1e-9, side="right") - 1, 0, flux.size - 1)
+    k = np.clip(np.searchsorted(t, poses.t + 1e-9, side="right") - 1, 0, flux.size - 1)
     f = flux[last[k]]
     return spray3d.Poses(poses.t, poses.origin, poses.rotation, np.where(f > 0, f, poses.flux_l_min), poses.dt)
 
