@@ -6,6 +6,8 @@ spray:
   standoff_m: 0.16          # nozzle to wall along the spray axis
   flux_l_min: 0.17          # paint flux while the gun is on
   solids_fraction: 0.3      # volume fraction of solids (scales the absolute film only)
+  tilt_max_deg: 5           # the spray axis may tilt this far off the wall normal, across the stroke, towards the
+                            # centre of a ring's curvature within the wall (atan(standoff·κg/4)); 0: on the normal
 speed:
   base_m_s: 0.125           # V0: sweep speed of the spray centre on a plane
   min_m_s: 0.05             # slower and the paint sags
