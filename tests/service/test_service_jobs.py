@@ -112,8 +112,9 @@ def test_pause_and_resume_move_along_the_path(svc):
     _ok(cell.cmd("resume"))
     watch.wait_entered("done", mark, timeout=40)
     assert watch.wait_state("done", timeout=10)["rings_done"] == 3
-    # ramped back up along the path, then ran to the end (the reliable …/event stream: none skipped)
-    assert watch.entered(mark) == ["resuming", "running", "done"]
+    # ramped back up along the path, then ran to the end (the reliable …/event stream: none skipped); a pause
+    # that closed the gun mid-ring first backs up to reopen it where it closed (docs/streamer.md, Gun)
+    assert watch.entered(mark) in (["resuming", "running", "done"], ["rewinding", "resuming", "running", "done"])
     _ok(cell.cmd("speed", "100"))
 
 
