@@ -4,7 +4,6 @@ the full-rate joint log, or from the state trace in older records) and the valve
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import zipfile
 from collections import Counter
@@ -233,9 +232,22 @@ def executed_poses(rec: dict[str, Any], robot, n_joints: int):
         notes.append(f"the joint log lost {meta['rows_lost']} cycles (the I/O thread fell a whole buffer behind)")
     valve, vnotes = valve_record(rec)
     poses = spray3d.poses_from_joints(robot, rows["t"], q, valve, float(period))
-    # the flux as the cycle commanded it (it follows a speed override mid-ring), not the one the gun event gave
-    # when the valve opened; where the command is already off but the valve still closes, the event's
-    k = np.clip(np.searchsorted(rows["t"], poses.t), 0, rows.size - 1)
-    commanded = rows["flux"][k].astype(float)
-    flux = np.where(np.isfinite(commanded) & (commanded > 0), commanded, poses.flux_l_min)
-    return dataclasses.replace(poses, flux_l_min=flux), notes + vnotes
+    return _logged_flux(poses, rows), notes + vnotes
+
+
+def _logged_flux(poses, rows):
+    """The poses with the flux the gun was commanded at each cycle (the joint log's) instead of the valve
+    record's flux at the opening: the flux follows the speed while a pause brakes or a speed change ramps, and
+    with the opening's flux held the film there came out up to 1/ṡ too thick (+30 % at a pause's joint in the
+    reference). The valve delays shift the opening and closing (the valve record), not the flux setpoint;
+    where the command already closed and the valve has not yet, the last commanded flux."""
+    from ductpaint.plans import spray3d
+
+    flux = rows["flux"].astype(float)
+    if poses.t.size == 0 or not np.all(np.isfinite(flux)):
+        return poses
+    t = rows["t"].astype(float)
+    last = np.maximum.accumulate(np.where(flux > 0, np.arange(flux.size), 0))  # the last cycle with flux
+    k = np.clip(np.searchsorted(t, poses.t + 1e-9, side="right") - 1, 0, flux.size - 1)
+    f = flux[last[k]]
+    return spray3d.Poses(poses.t, poses.origin, poses.rotation, np.where(f > 0, f, poses.flux_l_min), poses.dt)
