@@ -324,7 +324,16 @@ async def _serve(served: Served, port: int, build) -> None:
     port = listen(make_app(served), port)  # before the scene is built: a port in use is refused at once
     served.scene = build()  # nothing is served before it is done: this holds the loop
     print(f"ductpaint view: {served.title} at http://{HOST}:{port}/static/ (Ctrl-C to stop)", flush=True)
-    await asyncio.Event().wait()
+    # Ctrl-C and a service manager's SIGTERM end the loop here, not by a KeyboardInterrupt raised wherever the
+    # interpreter happens to be (seen on a loaded machine: the view did not end within 2 min of its SIGINT)
+    import signal
+
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    await stop.wait()
+    print("ductpaint view: stopped", file=sys.stderr, flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -341,7 +350,7 @@ def run(args: argparse.Namespace) -> int:
     served.title = plan.name
     try:
         asyncio.run(_serve(served, args.port, lambda: build_scene(plan, duct, process, robot, design_m, notes)))
-    except KeyboardInterrupt:  # the way to stop it
+    except KeyboardInterrupt:  # Ctrl-C while the scene was still being built, before the loop took signals
         print("ductpaint view: stopped", file=sys.stderr)
     return 0
 

@@ -41,6 +41,11 @@ class State(StrEnum):
     FAULT = "fault"
 
 
+# the states in which the job moves along the plan's path, and those a jog may begin in
+PATH_STATES = (State.RUNNING, State.PAUSING, State.RESUMING, State.STOPPING, State.RETRACTING, State.REWINDING)
+JOG_STATES = (State.IDLE, State.READY, State.STOPPED)
+
+
 class Verb(StrEnum):
     ENABLE = "enable"
     DISABLE = "disable"

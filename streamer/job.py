@@ -33,6 +33,7 @@ import numpy as np
 
 from ductpaint.cell import CellConfig
 from ductpaint.streamer.accounting import GUN_STATES, Accounting
+from ductpaint.streamer.faults import Faults
 from ductpaint.streamer.freemove import FreeMove, OutsideLimits
 from ductpaint.streamer.homing import Homing
 from ductpaint.streamer.interface import (
@@ -47,32 +48,23 @@ from ductpaint.streamer.interface import (
     State,
     Verb,
 )
+from ductpaint.streamer.jobjog import JobJog
+from ductpaint.streamer.jobview import JobView
 from ductpaint.streamer.jog import (
-    HOLD_S,
-    NOZZLE_AXES,
-    NOZZLE_JOG_M_S,
-    NOZZLE_UPDATE_CYCLES,
     Jog,
     NozzleJog,
     jog_caps,
     nozzle_levers,
 )
 from ductpaint.streamer.limitmonitor import LimitMonitor
+from ductpaint.streamer.motion import Motion
 from ductpaint.streamer.prepared import PreparedPlan
 from ductpaint.streamer.resume import PaintStop, backup_point, hold_closed
-from ductpaint.streamer.snapshot import Sample, index_of_max, segment_of, state_dict
+from ductpaint.streamer.snapshot import index_of_max
 from ductpaint.streamer.timescale import SPEED_MAX, SPEED_MIN, TimeScale
 
-PATH_STATES = (State.RUNNING, State.PAUSING, State.RESUMING, State.STOPPING, State.RETRACTING, State.REWINDING)
-ENABLE_TIMEOUT_S = 5.0
-ON_PATH_TOL = 1e-4  # [m|rad] the arm counts as on the path at s within this of q(s)
-# drive events that are reported, not faults (a garbage frame is counted and ignored by the drivers)
-# "heartbeat": a lost heartbeat is back; "emcy_reset": a node's EMCY 0x0000 after its fault was reset
-INFO_EVENTS = ("bad_frame", "heartbeat", "info", "warning", "emcy_reset")
-JOG_STATES = (State.IDLE, State.READY, State.STOPPED)  # where a jog may begin
 
-
-class Job(Homing):
+class Job(Homing, JobJog, Faults, Motion, JobView):
     def __init__(self, cell: CellConfig) -> None:
         self.cell = cell
         self.period_s = cell.period_s
@@ -410,240 +402,6 @@ class Job(Homing):
         self._requests.append((Request.FAULT_RESET, None))
         self._start_enabling(State.STOPPED if self.in_path else State.READY)
 
-    # --- jog ---------------------------------------------------------------------------------------------------
-    def _cmd_jog(self, args: dict) -> dict:
-        joint, direction, pct = args.get("joint"), args.get("direction"), args.get("speed_percent", 100)
-        jogging = self.state == State.JOGGING or (self.state == State.ENABLING
-                                                  and self._after_enable == State.JOGGING)
-        if not jogging and self.state not in JOG_STATES:
-            raise Refused(f"jog is not possible in state {self.state} (possible in: {', '.join(JOG_STATES)})")
-        axis = args.get("axis")
-        if (joint is None) == (axis is None) or (joint is not None and joint not in self.names) or (
-                axis is not None and axis not in NOZZLE_AXES):
-            raise Refused(f"jog needs {{\"joint\" or \"axis\", \"direction\": 1 | -1, \"speed_percent\"}}: "
-                          f"joint one of {', '.join(self.names)}, or axis one of {', '.join(NOZZLE_AXES)}; got "
-                          f"joint {joint!r}, axis {axis!r}")
-        if direction not in (1, -1) or isinstance(direction, bool):
-            raise Refused(f"jog direction must be 1 or -1, got {direction!r}")
-        if isinstance(pct, bool) or not isinstance(pct, (int, float)) or not 0 < pct <= 100:
-            raise Refused(f"jog speed_percent must be a number in (0, 100], got {pct!r}")
-        self._not_homing("jog")
-        if self._jog_caps is None or self._nozzle is None:
-            raise Refused(self._jog_refusal)
-        reply: dict[str, Any] = {"direction": int(direction), "speed_percent": float(pct)}
-        if joint is not None:
-            i = self.names.index(joint)
-            q = self.q_cmd[i]
-            j = self.cell.joints[i]
-            if (direction > 0 and q >= j.position_max - 1e-6) or (direction < 0 and q <= j.position_min + 1e-6):
-                raise Refused(f"jog {joint}: at its {'upper' if direction > 0 else 'lower'} limit "
-                              f"{j.position_max if direction > 0 else j.position_min:g} {j.unit}: jog the other way")
-            self._jog_want = np.zeros(len(self.names))
-            self._jog_want[i] = direction * pct / 100.0 * self._jog_caps[i]
-            reply |= {"joint": joint, "velocity": float(self._jog_want[i]), "position_min": j.position_min,
-                      "position_max": j.position_max}
-        else:
-            reply |= {"axis": axis, "speed_m_s": pct / 100.0 * NOZZLE_JOG_M_S}
-        cmd = (joint or axis, int(direction), float(pct))
-        if axis is not None and cmd != self._jog_cmd:
-            self._nozzle_for = None  # its joint velocities are made in the next cycle
-        self._jog_refused = ""
-        if cmd != self._jog_cmd:
-            self._event(EventKind.JOG, action="jog", **({"joint": joint} if joint else {"axis": axis}),
-                        direction=int(direction), speed_percent=float(pct))
-        self._jog_cmd = cmd
-        self._jog_axis = axis
-        self._jog_until = self.t + HOLD_S
-        if self.state == State.IDLE:
-            self._start_enabling(State.JOGGING)
-        elif self.state in (State.READY, State.STOPPED):
-            if self.state == State.STOPPED and self.in_path:
-                self.in_path = False
-                self.interrupted = None
-                self._event(EventKind.JOB, action="ended", reason="jog: the arm leaves the plan's path")
-            self._begin_jog()
-        return {"jog": reply}
-
-    def _begin_jog(self) -> None:
-        self.jog.start(self.q_cmd)
-        self.monitor.at_rest(self.q_cmd, 3)
-        self._goto(State.JOGGING, "hold-to-run jog")
-
-    # --- faults --------------------------------------------------------------------------------------------
-    def _fault(self, source: str, text: str, joint: str | None = None, node: int | None = None) -> None:
-        key = (source, joint)
-        if any((f["source"], f.get("joint")) == key for f in self.faults):
-            return
-        f = {"source": source, "text": text, **({"joint": joint} if joint else {}),
-             **({"node": node} if node is not None else {})}
-        self.faults.append(f)
-        self._event(EventKind.FAULT, **f)
-        if self.state == State.FAULT:
-            if joint is not None and joint in self.names:
-                self._requests.append((Request.QUICK_STOP, (joint,)))
-            return
-        if self._gun_on:  # at once: before anything else this cycle
-            self._event(EventKind.GUN, on=False, flux_l_min=0.0, reason="fault")
-        self._gun_on, self._flux = False, 0.0
-        # quick stop is for axes: a fault of the gun node ("gun") closes the gun by the gun output (above) and
-        # stops the axes along the path (below); asking the drivers to quick-stop "gun" fails the cycle's write
-        if joint is not None and joint in self.names:
-            self._requests.append((Request.QUICK_STOP, (joint,)))
-        elif source == "bus":
-            self._requests.append((Request.QUICK_STOP, None))
-        if self.state == State.HOMING:
-            self._home_failed(f"fault: {text}", then=None)
-        if self.state == State.JOGGING:  # the jog's motion hands over to the brake of a free move
-            self.free.start(self.jog.q, self.jog.v, self.jog.a, None)
-        elif self.state == State.APPROACH or (self.state == State.STOPPING and not self.free.finished):
-            self.free.start(self.free.q, self.free.v, self.free.a, None)
-        elif self.ts is not None and self.state in PATH_STATES:
-            self.ts.set_rate(0.0)
-        self._goto(State.FAULT, text)
-
-    def _check_faults(self, inp: Inputs, fe_abs: np.ndarray | None) -> None:
-        for ev in inp.drive_events:
-            kind = str(getattr(ev, "kind", "fault"))
-            joint = getattr(ev, "joint", None)
-            if kind == "bootup" and self.homing.get(joint) == "homed":  # the drive reset: its reference is gone
-                self.homing[joint] = "unhomed"
-            if kind in INFO_EVENTS:
-                self._event(EventKind.DRIVE, event=kind, text=str(getattr(ev, "text", "")),
-                            joint=getattr(ev, "joint", None), node=getattr(ev, "node", None))
-                continue
-            self._fault(kind, str(getattr(ev, "text", kind)), getattr(ev, "joint", None),
-                        getattr(ev, "node", None))
-        if inp.cycle_fault:
-            self._fault("bus" if inp.cycle_fault.startswith("bus error") else "cycle", inp.cycle_fault)
-        # while enabling after a reset the drives need a few cycles to leave fault: the enable timeout judges that
-        if inp.faulted and self.state not in (State.IDLE, State.FAULT, State.ENABLING):
-            self._fault("drive", "a drive reports a fault (statusword)")
-        if self.state in (State.APPROACH, *PATH_STATES, State.PAUSED, State.STOPPED, State.READY, State.DONE,
-                          State.JOGGING):
-            over = (np.abs(self.fe) if fe_abs is None else fe_abs) > self.fe_window
-            for i in np.flatnonzero(over) if over.any() else ():
-                self._fault("following_error", f"joint {self.names[i]}: following error {self.fe[i]:.4g} "
-                            f"exceeds its window {self.fe_window[i]:g}", self.names[i])
-            if self.state not in (State.READY, State.DONE) and not inp.enabled and not inp.faulted and not self.faults:
-                self._fault("drive", "the drives left operation enabled")
-
-    # --- motion ------------------------------------------------------------------------------------------
-    def _at_rest(self) -> bool:
-        if self.state == State.FAULT and not self.free.finished:
-            return False
-        return self.ts is None or self.ts.at_rest
-
-    def _advance(self, inp: Inputs) -> None:
-        st = self.state
-        if st == State.ENABLING:
-            if inp.enabled and not inp.faulted:
-                if self._after_enable == State.STOPPED and self._off_path():
-                    assert self.prepared is not None and self.ts is not None
-                    target = self.prepared.traj.position(self.ts.state.s)
-                    try:
-                        self._approach(target, State.STOPPED)
-                    except Refused as exc:
-                        self._fault("limit_guard", f"moving back onto the path: {exc}")
-                        return
-                    self._event(EventKind.REJOIN, reason="an axis left the path while stopped: moving back onto it")
-                elif self._after_enable == State.JOGGING:
-                    self._begin_jog()
-                else:
-                    self._goto(self._after_enable)
-            elif self._after_enable == State.JOGGING and self.t > self._jog_until:
-                self._requests.append((Request.DISABLE, None))  # the jog was let go before the drives were on
-                self._goto(State.IDLE, "jog released while enabling")
-            elif self.t - self._enable_since > ENABLE_TIMEOUT_S:
-                self._fault("enable", f"the drives did not reach operation enabled within {ENABLE_TIMEOUT_S:g} s")
-        elif st == State.HOMING:
-            self._home_watch(inp)
-        elif st == State.APPROACH and self.free.finished:
-            if self._after_approach == State.RUNNING:
-                assert self.ts is not None
-                self.in_path = True
-                self.ts.reset(0.0)
-                self.ts.set_rate(self.speed)
-                self._goto(State.RUNNING)
-            else:
-                self._goto(self._after_approach)
-
-    def _off_path(self) -> bool:
-        if self.q_act is None or self.prepared is None or self.ts is None:
-            return False
-        q = self.prepared.traj.position(self.ts.state.s)
-        return bool(np.max(np.abs(self.q_act - q)) > ON_PATH_TOL * 10)
-
-    def _setpoint(self) -> np.ndarray:
-        st = self.state
-        free_active = st == State.APPROACH or (st in (State.STOPPING, State.FAULT) and not self.free.finished)
-        if st == State.JOGGING:
-            want = np.zeros(len(self.names))
-            if self.t <= self._jog_until:
-                want = self._jog_want
-                if self._jog_axis is not None and self._nozzle is not None and self._jog_cmd is not None:
-                    # the Jacobian's solve costs ~0.1 ms on a loaded machine: every NOZZLE_UPDATE_CYCLES (the
-                    # nozzle moves 4 mm at 0.1 m/s between them; Ruckig blends the joint velocities)
-                    if self._nozzle_k % NOZZLE_UPDATE_CYCLES == 0 or self._nozzle_for != self._jog_cmd:
-                        _, direction, pct = self._jog_cmd
-                        self._jog_want = self._nozzle.velocities(self.q_cmd, self._jog_axis, direction,
-                                                                 pct / 100 * NOZZLE_JOG_M_S)
-                        self._nozzle_for = self._jog_cmd
-                    self._nozzle_k += 1
-                    want = self._jog_want
-            self.q_cmd = self.jog.step(want, together=self._jog_axis is not None)
-            if self.t > self._jog_until and self.jog.at_rest:
-                self._jog_cmd = None
-                self._event(EventKind.JOG, action="stopped", joint=None)
-                self._goto(State.READY, "jog released: no jog command for 0.2 s, at rest")
-            return self.q_cmd
-        if st in (State.IDLE, State.ENABLING, State.HOMING):  # homing: the drive runs its own motion
-            if self.q_act is not None:
-                self.q_cmd = self.q_act.copy()
-            self.monitor.restart()
-            return self.q_cmd
-        if free_active:
-            self.q_cmd = self.free.step()
-            if st == State.STOPPING and self.free.finished:
-                self._goto(self._after_approach)
-            return self.q_cmd
-        ts = self.ts
-        if ts is None or not (st in PATH_STATES or st == State.FAULT):
-            return self.q_cmd
-        if st == State.FAULT and ts.at_rest:
-            return self.q_cmd
-        r = ts.step(self.speed)
-        assert self.prepared is not None
-        self.q_cmd = self.prepared.traj.position(r.s)
-        self._path_transitions()
-        return self.q_cmd
-
-    def _path_transitions(self) -> None:
-        ts = self.ts
-        assert ts is not None and self.prepared is not None
-        r = ts.state
-        st = self.state
-        if st == State.RUNNING and r.s >= ts.end_s:
-            self.books.progress(self.prepared, r.s, self.state, self.speed)
-            self.in_path = False
-            self._event(EventKind.JOB, action=State.DONE, plan=self.prepared.plan.name)
-            self._goto(State.DONE, "end of plan")
-        elif st in (State.PAUSING, State.STOPPING) and ts.at_rest:
-            self._goto(State.PAUSED if st == State.PAUSING else State.STOPPED)
-            if st == State.PAUSING and self._resume_on_rest:
-                self._resume_on_rest = False
-                self._back_up_to_reopen()
-        elif st == State.RESUMING and abs(r.sd - ts.want) < 1e-9 and abs(r.sdd) < 1e-9:
-            self._goto(State.RUNNING)
-        elif st == State.REWINDING and ts.at_rest and ts.goal is not None and abs(r.s - ts.goal) < 1e-9:
-            self.interrupted = None
-            ts.set_rate(self.speed)
-            self._goto(State.RESUMING, f"painting on from ring {self._rewind_ring}")
-        elif st == State.RETRACTING and ts.at_rest and ts.goal is not None and abs(r.s - ts.goal) < 1e-9:
-            self.in_path = False
-            self.interrupted = None
-            self._event(EventKind.JOB, action="retracted", plan=self.prepared.plan.name)
-            self._goto(State.DONE, "retracted to the duct entry")
-
     # --- gun -------------------------------------------------------------------------------------------------
     def _gun(self, q: np.ndarray) -> None:
         if self.prepared is None or self.ts is None or self.state not in (*GUN_STATES, State.FAULT, State.RETRACTING):
@@ -693,48 +451,3 @@ class Job(Homing):
     def gun_on(self) -> bool:
         return self._gun_on
 
-    # --- the snapshot --------------------------------------------------------------------------------------------
-    def segment(self) -> dict[str, Any] | None:
-        return segment_of(self.prepared, self.ts.state.s if self.ts else None)
-
-    def sample(self) -> Sample:
-        """What the state snapshot says, taken in a microsecond or two (copies of the arrays, references to
-        data that does not change): the cycle hands this over and the I/O thread makes the dict of it."""
-        ts = self.ts
-        r = ts.state if ts else None
-        limited = None
-        if ts is not None and ts.limited is not None and self.state in (State.RUNNING, State.RESUMING):
-            limited = (*ts.limited, ts.want)
-        return Sample(self.t, self.state, self.prepared, r.s if r else None, r.sd if r else None, self.speed,
-                      self.q_cmd.copy(), self.q_act.copy() if self.q_act is not None else None, self.fe.copy(),
-                      self.fe_max_job, self._gun_on, self._flux, len(self.books.rings_done), tuple(self.faults),
-                      self.interrupted, self.names, limited,
-                      self._at_rest() and self.free.finished and (self.state != State.JOGGING or self.jog.at_rest),
-                      tuple(self.homing.values()),
-                      None if self._jog_cmd is None or self.state != State.JOGGING else self._jog_cmd)
-
-    def snapshot(self) -> dict[str, Any]:
-        """The state as plain JSON-able data (the …/state payload, without the cycle figures)."""
-        return state_dict(self.sample())
-
-    def summary(self) -> dict[str, Any]:
-        plan = self.prepared.plan if self.prepared else None
-        return {
-            "state": self.state,
-            "plan": plan.name if plan else None,
-            "plan_time_s": self.ts.state.s if self.ts else None,
-            "rings_painted": sum(1 for d in self.books.rings_done if d["complete"]),
-            # a ring the job ended in (a stop mid-ring) is as incomplete as one a pause interrupted
-            "rings_incomplete": sum(1 for d in self.books.rings_done if not d["complete"])
-            + (1 if self.books.in_ring and self.state not in GUN_STATES else 0),
-            "rings_planned": len(plan.rings) if plan else 0,
-            "gun_on_s": self.books.gun_on_s,
-            "paint_l": self.books.paint_l,
-            "following_error_max": self.fe_max_job,
-            "following_error_max_joint": self.fe_max_joint,
-            "limit_violations": self.monitor.violations,
-            "peak_over_limit": {"velocity": float(self.monitor.peak_ratio[0]),
-                                "acceleration": float(self.monitor.peak_ratio[1]),
-                                "jerk": float(self.monitor.peak_ratio[2])},
-            "faults": list(self.faults),
-        }

@@ -73,7 +73,8 @@ def test_a_free_move_that_starts_stays_within_the_limits(cell, data):
     for _ in range(int(free.duration_s / cell.period_s) + 2):
         x = free.step()
         assert (x >= lo - 1e-9).all() and (x <= hi + 1e-9).all()
-    assert free.finished and np.allclose(free.q, target, atol=1e-9)
+    # Ruckig's end state meets the target to its own numerical precision (2.4e-9 m seen after a long move)
+    assert free.finished and np.allclose(free.q, target, atol=1e-8)
 
 
 def test_a_move_that_ends_at_the_limits_never_samples_beyond_them(cell):
