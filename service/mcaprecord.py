@@ -48,7 +48,7 @@ import can
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import Writer
 
-from ductpaint.service.recordread import NotARunRecord
+from ductpaint.service.recordread import check_run_folder
 from ductpaint.service.runrecord import JOURNAL, read_journal
 from ductpaint.streamer.cycle import TRACE_PERIOD_S
 
@@ -271,11 +271,7 @@ def write_mcap(folder: str | Path, out: str | Path) -> dict[str, Any]:
     Returns ``{"file", "channels": {topic: messages}, "skipped": [...], "notes": [...]}``. Raises
     :class:`NotARunRecord`, or an ``OSError`` naming the file that cannot be read or written."""
     folder, out = Path(folder), Path(out)
-    if not folder.is_dir():
-        raise NotARunRecord(f"{folder}: no such run folder")
-    for name in ("state.jsonl", "events.jsonl"):
-        if not (folder / name).is_file():
-            raise NotARunRecord(f"{folder}: not a run folder (no {name})")
+    check_run_folder(folder)
     skipped: list[str] = []
     notes: list[str] = []
     header = _header(folder, notes)

@@ -146,14 +146,19 @@ def _cycles(path: Path) -> tuple[dict[str, Any] | None, str | None]:
     return cyc, None
 
 
-def load_record(folder: Path) -> dict[str, Any]:
-    """The run record as the report reads it. Lines it cannot use are left out and named in ``skipped``;
-    a folder without two usable state records is refused."""
+def check_run_folder(folder: Path) -> None:
+    """Refuse (NotARunRecord) a folder that is missing or lacks a run record's state trace and events."""
     if not folder.is_dir():
         raise NotARunRecord(f"{folder}: no such run folder")
     for name in ("state.jsonl", "events.jsonl"):
         if not (folder / name).is_file():
             raise NotARunRecord(f"{folder}: not a run folder (no {name})")
+
+
+def load_record(folder: Path) -> dict[str, Any]:
+    """The run record as the report reads it. Lines it cannot use are left out and named in ``skipped``;
+    a folder without two usable state records is refused."""
+    check_run_folder(folder)
     skipped: list[str] = []
     header = _header(folder, skipped)
     plan, plan_error = _plan(header)
