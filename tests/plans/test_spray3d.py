@@ -102,7 +102,10 @@ def test_any_pose_lands_all_its_paint_and_the_windows_hold_every_footprint(stand
     # a plane that catches the whole cone catches all the paint (× η), whatever the standoff and angle
     assert np.sum(h * wall.grid.area) == pytest.approx(p.paint_m3() * PROC.solids_fraction * ETA, rel=0.02)
     ref = _brute_force(wall, p, PROC)
-    assert np.max(np.abs(h - ref)) <= 1e-4 * ref.max()
+    # the model computes in float32: at the rim of a footprint, where q = 1 − … → 0, sqrt(q) turns its rounding
+    # (~1e-7 of a wall coordinate) into up to ~1e-4 of the peak (1.09e-4 seen over 300 draws). A window that cut
+    # off part of a footprint would miss whole rim cells, each worth ≥ 1e-2 of the peak a cell in from the rim
+    assert np.max(np.abs(h - ref)) <= 1e-3 * ref.max()
 
 
 @pytest.fixture(scope="module")
