@@ -132,12 +132,20 @@ class Clearance:
 
         First the pieces its station range [s_lo, s_hi] overlaps; then those within 1.25 times the distance
         found (the nearest wall point is no farther along the duct than that, up to the bend's compression
-        of the stations on the inner wall), at most ``reach_m``.
+        of the stations on the inner wall), at most ``reach_m``. A capsule that cuts into the wall mesh
+        reads 0 (coal gives penetration as a negative distance).
         """
+        return max(self.nearest(index, pose, s_lo, s_hi, points=False)[0], 0.0)
+
+    def nearest(self, index: int, pose: np.ndarray, s_lo: float, s_hi: float,
+                points: bool = True) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+        """As :meth:`distance`, signed (negative: the capsule cuts into the wall mesh), with coal's nearest
+        point on the capsule and unit normal from the capsule toward the wall there (duct frame; None
+        without ``points`` or where no wall piece is near)."""
         lo, hi = self._piece_lo, self._piece_hi
         tf = coal.Transform3s(pose[:3, :3], pose[:3, 3])
         done = np.zeros(len(self.pieces), dtype=bool)
-        best = math.inf
+        best, point, normal = math.inf, None, None
         reach = 0.0
         for _ in range(2):
             sel = np.flatnonzero((hi >= s_lo - reach) & (lo <= s_hi + reach) & ~done)
@@ -146,10 +154,13 @@ class Clearance:
                 d = coal.distance(self._caps[index], tf, self.pieces[k][2], coal.Transform3s(), self._req,
                                   self._res)
                 self.queries += 1
-                best = min(best, max(d, 0.0))  # coal gives penetration as a negative distance
+                if d < best:
+                    best = d
+                    if points:
+                        point, normal = self._res.getNearestPoint1().copy(), self._res.normal.copy()
             done[sel] = True
-            reach = min(self.reach_m, 1.25 * best + 0.02) if math.isfinite(best) else self.reach_m
-        return best
+            reach = min(self.reach_m, 1.25 * max(best, 0.0) + 0.02) if math.isfinite(best) else self.reach_m
+        return best, point, normal
 
     def _measure(self, seg: np.ndarray, poses: np.ndarray, s: np.ndarray, bounds: np.ndarray, all_links: bool,
                  memory: dict | None = None) -> tuple[float, int, np.ndarray]:
@@ -227,3 +238,51 @@ class Clearance:
         mins[hit] = 0.0
         link[hit] = out[hit]
         return ClearanceResult(mins, link, out, self.queries - q0, time.perf_counter() - t0)
+
+
+class WallBarrier:
+    """A barrier on the wall distance of some capsules, for the IK's null space (Step 6's re-tune of a ring
+    block whose clearance is short: it works on the link that was found short).
+
+    B(q) = κ/3 Σ_c max(0, s − d_c(q))³ over the watched capsules c, with d_c the coal distance of c to the
+    wall (:meth:`Clearance.nearest`) and s = ``safe_m``. ∇d_c = −n_cᵀ J_c: n_c is coal's unit normal from the
+    capsule's nearest point toward the wall, J_c the point Jacobian of that point (pinocchio,
+    :meth:`Robot.point_jacobians`). ∇B = −κ Σ (s − d_c)² ∇d_c [m²/rad], and its Gauss-Newton Hessian
+    2κ Σ (s − d_c) ∇d_c ∇d_cᵀ grows from zero as a capsule comes within s: no kink where it switches on.
+    Zero, and no coal query beyond a cheap bound, where every watched capsule is farther than s.
+    """
+
+    def __init__(self, clearance: Clearance, capsules: tuple[int, ...], safe_m: float, gain: float) -> None:
+        self.clearance = clearance
+        self.capsules = tuple(sorted(set(capsules)))
+        self.safe_m = safe_m
+        self.gain = gain  # κ [1/m]
+
+    def gradient(self, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+        """∇B (n,) and its Gauss-Newton Hessian (n, n), after ``robot.update(q, jacobians=True)``."""
+        cl = self.clearance
+        n = robot.nq
+        g, H = np.zeros(n), np.zeros((n, n))
+        idx = list(self.capsules)
+        F = robot.capsule_frames()
+        seg = robot.capsule_segments(frames=F)[idx]
+        pts = np.concatenate([seg, seg.mean(axis=1, keepdims=True)], axis=1).reshape(-1, 3)
+        s, c, _ = cl.centreline.project(pts, normals=False)
+        # the cheap lower bound of Clearance's: inscribed radius nearby − distance from the centreline − radius
+        L = cl.centreline.length_m
+        rin = np.interp(np.clip(s, 0.0, L), cl._rs, cl._rmin)
+        bound = (rin - np.linalg.norm(pts - c, axis=1)).reshape(-1, 3).min(axis=1) - cl._radii[idx]
+        sr = s.reshape(-1, 3)
+        for k, ci in enumerate(idx):
+            if bound[k] >= self.safe_m:
+                continue
+            r = cl._radii[ci]
+            d, p, nrm = cl.nearest(ci, F[ci], float(sr[k].min()) - r, float(sr[k].max()) + r)
+            if p is None or d >= self.safe_m:
+                continue
+            J = robot.point_jacobians(p[None], np.array([robot.capsules[ci].joint]))[0]
+            grad_d = -(nrm @ J)
+            short = self.safe_m - d
+            g -= self.gain * short * short * grad_d
+            H += 2.0 * self.gain * short * np.outer(grad_d, grad_d)
+        return g, H

@@ -12,10 +12,12 @@ SVD. The second term is the optional pattern-roll task (the nozzle frame's x, th
 pattern, about the spray axis), damped, weight ``roll_weight`` (0 by default: the roll is free and reported).
 The last term is eq. 27 in what is left of the null space (Z₁₂), with λ divided by the largest curvature h_max
 of H there, so that the step is stable for any λ ≤ 1 (``newton=True`` takes the Gauss-Newton step instead).
-H adds to G (eq. 25) smooth barriers at the joint limits and the hose's total roll q6 + q8 + q10, and a weak
-pull to mid-range that shares the motion among the three rolls. One such step per path point, then plain
-corrections until |ξ| < ε (Step 5). Joints that would leave their limits are locked for the step and the step
-is solved again (clamping loop); the hose's total roll is held on its limit as a task row if it would pass it.
+H adds to G (eq. 25) smooth barriers at the joint limits and the hose's total roll q6 + q8 + q10, a weak
+pull to mid-range that shares the motion among the three rolls and, where Step 6 re-tunes a ring block, a
+barrier on the wall distance of the links found short (``wall``: :class:`ductpaint.plans.clearance.WallBarrier`).
+One such step per path point, then plain corrections until |ξ| < ε (Step 5). Joints that would leave their
+limits are locked for the step and the step is solved again (clamping loop); the hose's total roll is held
+on its limit as a task row if it would pass it.
 
 Null-space modes, for the paper's comparison: ``intertwining`` (eq. 27), ``posture`` (toward a fixed joint
 posture, with the same barriers), ``none`` (plain pseudo-inverse, eq. 24 with E = 0: joint limits only by the
@@ -128,10 +130,12 @@ def roll_error(a: np.ndarray, x: np.ndarray, x_d: np.ndarray) -> float:
 class IKSolver:
     """Tracks a nozzle path with the arm (Steps 1–6 of the paper, without the collision check)."""
 
-    def __init__(self, robot: Robot, intertwining: Intertwining, settings: IKSettings = IKSettings()) -> None:
+    def __init__(self, robot: Robot, intertwining: Intertwining, settings: IKSettings = IKSettings(),
+                 wall=None) -> None:
         self.robot = robot
         self.G = intertwining
         self.s = settings
+        self.wall = wall  # a WallBarrier (plans.clearance) added to H, or None
         self.n = robot.nq
         self._mid = 0.5 * (robot.lower + robot.upper)
         self._half = 0.5 * (robot.upper - robot.lower)
@@ -142,7 +146,11 @@ class IKSolver:
         self.last_G = float("nan")  # G (eq. 25) where the last null-space step started
 
     def with_settings(self, **kw) -> IKSolver:
-        return IKSolver(self.robot, self.G, replace(self.s, **kw))
+        return IKSolver(self.robot, self.G, replace(self.s, **kw), self.wall)
+
+    def with_wall(self, wall) -> IKSolver:
+        """The same solver with a wall barrier (a :class:`ductpaint.plans.clearance.WallBarrier`) in H."""
+        return IKSolver(self.robot, self.G, self.s, wall)
 
     # --- pieces -----------------------------------------------------------------------------------------
 
@@ -231,6 +239,9 @@ class IKSolver:
             if self.s.mode != "none":
                 go, Ho = self._objective(q)
                 g, H = g + go, H + Ho
+            if self.wall is not None:
+                gw, Hw = self.wall.gradient(r)
+                g, H = g + gw, H + Hw
             obj = (g, H)
         free = np.ones(self.n, dtype=bool)
         hose = False

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ductpaint.cell import CellConfig
-from ductpaint.plans.clearance import DEFAULT_MINIMUM_M, Clearance
+from ductpaint.plans.clearance import DEFAULT_MINIMUM_M, Clearance, WallBarrier
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.ik import IKSettings, IKSolver
 from ductpaint.plans.intertwining import Centreline, Intertwining
@@ -42,6 +42,8 @@ class JointPlanSettings:
     off_dt_s: float = 0.02  # knot spacing of time-scaled (gun-off) moves
     relax_steps: int = 40  # null-space steps at each ring's start, holding the pose (arm centred)
     retries: int = 3  # Step 6: re-tune and solve a colliding ring block again this many times (_RETUNES)
+    wall_margin_m: float = 0.015  # … with a barrier on the short links' wall distance within this of the minimum
+    wall_gain: float = 5e4  # … κ of that barrier [1/m] (WallBarrier), 4 times stiffer at each attempt
     time_margin: float = 1.03  # gun-off moves this much slower than the limits allow
     behind_m: float = BOOM_BEHIND_INLET_M  # placement: the boom base behind the inlet, on its axis …
     height_m: float = 0.0  # … the boom axis above the inlet axis (the fixture's height adjustment)
@@ -84,12 +86,13 @@ def robot_for(duct, cell: CellConfig, hose_limit_deg: float, settings: JointPlan
     return robot
 
 
-# Step 6's alternative postures for a ring block whose clearance is short, tried in this order
+# Step 6's alternative postures for a ring block whose clearance is short, tried in this order. Each one
+# also pushes the links found short so far away from the wall (WallBarrier in the IK's null space): first
+# that alone, then with a stronger pull to the centreline (λ doubled), then with the pattern roll let go.
 _RETUNES = (
+    lambda st: {},
     lambda st: {"lam": min(1.0, st.lam * 2.0)},
     lambda st: {"lam": min(1.0, st.lam * 2.0), "roll_weight": 0.0},
-    lambda st: {"lam": 1.0, "roll_weight": 0.0, "centring": st.centring * 0.3,
-                "roll_centring": (st.roll_centring or st.centring) * 0.3},
 )
 
 _WORKER: dict = {}
@@ -118,6 +121,13 @@ def _worker_init(duct, placement: tuple[float, float, float], hose_half_rad: flo
 
 def _worker_check(Q: np.ndarray):
     return _WORKER["clearance"].check(Q)
+
+
+def _where(b: Block) -> str:
+    """A block as a refusal names it."""
+    if b.kind != "off":
+        return f"ring {b.ring} (pass {b.pass_}, {b.kind})"
+    return "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
 
 
 def seed(robot: Robot, roll0: float) -> np.ndarray:
@@ -155,6 +165,7 @@ class Planner:
         self.ik_steps = 0
         self._steps_seen: dict[int, int] = {}
         self.ring_slow: dict[int, float] = {}  # ring → time factor (settings.slow_rings)
+        self._off_paths: dict[int, Stretch] = {}  # gun-off block → its path before the settling was added
 
     # --- IK (Steps 1–6) ---------------------------------------------------------------------------------
 
@@ -182,6 +193,13 @@ class Planner:
             q = self._track(ik, q, g)
         return q
 
+    def _pending_bad(self, blocks: list[Block], pi: int, futs, off_checks: dict) -> tuple | None:
+        """The first block short of clearance among the ring block at ``pi`` and the gun-off move before it."""
+        if futs is None:
+            return None
+        return self._bad([blocks[pi - 1], *blocks[pi:pi + 3]], [off_checks[pi - 1].result()]
+                         + [f.result() for f in futs])
+
     def _bad(self, group: list[Block], results) -> tuple | None:
         for g, res in zip(group, results, strict=True):
             g.stats["clearance"] = res
@@ -189,29 +207,67 @@ class Planner:
                 return g, res
         return None
 
-    def _redo(self, group: list[Block], q_start, ik: IKSolver, attempt: int, bad, check):
-        """Step 6's "return to Step 2": re-tune and re-solve a ring block until its clearance holds
-        (``_retune`` raises PlanError once the retries are spent); returns the block's last configuration."""
-        while bad is not None:
-            ik = self._retune(ik, group, bad, attempt)
-            attempt += 1
-            q = self._group(ik, q_start, group)
-            bad = self._bad(group, [check(g.Q).result() for g in group])
+    def _off(self, i: int, b: Block, q: np.ndarray, tune: Callable[[IKSolver], IKSolver] | None = None
+             ) -> np.ndarray:
+        """Track the gun-off block ``i`` from ``q`` and, before a ring, hold that ring's start while the arm
+        settles toward the centre; ``tune`` re-tunes the IK for it (Step 6). Returns the last configuration."""
+        b.path = self._off_paths.setdefault(i, b.path)  # solved again: from the block's own path
+        oik = self.ik_ring if (b.label == "transition" and self.s.hold_roll_on_transitions) else self.ik
+        settle = self.ik_ring
+        if tune is not None:
+            oik, settle = tune(oik), tune(settle)
+        q = self._track(oik, q, b, hold_first=i > 0)
+        if b.label != "exit":
+            tgt = b.path.target(len(b.path) - 1)
+            extra = [q]
+            for _ in range(self.s.relax_steps):
+                q, _, _, _ = settle.solve(q, tgt)
+                extra.append(q)
+            b.Q = np.concatenate([b.Q, np.array(extra[1:])])
+            n_extra = len(extra) - 1
+            b.path = Stretch(*(np.concatenate([v[: len(b.Q) - n_extra], np.repeat(v[-1:], n_extra, 0)])
+                             for v in (b.path.P, b.path.A, b.path.X)))
         return q
 
-    def _retune(self, ik: IKSolver, group: list[Block], bad, attempt: int) -> IKSolver:
-        """Step 6 → Step 2: alternative postures for the ring block, one per attempt (``_RETUNES``): a
-        stronger pull to the centreline (λ doubled) with the pattern roll still held, then with the roll let
-        go, then the strongest pull with the joints' mid-range pull weakened (the posture G alone wants)."""
+    def _redo(self, blocks: list[Block], pi: int, q_off: np.ndarray, bad, check, off_checks: dict) -> np.ndarray:
+        """Step 6's "return to Step 2": re-tune and re-solve the ring block at ``pi`` together with the gun-off
+        move before it (which sets the ring's starting posture; ``q_off``: where that move starts) until
+        their clearance holds (``_retune`` raises PlanError once the retries are spent); returns the block's
+        last configuration."""
+        group, off = blocks[pi:pi + 3], blocks[pi - 1]
+        short: set[int] = set()
+        attempt = 0
+        while bad is not None:
+            tune = self._retune(group, bad, attempt, short)
+            attempt += 1
+            q = self._off(pi - 1, off, q_off, tune)
+            off_checks[pi - 1] = check(off.Q)
+            q = self._group(tune(self.ik_ring), q, group)
+            bad = self._bad([off, *group], [off_checks[pi - 1].result()] + [check(g.Q).result() for g in group])
+        return q
+
+    def _retune(self, group: list[Block], bad, attempt: int, short: set[int]) -> Callable[[IKSolver], IKSolver]:
+        """Step 6 → Step 2: the next alternative posture for the ring block (``_RETUNES``), as a change of
+        the IK: the wall barrier on every link found short so far (``short``, updated) and the attempt's
+        settings."""
+        g, res = bad
         if attempt >= min(self.s.retries, len(_RETUNES)):
-            g, res = bad
-            self._check_block(g, res, f"ring {g.ring} (pass {g.pass_}, {g.kind})")
-        kw = _RETUNES[attempt](ik.s)
-        ik = ik.with_settings(**kw)
-        self.retunes.append(f"ring {group[1].ring}: clearance {bad[1].min_m.min() * 1000:.1f} mm, solved again "
-                            f"with lambda {ik.s.lam:g}, roll weight {ik.s.roll_weight:g}, centring "
-                            f"{ik.s.centring:g}")
-        return ik
+            self._check_block(g, res, _where(g), tried=attempt)
+        below = (res.min_m < self.s.min_clearance_m) | (res.outside >= 0)
+        short.update(int(c) for c in np.where(res.outside >= 0, res.outside, res.link)[below])
+        wall = WallBarrier(self.clearance, tuple(short), self.s.min_clearance_m + self.s.wall_margin_m,
+                           self.s.wall_gain * 4.0**attempt)  # stiffer each time
+        kw = _RETUNES[attempt]
+
+        def tune(ik: IKSolver) -> IKSolver:
+            return ik.with_settings(**kw(ik.s)).with_wall(wall)
+
+        st = tune(self.ik_ring).s
+        names = ", ".join(self.robot.capsules[c].name for c in wall.capsules)
+        self.retunes.append(f"ring {group[1].ring}: clearance {res.min_m.min() * 1000:.1f} mm at {_where(g)}, "
+                            f"solved again with the wall barrier on {names}, lambda {st.lam:g}, roll weight "
+                            f"{st.roll_weight:g}")
+        return tune
 
     def solve(self) -> list[Block]:
         """Steps 1–6 along all blocks. Clearance (Step 6) of a ring block runs in a worker process while the
@@ -227,60 +283,46 @@ class Planner:
         check = self._checker()
         try:
             off_checks: dict[int, object] = {}
-            pending = None  # (index, q at its start, attempt, ik, futures) of the last ring block
+            pending = None  # (index, q where the gun-off move before it starts, futures) of the last ring block
+            q_off = q
             i = 0
-            ik = self.ik_ring
             while i < len(blocks):
                 b = blocks[i]
                 if b.kind == "off":
-                    oik = self.ik_ring if (b.label == "transition" and self.s.hold_roll_on_transitions) else self.ik
-                    q = self._track(oik, q, b, hold_first=i > 0)
-                    if b.label != "exit":  # hold the next ring's start: the arm settles toward the centre
-                        tgt = b.path.target(len(b.path) - 1)
-                        extra = [q]
-                        for _ in range(self.s.relax_steps):
-                            q, _, _, _ = self.ik_ring.solve(q, tgt)
-                            extra.append(q)
-                        b.Q = np.concatenate([b.Q, np.array(extra[1:])])
-                        n_extra = len(extra) - 1
-                        b.path = Stretch(*(np.concatenate([v[: len(b.Q) - n_extra], np.repeat(v[-1:], n_extra, 0)])
-                                         for v in (b.path.P, b.path.A, b.path.X)))
+                    q_off = q
+                    q = self._off(i, b, q)
                     if check is not None:
                         off_checks[i] = check(b.Q)
                     i += 1
                     continue
                 group = blocks[i:i + 3]
-                q_start = q
-                q = self._group(ik, q, group)
+                q = self._group(self.ik_ring, q, group)
                 futs = [check(g.Q) for g in group] if check is not None else None
                 if pending is not None:
-                    pi, pq, pat, pik, pf = pending
+                    pi, pq, pf = pending
                     pgroup = blocks[pi:pi + 3]
-                    bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
+                    bad = self._pending_bad(blocks, pi, pf, off_checks)
                     if bad is not None:  # redo that ring block (re-tuned), then everything after it
-                        q = self._redo(pgroup, pq, pik, pat, bad, check)
+                        q = self._redo(blocks, pi, pq, bad, check, off_checks)
                         pending = None
                         i = pi + 3
                         continue
                     if self.progress:
                         self.progress(pgroup[1].ring + 1, n_rings, f"ring {pgroup[1].ring} (pass {pgroup[1].pass_})")
-                pending = (i, q_start, 0, ik, futs)
+                pending = (i, q_off, futs)
                 i += 3
             if pending is not None:
-                pi, pq, pat, pik, pf = pending
+                pi, pq, pf = pending
                 pgroup = blocks[pi:pi + 3]
-                bad = self._bad(pgroup, [f.result() for f in pf]) if pf is not None else None
+                bad = self._pending_bad(blocks, pi, pf, off_checks)
                 if bad is not None:  # the last ring block: redo it and the exit
-                    q = self._redo(pgroup, pq, pik, pat, bad, check)
-                    ex = blocks[pi + 3]
-                    q = self._track(self.ik, q, ex)
-                    off_checks[pi + 3] = check(ex.Q)
+                    q = self._redo(blocks, pi, pq, bad, check, off_checks)
+                    q = self._off(pi + 3, blocks[pi + 3], q)
+                    off_checks[pi + 3] = check(blocks[pi + 3].Q)
                 if self.progress:
                     self.progress(pgroup[1].ring + 1, n_rings, f"ring {pgroup[1].ring} (pass {pgroup[1].pass_})")
             for k in sorted(off_checks):
-                b = blocks[k]
-                where = "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}"
-                self._check_block(b, off_checks[k].result(), where)
+                self._check_block(blocks[k], off_checks[k].result(), _where(blocks[k]))
         finally:
             self._close()
         self.timers["solve_s"] = time.perf_counter() - t0
@@ -327,15 +369,17 @@ class Planner:
             self._pool.shutdown(wait=True)
             self._pool = None
 
-    def _check_block(self, b: Block, res, where: str) -> None:
+    def _check_block(self, b: Block, res, where: str, tried: int = 0) -> None:
         b.stats["clearance"] = res
         bad = np.flatnonzero((res.min_m < self.s.min_clearance_m) | (res.outside >= 0))
         if bad.size:
-            k = int(bad[0])
+            out = bad[res.outside[bad] >= 0]
+            k = int(out[0]) if out.size else int(bad[np.argmin(res.min_m[bad])])  # the worst sample
             ci = int(res.outside[k]) if res.outside[k] >= 0 else int(res.link[k])
             link = self.robot.capsules[ci].name
             p = b.path.P[min(k, len(b.path) - 1)]
             what = ("is outside the duct (through the wall)" if res.outside[k] >= 0
+                    else "cuts into the wall" if res.min_m[k] <= 0.0
                     else f"is {res.min_m[k] * 1000:.1f} mm from the wall")
             q = b.Q[min(k, len(b.Q) - 1)]
             stroke = float(np.sum(self.robot.upper[:3]))
@@ -344,9 +388,11 @@ class Planner:
                        "place the duct nearer the boom base (the fixture's behind_range_m) or shorten the duct")
             else:
                 fix = "the section is too narrow for the arm there (or lower the minimum clearance)"
+            also = f" ({bad.size} of {len(res.min_m)} samples short" + (
+                f", after {tried} re-tunes with a wall barrier on the short links)" if tried else ")")
             exc = PlanError(f"{where}: at sample {k} of {len(b.path)} (nozzle at {p[0]:.3f}, {p[1]:.3f}, "
                             f"{p[2]:.3f} m) link {link} {what}, below the minimum clearance "
-                            f"{self.s.min_clearance_m * 1000:.0f} mm: {fix}")
+                            f"{self.s.min_clearance_m * 1000:.0f} mm{also}: {fix}")
             exc.beyond_reach = fix.startswith("the boom is at its full stroke")  # another posture won't help
             raise exc
 

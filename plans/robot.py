@@ -153,6 +153,16 @@ class Robot:
         """
         pts = self.keypoints() if points is None else points
         support = self._kp_support if index is None else self._kp_support[index]
+        return self._point_jacobians(pts, support)
+
+    def point_jacobians(self, points: np.ndarray, joints: np.ndarray) -> np.ndarray:
+        """(k, 3, n) translational Jacobians of points (k, 3, duct frame) fixed to the pinocchio joints
+        ``joints`` (k,), after ``update(q, jacobians=True)``: as :meth:`keypoint_jacobians`, for any point."""
+        joints = np.asarray(joints)
+        support = (np.arange(1, self.model.nv + 1)[None, :] <= joints[:, None]).astype(float)
+        return self._point_jacobians(np.atleast_2d(points), support)
+
+    def _point_jacobians(self, pts: np.ndarray, support: np.ndarray) -> np.ndarray:
         J = self.data.J
         Jv, Jw = J[:3], J[3:]
         # ω × p for every column: −p × ω
