@@ -53,40 +53,19 @@ def _peaks_in(traj, spans, vmax, amax, jmax):
     return out
 
 
-def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progress | None = None,
-                settings: JointPlanSettings | None = None, name: str | None = None) -> Plan:
-    """Joint knots for ``task_plan`` (a :class:`ductpaint.plans.tasks.TaskPlan`) in ``duct`` on ``cell``'s arm.
+# the posture a ring block is solved again in when its slowing would take its flux out of the gun's range: the
+# pattern roll let go there (its task row is what makes a roll joint turn fast where the wrist is nearly
+# straight)
+_RING_POSTURE_WHAT = "the pattern roll let go"
 
-    ``process`` (a :class:`ductpaint.plans.process.Process`, default the task plan's) gives the hose limit.
-    ``progress(done, total, what)`` is called per ring. Raises :class:`PlanError` naming the ring, time or
-    sample and the joint or link when a ring is unreachable, collides, or cannot keep its planned speed.
-    """
-    settings = settings or JointPlanSettings()
-    process = process if process is not None else task_plan.process
-    hose_deg = math.degrees(getattr(process, "hose_limit_rad", math.radians(HOSE_LIMIT_DEG)))
-    t_start = time.perf_counter()
-    pl = Planner(task_plan, duct, cell, hose_deg, settings, progress)
-    pl.blocks = pl.solve()
-    robot = pl.robot
-    # accuracy at the task samples (rings: the knots themselves)
-    worst = {"pos_err_m": 0.0, "axis_err_rad": 0.0, "roll_dev_rad": 0.0}
-    for b in pl.blocks:
-        if b.kind == "ring":
-            for k in worst:
-                worst[k] = max(worst[k], b.stats[k])
-    tol_p, tol_a = 5e-4, math.radians(0.5)
-    for b in pl.blocks:
-        if b.stats.get("pos_err_m", 0.0) > tol_p or b.stats.get("axis_err_rad", 0.0) > tol_a:
-            where = (f"ring {b.ring} ({b.kind})" if b.kind != "off" else
-                     "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}")
-            exc = PlanError(f"{where}: the arm cannot reach the nozzle pose (position error "
-                            f"{b.stats['pos_err_m'] * 1000:.2f} mm, spray axis "
-                            f"{math.degrees(b.stats['axis_err_rad']):.2f}°): out of reach or at a joint limit; "
-                            "place the duct nearer the boom base (the fixture's behind_range_m)")
-            exc.beyond_reach = True
-            raise exc
-    # timing: gun-off moves slowed until every limit holds on the final spline
-    t0 = time.perf_counter()
+
+def _ring_posture(ik):
+    return ik.with_settings(roll_weight=0.0)
+
+
+def _timed(pl: Planner, cell: CellConfig, settings: JointPlanSettings):
+    """Knot times, positions and velocities, spans and the spline: gun-off moves slowed until every limit holds on it,
+    and (``slow_rings``) rings, their run-ups and run-outs slowed by one factor each."""
     for _ in range(12):
         t, Q, spans = pl.time()
         _, qd = c2_spline(t, Q)
@@ -122,6 +101,64 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
             break
     else:
         raise PlanError("timing did not settle within the joint limits (gun-off moves)")
+    return t, Q, qd, spans, plan_traj
+
+
+def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progress | None = None,
+                settings: JointPlanSettings | None = None, name: str | None = None) -> Plan:
+    """Joint knots for ``task_plan`` (a :class:`ductpaint.plans.tasks.TaskPlan`) in ``duct`` on ``cell``'s arm.
+
+    ``process`` (a :class:`ductpaint.plans.process.Process`, default the task plan's) gives the hose limit.
+    ``progress(done, total, what)`` is called per ring. Raises :class:`PlanError` naming the ring, time or
+    sample and the joint or link when a ring is unreachable, collides, or cannot keep its planned speed.
+    """
+    settings = settings or JointPlanSettings()
+    process = process if process is not None else task_plan.process
+    hose_deg = math.degrees(getattr(process, "hose_limit_rad", math.radians(HOSE_LIMIT_DEG)))
+    t_start = time.perf_counter()
+    pl = Planner(task_plan, duct, cell, hose_deg, settings, progress)
+    pl.blocks = pl.solve()
+    robot = pl.robot
+    # accuracy at the task samples (rings: the knots themselves)
+    worst = {"pos_err_m": 0.0, "axis_err_rad": 0.0, "roll_dev_rad": 0.0}
+    for b in pl.blocks:
+        if b.kind == "ring":
+            for k in worst:
+                worst[k] = max(worst[k], b.stats[k])
+    tol_p, tol_a = 5e-4, math.radians(0.5)
+    for b in pl.blocks:
+        if b.stats.get("pos_err_m", 0.0) > tol_p or b.stats.get("axis_err_rad", 0.0) > tol_a:
+            where = (f"ring {b.ring} ({b.kind})" if b.kind != "off" else
+                     "the exit" if b.ring is None else f"the {b.label} to ring {b.ring}")
+            exc = PlanError(f"{where}: the arm cannot reach the nozzle pose (position error "
+                            f"{b.stats['pos_err_m'] * 1000:.2f} mm, spray axis "
+                            f"{math.degrees(b.stats['axis_err_rad']):.2f}°): out of reach or at a joint limit; "
+                            "place the duct nearer the boom base (the fixture's behind_range_m)")
+            exc.beyond_reach = True
+            raise exc
+    # timing: gun-off moves slowed until every limit holds on the final spline, rings slowed with their flux
+    t0 = time.perf_counter()
+    flux = {e.ring: e.flux_l_min for e in task_plan.gun_events if e.on}
+    t, Q, qd, spans, plan_traj = _timed(pl, cell, settings)
+    while settings.slow_rings:
+        # a ring slowed so much that its flux would leave the gun's range: solve it again in another posture
+        # (once per ring) before refusing; what was solved after it is solved again too
+        out = {}
+        for kind, _a0, _a1, b in spans:
+            f = pl.ring_slow.get(b.ring, 1.0)
+            fl = flux.get(b.ring, process.flux_l_min) / f
+            if kind == "ring" and b.ring not in pl.ring_tunes and not (
+                    cell.gun.flux_min_l_min <= fl <= cell.gun.flux_max_l_min):
+                out[b.ring] = _ring_posture
+                pl.retunes.append(f"ring {b.ring}: slowed {f:.2f} times for the joint limits (flux {fl:.3f} "
+                                  f"L/min, outside the gun's range), solved again with {_RING_POSTURE_WHAT}")
+        if not out:
+            break
+        pl.blocks = pl.resolve(out)
+        start = min(k for k, b in enumerate(pl.blocks) if b.kind == "off" and b.ring in out)
+        again = {b.ring for b in pl.blocks[start:]}
+        pl.ring_slow = {r: f for r, f in pl.ring_slow.items() if r not in again}
+        t, Q, qd, spans, plan_traj = _timed(pl, cell, settings)
     pl.timers["timing_s"] = time.perf_counter() - t0
     problems = robot.limit_problems(Q, t)
     if problems:
@@ -129,7 +166,6 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
     # segments and gun events
     segments: list[Segment] = []
     events: list[GunEvent] = []
-    flux = {e.ring: e.flux_l_min for e in task_plan.gun_events if e.on}
     cur_kind, cur_t0 = "entry", 0.0
     clear_by_seg: list[float] = []
     seg_clear = math.inf
@@ -145,9 +181,11 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
             f = pl.ring_slow.get(b.ring, 1.0)
             fl = flux.get(b.ring, process.flux_l_min) / f
             if f > 1.0 and not cell.gun.flux_min_l_min <= fl <= cell.gun.flux_max_l_min:
+                also = f" (also solved again with {_RING_POSTURE_WHAT})" if b.ring in pl.ring_tunes else ""
                 raise PlanError(f"ring {b.ring}: slowed {f:.2f} times for the joint limits, its flux "
                                 f"{fl:.3f} L/min would leave the gun's range [{cell.gun.flux_min_l_min:g}, "
-                                f"{cell.gun.flux_max_l_min:g}]")
+                                f"{cell.gun.flux_max_l_min:g}]{also}: lower the sweep speed or raise the joints' "
+                                "jerk and acceleration limits in the cell")
                 # the process's minimum sweep speed guards against sagging; with the flux following the
                 # speed the wet film per stroke is unchanged, so it does not apply to a slowed ring
             events += [GunEvent(a0, True, fl, b.ring), GunEvent(a1, False, 0.0, b.ring)]

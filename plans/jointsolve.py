@@ -166,6 +166,9 @@ class Planner:
         self._steps_seen: dict[int, int] = {}
         self.ring_slow: dict[int, float] = {}  # ring → time factor (settings.slow_rings)
         self._off_paths: dict[int, Stretch] = {}  # gun-off block → its path before the settling was added
+        self._q_off: dict[int, np.ndarray] = {}  # gun-off block → the configuration it starts from
+        # ring → a posture change of the IK for that ring block and the gun-off move before it (``resolve``)
+        self.ring_tunes: dict[int, Callable[[IKSolver], IKSolver]] = {}
 
     # --- IK (Steps 1–6) ---------------------------------------------------------------------------------
 
@@ -238,7 +241,7 @@ class Planner:
         short: set[int] = set()
         attempt = 0
         while bad is not None:
-            tune = self._retune(group, bad, attempt, short)
+            tune = self._retune(group, bad, attempt, short, self.ring_tunes.get(group[1].ring))
             attempt += 1
             q = self._off(pi - 1, off, q_off, tune)
             off_checks[pi - 1] = check(off.Q)
@@ -246,10 +249,11 @@ class Planner:
             bad = self._bad([off, *group], [off_checks[pi - 1].result()] + [check(g.Q).result() for g in group])
         return q
 
-    def _retune(self, group: list[Block], bad, attempt: int, short: set[int]) -> Callable[[IKSolver], IKSolver]:
+    def _retune(self, group: list[Block], bad, attempt: int, short: set[int],
+                base: Callable[[IKSolver], IKSolver] | None = None) -> Callable[[IKSolver], IKSolver]:
         """Step 6 → Step 2: the next alternative posture for the ring block (``_RETUNES``), as a change of
-        the IK: the wall barrier on every link found short so far (``short``, updated) and the attempt's
-        settings."""
+        the IK (after ``base``, the ring's own change if it has one): the wall barrier on every link found
+        short so far (``short``, updated) and the attempt's settings."""
         g, res = bad
         if attempt >= min(self.s.retries, len(_RETUNES)):
             self._check_block(g, res, _where(g), tried=attempt)
@@ -260,6 +264,7 @@ class Planner:
         kw = _RETUNES[attempt]
 
         def tune(ik: IKSolver) -> IKSolver:
+            ik = base(ik) if base is not None else ik
             return ik.with_settings(**kw(ik.s)).with_wall(wall)
 
         st = tune(self.ik_ring).s
@@ -269,34 +274,47 @@ class Planner:
                             f"{st.roll_weight:g}")
         return tune
 
-    def solve(self) -> list[Block]:
-        """Steps 1–6 along all blocks. Clearance (Step 6) of a ring block runs in a worker process while the
-        IK goes on with the next one; a block that collides is re-tuned and solved again, and what was
-        solved after it is solved again from there."""
-        blocks = ring_blocks(self.tp, self.s.runup_deg)
+    def resolve(self, rings: dict[int, Callable[[IKSolver], IKSolver]]) -> list[Block]:
+        """After :meth:`solve`: solve again from the earliest of ``rings`` on, each of those ring blocks (and
+        the gun-off move before it) with its posture change (``ring_tunes``); returns the blocks."""
+        self.ring_tunes.update(rings)
+        start = min(i for i, b in enumerate(self.blocks) if b.kind == "off" and b.ring in rings)
+        return self.solve(start)
+
+    def solve(self, start: int = 0) -> list[Block]:
+        """Steps 1–6 along all blocks (from the gun-off move ``start`` on, after a first solve). Clearance
+        (Step 6) of a ring block runs in a worker process while the IK goes on with the next one; a block
+        that collides is re-tuned and solved again, and what was solved after it is solved again from
+        there."""
         n_rings = len(self.tp.rings)
         t0 = time.perf_counter()
-        q = seed(self.robot, float(self.tp.roll[0]))
-        first = blocks[0].path.target(0)
-        q = self.ik.reach(q, first)
-        q = self.ik.relax(q, first, iters=self.s.relax_steps)
+        if start == 0:
+            blocks = ring_blocks(self.tp, self.s.runup_deg)
+            q = seed(self.robot, float(self.tp.roll[0]))
+            first = blocks[0].path.target(0)
+            q = self.ik.reach(q, first)
+            q = self.ik.relax(q, first, iters=self.s.relax_steps)
+        else:
+            blocks = self.blocks
+            q = self._q_off[start]
         check = self._checker()
         try:
             off_checks: dict[int, object] = {}
             pending = None  # (index, q where the gun-off move before it starts, futures) of the last ring block
             q_off = q
-            i = 0
+            i = start
             while i < len(blocks):
                 b = blocks[i]
                 if b.kind == "off":
-                    q_off = q
-                    q = self._off(i, b, q)
+                    q_off = self._q_off[i] = q
+                    q = self._off(i, b, q, self.ring_tunes.get(b.ring) if b.label != "exit" else None)
                     if check is not None:
                         off_checks[i] = check(b.Q)
                     i += 1
                     continue
                 group = blocks[i:i + 3]
-                q = self._group(self.ik_ring, q, group)
+                tune = self.ring_tunes.get(group[1].ring)
+                q = self._group(tune(self.ik_ring) if tune else self.ik_ring, q, group)
                 futs = [check(g.Q) for g in group] if check is not None else None
                 if pending is not None:
                     pi, pq, pf = pending
@@ -325,7 +343,7 @@ class Planner:
                 self._check_block(blocks[k], off_checks[k].result(), _where(blocks[k]))
         finally:
             self._close()
-        self.timers["solve_s"] = time.perf_counter() - t0
+        self.timers["solve_s"] = self.timers.get("solve_s", 0.0) + time.perf_counter() - t0
         return blocks
 
     # --- clearance in a worker process ------------------------------------------------------------------

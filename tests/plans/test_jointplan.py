@@ -78,7 +78,7 @@ def test_joint_and_hose_limits_hold_over_the_plan(tube_plan):
 def test_too_narrow_a_section_fails_naming_the_ring():
     duct = waisted_tube(waist_s=0.8, waist_r=0.19, waist_len=0.25)
     tp = task_plan(duct, stations=(0.5, 0.8), samples=80, standoff=0.12)
-    with pytest.raises(PlanError, match=r"ring 1\b.*link \w+ (is [0-9.]+ mm from the wall|is outside the duct)"):
+    with pytest.raises(PlanError, match=r"ring 1\b.*link \w+ (is [0-9.]+ mm from the wall|is outside the duct|cuts into the wall)"):
         plan_joints(tp, duct, CELL)
 
 
@@ -130,7 +130,8 @@ def test_slowed_rings_keep_the_film_by_scaling_the_flux():
     vmax, _, _ = plan.trajectory().peaks()
     assert vmax[0][9] <= 0.08 * 1.01
     # slowed so far that the flux would leave the gun's range: refused, naming the ring
-    with pytest.raises(PlanError, match=r"ring 0: slowed [0-9.]+ times .* flux [0-9.]+ L/min would leave"):
+    with pytest.raises(PlanError, match=r"ring 0: slowed [0-9.]+ times .* flux [0-9.]+ L/min would leave .*"
+                       r"also solved again with the pattern roll let go"):
         plan_joints(tp, duct, _slow_wrist_cell(0.02))
 
 
