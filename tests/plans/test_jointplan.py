@@ -78,7 +78,8 @@ def test_joint_and_hose_limits_hold_over_the_plan(tube_plan):
 def test_too_narrow_a_section_fails_naming_the_ring():
     duct = waisted_tube(waist_s=0.8, waist_r=0.19, waist_len=0.25)
     tp = task_plan(duct, stations=(0.5, 0.8), samples=80, standoff=0.12)
-    with pytest.raises(PlanError, match=r"ring 1\b.*link \w+ (is [0-9.]+ mm from the wall|is outside the duct|cuts into the wall)"):
+    with pytest.raises(PlanError, match=r"ring 1\b.*link \w+ (is [0-9.]+ mm from the wall|is outside the duct|"
+                                        r"cuts into the wall)"):
         plan_joints(tp, duct, CELL)
 
 

@@ -1,0 +1,51 @@
+"""Step 6's re-tunes on family ducts that were refused before them (issue 13), planned as the bench plans them
+(the default process, 400 samples per ring, the nominal placement, no other attempt): the re-tune that works
+on the cause makes the plan, within the bounds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ductpaint.cell import load_cell
+from ductpaint.plans.duct import load_duct
+from ductpaint.plans.jointplan import plan_joints
+from ductpaint.plans.process import load_process
+from ductpaint.plans.tasks import plan_tasks
+
+ROOT = Path(__file__).resolve().parents[2]
+DUCTS = ROOT / "tests" / "data" / "ducts"
+
+
+def _plan(name: str):
+    cell = load_cell(ROOT / "config" / "cell.yaml")
+    process = load_process(None)
+    duct = load_duct(DUCTS / f"{name}.yaml", standoff_m=process.standoff_m)
+    return plan_joints(plan_tasks(duct, process), duct, cell, process=process)
+
+
+def _within_bounds(f: dict) -> None:
+    assert f["min_clearance_m"] >= 0.025
+    film = f["film_from_joints"]
+    assert film["dev_pos"] <= 0.06 and film["dev_neg"] <= 0.06
+    lo, hi = f["ring_flux_l_min"]
+    assert 0.05 <= lo <= hi <= 0.30  # the cell's gun range
+
+
+@pytest.mark.slow
+def test_a_ring_block_short_of_clearance_is_solved_again_with_the_wall_barrier_on_its_link():
+    # refused before: ring 18, link4 19.4 mm from the wall after the λ / roll / centring re-tunes (13.3 mm)
+    plan = _plan("family-0-005")
+    f = plan.figures
+    _within_bounds(f)
+    assert any("wall barrier on link4" in r for r in f["retunes"])
+
+
+@pytest.mark.slow
+def test_a_ring_slowed_past_the_guns_flux_range_is_solved_again_in_another_posture():
+    # refused before: ring 11 slowed 3.82 times (j6 at 25.8 times its jerk limit), flux 0.044 L/min < 0.05
+    plan = _plan("family-0-015")
+    f = plan.figures
+    _within_bounds(f)
+    assert any(r.startswith("ring 11: slowed") and "pattern roll let go" in r for r in f["retunes"])
