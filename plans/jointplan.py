@@ -147,14 +147,16 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         for kind, _a0, _a1, b in spans:
             f = pl.ring_slow.get(b.ring, 1.0)
             fl = flux.get(b.ring, process.flux_l_min) / f
-            if kind == "ring" and b.ring not in pl.ring_tunes and not (
+            if kind == "ring" and f > 1.0 and b.ring not in pl.ring_tunes and not (
                     cell.gun.flux_min_l_min <= fl <= cell.gun.flux_max_l_min):
                 out[b.ring] = _ring_posture
                 pl.retunes.append(f"ring {b.ring}: slowed {f:.2f} times for the joint limits (flux {fl:.3f} "
                                   f"L/min, outside the gun's range), solved again with {_RING_POSTURE_WHAT}")
         if not out:
             break
+        t_solve = time.perf_counter()
         pl.blocks = pl.resolve(out)
+        t0 += time.perf_counter() - t_solve  # counted in time_solve_s
         start = min(k for k, b in enumerate(pl.blocks) if b.kind == "off" and b.ring in out)
         again = {b.ring for b in pl.blocks[start:]}
         pl.ring_slow = {r: f for r, f in pl.ring_slow.items() if r not in again}
