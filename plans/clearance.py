@@ -249,7 +249,9 @@ class WallBarrier:
     capsule's nearest point toward the wall, J_c the point Jacobian of that point (pinocchio,
     :meth:`Robot.point_jacobians`). ∇B = −κ Σ (s − d_c)² ∇d_c [m²/rad], and its Gauss-Newton Hessian
     2κ Σ (s − d_c) ∇d_c ∇d_cᵀ grows from zero as a capsule comes within s: no kink where it switches on.
-    Zero, and no coal query beyond a cheap bound, where every watched capsule is farther than s.
+    Zero, and no coal query beyond a cheap bound, where every watched capsule is farther than s. A capsule
+    in the wall (d ≤ 0: the normal of the triangle it crossed can point either way) is pushed back toward
+    the centreline from its axis point farthest from it.
     """
 
     def __init__(self, clearance: Clearance, capsules: tuple[int, ...], safe_m: float, gain: float) -> None:
@@ -280,6 +282,10 @@ class WallBarrier:
             d, p, nrm = cl.nearest(ci, F[ci], float(sr[k].min()) - r, float(sr[k].max()) + r)
             if p is None or d >= self.safe_m:
                 continue
+            if d <= 0.0:  # in the wall: coal's normal is a triangle's, either side; the wall is outward there
+                j = 3 * k + int(np.argmax(np.linalg.norm(pts[3 * k:3 * k + 3] - c[3 * k:3 * k + 3], axis=1)))
+                p, out = pts[j], pts[j] - c[j]
+                nrm = out / max(float(np.linalg.norm(out)), 1e-9)
             J = robot.point_jacobians(p[None], np.array([robot.capsules[ci].joint]))[0]
             grad_d = -(nrm @ J)
             short = self.safe_m - d

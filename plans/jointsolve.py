@@ -43,6 +43,7 @@ class JointPlanSettings:
     relax_steps: int = 40  # null-space steps at each ring's start, holding the pose (arm centred)
     retries: int = 3  # Step 6: re-tune and solve a colliding ring block again this many times (_RETUNES)
     wall_margin_m: float = 0.015  # … with a barrier on the short links' wall distance within this of the minimum
+    # (twice as wide at each attempt)
     wall_gain: float = 5e4  # … κ of that barrier [1/m] (WallBarrier), 4 times stiffer at each attempt
     time_margin: float = 1.03  # gun-off moves this much slower than the limits allow
     behind_m: float = BOOM_BEHIND_INLET_M  # placement: the boom base behind the inlet, on its axis …
@@ -259,8 +260,9 @@ class Planner:
             self._check_block(g, res, _where(g), tried=attempt)
         below = (res.min_m < self.s.min_clearance_m) | (res.outside >= 0)
         short.update(int(c) for c in np.where(res.outside >= 0, res.outside, res.link)[below])
-        wall = WallBarrier(self.clearance, tuple(short), self.s.min_clearance_m + self.s.wall_margin_m,
-                           self.s.wall_gain * 4.0**attempt)  # stiffer each time
+        # wider and stiffer each time: the links are pushed off the wall earlier and harder
+        wall = WallBarrier(self.clearance, tuple(short), self.s.min_clearance_m + self.s.wall_margin_m * 2.0**attempt,
+                           self.s.wall_gain * 4.0**attempt)
         kw = _RETUNES[attempt]
 
         def tune(ik: IKSolver) -> IKSolver:
@@ -401,9 +403,14 @@ class Planner:
                     else f"is {res.min_m[k] * 1000:.1f} mm from the wall")
             q = b.Q[min(k, len(b.Q) - 1)]
             stroke = float(np.sum(self.robot.upper[:3]))
+            boom, boom_m = self._boom_clearance(q)
             if float(np.sum(q[:3])) > stroke - 0.01:  # the boom is out: the arm bends to reach, into the wall
                 fix = (f"the boom is at its full stroke ({stroke:.2f} m): the ring is beyond the arm's reach; "
                        "place the duct nearer the boom base (the fixture's behind_range_m) or shorten the duct")
+            elif boom_m < self.s.min_clearance_m + 0.01:  # no posture of the arm moves the boom off the wall
+                fix = (f"the boom itself runs by the wall at that depth ({boom} {boom_m * 1000:.1f} mm from it): "
+                       "place the boom axis farther from that wall (the fixture's height_range_m or "
+                       "lateral_range_m: ductpaint plan --place auto)")
             else:
                 fix = "the section is too narrow for the arm there (or lower the minimum clearance)"
             also = f" ({bad.size} of {len(res.min_m)} samples short" + (
@@ -411,8 +418,17 @@ class Planner:
             exc = PlanError(f"{where}: at sample {k} of {len(b.path)} (nozzle at {p[0]:.3f}, {p[1]:.3f}, "
                             f"{p[2]:.3f} m) link {link} {what}, below the minimum clearance "
                             f"{self.s.min_clearance_m * 1000:.0f} mm{also}: {fix}")
-            exc.beyond_reach = fix.startswith("the boom is at its full stroke")  # another posture won't help
+            exc.beyond_reach = fix.startswith("the boom")  # another posture won't help: another placement may
             raise exc
+
+    def _boom_clearance(self, q: np.ndarray) -> tuple[str, float]:
+        """The boom stage nearest the wall at ``q`` and its clearance [m] (inf without a clearance check here)."""
+        if self.clearance is None:
+            return "", math.inf
+        per = self.clearance.configuration(q, all_links=True)[3]
+        stages = [i for i, c in enumerate(self.robot.capsules) if c.joint <= 3]
+        i = min(stages, key=lambda i: per[i])
+        return self.robot.capsules[i].name, float(per[i])
 
     # --- timing and the spline (Step 7) -----------------------------------------------------------------
 

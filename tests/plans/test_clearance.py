@@ -83,6 +83,13 @@ def near_wall(tube):
     return q, short
 
 
+def _pose_and_span(robot, cl, q, ci):
+    robot.update(q)
+    F = robot.capsule_frames()
+    s = cl.centreline.locate(robot.capsule_segments(frames=F)[ci])
+    return F[ci], float(s.min()) - 0.05, float(s.max()) + 0.05
+
+
 def test_the_wall_barrier_gradient_is_that_of_the_coal_distances(tube, near_wall):
     robot, cl = tube
     q, short = near_wall
@@ -100,6 +107,13 @@ def test_the_wall_barrier_gradient_is_that_of_the_coal_distances(tube, near_wall
     # the wall is a mesh of flat facets: coal's normal there is the facet's, a few per cent off the radius
     assert np.allclose(g, fd, atol=0.03 * np.abs(fd).max())
     assert np.all(np.linalg.eigvalsh(H) > -1e-9)  # Gauss-Newton: positive semi-definite
+    # a wrist through the wall (where coal's normal is the crossed triangle's, pointing either way) is still
+    # pushed back: swinging j4 further out only raises B
+    q_in = q.copy()
+    q_in[3], q_in[6], q_in[8] = 0.55, -1.1, 0.55
+    assert cl.nearest(short[0], *_pose_and_span(robot, cl, q_in, short[0]))[0] < 0.0
+    robot.update(q_in, jacobians=True)
+    assert wall.gradient(robot)[0][3] > 1.0
     # far from the wall it is zero
     q_axis = np.zeros(10)
     q_axis[:3] = 0.6
