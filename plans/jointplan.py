@@ -53,14 +53,16 @@ def _peaks_in(traj, spans, vmax, amax, jmax):
     return out
 
 
-# the posture a ring block is solved again in when its slowing would take its flux out of the gun's range: the
-# pattern roll let go there (its task row is what makes a roll joint turn fast where the wrist is nearly
-# straight)
-_RING_POSTURE_WHAT = "the pattern roll let go"
-
-
-def _ring_posture(ik):
-    return ik.with_settings(roll_weight=0.0)
+# the postures a ring block is solved again in, in turn, while its slowing would take its flux out of the gun's
+# range: the strongest pull to the centreline with the mid-range pulls weakened (the posture G alone wants),
+# then also the pattern roll let go (its task row is what turns a roll joint fast where the wrist is nearly
+# straight; letting it go costs film, so it comes last)
+_RING_POSTURES = (
+    ("lambda 1 and the mid-range pulls at 30 %",
+     lambda ik: ik.with_settings(lam=1.0, centring=ik.s.centring * 0.3,
+                                 roll_centring=(ik.s.roll_centring or ik.s.centring) * 0.3)),
+    ("the pattern roll let go", lambda ik: ik.with_settings(roll_weight=0.0)),
+)
 
 
 def _timed(pl: Planner, cell: CellConfig, settings: JointPlanSettings):
@@ -140,18 +142,21 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
     t0 = time.perf_counter()
     flux = {e.ring: e.flux_l_min for e in task_plan.gun_events if e.on}
     t, Q, qd, spans, plan_traj = _timed(pl, cell, settings)
+    tried: dict[int, int] = {}  # ring → postures of _RING_POSTURES tried
     while settings.slow_rings:
         # a ring slowed so much that its flux would leave the gun's range: solve it again in another posture
-        # (once per ring) before refusing; what was solved after it is solved again too
+        # before refusing; what was solved after it is solved again too
         out = {}
         for kind, _a0, _a1, b in spans:
             f = pl.ring_slow.get(b.ring, 1.0)
             fl = flux.get(b.ring, process.flux_l_min) / f
-            if kind == "ring" and f > 1.0 and b.ring not in pl.ring_tunes and not (
+            k = tried.get(b.ring, 0)
+            if kind == "ring" and f > 1.0 and k < len(_RING_POSTURES) and not (
                     cell.gun.flux_min_l_min <= fl <= cell.gun.flux_max_l_min):
-                out[b.ring] = _ring_posture
+                what, out[b.ring] = _RING_POSTURES[k]
+                tried[b.ring] = k + 1
                 pl.retunes.append(f"ring {b.ring}: slowed {f:.2f} times for the joint limits (flux {fl:.3f} "
-                                  f"L/min, outside the gun's range), solved again with {_RING_POSTURE_WHAT}")
+                                  f"L/min, outside the gun's range), solved again with {what}")
         if not out:
             break
         t_solve = time.perf_counter()
@@ -183,7 +188,8 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
             f = pl.ring_slow.get(b.ring, 1.0)
             fl = flux.get(b.ring, process.flux_l_min) / f
             if f > 1.0 and not cell.gun.flux_min_l_min <= fl <= cell.gun.flux_max_l_min:
-                also = f" (also solved again with {_RING_POSTURE_WHAT})" if b.ring in pl.ring_tunes else ""
+                also = (" (also solved again with " + " and with ".join(w for w, _ in _RING_POSTURES) + ")"
+                        if b.ring in pl.ring_tunes else "")
                 raise PlanError(f"ring {b.ring}: slowed {f:.2f} times for the joint limits, its flux "
                                 f"{fl:.3f} L/min would leave the gun's range [{cell.gun.flux_min_l_min:g}, "
                                 f"{cell.gun.flux_max_l_min:g}]{also}: lower the sweep speed or raise the joints' "

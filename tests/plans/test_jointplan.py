@@ -132,7 +132,7 @@ def test_slowed_rings_keep_the_film_by_scaling_the_flux():
     assert vmax[0][9] <= 0.08 * 1.01
     # slowed so far that the flux would leave the gun's range: refused, naming the ring
     with pytest.raises(PlanError, match=r"ring 0: slowed [0-9.]+ times .* flux [0-9.]+ L/min would leave .*"
-                       r"also solved again with the pattern roll let go"):
+                       r"also solved again with .*the pattern roll let go"):
         plan_joints(tp, duct, _slow_wrist_cell(0.02))
 
 

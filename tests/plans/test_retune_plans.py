@@ -48,4 +48,4 @@ def test_a_ring_slowed_past_the_guns_flux_range_is_solved_again_in_another_postu
     plan = _plan("family-0-015")
     f = plan.figures
     _within_bounds(f)
-    assert any(r.startswith("ring 11: slowed") and "pattern roll let go" in r for r in f["retunes"])
+    assert any(r.startswith("ring 11: slowed") and "solved again" in r for r in f["retunes"])
