@@ -20,7 +20,8 @@ transfer_efficiency:        # η against the peripheral wall curvature (1/m, con
   efficiency: [0.60, 0.62, 0.645, 0.68]
 interlacing:
   enabled: true             # false: pass B repaints pass A's rings (no interlacing), for comparison
-  overlap_d: auto           # D / W; auto: the least-variance pair near d = 0.3 (paper 2.2.4)
+  overlap_d: auto           # D / W; auto: the least-variance pair near d = 0.3 (paper 2.2.4), or more overlap where
+                            # the duct's rings keep their wall pitch too loosely for it (docs/planner1.md)
   interlacing_c: auto       # C / W; auto with overlap_d
 rings:
   method: parallel-speed    # parallel-speed (default) | parallel | offset-speed | offset | normal | normal-speed

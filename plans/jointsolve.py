@@ -348,6 +348,7 @@ class Planner:
                             f"{p[2]:.3f} m) link {link} {what}, below the minimum clearance "
                             f"{self.s.min_clearance_m * 1000:.0f} mm: {fix}")
             exc.beyond_reach = fix.startswith("the boom is at its full stroke")  # another posture won't help
+            exc.clearance = True  # Step 6 has re-solved the block in its alternative postures already
             raise exc
 
     # --- timing and the spline (Step 7) -----------------------------------------------------------------

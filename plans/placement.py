@@ -9,10 +9,13 @@ the share of its total stroke left), and picks the best.
 
 :func:`plan` is ``ductpaint plan``'s joint planner: :func:`ductpaint.plans.jointplan.plan_joints` at the chosen
 placement (rings slowed where the joint limits bind, flux with them); if that refuses, once more with an
-alternative posture (a stronger pull to the centreline, the joints' mid-range pull weakened), then at the
-next-best placement (``auto``) or with the boom base at the near end of the fixture's range (``nominal``:
-the most reach). A refusal that remains names the ring, the joint or link, the shortfall, and what was
-tried. ``figures["placement"]`` and ``figures["attempts"]`` record what was chosen and tried.
+alternative posture (a stronger pull to the centreline, the joints' mid-range pull weakened) and at the
+next-best placement (``auto``) or with the boom base at the near end of the fixture's range and its axis
+moved toward the outlet's centre within the height and lateral ranges (``nominal``: the most reach and the
+least bend, :func:`toward_outlet`). The refusal chooses the order: a joint limit tries the posture first; a
+clearance short after Step 6's re-tunes (which solved that block in alternative postures already) moves the
+duct first; a ring beyond reach only moves it. A refusal that remains names the ring, the joint or link, the
+shortfall, and what was tried. ``figures["placement"]`` and ``figures["attempts"]`` record what was chosen and tried.
 """
 
 from __future__ import annotations
@@ -50,6 +53,19 @@ class Placement:
 
 def nominal(cell) -> Placement:
     return Placement(cell.fixture.nominal_behind_m)
+
+
+def toward_outlet(cell, duct) -> Placement:
+    """The boom base at the near end of the fixture's range (the most reach), its axis moved toward the
+    outlet's centre within the height and lateral ranges, by no more than the outlet's own offset from the
+    inlet axis. The boom slides along its own axis only: in an S the arm bends off it by the offset, and the
+    long link4 comes nearest the bends' inner walls; every centimetre of the offset the fixture takes off is
+    a centimetre the arm need not bend."""
+    f = cell.fixture
+    p0, _, n0, b0 = duct.frame(0.0)
+    off = np.asarray(duct.centre(duct.length_m), float) - np.asarray(p0, float)
+    up, right = float(off @ n0), float(off @ b0)
+    return Placement(f.behind_m[0], float(np.clip(up, *f.height_m)), float(np.clip(right, *f.lateral_m)))
 
 
 def candidates(cell) -> list[Placement]:
@@ -148,20 +164,27 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
     order = [s["placement"] for s in scored if s["reached"]] if scored else [nominal(cell)]
     if not order:
         order = [nominal(cell)]
-    if len(order) == 1 and cell.fixture.behind_m[0] < order[0].behind_m:  # nominal: the most reach next
-        order.append(dataclasses.replace(order[0], behind_m=cell.fixture.behind_m[0]))
-    tries = [(order[0], settings, "as planned"), (order[0], _posture_variant(settings), "alternative posture")]
-    tries += [(p, settings, "next placement") for p in order[1:2]]
+    if len(order) == 1 and toward_outlet(cell, duct) != order[0]:  # nominal: the most reach, the least bend next
+        order.append(toward_outlet(cell, duct))
+    posture = [(order[0], _posture_variant(settings), "alternative posture")]
+    moved = [(p, settings, "next placement") for p in order[1:2]]
+    tries = [(order[0], settings, "as planned")]
     attempts, first_error = [], None
-    for placement, st, what in tries[:max_attempts]:
-        if what == "alternative posture" and getattr(first_error, "beyond_reach", False):
-            continue  # out of reach: the next placement, not another posture
+    while tries and len(attempts) < max_attempts:
+        placement, st, what = tries.pop(0)
         try:
             out = plan_joints(tp, duct, cell, process=process, progress=progress,
                               settings=placement.apply(st), name=name)
         except PlanError as exc:
             attempts.append({"what": what, "placement": dataclasses.asdict(placement), "refused": str(exc)})
-            first_error = first_error or exc
+            if first_error is None:
+                first_error = exc
+                if getattr(exc, "beyond_reach", False):  # out of reach: another posture won't help
+                    tries = moved
+                elif getattr(exc, "clearance", False):  # Step 6 has tried other postures there: move the duct
+                    tries = moved + posture
+                else:
+                    tries = posture + moved
             continue
         attempts.append({"what": what, "placement": dataclasses.asdict(placement), "planned": True})
         out.figures["attempts"] = attempts
@@ -176,4 +199,4 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
     raise PlanError(f"{first_error}" + (f" [also tried: {tried}: refused too]" if tried else ""))
 
 
-__all__ = ["Placement", "auto", "candidates", "nominal", "plan", "score"]
+__all__ = ["Placement", "auto", "candidates", "nominal", "plan", "score", "toward_outlet"]

@@ -49,7 +49,7 @@ _LEFTOVER = re.compile(r"(tasks(-[0-9a-f]{16})?\.npz|tasks\.yaml)(\.tmp)?")
 OFF_MOVE_STEP_M = 0.005  # sample spacing of gun-off moves
 SPEED_COMPENSATED = ("normal-speed", "parallel-speed", "offset-speed")  # sweep speed also follows the local wall pitch
 # the interlaced film's largest relative ripple (√v / f̄) over a duct's range of local wall pitch above which
-# plan_tasks suggests a larger overlap: the reference duct's pair is at 2.3 %, which gives its ±4.6 % film
+# plan_tasks takes a larger overlap: the reference duct's pair is at 2.3 %, which gives its ±4.6 % film
 RIPPLE_BUDGET = 0.025
 MIN_OFF_MOVE_S = 0.5  # a gun-off move takes at least this long (pass B repainting pass A's last ring)
 ARRAY_NAMES = ("t", "nozzle", "axis", "pattern", "spot", "spot_speed", "gun_on", "flux", "ring", "segment",
@@ -251,17 +251,19 @@ def plan_tasks(duct: Duct, process: Process,
     robust = None
     if process.interlacing and process.overlap_d is None and process.interlacing_c is None and len(planes_a) > 1:
         # the pair near d = 0.3 is sharp: where this duct's rings keep their wall pitch only to a few per cent
-        # (planes tilted against a steep wall) its ripple grows. Reported with the least overlap that would
-        # hold it, not taken: more rings move the rings, and in the steep S one of them then came 0.3 mm
-        # short of the clearance (docs/planner1.md, Interlacing)
+        # (planes tilted against a steep wall) its ripple grows; then the least overlap whose best pair holds
+        # the ripple over the duct's pitch range is taken (docs/planner1.md, Interlacing)
         lo, hi = _pitch_ratio_range(duct, planes_a, pitch)
         worst = interlacing.worst_relative_std(c, d, lo, hi)
         robust = {"pitch_ratio": [round(lo, 4), round(hi, 4)], "ripple_pct": round(100 * worst, 2)}
         if worst > RIPPLE_BUDGET:
-            c2, d2, w2 = interlacing.choose_robust(lo, hi, d, RIPPLE_BUDGET)
+            c2, d2, w2 = interlacing.robust_pairs(lo, hi, d, RIPPLE_BUDGET)[0]
             if w2 < worst:
-                robust["suggested"] = {"overlap_d": round(d2, 4), "interlacing_c": round(c2, 4),
-                                       "ripple_pct": round(100 * w2, 2)}
+                robust["taken"] = {"overlap_d": round(d2, 4), "interlacing_c": round(c2, 4),
+                                   "ripple_pct": round(100 * w2, 2)}
+                c, d = c2, d2
+                pitch, offset = W * (1.0 - d), W * c
+                planes_a, planes_b = ring_planes(duct, pitch, offset, process.ring_method)
     order: list[tuple[str, int, RingPlane, RingPlane | None, RingPlane | None]] = []
     for name, planes, ks in (("A", planes_a, range(len(planes_a))),
                              ("B", planes_b, range(len(planes_b) - 1, -1, -1))):

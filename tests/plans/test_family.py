@@ -12,7 +12,7 @@ import yaml
 from ductpaint.cell import parse_cell
 from ductpaint.cell.errors import ConfigError
 from ductpaint.plans import envelope, family, placement
-from ductpaint.plans.duct import load_duct
+from ductpaint.plans.duct import load_duct, parse_duct
 from ductpaint.plans.errors import PlanError
 from tests.plans.p1_ducts import DUCT_YAML, ROOT, member, reference_doc
 from tests.test_cli_check import ductpaint
@@ -95,6 +95,17 @@ def test_fixture_ranges_from_the_cell_give_the_placement_candidates():
     assert placement.candidates(parse_cell(doc, "cell.yaml")) == [placement.Placement(1.9)]
 
 
+def test_the_placement_toward_the_outlet_takes_the_s_offset_off_the_arm_within_the_fixture(cell):
+    f = cell.fixture
+    for name, up in (("steep", f.height_m[1]), ("down", f.height_m[0]), ("straight", 0.0)):
+        p = placement.toward_outlet(cell, load_duct(member(name)))
+        assert (p.behind_m, p.height_m, p.lateral_m) == pytest.approx((f.behind_m[0], up, 0.0)), name
+    # the steep S's 0.55 m is clipped to the range; an offset within it is taken whole
+    doc = yaml.safe_load(member("steep").read_text())
+    doc["centreline"]["offset_m"] = 0.04
+    assert placement.toward_outlet(cell, parse_duct(doc)).height_m == pytest.approx(0.04)
+
+
 @pytest.mark.parametrize("fixture, key", [
     ({"behind_range_m": [2.0, 1.8]}, "fixture.behind_range_m"),
     ({"boom_behind_inlet_m": 2.5, "behind_range_m": [1.8, 2.0]}, "fixture.boom_behind_inlet_m"),
@@ -143,3 +154,31 @@ def test_auto_placement_scores_the_fixture_range_and_plans_at_the_best(cell):
     assert plan.figures["placement"] == {"behind_m": p.behind_m, "height_m": p.height_m, "lateral_m": p.lateral_m}
     assert plan.made_by["settings"]["boom_behind_inlet_m"] == p.behind_m
     assert len(plan.figures["placement_scores"]) == len(scored) and plan.figures["place"] == "auto"
+
+
+@pytest.mark.slow
+def test_the_steep_s_plans_within_clearance_and_film_with_the_overlap_it_takes(cell):
+    """Issue 13's steep S (0.55 m over 2.4 m): the task plan takes the robust pair by itself (the pair near
+    d = 0.3 ripples ±13 % over its wall-pitch range); where the joint plan of it is short of clearance at the
+    nominal placement, the planner moves the duct toward the outlet within the fixture's range rather than
+    refusing, and the plan meets the targets: clearance ≥ 25 mm, film from its own FK within ±6 %. Every
+    attempt is recorded; a refused one names the ring and the link."""
+    from ductpaint.plans.process import Process
+    from ductpaint.plans.tasks import plan_tasks
+
+    process = Process()
+    duct = load_duct(member("steep"), standoff_m=process.standoff_m)
+    tp = plan_tasks(duct, process)
+    assert "taken" in tp.figures["interlacing_robustness"]
+    plan = placement.plan(tp, duct, cell, process)
+    f = plan.figures
+    assert f["min_clearance_m"] >= 0.025
+    film = f["film_from_joints"]
+    assert max(film["dev_pos"], film["dev_neg"]) <= 0.06
+    attempts = f["attempts"]
+    assert attempts[-1]["planned"] and attempts[-1]["placement"] == f["placement"]
+    for a in attempts[:-1]:
+        assert a["refused"].startswith("ring ") or a["refused"].startswith("the "), a
+        assert " link " in a["refused"] or " j" in a["refused"], a
+    if len(attempts) > 1 and "from the wall" in attempts[0]["refused"]:  # short of clearance: the duct moves
+        assert attempts[1]["what"] == "next placement"

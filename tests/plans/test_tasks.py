@@ -13,7 +13,7 @@ from ductpaint.plans import coating, interlacing
 from ductpaint.plans.duct import load_duct
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.process import Process
-from ductpaint.plans.tasks import ARRAYS, MANIFEST, load_tasks, plan_tasks, save_tasks
+from ductpaint.plans.tasks import ARRAYS, MANIFEST, RIPPLE_BUDGET, load_tasks, plan_tasks, save_tasks
 from tests.killpoints import KILL_BEFORE_OS_CALL
 from tests.plans.p1_ducts import ROOT, member, straight
 
@@ -173,22 +173,29 @@ def test_a_task_writer_killed_at_each_step_leaves_a_whole_task_plan(plan, tmp_pa
     assert seen == {True, False} and k > 5  # killed before and after the swap
 
 
-def test_a_steep_s_is_told_the_overlap_whose_film_holds_its_wall_pitch_range():
+def test_a_steep_s_takes_the_overlap_whose_film_holds_its_wall_pitch_range_by_itself():
     """The steep S's ring planes keep the wall pitch only within −6/+7 %: the pair near d = 0.3 ripples ±13 %
-    there. The task plan reports the range and the least overlap that holds the film; planned with it (as a
-    process file sets it) the film holds; the reference's pair needs nothing."""
+    there. The task plan takes the least overlap whose best pair holds the ripple budget over that range, with
+    no process-file setting, and its film holds; a pair set in the process file is used as set; the
+    reference's pair needs nothing."""
     process = Process()
     duct = load_duct(member("steep"), standoff_m=process.standoff_m)
     tp = plan_tasks(duct, process)
-    assert (tp.c, tp.d) == interlacing.choose()
     rob = tp.figures["interlacing_robustness"]
-    assert rob["pitch_ratio"][0] < 0.96 and rob["pitch_ratio"][1] > 1.05 and rob["ripple_pct"] > 2.5
-    sug = rob["suggested"]
-    assert sug["ripple_pct"] <= 2.5 and sug["overlap_d"] > 0.4
-    set_ = dataclasses.replace(process, overlap_d=sug["overlap_d"], interlacing_c=sug["interlacing_c"])
-    tp2 = plan_tasks(duct, set_)
-    assert tp2.d == sug["overlap_d"] and "interlacing_robustness" not in tp2.figures
-    whole = {r["region"]: r for r in coating.table(coating.simulate_tasks(duct, tp2))}["whole"]
+    lo, hi = rob["pitch_ratio"]
+    c0, d0 = interlacing.choose()
+    assert lo < 0.96 and hi > 1.05 and rob["ripple_pct"] == pytest.approx(
+        100 * interlacing.worst_relative_std(c0, d0, lo, hi), abs=0.01) and rob["ripple_pct"] > 100 * RIPPLE_BUDGET
+    taken = rob["taken"]
+    assert (tp.c, tp.d) == pytest.approx((taken["interlacing_c"], taken["overlap_d"]), abs=1e-4) and tp.d > 0.4
+    assert taken["ripple_pct"] <= 100 * RIPPLE_BUDGET
+    assert interlacing.worst_relative_std(tp.c, tp.d, lo, hi) <= RIPPLE_BUDGET * 1.02
+    whole = {r["region"]: r for r in coating.table(coating.simulate_tasks(duct, tp))}["whole"]
     assert max(whole["dev_pos_pct"], whole["dev_neg_pct"]) < 6.0
+    # a pair set in the process file is used as set, ripple or not (and has fewer rings)
+    tp2 = plan_tasks(duct, dataclasses.replace(process, overlap_d=d0, interlacing_c=c0))
+    assert (tp2.c, tp2.d) == (c0, d0) and "interlacing_robustness" not in tp2.figures
+    assert len(tp2.rings) < len(tp.rings)
     ref = plan_tasks(load_duct(ROOT / "config" / "duct-s.yaml", standoff_m=process.standoff_m), process)
-    assert "suggested" not in ref.figures["interlacing_robustness"]
+    assert (ref.c, ref.d) == (c0, d0) and "taken" not in ref.figures["interlacing_robustness"]
+    assert ref.figures["rings"] == 38
