@@ -9,9 +9,10 @@ time in separate processes (default 2: this machine's cores; each plan then chec
 own process; ``--jobs 1`` plans one duct at a time with the clearance in a second process, as ``ductpaint
 plan`` does: the planning time a user sees). Per duct: planned or refused (the reason), planning time,
 least clearance, the film from the joint plan's own FK (+/−, whole wall), the worst
-velocity/acceleration/jerk ratio to the cell's limits, the slowed rings and the extra time they cost. The
-summary: the planned fraction, how many meet the targets (clearance ≥ 25 mm, film within ±6 %), median and
-worst planning time. With ``--json`` each duct's row also goes to stderr (one JSON line) as it is done.
+velocity/acceleration/jerk ratio to the cell's limits, the slowed rings and the extra time they cost, and
+where the planner needed more than one attempt, each with its time and why it was refused. The summary:
+the planned fraction, how many meet the targets (clearance ≥ 25 mm, film within ±6 %), median and worst
+planning time. With ``--json`` each duct's row also goes to stderr (one JSON line) as it is done.
 """
 
 from __future__ import annotations
@@ -88,6 +89,8 @@ def plan_one(path: str, place: str, workers: int) -> dict:
         worst=worst_ratio(p, cell), slowed_rings=len(f["slowed_rings"]),
         slowest=max(f["slowed_rings"].values(), default=1.0), extra_s=f["slowed_extra_s"],
         duration_s=f["duration_s"], attempts=len(f["attempts"]), placement=f["placement"],
+        tried=[f"{a['what']} ({a['time_s']} s): " + ("planned" if a.get("planned") else a["refused"][:80])
+               for a in f["attempts"]],
     )
     row["meets_targets"] = bool(row["min_clearance_mm"] >= 1000 * CLEARANCE_TARGET and row["film_pos_pct"] is not None
                                 and max(row["film_pos_pct"], row["film_neg_pct"]) <= 100 * FILM_TARGET)
@@ -169,7 +172,8 @@ def _line(r: dict) -> str:
             f"clearance {r['min_clearance_mm']:6.1f} mm  film "
             f"+{r['film_pos_pct']}/-{r['film_neg_pct']} %  worst {w['ratio']:.3f} ({w['joint']} {w['limit']})  "
             f"slowed {r['slowed_rings']} (up to {r['slowest']:.2f}x, +{r['extra_s']:.1f} s)  "
-            f"attempts {r['attempts']}{'' if r['meets_targets'] else '  MISSES TARGET'}")
+            f"attempts {r['attempts']}{'' if r['meets_targets'] else '  MISSES TARGET'}"
+            + "".join(f"\n{'':>18}{t}" for t in r["tried"] if r["attempts"] > 1))
 
 
 if __name__ == "__main__":

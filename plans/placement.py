@@ -172,11 +172,13 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
     attempts, first_error = [], None
     while tries and len(attempts) < max_attempts:
         placement, st, what = tries.pop(0)
+        t_try = time.perf_counter()
         try:
             out = plan_joints(tp, duct, cell, process=process, progress=progress,
                               settings=placement.apply(st), name=name)
         except PlanError as exc:
-            attempts.append({"what": what, "placement": dataclasses.asdict(placement), "refused": str(exc)})
+            attempts.append({"what": what, "placement": dataclasses.asdict(placement), "refused": str(exc),
+                             "time_s": round(time.perf_counter() - t_try, 1)})
             if first_error is None:
                 first_error = exc
                 if getattr(exc, "beyond_reach", False):  # out of reach: another posture won't help
@@ -186,7 +188,8 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
                 else:
                     tries = posture + moved
             continue
-        attempts.append({"what": what, "placement": dataclasses.asdict(placement), "planned": True})
+        attempts.append({"what": what, "placement": dataclasses.asdict(placement), "planned": True,
+                         "time_s": round(time.perf_counter() - t_try, 1)})
         out.figures["attempts"] = attempts
         out.figures["place"] = place
         if scored:
