@@ -167,13 +167,12 @@ def worst_relative_std(c: float, d: float, r_lo: float, r_hi: float, n: int = 7)
     return math.sqrt(worst)
 
 
-def robust_pairs(r_lo: float, r_hi: float, d_min: float, budget: float, n: int = 7) -> list[tuple[float, float, float]]:
-    """(c, d, worst ripple) for every d ≥ ``d_min`` on a 0.005 grid whose best c (lower branch) keeps
-    :func:`worst_relative_std` over the wall-pitch ratios [r_lo, r_hi] within ``budget``, least d first (more
-    overlap means more rings); where none holds it, the one pair with the least worst ripple."""
+def choose_robust(r_lo: float, r_hi: float, d_min: float, budget: float, n: int = 7) -> tuple[float, float, float]:
+    """(c, d, worst ripple): the least d ≥ ``d_min`` whose best c keeps :func:`worst_relative_std` over the
+    wall-pitch ratios [r_lo, r_hi] within ``budget`` (else the pair with the least worst ripple), c on the
+    lower branch. More overlap means more rings: the least d that holds the film is taken."""
     cf = np.linspace(0.0, 0.5, 101)  # c/(1 − d): whole samples of 1200, so the FFT path of variance_map
-    best = (0.0, d_min, math.inf)
-    held = []
+    best = (math.inf, 0.0, d_min)
     for d in np.arange(d_min, 0.5 + 1e-9, 0.005):
         rs = np.linspace(r_lo, r_hi, n)
         drs = 1.0 - rs * (1.0 - d)
@@ -181,12 +180,12 @@ def robust_pairs(r_lo: float, r_hi: float, d_min: float, budget: float, n: int =
             continue
         rel = np.array([variance_map(cf, [dr], samples=1200)[0] / mean(dr) ** 2 for dr in drs]).max(axis=0)
         j = int(np.argmin(rel))
-        pair = (float(cf[j] * (1.0 - d)), float(d), math.sqrt(float(rel[j])))
-        if pair[2] <= budget:
-            held.append(pair)
-        elif pair[2] < best[2]:
-            best = pair
-    return held or [best]
+        w = math.sqrt(float(rel[j]))
+        if w < best[0]:
+            best = (w, float(cf[j] * (1.0 - d)), float(d))
+        if w <= budget:
+            break
+    return best[1], best[2], best[0]
 
 
 def figure(path, grid=None, regions: list[Region] | None = None, chosen: tuple[float, float] | None = None):

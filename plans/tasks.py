@@ -257,7 +257,7 @@ def plan_tasks(duct: Duct, process: Process,
         worst = interlacing.worst_relative_std(c, d, lo, hi)
         robust = {"pitch_ratio": [round(lo, 4), round(hi, 4)], "ripple_pct": round(100 * worst, 2)}
         if worst > RIPPLE_BUDGET:
-            c2, d2, w2 = interlacing.robust_pairs(lo, hi, d, RIPPLE_BUDGET)[0]
+            c2, d2, w2 = interlacing.choose_robust(lo, hi, d, RIPPLE_BUDGET)
             if w2 < worst:
                 robust["taken"] = {"overlap_d": round(d2, 4), "interlacing_c": round(c2, 4),
                                    "ripple_pct": round(100 * w2, 2)}

@@ -117,20 +117,18 @@ def test_the_ripple_over_a_pitch_range_is_the_papers_variance_at_the_nominal_pit
     assert interlacing.worst_relative_std(c, d, 0.97, 1.03) > 1.5 * interlacing.worst_relative_std(c, d, 1.0, 1.0)
 
 
-def test_the_robust_pairs_hold_the_ripple_least_overlap_first():
+def test_a_robust_pair_takes_the_least_overlap_that_holds_the_ripple():
     lo, hi = 0.94, 1.07  # a steep S's wall-pitch range with planes parallel to the inlet
     c0, d0 = interlacing.choose()
     budget = 0.025
     assert interlacing.worst_relative_std(c0, d0, lo, hi) > budget
-    pairs = interlacing.robust_pairs(lo, hi, d0, budget)
-    assert [p[1] for p in pairs] == sorted(p[1] for p in pairs)  # the least overlap (fewest rings) first
-    assert all(w <= budget and dd > d0 and 0.0 <= cc <= (1.0 - dd) / 2 + 1e-12 for cc, dd, w in pairs)
-    c, d, worst = pairs[0]
+    c, d, worst = interlacing.choose_robust(lo, hi, d0, budget)
+    assert worst <= budget and d > d0 and 0.0 <= c <= (1.0 - d) / 2 + 1e-12
     assert interlacing.worst_relative_std(c, d, lo, hi) == pytest.approx(worst, rel=0.05)
     # no overlap below d meets the budget (the least one is taken: more overlap, more rings)
     for dd in np.arange(d0, d - 0.004, 0.01):
         cf = np.linspace(0.0, 0.5, 51)
         assert min(interlacing.worst_relative_std(x * (1 - dd), dd, lo, hi) for x in cf) > budget * 0.98
     # a range the paper's pair holds: it is kept
-    _, d1, _ = interlacing.robust_pairs(1.0, 1.0, d0, 0.1)[0]
+    _, d1, _ = interlacing.choose_robust(1.0, 1.0, d0, 0.1)
     assert d1 == pytest.approx(d0)
