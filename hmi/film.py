@@ -42,6 +42,7 @@ class _Sample:
     on: bool
     flux: float
     pass_: str | None
+    plan_t: float | None = None  # the state's plan time (the path parameter), when it has one
 
 
 @dataclass
@@ -67,6 +68,7 @@ class FilmView:
     _due: float | None = None
     _before: _Sample | None = None  # the latest sample  # service time at which a ring that was left is deposited
     _painted_s: dict[str | None, list[float]] = field(default_factory=dict)  # per pass: spray-centre stations, gun on
+    _traj: Any = None  # the plan's joint spline, made once
 
     @classmethod
     def open(cls, folder: str | Path, valve_delays_s: tuple[float, float] = (0.0, 0.0)) -> FilmView:
@@ -85,6 +87,11 @@ class FilmView:
         return v
 
     # --- the plan ------------------------------------------------------------------------------------------------
+    def _trajectory(self):
+        if self._traj is None:
+            self._traj = self.plan.trajectory()
+        return self._traj
+
     def _spray_centres(self, q: np.ndarray) -> np.ndarray:
         out = np.empty((len(q), 3))
         for k, qk in enumerate(q):
@@ -94,7 +101,7 @@ class FilmView:
 
     def _layout(self) -> dict[str, Any]:
         rings = []
-        traj = self.plan.trajectory()
+        traj = self._trajectory()
         for seg in self.plan.rings:
             r: dict[str, Any] = {"ring": seg.ring, "pass": seg.pass_, "t0": round(seg.t_start, 3),
                                  "t1": round(seg.t_end, 3)}
@@ -164,7 +171,9 @@ class FilmView:
         on = bool(gun.get("on")) or bool(valve and valve[0])
         flux = gun.get("flux_l_min") if gun.get("on") else 0.0
         flux = float(flux) if isinstance(flux, int | float) and not isinstance(flux, bool) else 0.0
-        sample = _Sample(t, np.asarray(q, float), on, flux, state.get("pass"))
+        pt = state.get("plan_time_s")
+        pt = float(pt) if isinstance(pt, int | float) and not isinstance(pt, bool) and math.isfinite(pt) else None
+        sample = _Sample(t, np.asarray(q, float), on, flux, state.get("pass"), pt)
         if on and not self._pending and self._before is not None:
             self._pending.append(self._before)  # the valve may have opened since the sample before
         if on or (self._pending and self._pending[-1].on):  # the first sample after closes the stroke
@@ -178,9 +187,12 @@ class FilmView:
     def _with_valve(self, samples: list[_Sample]) -> list[_Sample]:
         """The samples as the valve sprayed: every interval the valve record has the gun open within the samples'
         span, sampled at the states' own spacing from the moment the valve opened to the moment it closed
-        (joints and flux linear between the states), the closing sample off. Evenly spaced, so that the spray centre's
-        speed (the film's 1/V) is as good at a stroke's ends as within it. Samples the screen has no gun event
-        for (it joined mid-ring) keep the states' own gun flags."""
+        (flux linear between the states), the closing sample off. Evenly spaced, so that the spray centre's
+        speed (the film's 1/V) is as good at a stroke's ends as within it. Between two states the joints follow the
+        plan's spline at the plan time (linear between the states' plan times) plus the following error (linear
+        between the states'): the state stream is latest-value and a busy screen or network loses states, and a
+        straight line in joint space across a lost stretch of ring is a chord that paints the wrong place. Samples
+        the screen has no gun event for (it joined mid-ring) keep the states' own gun flags."""
         t = np.array([x.t for x in samples])
         inside = [v for v in self._valve if t[0] < v[0] < t[-1]]
         start = self._valve_at(t[0])
@@ -191,6 +203,11 @@ class FilmView:
         changes = [(t[0], *start), *inside]
         dt = float(np.median(np.diff(t)))
         q = np.array([x.q for x in samples])
+        pt = np.array([np.nan if x.plan_t is None else x.plan_t for x in samples])
+        along = bool(np.isfinite(pt).all())
+        if along:
+            traj = self._trajectory()
+            err = q - traj.sample_many(np.clip(pt, traj.t[0], traj.t[-1]))[0]  # the following error at the states
         # the flux as the states report it: it follows the nozzle's actual speed (a speed override), which the
         # gun event's flux, taken when the valve opened, does not
         fl = np.array([x.flux for x in samples])
@@ -201,7 +218,13 @@ class FilmView:
             if not on or tb - ta <= 1e-6:
                 continue
             ts = np.append(np.arange(ta, tb - dt / 4, dt), tb)
-            qs = np.column_stack([np.interp(ts, t, q[:, j]) for j in range(q.shape[1])])
+            if along:
+                traj = self._trajectory()
+                ps = np.clip(np.interp(ts, t, pt), traj.t[0], traj.t[-1])
+                qs = traj.sample_many(ps)[0] + np.column_stack([np.interp(ts, t, err[:, j])
+                                                                for j in range(q.shape[1])])
+            else:
+                qs = np.column_stack([np.interp(ts, t, q[:, j]) for j in range(q.shape[1])])
             fs = np.interp(ts, t_fl, fl) if t_fl.size else np.full(ts.size, flux)
             near = np.clip(np.searchsorted(t, ts), 0, len(samples) - 1)
             out += [_Sample(float(tk), qk, k < len(ts) - 1, float(fk), samples[n].pass_)

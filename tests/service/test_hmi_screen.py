@@ -60,25 +60,37 @@ def test_the_speed_is_taken_only_from_10_to_120_percent(pct):
             command_args("speed", body)
 
 
-def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True, speed: float = 1.0):
+def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True, speed: float = 1.0, lost=None,
+          plan_times: bool = True):
     """Feed ``v`` what a job of its plan would publish at ``speed`` (the override): a state every ``dt`` of
     service time (the plan's joints, the gun as the plan switches it, its flux following the speed) and the gun
-    events (their flux the plan's, as the valve opened); yields the film after every update."""
+    events (their flux the plan's, as the valve opened); yields the film after every update. ``lost``: a random
+    generator that loses runs of states as a busy screen does (the gun events, sent reliably, all arrive);
+    ``plan_times``: the states carry their plan time, as the service's do."""
     plan = v.plan
     traj = plan.trajectory()
     events = sorted(plan.gun_events, key=lambda e: e.t)
     k = 0
+    gap = 0
     for t_service in np.arange(0.0, plan.duration_s / speed, dt):
         t = t_service * speed  # plan time
         while k < len(events) and events[k].t <= t:
             if gun_events:
                 v.gun_event(events[k].t / speed, events[k].on, events[k].flux_l_min)
             k += 1
+        if lost is not None and gap == 0 and lost.random() < 0.1:
+            gap = int(lost.integers(1, 13))  # up to 12 states (0.48 s) in a row
+        if gap:
+            gap -= 1
+            yield None
+            continue
         seg = next(s for s in plan.segments if s.t_start <= t < s.t_end)
         gun = {"on": bool(k and events[k - 1].on), "flux_l_min": events[k - 1].flux_l_min * speed if k else 0.0}
         state = {"t": round(float(t_service), 6), "state": "running", "plan": plan.name, "segment": seg.kind,
                  "ring": seg.ring, "pass": seg.pass_, "q_act": traj.sample_many(np.array([t]))[0][0].tolist(),
                  "gun": gun, "rings_done": sum(1 for r in plan.rings if r.t_end <= t)}
+        if plan_times:
+            state["plan_time_s"] = round(float(t), 6)
         if v.add_state(state) and v.update():
             yield v.film()
         yield None
@@ -140,6 +152,13 @@ def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
     coarse = [f for f in _feed(FilmView.open(tiny_plan), gun_events=False) if f is not None][-1]
     spread = last["spots"]["thickest"]["film"] - last["spots"]["thinnest"]["film"]
     assert spread < coarse["spots"]["thickest"]["film"] - coarse["spots"]["thinnest"]["film"]
+    # states lost in runs of up to 0.48 s (about 40 % of them; seeded draws): between the states it got, the screen
+    # follows the plan's path at the states' plan times, so the film is the one of every state (a straight line in
+    # joint space across the gaps missed it by up to 0.013 in these draws)
+    for seed in range(3):
+        gappy = [f for f in _feed(FilmView.open(tiny_plan), lost=np.random.default_rng(seed)) if f is not None][-1]
+        for spot in ("thinnest", "thickest"):
+            assert abs(gappy["spots"][spot]["film"] - last["spots"][spot]["film"]) < 0.002, (seed, gappy["spots"])
 
 
 def _hmi(*args: str) -> subprocess.CompletedProcess:
