@@ -4,6 +4,11 @@ Subscribes to ``…/state`` and ``…/event`` and watches the ``…/alive`` toke
 restarting: when the token goes away or no state arrives for a while, the view says so and the session is
 opened again (every second, bounded by ``--duration``). ``--once`` prints one view (or one JSON object with
 ``--json``) as soon as a state arrives and exits: 0, or 3 if no service answered within ``--timeout``.
+
+Ctrl-C (SIGINT) and SIGTERM end it within a loop step plus :data:`CLOSE_S` (exit 130 and 143): the signal sets a
+flag the loop waits on, rather than a KeyboardInterrupt raised wherever the interpreter happens to be, and a
+Zenoh session is closed in a thread of its own that is waited for at most :data:`CLOSE_S` (on a loaded machine a
+monitor once did not end within 20 s of its SIGINT).
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import argparse
 import collections
 import contextlib
 import json
+import signal
 import sys
 import threading
 import time
@@ -28,6 +34,7 @@ from ductpaint.service.operator import (
 
 STALE_S = 2.0  # no state for this long: the service is gone (it publishes at 25 Hz)
 REOPEN_S = 1.0
+CLOSE_S = 2.0  # a session's close is waited for this long; the process may end with it still closing
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -73,13 +80,22 @@ class Watch:
         return True
 
     def close(self) -> None:
-        if self.session is not None:
-            for sub in self._subs:
+        """Let go of the session: undeclared and closed in a daemon thread, waited for at most CLOSE_S."""
+        session, subs = self.session, self._subs
+        self.session, self._subs = None, []
+        if session is None:
+            return
+
+        def close() -> None:
+            for sub in subs:
                 with contextlib.suppress(Exception):  # the session may already be gone
                     sub.undeclare()
-            self._subs = []
-            self.session.close()
-            self.session = None
+            with contextlib.suppress(Exception):
+                session.close()
+
+        t = threading.Thread(target=close, name="monitor-close", daemon=True)
+        t.start()
+        t.join(CLOSE_S)
 
     def _on_state(self, sample: Any) -> None:
         try:
@@ -126,23 +142,39 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"monitor: --timeout {args.timeout:g}: must be a positive number of seconds")
     connect, prefix = connection(args)
     w = Watch(connect, prefix, read_credentials(args.credentials))
+    stop = threading.Event()
+    caught: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        caught.append(signum)
+        stop.set()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if args.once:
-            return _once(w, args)
-        return _live(w, args)
+        rc = _once(w, args, stop) if args.once else _live(w, args, stop)
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         w.close()
+    if caught:
+        print("ductpaint: interrupted", file=sys.stderr)
+        return 128 + caught[0]
+    return rc
 
 
-def _once(w: Watch, args: argparse.Namespace) -> int:
+def _once(w: Watch, args: argparse.Namespace, stop: threading.Event) -> int:
     end = time.monotonic() + args.timeout
-    while time.monotonic() < end:
+    while time.monotonic() < end and not stop.is_set():
         if w.session is None and not w.open():
-            time.sleep(0.2)
+            stop.wait(0.2)
             continue
         if w.state is not None:
             break
-        time.sleep(0.05)
+        stop.wait(0.05)
+    if stop.is_set():
+        return EXIT_OK  # run() says it was interrupted
     if w.state is None:
         msg = w.problem or f"no state from {w.prefix} within {args.timeout:g} s"
         if args.json:
@@ -158,7 +190,7 @@ def _once(w: Watch, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _live(w: Watch, args: argparse.Namespace) -> int:
+def _live(w: Watch, args: argparse.Namespace, stop: threading.Event) -> int:
     end = time.monotonic() + args.duration if args.duration else float("inf")
     next_open = 0.0
 
@@ -175,20 +207,20 @@ def _live(w: Watch, args: argparse.Namespace) -> int:
             next_open = now + REOPEN_S
 
     if args.json:  # a line per state and event, for scripts
-        while time.monotonic() < end:
+        while time.monotonic() < end and not stop.is_set():
             step()
             while w.lines:
                 sys.stdout.write(w.lines.popleft() + "\n")
             sys.stdout.flush()
-            time.sleep(0.1)
+            stop.wait(0.1)
         return EXIT_OK
     from rich.live import Live
 
     with Live(render(w), refresh_per_second=5, screen=False) as live:
-        while time.monotonic() < end:
+        while time.monotonic() < end and not stop.is_set():
             step()
             live.update(render(w))
-            time.sleep(0.2)
+            stop.wait(0.2)
     return EXIT_OK
 
 

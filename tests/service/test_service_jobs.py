@@ -99,6 +99,26 @@ def test_monitor_once_shows_the_state(svc):
     assert p.returncode == 3 and "refused the session" in p.stderr
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_monitor_ends_on_ctrl_c_and_sigterm(svc, sig):
+    """The live monitor, while it streams states, ends on the signal with 128 + its number; it does not wait on
+    the Zenoh session (a monitor once did not end within 20 s of its SIGINT on a loaded machine)."""
+    cell, _proc, _watch, _notify = svc
+    p = subprocess.Popen([PY, "-m", "ductpaint.cli", "monitor", "--cell", str(cell.cell_file), "--json",
+                          "--duration", "300", "--credentials", str(cell.cred["monitor"])],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+    try:
+        assert "state" in json.loads(p.stdout.readline())  # streaming: in its loop, its signal handlers set
+        p.send_signal(sig)
+        _out, err = p.communicate(timeout=60)  # a deadline for a hang, not a figure: it takes a loop step
+        assert p.returncode == 128 + sig, err
+        assert "interrupted" in err and "Traceback" not in err
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
+
+
 def test_pause_and_resume_move_along_the_path(svc):
     cell, _proc, watch, _notify = svc
     _ready(cell, watch)
