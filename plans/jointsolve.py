@@ -419,6 +419,7 @@ class Planner:
                             f"{p[2]:.3f} m) link {link} {what}, below the minimum clearance "
                             f"{self.s.min_clearance_m * 1000:.0f} mm{also}: {fix}")
             exc.beyond_reach = fix.startswith("the boom")  # another posture won't help: another placement may
+            exc.clearance = True  # Step 6 has re-solved the block in its alternative postures already
             raise exc
 
     def _boom_clearance(self, q: np.ndarray) -> tuple[str, float]:
