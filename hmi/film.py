@@ -31,7 +31,8 @@ GRID_M = 0.005  # the screen's wall grid: a fifth of a pattern's 23 cm width is 
 IMAGE_MAX = (96, 160)  # rows (angle) × columns (station) of the film image sent to the page
 RING_POINTS = 90  # points of a ring's trace on the unrolled wall
 FILM_SPAN = 2.0  # the image's bytes 1..255 map film 0 … FILM_SPAN (1 = the design film); 0 = no paint
-SETTLE_S = 0.3  # a ring is deposited this long after the job left it: its gun-off event and valve delay are in
+SETTLE_S = 0.3  # a ring is deposited no sooner than this after the job left it (the valve's off delay) …
+EVENT_WAIT_S = 5.0  # … and once the gun-off event is in, which events that come late are waited for this long
 MIN_STEP_M = 1e-4  # samples whose spray centre moved less than this are dropped (a pause with the gun on)
 
 
@@ -150,8 +151,10 @@ class FilmView:
         return (self._valve[k][1], self._valve[k][2]) if k >= 0 else None
 
     def add_state(self, state: dict[str, Any]) -> bool:
-        """Take one state of the job; True when a ring was left (and the gun events of its end are in: a
-        :data:`SETTLE_S` later) or the job came to rest, and its samples are ready for :meth:`update`."""
+        """Take one state of the job; True when a ring was left (:data:`SETTLE_S` later, and once the gun events
+        of its end are in: states and events come by separate subscriptions, and under load the gun-off event may
+        come after states of the move beyond the ring; waited for at most :data:`EVENT_WAIT_S`) or the job came to
+        rest, and its samples are ready for :meth:`update`."""
         if self.duct is None or state.get("plan") != self.plan.name:
             return False
         q = state.get("q_act") or state.get("q_cmd")
@@ -180,8 +183,11 @@ class FilmView:
             self._pending.append(sample)
         self._before = sample
         if self._due is not None and t >= self._due:
-            self._due = None
-            return bool(self._pending)
+            # the valve record says closed (or the screen has no gun events: the states' flags it is)
+            if valve is None or not valve[0] or t >= self._due - SETTLE_S + EVENT_WAIT_S:
+                self._due = None
+                return bool(self._pending)
+            return False
         return not on and bool(self._pending) and state.get("state") not in ("running", "pausing")
 
     def _with_valve(self, samples: list[_Sample]) -> list[_Sample]:

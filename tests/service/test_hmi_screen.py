@@ -61,12 +61,13 @@ def test_the_speed_is_taken_only_from_10_to_120_percent(pct):
 
 
 def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True, speed: float = 1.0, lost=None,
-          plan_times: bool = True):
+          plan_times: bool = True, events_late_s: float = 0.0):
     """Feed ``v`` what a job of its plan would publish at ``speed`` (the override): a state every ``dt`` of
     service time (the plan's joints, the gun as the plan switches it, its flux following the speed) and the gun
     events (their flux the plan's, as the valve opened); yields the film after every update. ``lost``: a random
     generator that loses runs of states as a busy screen does (the gun events, sent reliably, all arrive);
-    ``plan_times``: the states carry their plan time, as the service's do."""
+    ``plan_times``: the states carry their plan time, as the service's do; ``events_late_s``: the gun events come
+    this much after the states of their time (another subscription, a busy screen)."""
     plan = v.plan
     traj = plan.trajectory()
     events = sorted(plan.gun_events, key=lambda e: e.t)
@@ -74,7 +75,7 @@ def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True, speed: float =
     gap = 0
     for t_service in np.arange(0.0, plan.duration_s / speed, dt):
         t = t_service * speed  # plan time
-        while k < len(events) and events[k].t <= t:
+        while k < len(events) and events[k].t <= t - events_late_s * speed:
             if gun_events:
                 v.gun_event(events[k].t / speed, events[k].on, events[k].flux_l_min)
             k += 1
@@ -85,7 +86,9 @@ def _feed(v: FilmView, dt: float = 0.04, gun_events: bool = True, speed: float =
             yield None
             continue
         seg = next(s for s in plan.segments if s.t_start <= t < s.t_end)
-        gun = {"on": bool(k and events[k - 1].on), "flux_l_min": events[k - 1].flux_l_min * speed if k else 0.0}
+        now = sum(1 for e in events if e.t <= t)  # the gun as the state reports it, in time
+        gun = {"on": bool(now and events[now - 1].on),
+               "flux_l_min": events[now - 1].flux_l_min * speed if now else 0.0}
         state = {"t": round(float(t_service), 6), "state": "running", "plan": plan.name, "segment": seg.kind,
                  "ring": seg.ring, "pass": seg.pass_, "q_act": traj.sample_many(np.array([t]))[0][0].tolist(),
                  "gun": gun, "rings_done": sum(1 for r in plan.rings if r.t_end <= t)}
@@ -159,6 +162,11 @@ def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
         gappy = [f for f in _feed(FilmView.open(tiny_plan), lost=np.random.default_rng(seed)) if f is not None][-1]
         for spot in ("thinnest", "thickest"):
             assert abs(gappy["spots"][spot]["film"] - last["spots"][spot]["film"]) < 0.002, (seed, gappy["spots"])
+    # the gun events 1 s behind the states: a ring is deposited once its gun-off event is in, not 0.3 s after the
+    # job left it with the valve still open in the screen's record (a thick seam of 1.755 seen under load)
+    late = [f for f in _feed(FilmView.open(tiny_plan), events_late_s=1.0) if f is not None][-1]
+    for spot in ("thinnest", "thickest"):
+        assert abs(late["spots"][spot]["film"] - last["spots"][spot]["film"]) < 0.002, late["spots"]
 
 
 def _hmi(*args: str) -> subprocess.CompletedProcess:
