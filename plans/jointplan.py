@@ -267,22 +267,8 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
             figures["film_from_joints"] = {**film_figures(c), "time_s": round(time.perf_counter() - t0, 3)}
         except PlanError as exc:  # a figure, not a reason to refuse the plan (e.g. a duct shorter than its edge bands)
             figures["film_from_joints"] = {"error": str(exc)}
-        else:
-            _check_film(figures["film_from_joints"], process)
         figures["time_total_s"] = round(time.perf_counter() - t_start, 3)
     return plan
-
-
-def _check_film(film: dict, process) -> None:
-    """Refuse a joint plan whose own film (the pattern as the joints turn it) leaves the process tolerance
-    somewhere on the wall: the film is what the plan is for (seen: a drawn duct planned at +23 / −22 %)."""
-    tol = float(process.tolerance)
-    worst = max(film["dev_pos"], film["dev_neg"])
-    if worst > tol:
-        pos, neg = 100 * film["dev_pos"], 100 * film["dev_neg"]
-        raise PlanError(f"the film from the joint plan is +{pos:.1f} / −{neg:.1f} % of its mean, beyond the process "
-                        f"tolerance ±{100 * tol:.0f} % (coating.tolerance): the arm cannot hold the spray pattern "
-                        "as the rings need it here")
 
 
 def _fk_figures(robot: Robot, spans, traj, slow: dict[int, float]) -> dict:

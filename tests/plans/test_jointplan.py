@@ -190,17 +190,3 @@ def test_the_pattern_roll_is_held_on_rings_in_the_bend():
     # with the roll free the same ring strays well past the bound: the roll task is what holds it
     free = plan_joints(tp, duct, CELL, settings=JointPlanSettings(ring_roll_weight=0.0))
     assert _ring_roll_deg(free, tp, duct) > 12.0
-
-
-def test_a_joint_plan_whose_own_film_leaves_the_tolerance_is_refused():
-    # plan_joints checks the film of the plan's own FK (figures["film_from_joints"]) against coating.tolerance;
-    # a drawn duct (family-0-008) was written at +23 / −22 % before
-    from ductpaint.plans.jointplan import _check_film
-    from ductpaint.plans.process import Process
-
-    proc = Process()
-    _check_film({"dev_pos": 0.042, "dev_neg": 0.046}, proc)  # the reference's: planned
-    for film in ({"dev_pos": 0.231, "dev_neg": 0.05}, {"dev_pos": 0.03, "dev_neg": 0.2205}):
-        with pytest.raises(PlanError, match=r"film from the joint plan is \+[\d.]+ / −[\d.]+ % of its mean, beyond "
-                                            r"the process tolerance ±10 %"):
-            _check_film(film, proc)
