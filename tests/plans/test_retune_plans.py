@@ -4,11 +4,13 @@ on the cause makes the plan, within the bounds."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
 
 from ductpaint.cell import load_cell
+from ductpaint.plans import interlacing
 from ductpaint.plans.duct import load_duct
 from ductpaint.plans.jointplan import plan_joints
 from ductpaint.plans.process import load_process
@@ -18,9 +20,14 @@ ROOT = Path(__file__).resolve().parents[2]
 DUCTS = ROOT / "tests" / "data" / "ducts"
 
 
-def _plan(name: str):
+def _plan(name: str, paper_pair: bool = False):
+    """``paper_pair``: the interlacing pair near d = 0.3 set as in a process file, so that the rings lie where they
+    did when the duct was refused (the planner now takes a more robust pair for it by itself, which moves them)."""
     cell = load_cell(ROOT / "config" / "cell.yaml")
     process = load_process(None)
+    if paper_pair:
+        c, d = interlacing.choose()
+        process = dataclasses.replace(process, overlap_d=d, interlacing_c=c)
     duct = load_duct(DUCTS / f"{name}.yaml", standoff_m=process.standoff_m)
     return plan_joints(plan_tasks(duct, process), duct, cell, process=process)
 
@@ -36,7 +43,7 @@ def _within_bounds(f: dict) -> None:
 @pytest.mark.slow
 def test_a_ring_block_short_of_clearance_is_solved_again_with_the_wall_barrier_on_its_link():
     # refused before: ring 18, link4 19.4 mm from the wall after the λ / roll / centring re-tunes (13.3 mm)
-    plan = _plan("family-0-005")
+    plan = _plan("family-0-005", paper_pair=True)
     f = plan.figures
     _within_bounds(f)
     assert any("wall barrier on link4" in r for r in f["retunes"])
