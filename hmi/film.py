@@ -225,7 +225,6 @@ class FilmView:
                 continue
             ts = np.append(np.arange(ta, tb - dt / 4, dt), tb)
             if along:
-                traj = self._trajectory()
                 ps = np.clip(np.interp(ts, t, pt), traj.t[0], traj.t[-1])
                 qs = traj.sample_many(ps)[0] + np.column_stack([np.interp(ts, t, err[:, j])
                                                                 for j in range(q.shape[1])])

@@ -164,8 +164,9 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
     order = [s["placement"] for s in scored if s["reached"]] if scored else [nominal(cell)]
     if not order:
         order = [nominal(cell)]
-    if len(order) == 1 and toward_outlet(cell, duct) != order[0]:  # nominal: the most reach, the least bend next
-        order.append(toward_outlet(cell, duct))
+    alt = toward_outlet(cell, duct)
+    if len(order) == 1 and alt != order[0]:  # nominal: the most reach, the least bend next
+        order.append(alt)
     posture = [(order[0], _posture_variant(settings), "alternative posture")]
     moved = [(p, settings, "next placement") for p in order[1:2]]
     tries = [(order[0], settings, "as planned")]
