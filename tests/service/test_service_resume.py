@@ -10,6 +10,7 @@ import json
 import signal
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import can
@@ -40,7 +41,10 @@ def test_sigkill_mid_ring_then_resume_from_the_interrupted_ring(tmp_path, start_
                                     "--duration", "120", "--credentials", str(cell.cred["monitor"])],
                                    stdout=f, stderr=subprocess.STDOUT, env=env(), preexec_fn=_die_with_parent)
     try:
-        _run_kill_resume(cell, svc, watch, start_service, tmp_path)
+        # the restored job shows as interrupted until the resume's rewind ends: the monitor must have shown it
+        # (after its own reconnect, however slow the machine) before the job is resumed
+        _run_kill_resume(cell, svc, watch, start_service, tmp_path,
+                         before_resume=lambda: _wait_for_line(mon_out, _shows_interrupted, monitor, 60.0))
         # the monitor saw both lives of the service: job time starts again after the restart
         monitor.send_signal(signal.SIGINT)
         monitor.wait(timeout=20)
@@ -54,7 +58,24 @@ def test_sigkill_mid_ring_then_resume_from_the_interrupted_ring(tmp_path, start_
     assert any(x["state"].get("interrupted") for x in lines if "state" in x)  # and the restored job
 
 
-def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
+def _shows_interrupted(line: str) -> bool:
+    return line.startswith("{") and bool(json.loads(line).get("state", {}).get("interrupted"))
+
+
+def _wait_for_line(path: Path, pred, proc: subprocess.Popen, timeout: float) -> None:
+    """Until a complete line of the file ``proc`` writes meets ``pred`` (a condition that holds until the test
+    acts, so reading it again is no sampling race); fails if ``proc`` ends or ``timeout`` passes."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        lines = path.read_text().split("\n")[:-1]  # the last, unterminated piece may be half written
+        if any(pred(x) for x in lines):
+            return
+        assert proc.poll() is None, f"the monitor ended ({proc.returncode}): {path.read_text()[-2000:]}"
+        time.sleep(0.1)
+    raise AssertionError(f"no matching line from the monitor within {timeout:g} s")
+
+
+def _run_kill_resume(cell, svc, watch, start_service, tmp_path, before_resume=None):
     _ok(cell.cmd("load", str(cell.plan)))
     _ok(cell.cmd("enable"))
     watch.wait_state("ready")
@@ -84,6 +105,8 @@ def _run_kill_resume(cell, svc, watch, start_service, tmp_path):
     assert rc == 1 and not reply["ok"]
     _ok(cell.cmd("enable"))
     watch2.wait_entered("stopped", timeout=30)  # on the path, where the crash left the arm
+    if before_resume is not None:
+        before_resume()
     mark = watch2.mark()
     _ok(cell.cmd("resume"))
     watch2.wait_entered("done", mark, timeout=60)
