@@ -365,12 +365,14 @@ def film_spots(coating: Coating, length_m: float, edge_band_m: float) -> dict[st
     f = coating.film
     mask = region_masks(g, length_m, edge_band_m)["whole"]
     mean = coating.stats["whole"]["mean"]
+    where = "theta_deg" if g.periodic else "x_m"
+    if not (mask.any() and np.isfinite(mean) and mean > 0):  # nothing painted there yet (a short run): no spots
+        return {name: {"s_m": None, where: None, "film_vs_mean": None} for name in ("thinnest", "thickest")}
     out = {}
     for name, pick, fill in (("thinnest", np.argmin, np.inf), ("thickest", np.argmax, -np.inf)):
         i, j = divmod(int(pick(np.where(mask, f, fill))), f.shape[1])
         out[name] = {"s_m": round(float(g.s[i]), 3),
-                     "theta_deg" if g.periodic else "x_m": round(math.degrees(float(g.theta[j])), 1)
-                     if g.periodic else round(float(g.theta[j]), 4),
+                     where: round(math.degrees(float(g.theta[j])), 1) if g.periodic else round(float(g.theta[j]), 4),
                      "film_vs_mean": round(float(f[i, j] / mean), 4)}
     return out
 

@@ -137,6 +137,23 @@ def test_on_a_duct_the_film_is_the_1d_models_where_that_one_holds(ring):
     assert spots["thinnest"]["film_vs_mean"] == pytest.approx(1 - c3.stats["whole"]["dev_neg"], abs=1e-3)
 
 
+def test_a_wall_with_no_paint_yet_has_no_thinnest_or_thickest_spot(ring):
+    # a short run's report: the whole-duct region got no paint; no 0/0 (a numpy warning), the spots are null
+    import warnings
+
+    duct, proc, tp = ring
+    wall = spray3d.Wall.for_duct(duct, proc)
+    poses = spray3d.poses_from_tasks(tp)
+    first = poses.origin[:, 0] < 0.05  # the first ring only, at the inlet's edge band
+    p = spray3d.Poses(poses.t[first], poses.origin[first], poses.rotation[first], poses.flux_l_min[first] * 0,
+                      poses.dt[first])
+    c = spray3d.simulate(wall, p, proc, tp.design_thickness_m())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        spots = spray3d.film_spots(c, duct.length_m, proc.edge_band_m)
+    assert spots == {k: {"s_m": None, "theta_deg": None, "film_vs_mean": None} for k in ("thinnest", "thickest")}
+
+
 def test_poses_of_a_joint_plan_follow_its_gun_events():
     from ductpaint.plans.robot import load_robot
 
