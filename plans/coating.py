@@ -317,6 +317,40 @@ def region_masks(grid: WallGrid, length_m: float, edge_band_m: float) -> dict[st
     }
 
 
+def judged_band_m(process: Process) -> float:
+    """The band at each end of the duct where a plan's film is not judged: the process's edge band, and at
+    least half the pattern width W (the end rings' film tapers over W/2 beyond their centres, so a narrower
+    edge band would judge the taper, not the plan)."""
+    return max(process.edge_band_m, 0.5 * process.width_m)
+
+
+def out_of_tolerance(c: Coating, length_m: float, process: Process) -> dict[str, float] | None:
+    """The worst wall point between the judged bands (:func:`judged_band_m`) whose film leaves the process's
+    tolerance of the design film (what "in tolerance" counts), with the share of that wall outside it; None
+    when all of it is within, or when the duct is too short to have such a region."""
+    band = judged_band_m(process)
+    mask = region_masks(c.grid, length_m, band)["whole"]
+    if not mask.any():
+        return None
+    f = c.film
+    off = np.where(mask, np.abs(f - 1.0), -1.0)
+    i, j = divmod(int(np.argmax(off)), f.shape[1])
+    if off[i, j] <= process.tolerance:
+        return None
+    a = c.grid.area
+    share = float(np.sum(a[mask & (np.abs(f - 1.0) > process.tolerance)]) / np.sum(a[mask]))
+    where = math.degrees(float(c.grid.theta[j])) if c.grid.periodic else float(c.grid.theta[j])
+    return {"s_m": float(c.grid.s[i]), "theta": where, "film": float(f[i, j]), "share_out": share,
+            "band_m": band, "row": i, "col": j}
+
+
+def tolerance_text(bad: dict[str, float], process: Process, periodic: bool = True) -> str:
+    where = f"θ {bad['theta']:.0f}°" if periodic else f"x {bad['theta']:.3f} m"
+    return (f"{bad['film']:.3f} of the design film at s {bad['s_m']:.3f} m, {where} "
+            f"({100 * bad['share_out']:.1f} % of the wall between the {bad['band_m']:.3f} m end bands is outside "
+            f"the process tolerance ±{100 * process.tolerance:g} %)")
+
+
 def statistics(film: np.ndarray, area: np.ndarray, mask: np.ndarray, tolerance: float) -> dict[str, float | None]:
     """Area-weighted min, max, mean, deviations from the mean (shares) and share within ±tolerance of 1.
 

@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from ductpaint.cell import CellConfig
+from ductpaint.plans import coating
 from ductpaint.plans.duct import Duct
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.jointsolve import JointPlanSettings, Planner, Progress
@@ -267,8 +268,25 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
             figures["film_from_joints"] = {**film_figures(c), "time_s": round(time.perf_counter() - t0, 3)}
         except PlanError as exc:  # a figure, not a reason to refuse the plan (e.g. a duct shorter than its edge bands)
             figures["film_from_joints"] = {"error": str(exc)}
+        else:
+            _judge_film(c, duct, process, task_plan)
         figures["time_total_s"] = round(time.perf_counter() - t_start, 3)
     return plan
+
+
+def _judge_film(c, duct: Duct, process, task_plan) -> None:
+    """A joint plan whose own film leaves the process tolerance where the film is judged is not a plan: the
+    refusal gives the spot and the task plan's film there (is it the rings or the arm?)."""
+    bad = coating.out_of_tolerance(c, duct.length_m, process)
+    if bad is None:
+        return
+    asked = coating.simulate_tasks(duct, task_plan, c.grid).film[bad["row"], bad["col"]]
+    cause = ("the arm does not turn the pattern as the task plan asks" if abs(asked - 1.0) <= process.tolerance
+             else "the rings themselves leave it thin or thick there")
+    exc = PlanError(f"film from the joint plan: {coating.tolerance_text(bad, process)}; the task plan's own film "
+                    f"there is {asked:.3f}: {cause}")
+    exc.film = True
+    raise exc
 
 
 def _fk_figures(robot: Robot, spans, traj, slow: dict[int, float]) -> dict:

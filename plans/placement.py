@@ -14,8 +14,10 @@ next-best placement (``auto``) or with the boom base at the near end of the fixt
 moved toward the outlet's centre within the height and lateral ranges (``nominal``: the most reach and the
 least bend, :func:`toward_outlet`). The refusal chooses the order: a joint limit tries the posture first; a
 clearance short after Step 6's re-tunes (which solved that block in alternative postures already) moves the
-duct first; a ring beyond reach only moves it. A refusal that remains names the ring, the joint or link, the
-shortfall, and what was tried. ``figures["placement"]`` and ``figures["attempts"]`` record what was chosen and tried.
+duct first; a ring beyond reach only moves it; a film from joints outside the process tolerance tries the
+posture first. A task plan whose own film leaves the tolerance is refused before any of this (no posture
+paints better than its rings). A refusal that remains names the ring, the joint or link, the shortfall, and
+what was tried. ``figures["placement"]`` and ``figures["attempts"]`` record what was chosen and tried.
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ductpaint.plans import coating
 from ductpaint.plans.clearance import Clearance
+from ductpaint.plans.duct import Duct
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.jointplan import plan_joints
 from ductpaint.plans.jointsolve import JointPlanSettings, Planner, seed
@@ -152,6 +156,23 @@ def _posture_variant(st: JointPlanSettings) -> JointPlanSettings:
     return dataclasses.replace(st, ik=ik, ring_roll_centring=(st.ring_roll_centring or 1.0) * 0.3)
 
 
+def _judge_task_film(tp, duct, process) -> None:
+    """No posture paints better than the rings it follows: a task plan whose own film leaves the process
+    tolerance where the film is judged is refused before any joint planning time is spent."""
+    if not (isinstance(duct, Duct) and hasattr(tp, "design_thickness_m")):
+        return
+    try:
+        c = coating.simulate_tasks(duct, tp)
+    except PlanError:  # no region to judge (a duct shorter than its edge bands): the figures say so
+        return
+    bad = coating.out_of_tolerance(c, duct.length_m, process)
+    if bad is not None:
+        raise PlanError(f"the task plan's own film: {coating.tolerance_text(bad, process)}; no posture paints "
+                        f"better than the rings: the duct's rings ({tp.figures.get('rings')} at d = {tp.d:.3f}, "
+                        f"c = {tp.c:.3f}) do not cover this wall evenly (try a process file's "
+                        f"interlacing.overlap_d, or a narrower pattern)")
+
+
 def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPlanSettings | None = None,
          progress=None, name: str | None = None, max_attempts: int = 3):
     """The joint plan of ``tp`` at the nominal placement or the best one (``place="auto"``), adapting as
@@ -160,6 +181,8 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
         raise PlanError(f"placement must be 'nominal' or 'auto', got {place!r}")
     settings = settings or JointPlanSettings()
     t0 = time.perf_counter()
+    if settings.film:
+        _judge_task_film(tp, duct, process or tp.process)
     scored = auto(tp, duct, cell, process or tp.process, settings) if place == "auto" else None
     order = [s["placement"] for s in scored if s["reached"]] if scored else [nominal(cell)]
     if not order:
@@ -199,8 +222,14 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
                  "limit_margin": round(s["limit_margin"], 3), "reached": s["reached"]} for s in scored]
         out.figures["time_total_s"] = round(time.perf_counter() - t0, 3)
         return out
-    tried = "; ".join(f"{a['what']} ({Placement(**a['placement']).text()})" for a in attempts[1:])
-    raise PlanError(f"{first_error}" + (f" [also tried: {tried}: refused too]" if tried else ""))
+    tried = "; ".join(f"{a['what']} ({Placement(**a['placement']).text()}): refused too, {_short(a['refused'])}"
+                      for a in attempts[1:])
+    raise PlanError(f"{first_error}" + (f" [also tried: {tried}]" if tried else ""))
+
+
+def _short(reason: str) -> str:
+    """What a refusal was about, in a few words: its text up to the first colon (the ring, the move, the film)."""
+    return reason.split(":", 1)[0][:80]
 
 
 __all__ = ["Placement", "auto", "candidates", "nominal", "plan", "score", "toward_outlet"]

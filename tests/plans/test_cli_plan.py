@@ -79,3 +79,15 @@ def test_a_flux_the_gun_cannot_give_is_refused(tmp_path):
                   "--tasks-only", "--process", str(proc))
     assert r.returncode == 2 and "spray.flux_l_min: 4.5 L/min is outside the gun's range" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_rings_whose_own_film_leaves_the_tolerance_are_refused_in_one_line_with_no_joint_plan(tmp_path):
+    # a process file's overlap far too small for even paint: the task plan and its figures are written (to see
+    # why), the joint plan is not
+    proc = tmp_path / "p.yaml"
+    proc.write_text("interlacing:\n  overlap_d: 0.05\n  interlacing_c: 0.3\nrings:\n  samples_per_ring: 60\n")
+    out = tmp_path / "o"
+    r = ductpaint("plan", "--duct", str(DUCT_YAML), "--cell", str(CELL_YAML), "-o", str(out), "--process", str(proc))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "the task plan's own film" in r.stderr, r.stderr
+    assert (out / "coating.png").exists() and not (out / "manifest.yaml").exists()

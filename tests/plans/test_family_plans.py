@@ -20,7 +20,7 @@ from tests.plans.p1_ducts import ROOT, member
 from tests.test_cli_check import ductpaint
 
 CELL_YAML = ROOT / "config" / "cell.yaml"
-FILM_BOUND, CLEARANCE_BOUND = 0.06, 0.025
+CLEARANCE_BOUND = 0.025
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +38,9 @@ def _plan(duct: Path, out: Path, process: Path):
 def _meets_bounds(out: Path, res: dict) -> None:
     f = res["plan"]["figures"]
     assert f["min_clearance_m"] >= CLEARANCE_BOUND
+    # the film from the plan's own joints: all of the wall between the edge bands within the process tolerance
+    # (the test's process keeps the 0.12 m bands, ≥ W/2: the wall the planner judges)
+    assert f["film_from_joints"]["in_tolerance"] == 1.0, f["film_from_joints"]
     assert f["fk_pos_err_max_m"] <= 5e-4 and f["fk_axis_err_max_deg"] <= 0.5
     tw = f["hose_twist_deg"]
     assert -f["hose_limit_deg"] / 2 <= tw[0] <= tw[1] <= f["hose_limit_deg"] / 2

@@ -70,3 +70,61 @@ def test_a_plan_without_gun_on_intervals_is_refused(short_plan):
     *_, plan, robot = short_plan
     with pytest.raises(PlanError, match="no gun-on interval"):
         spray_record_of(replace(plan, gun_events=()), robot)
+
+
+def _turned(predicted, degrees: float):
+    """predicted_film with the pattern turned about the spray axis: an arm that does not hold the roll."""
+    from dataclasses import replace
+
+    def film(plan, duct, process, robot, design_m, grid=None):
+        rec = spray_record_of(plan, robot)
+        c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+        rec = replace(rec, pattern=c * rec.pattern + s * np.cross(rec.axis, rec.pattern))
+        return coating.simulate(duct, rec, process, design_m, grid)
+
+    return film
+
+
+def test_a_joint_plan_whose_own_film_leaves_the_tolerance_is_not_written(short_plan, monkeypatch):
+    # the plan's own film (its FK) judged where the film is due, against the process tolerance: a pattern the
+    # joints turn 30° off the task's leaves stripes beyond ±10 %; the refusal gives the spot and says it is the arm
+    from ductpaint.plans import jointplan, placement
+
+    duct, proc, tp, plan, _ = short_plan
+    assert coating.out_of_tolerance(predicted_film(plan, duct, proc, load_robot(duct), tp.design_thickness_m()),
+                                    duct.length_m, proc) is None  # the plan as made is within
+    monkeypatch.setattr(jointplan, "predicted_film", _turned(predicted_film, 30.0))
+    with pytest.raises(PlanError, match=r"film from the joint plan: \d\.\d{3} of the design film at s 0\.\d{3} m, θ "
+                                        r"\d+°.*the task plan's own film there is .*the arm does not turn the pattern"):
+        plan_joints(tp, duct, CELL, proc)
+    # ductpaint plan's planner tries the other posture before refusing, and says so
+    with pytest.raises(PlanError, match=r"film from the joint plan.*also tried: alternative posture \(.*\): "
+                                        r"refused too, film from the joint plan"):
+        placement.plan(tp, duct, CELL, proc)
+
+
+def test_the_judged_wall_leaves_out_at_least_half_the_pattern_at_each_end():
+    # a process file's narrow edge band does not make the end rings' taper a reason to refuse
+    from dataclasses import replace
+
+    proc = load_process(PROCESS_YAML)
+    assert coating.judged_band_m(proc) == proc.edge_band_m  # 0.12 m ≥ W/2
+    narrow = replace(proc, edge_band_m=0.05)
+    assert coating.judged_band_m(narrow) == pytest.approx(narrow.width_m / 2)
+
+
+def test_a_task_plan_whose_own_film_leaves_the_tolerance_is_refused_before_any_joint_planning(monkeypatch):
+    from ductpaint.plans import placement
+    from ductpaint.plans.process import parse_process
+
+    duct = straight(length=1.0)
+    proc = parse_process({"interlacing": {"overlap_d": 0.05, "interlacing_c": 0.3}, "rings": {"samples_per_ring": 60}})
+    tp = plan_tasks(duct, proc)
+
+    def no(*_a, **_k):
+        raise AssertionError("joint planning ran")
+
+    monkeypatch.setattr(placement, "plan_joints", no)
+    with pytest.raises(PlanError, match=r"the task plan's own film: \d\.\d{3} of the design film at s .* outside the "
+                                        r"process tolerance ±10 %\); no posture paints better than the rings"):
+        placement.plan(tp, duct, CELL, proc)
