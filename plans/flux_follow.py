@@ -85,7 +85,7 @@ def compensate(duct: Duct, process: Process, rounds: int = 2, damping: float = 0
             break
         under = stroke_film(tp, duct, c.film / st["mean"], wall.grid, valid)
         factors = [f * u ** damping for f, u in zip(factors, under, strict=True)]
-        tp = plan_tasks(duct, process, speed_factor=factors)
+        tp = plan_tasks(duct, process, speed_factor=factors, pair=(tp.c, tp.d))  # the same rings
     return best, history
 
 

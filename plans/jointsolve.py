@@ -89,11 +89,13 @@ def robot_for(duct, cell: CellConfig, hose_limit_deg: float, settings: JointPlan
 
 # Step 6's alternative postures for a ring block whose clearance is short, tried in this order. Each one
 # also pushes the links found short so far away from the wall (WallBarrier in the IK's null space): first
-# that alone, then with a stronger pull to the centreline (λ doubled), then with the pattern roll let go.
+# that alone, then with a stronger pull to the centreline (λ doubled), then with the pattern roll held at a
+# quarter of its weight. Not let go: a roll let go strays (family-0-008's ring 33: 48.7° along the ring, the film
+# ±23 %), and the pattern must lie across the stroke; a quarter held it within 7.3° there (film +3.3 / −3.7 %).
 _RETUNES = (
     lambda st: {},
     lambda st: {"lam": min(1.0, st.lam * 2.0)},
-    lambda st: {"lam": min(1.0, st.lam * 2.0), "roll_weight": 0.0},
+    lambda st: {"lam": min(1.0, st.lam * 2.0), "roll_weight": 0.25 * st.roll_weight},
 )
 
 _WORKER: dict = {}

@@ -51,6 +51,10 @@ SPEED_COMPENSATED = ("normal-speed", "parallel-speed", "offset-speed")  # sweep 
 # the interlaced film's largest relative ripple (√v / f̄) over a duct's range of local wall pitch above which
 # plan_tasks takes a larger overlap: the reference duct's pair is at 2.3 %, which gives its ±4.6 % film
 RIPPLE_BUDGET = 0.025
+# the task plan's own film (1-D model, where it is judged): beyond this largest deviation from its mean the
+# chosen pair gives way to more overlap (plan_tasks, _even_film); the joint plan adds up to about a point
+FILM_BUDGET = 0.05
+FILM_SEARCH_D = (0.35, 0.40, 0.45, 0.50)
 MIN_OFF_MOVE_S = 0.5  # a gun-off move takes at least this long (pass B repainting pass A's last ring)
 ARRAY_NAMES = ("t", "nozzle", "axis", "pattern", "spot", "spot_speed", "gun_on", "flux", "ring", "segment",
                "roll", "s")
@@ -233,23 +237,77 @@ def spray_pose(path: RingPath, process: Process) -> tuple[np.ndarray, np.ndarray
 
 def plan_tasks(duct: Duct, process: Process,
                progress: Callable[[int, int, str], None] | None = None,
-               speed_factor: list[np.ndarray] | None = None) -> TaskPlan:
+               speed_factor: list[np.ndarray] | None = None,
+               pair: tuple[float, float] | None = None) -> TaskPlan:
     """Rings, speeds, transitions, gun events for ``duct`` with ``process``. ``progress(done, total, what)``
     is called as rings are made. ``speed_factor``: per ring in painting order, a factor on the sweep speed at
     each of its samples (the curvature compensation of :mod:`ductpaint.plans.flux_follow`; clamped to the speed
-    limits). Raises :class:`PlanError` (sections too small, hose limit too tight)."""
+    limits). ``pair``: the interlacing (c, d) an earlier plan of this duct took (the rings as then); else the
+    process's, or chosen (:func:`interlacing_choice`, then more overlap where the duct's rings keep their wall
+    pitch loosely, then, where the film the rings leave is still uneven, the pair that evens it:
+    :func:`_even_film`). Raises :class:`PlanError` (sections too small, hose limit too tight)."""
+    tp = _plan_tasks(duct, process, progress, speed_factor, pair)
+    if pair is None and _auto_pair(process) and len(tp.rings) > 2:
+        tp = _even_film(duct, process, tp, progress)
+    return tp
+
+
+def _auto_pair(process: Process) -> bool:
+    return process.interlacing and process.overlap_d is None and process.interlacing_c is None
+
+
+def _judged_deviation(duct: Duct, tp: TaskPlan) -> float:
+    """The task plan's own film (1-D model): its largest deviation from the mean where a film is judged
+    (:func:`.coating.judged_band_m`); inf where nothing is judged."""
+    from ductpaint.plans import coating
+
+    c = coating.simulate_tasks(duct, tp)
+    mask = coating.region_masks(c.grid, duct.length_m, coating.judged_band_m(tp.process))["whole"]
+    if not mask.any():
+        return math.inf
+    st = coating.statistics(c.film, c.grid.area, mask, tp.process.tolerance)
+    return math.inf if st["dev_pos"] is None else max(st["dev_pos"], st["dev_neg"])
+
+
+def _even_film(duct: Duct, process: Process, tp: TaskPlan, progress) -> TaskPlan:
+    """Where the chosen pair's film deviates more than :data:`FILM_BUDGET` (the rings' wall pitch, or where the
+    last rings end against the outlet), plan the rings again with more overlap: B halfway between A's rings
+    (c = (1 − d)/2, the offset least sensitive to pitch) at each d of :data:`FILM_SEARCH_D` beyond the chosen
+    one, the least d within the budget, else the evenest; the figures ``interlacing_film`` say what was tried."""
+    dev = _judged_deviation(duct, tp)
+    tried = [{"interlacing_c": round(tp.c, 4), "overlap_d": round(tp.d, 4), "deviation_pct": round(100 * dev, 2)}]
+    best, best_dev = tp, dev
+    if dev > FILM_BUDGET:
+        for d in (x for x in FILM_SEARCH_D if x > tp.d + 0.01):
+            c = 0.5 * (1.0 - d)
+            other = _plan_tasks(duct, process, progress, None, (c, d))
+            dev_o = _judged_deviation(duct, other)
+            tried.append({"interlacing_c": round(c, 4), "overlap_d": round(d, 4),
+                          "deviation_pct": round(100 * dev_o, 2)})
+            if dev_o < best_dev:
+                best, best_dev = other, dev_o
+            if dev_o <= FILM_BUDGET:
+                break
+    best.figures["interlacing_film"] = {"budget_pct": round(100 * FILM_BUDGET, 2), "tried": tried,
+                                        "taken": {"interlacing_c": round(best.c, 4), "overlap_d": round(best.d, 4)}}
+    if best is not tp and "interlacing_robustness" in tp.figures:
+        best.figures["interlacing_robustness"] = tp.figures["interlacing_robustness"]
+    return best
+
+
+def _plan_tasks(duct: Duct, process: Process, progress, speed_factor, pair) -> TaskPlan:
     duct.check_standoff(process.standoff_m, str(duct.source or duct.name))
     if process.hose_limit_rad < 2 * math.pi - 1e-9:
         raise PlanError(f"hose limit {math.degrees(process.hose_limit_rad):.0f}° is less than one turn: "
                         "a closed ring cannot be painted")
-    c, d = interlacing_choice(process)
+    c, d = interlacing_choice(process) if pair is None else pair
     W = process.width_m
     pitch, offset = W * (1.0 - d), W * c
     planes_a, planes_b = ring_planes(duct, pitch, offset, process.ring_method)
     if not planes_a:
         raise PlanError(f"{duct.name}: no ring fits in the duct (length {duct.length_m:.3f} m)")
     robust = None
-    if process.interlacing and process.overlap_d is None and process.interlacing_c is None and len(planes_a) > 1:
+    if pair is None and _auto_pair(process) and len(planes_a) > 1:
         # the pair near d = 0.3 is sharp: where this duct's rings keep their wall pitch only to a few per cent
         # (planes tilted against a steep wall) its ripple grows; then the least overlap whose best pair holds
         # the ripple over the duct's pitch range is taken (docs/planner1.md, Interlacing)
