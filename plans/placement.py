@@ -12,7 +12,9 @@ placement (rings slowed where the joint limits bind, flux with them); if that re
 alternative posture (a stronger pull to the centreline, the joints' mid-range pull weakened) and at the
 next-best placement (``auto``) or with the boom base at the near end of the fixture's range and its axis
 moved toward the outlet's centre within the height and lateral ranges (``nominal``: the most reach and the
-least bend, :func:`toward_outlet`). The refusal chooses the order: a joint limit tries the posture first; a
+least bend, :func:`toward_outlet`; a quick look at the nominal first, :func:`_precheck`, plans the other first
+where the nominal cannot reach a ring or comes short of clearance and the other scores better). The refusal
+chooses the order: a joint limit tries the posture first; a
 clearance short after Step 6's re-tunes (which solved that block in alternative postures already) moves the
 duct first; a ring beyond reach only moves it; a film from joints outside the process tolerance tries the
 posture first. A task plan whose own film leaves the tolerance is refused before any of this (no posture
@@ -38,6 +40,7 @@ from ductpaint.plans.jointsolve import JointPlanSettings, Planner, seed
 from ductpaint.plans.ringpath import ring_blocks
 
 MARGIN_WEIGHT = 0.1  # metres of clearance worth the whole limit margin (score = clearance + this × margin)
+PRECHECK_PER_RING = 10  # the nominal placement's quick look: this many task samples per ring (25 cm of the reference's)
 
 
 @dataclass(frozen=True)
@@ -173,6 +176,24 @@ def _judge_task_film(tp, duct, process) -> None:
                         f"interlacing.overlap_d, or a narrower pattern)")
 
 
+def _precheck(tp, duct, cell, process, settings: JointPlanSettings, order: list[Placement]
+              ) -> tuple[list[Placement], list[dict]]:
+    """A quick look (:func:`score` on :data:`PRECHECK_PER_RING` samples a ring, a few seconds) before a whole
+    joint plan is spent at the nominal placement: where the nominal cannot reach a ring or comes short of the
+    clearance and the next placement scores better, that one is planned first (the nominal stays the next)."""
+    per_ring = min(r.i_end - r.i_start for r in tp.rings)
+    every = max(1, per_ring // PRECHECK_PER_RING)
+    first = score(tp, duct, cell, process, order[0], settings, every=every)
+    seen = [first]
+    if not first["reached"] or first["min_clearance_m"] < settings.min_clearance_m:
+        second = score(tp, duct, cell, process, order[1], settings, every=every)
+        seen.append(second)
+        if second["score"] > first["score"]:
+            order = [order[1], order[0], *order[2:]]
+    return order, [{**dataclasses.asdict(s["placement"]), "min_clearance_m": round(s["min_clearance_m"], 4),
+                    "reached": s["reached"], "pos_err_m": round(s["pos_err_m"], 4)} for s in seen]
+
+
 def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPlanSettings | None = None,
          progress=None, name: str | None = None, max_attempts: int = 3):
     """The joint plan of ``tp`` at the nominal placement or the best one (``place="auto"``), adapting as
@@ -188,8 +209,10 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
     if not order:
         order = [nominal(cell)]
     alt = toward_outlet(cell, duct)
+    precheck = None
     if len(order) == 1 and alt != order[0]:  # nominal: the most reach, the least bend next
         order.append(alt)
+        order, precheck = _precheck(tp, duct, cell, process or tp.process, settings, order)
     posture = [(order[0], _posture_variant(settings), "alternative posture")]
     moved = [(p, settings, "next placement") for p in order[1:2]]
     tries = [(order[0], settings, "as planned")]
@@ -216,6 +239,8 @@ def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPl
                          "time_s": round(time.perf_counter() - t_try, 1)})
         out.figures["attempts"] = attempts
         out.figures["place"] = place
+        if precheck is not None:
+            out.figures["precheck"] = precheck
         if scored:
             out.figures["placement_scores"] = [
                 {**dataclasses.asdict(s["placement"]), "min_clearance_m": round(s["min_clearance_m"], 4),

@@ -121,7 +121,8 @@ def test_bad_fixture_keys_are_refused(fixture, key):
 @pytest.mark.slow
 def test_a_ring_beyond_reach_at_the_nominal_placement_plans_nearer_the_boom(cell):
     """The fixture stands the duct so far from the boom that ring 0 is out of reach: ductpaint's planner
-    goes to the near end of the fixture's range (no second posture: it cannot help) and records it."""
+    goes to the near end of the fixture's range (no second posture: it cannot help) and records it. The quick
+    look sees it before a whole plan is spent there; without it, the refused attempt comes first."""
     import dataclasses
 
     from ductpaint.cell.config import FixtureConfig
@@ -132,6 +133,14 @@ def test_a_ring_beyond_reach_at_the_nominal_placement_plans_nearer_the_boom(cell
     tp = task_plan(duct, stations=(0.6,), samples=60)
     plan = placement.plan(tp, duct, far)
     assert plan.figures["placement"]["behind_m"] == 1.9
+    pre = plan.figures["precheck"]
+    assert [p["behind_m"] for p in pre] == [4.9, 1.9] and not pre[0]["reached"] and pre[1]["reached"]
+    assert [a["what"] for a in plan.figures["attempts"]] == ["as planned"]  # at 1.9 m: no attempt spent at 4.9 m
+    monkey = pytest.MonkeyPatch()
+    with monkey.context() as m:  # the same without the quick look: the nominal is refused first
+        m.setattr(placement, "_precheck", lambda tp, duct, cell, process, settings, order: (order, None))
+        plan = placement.plan(tp, duct, far)
+    assert plan.figures["placement"]["behind_m"] == 1.9 and "precheck" not in plan.figures
     what = [a["what"] for a in plan.figures["attempts"]]
     assert what == ["as planned", "next placement"] and "nearer the boom" in plan.figures["attempts"][0]["refused"]
     with pytest.raises(PlanError, match=r"nearer the boom base.*also tried"):
