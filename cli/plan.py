@@ -72,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
             from ductpaint.plans.planwrite import save_plan
 
             bar.step("joint plan")
-            plan = plan_joints(tasks, duct, cell, process=process, place=args.place, progress=bar.task("joint plan"))
+            plan = plan_joints(tasks, duct, cell, process=process, place=args.place, progress=bar.task("joint plan"),
+                               task_coating=coat)
             plan = provenance.stamp(plan, plan_made_by)
             save_plan(plan, out)
     result = {

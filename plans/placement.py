@@ -159,13 +159,13 @@ def _posture_variant(st: JointPlanSettings) -> JointPlanSettings:
     return dataclasses.replace(st, ik=ik, ring_roll_centring=(st.ring_roll_centring or 1.0) * 0.3)
 
 
-def _judge_task_film(tp, duct, process) -> None:
-    """No posture paints better than the rings it follows: a task plan whose own film leaves the process
-    tolerance where the film is judged is refused before any joint planning time is spent."""
+def _judge_task_film(tp, duct, process, c=None) -> None:
+    """No posture paints better than the rings it follows: a task plan whose own film (``c``, else simulated)
+    leaves the process tolerance where the film is judged is refused before any joint planning time is spent."""
     if not (isinstance(duct, Duct) and hasattr(tp, "design_thickness_m")):
         return
     try:
-        c = coating.simulate_tasks(duct, tp)
+        c = c if c is not None else coating.simulate_tasks(duct, tp)
     except PlanError:  # no region to judge (a duct shorter than its edge bands): the figures say so
         return
     bad = coating.out_of_tolerance(c, duct.length_m, process)
@@ -195,15 +195,16 @@ def _precheck(tp, duct, cell, process, settings: JointPlanSettings, order: list[
 
 
 def plan(tp, duct, cell, process=None, place: str = "nominal", settings: JointPlanSettings | None = None,
-         progress=None, name: str | None = None, max_attempts: int = 3):
+         progress=None, name: str | None = None, max_attempts: int = 3, task_coating=None):
     """The joint plan of ``tp`` at the nominal placement or the best one (``place="auto"``), adapting as
-    the module docstring says; raises :class:`PlanError` when no attempt plans."""
+    the module docstring says; raises :class:`PlanError` when no attempt plans. ``task_coating``: the task
+    plan's film where the caller has simulated it already (on the process's grid)."""
     if place not in ("nominal", "auto"):
         raise PlanError(f"placement must be 'nominal' or 'auto', got {place!r}")
     settings = settings or JointPlanSettings()
     t0 = time.perf_counter()
     if settings.film:
-        _judge_task_film(tp, duct, process or tp.process)
+        _judge_task_film(tp, duct, process or tp.process, task_coating)
     scored = auto(tp, duct, cell, process or tp.process, settings) if place == "auto" else None
     order = [s["placement"] for s in scored if s["reached"]] if scored else [nominal(cell)]
     if not order:
