@@ -324,12 +324,17 @@ def judged_band_m(process: Process) -> float:
     return max(process.edge_band_m, 0.5 * process.width_m)
 
 
+def judged_mask(grid: WallGrid, length_m: float, process: Process) -> np.ndarray:
+    """The wall where a plan's film is judged: between the :func:`judged_band_m` bands."""
+    return region_masks(grid, length_m, judged_band_m(process))["whole"]
+
+
 def out_of_tolerance(c: Coating, length_m: float, process: Process) -> dict[str, float] | None:
     """The worst wall point between the judged bands (:func:`judged_band_m`) whose film leaves the process's
     tolerance of the design film (what "in tolerance" counts), with the share of that wall outside it; None
     when all of it is within, or when the duct is too short to have such a region."""
     band = judged_band_m(process)
-    mask = region_masks(c.grid, length_m, band)["whole"]
+    mask = judged_mask(c.grid, length_m, process)
     if not mask.any():
         return None
     f = c.film

@@ -262,7 +262,7 @@ def _judged_deviation(duct: Duct, tp: TaskPlan) -> float:
     from ductpaint.plans import coating
 
     c = coating.simulate_tasks(duct, tp)
-    mask = coating.region_masks(c.grid, duct.length_m, coating.judged_band_m(tp.process))["whole"]
+    mask = coating.judged_mask(c.grid, duct.length_m, tp.process)
     if not mask.any():
         return math.inf
     st = coating.statistics(c.film, c.grid.area, mask, tp.process.tolerance)

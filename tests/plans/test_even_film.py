@@ -19,7 +19,7 @@ PROC = parse_process({"rings": {"samples_per_ring": 120}})
 
 def _judged(duct, tp) -> float:
     c = coating.simulate_tasks(duct, tp)
-    mask = coating.region_masks(c.grid, duct.length_m, coating.judged_band_m(tp.process))["whole"]
+    mask = coating.judged_mask(c.grid, duct.length_m, tp.process)
     stats = coating.statistics(c.film, c.grid.area, mask, tp.process.tolerance)
     return max(stats["dev_pos"], stats["dev_neg"])
 
