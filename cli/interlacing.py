@@ -1,8 +1,9 @@
 """``ductpaint interlacing [--c C --d D] [--figure PNG] [--json]``: the interlacing variance (paper 2.2.4).
 
 With ``--c`` and ``--d`` (both as shares of the spray width W): v(c, d), the mean film and the film's
-extremes over one period. Without: the low-variance regions of Figure 16 found by grid search, and the
-pair the planner uses (d near 0.3, the paper's recommendation).
+extremes over one period. Without: the low-variance regions of Figure 16 found by grid search, the pair the
+paper recommends (least variance near d = 0.3) and the pair the planner takes by default (the evenest film,
+``interlacing.choose_even``).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def evaluate(c: float, d: float) -> dict:
               if r.d_min <= d <= r.d_max and r.c_frac_min <= c / (1.0 - d) <= r.c_frac_max]
     return {"c": c, "d": d, "c_frac": c / (1.0 - d), "v": v, "mean": mean,
             "film_min_rel": float(f.min() / mean), "film_max_rel": float(f.max() / mean),
+            "max_deviation": interlacing.max_deviation(c, d),
             "in_region": inside[0] if inside else None}
 
 
@@ -45,11 +47,11 @@ def run(args: argparse.Namespace) -> int:
         out = {"ok": True, **evaluate(args.c, args.d)}
     else:
         regions = interlacing.low_variance_regions(grid=grid)
-        c, d = interlacing.choose()
         out = {"ok": True, "threshold": interlacing.REGION_THRESHOLD,
-               "regions": [r.as_dict() for r in regions], "chosen": evaluate(c, d)}
+               "regions": [r.as_dict() for r in regions], "paper": evaluate(*interlacing.choose()),
+               "planner": evaluate(*interlacing.choose_even())}
     if args.figure:
-        chosen = (args.c, args.d) if args.c is not None else (out["chosen"]["c"], out["chosen"]["d"])
+        chosen = (args.c, args.d) if args.c is not None else (out["planner"]["c"], out["planner"]["d"])
         interlacing.figure(args.figure, grid=grid, chosen=chosen)
         out["figure"] = args.figure
     if args.json:
@@ -77,7 +79,8 @@ def _print(out: dict) -> None:
             t.add_row(f"{r['d_min']:.4f} .. {r['d_max']:.4f}", f"{r['c_frac_min']:.3f} .. {r['c_frac_max']:.3f}",
                       f"{r['v_min']:.6f} .. {r['v_max']:.6f}", f"{r['best_c_frac']:.3f}, {r['best_d']:.4f}")
         con.print(t)
-        con.print("chosen: " + point(out["chosen"]))
+        con.print("the paper's (least variance near d = 0.3): " + point(out["paper"]))
+        con.print("the planner's (evenest film, robust to ±3 % wall pitch): " + point(out["planner"]))
     else:
         con.print(point(out))
         con.print("inside a low-variance region" if out["in_region"] else "outside the low-variance regions")

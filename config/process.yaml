@@ -20,8 +20,10 @@ transfer_efficiency:        # η against the peripheral wall curvature (1/m, con
   efficiency: [0.60, 0.62, 0.645, 0.68]
 interlacing:
   enabled: true             # false: pass B repaints pass A's rings (no interlacing), for comparison
-  overlap_d: auto           # D / W; auto: the least-variance pair near d = 0.3 (paper 2.2.4), or more overlap where
-                            # the duct's rings keep their wall pitch too loosely for it (docs/planner1.md)
+  overlap_d: auto           # D / W; auto: the evenest pair, d ≈ 0.43 with B halfway between A's rings (film
+                            # ±2 %; the paper's least-variance pair near d = 0.3, overlap_d 0.302 and
+                            # interlacing_c 0.171, leaves ±3.7 % with 18 % fewer rings), or more overlap where the
+                            # duct's rings keep their wall pitch too loosely for it (docs/planner1.md)
   interlacing_c: auto       # C / W; auto with overlap_d
 rings:
   method: parallel-speed    # parallel-speed (default) | parallel | offset-speed | offset | normal | normal-speed

@@ -15,11 +15,14 @@ evaluates a grid with a fine midpoint rule (vectorised) for the map and the sear
 
 v is symmetric: v(c, d) = v((1 − d) − c, d) (set B at c is set A at −c seen from B). The paper's low-variance
 regions (Figure 16) are found by :func:`low_variance_regions`; :func:`choose` picks the pair the paper
-recommends, d ≈ 0.3 on the lower of the two mirrored branches.
+recommends, d ≈ 0.3 on the lower of the two mirrored branches. The planner's own default is :func:`choose_even`:
+the pair whose film's largest deviation (what a film is judged by) is least, robust to the few per cent by which
+a duct's rings keep their wall pitch: d ≈ 0.43 with B halfway between A's rings.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -32,6 +35,8 @@ _K = np.arange(-3, 4)  # strokes that can reach one period (p ≥ 0.5, half-widt
 _GL_X = np.array([-math.sqrt(3 / 5), 0.0, math.sqrt(3 / 5)])
 _GL_W = np.array([5 / 9, 8 / 9, 5 / 9])
 REGION_THRESHOLD = 0.00095  # v below this delimits the paper's four regions of Figure 16
+# a duct's rings keep their wall pitch to within this share of the nominal (the reference: 0.980–1.027)
+EVEN_PITCH_SPREAD = 0.03
 
 
 def _check(c: float, d: float) -> None:
@@ -147,6 +152,36 @@ def choose(d_target: float = 0.3, d_window: float = 0.02, lower_branch: bool = T
     v = variance_map(cf, d, samples=1200)
     i, j = np.unravel_index(np.argmin(v), v.shape)
     return float(cf[j] * (1.0 - d[i])), float(d[i])
+
+
+def max_deviation(c: float, d: float, samples: int = 2400) -> float:
+    """The film's largest relative deviation from its mean over a period, max(f_max / f̄ − 1, 1 − f_min / f̄)
+    (sampled; what a film is judged by, where the variance is what the paper minimises)."""
+    _check(c, d)
+    f = film(np.linspace(0.0, 1.0 - d, samples, endpoint=False), c, d)
+    m = mean(d)
+    return float(max(f.max() / m - 1.0, 1.0 - f.min() / m))
+
+
+@functools.lru_cache(maxsize=8)
+def choose_even(spread: float = EVEN_PITCH_SPREAD, d_min: float = 0.3, step: float = 0.0025) -> tuple[float, float]:
+    """(c, d): B halfway between A's rings (c = (1 − d)/2, which stays halfway at any wall pitch), at the d ≥
+    ``d_min`` whose film's largest deviation, worst over a wall pitch r ∈ [1 − spread, 1 + spread] times the
+    nominal (d_r = 1 − r(1 − d)), is least. With the defaults d = 0.4275, c = 0.28625: +1.4 / −2.0 % at the
+    nominal pitch and 2.4 % at worst, where the paper's pair (:func:`choose`) has +1.6 / −3.7 % and 4.9 %; it
+    takes (1 − 0.302) / (1 − 0.4275) = 1.22 times the rings."""
+    best = (math.inf, 0.0, d_min)
+    for d in np.arange(d_min, 0.5 + 1e-9, step):
+        worst = 0.0
+        for r in np.linspace(1.0 - spread, 1.0 + spread, 7):
+            dr = 1.0 - r * (1.0 - d)
+            if not 0.0 <= dr <= 0.5:
+                worst = math.inf
+                break
+            worst = max(worst, max_deviation(0.5 * (1.0 - dr), dr))
+        if worst < best[0]:
+            best = (worst, 0.5 * (1.0 - d), float(d))
+    return round(float(best[1]), 6), round(float(best[2]), 6)
 
 
 def worst_relative_std(c: float, d: float, r_lo: float, r_hi: float, n: int = 7) -> float:

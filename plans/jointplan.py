@@ -56,12 +56,14 @@ def _peaks_in(traj, spans, vmax, amax, jmax):
 
 # the postures a ring block is solved again in, in turn, while its slowing would take its flux out of the gun's
 # range: the strongest pull to the centreline with the mid-range pulls weakened (the posture G alone wants),
-# then also the pattern roll let go (its task row is what turns a roll joint fast where the wrist is nearly
-# straight; letting it go costs film, so it comes last)
+# then also the pattern roll held at a quarter of its weight, then let go (its task row is what turns a roll
+# joint fast where the wrist is nearly straight; loosening it costs film, so it comes last, and the film check
+# judges what it cost)
 _RING_POSTURES = (
     ("lambda 1 and the mid-range pulls at 30 %",
      lambda ik: ik.with_settings(lam=1.0, centring=ik.s.centring * 0.3,
                                  roll_centring=(ik.s.roll_centring or ik.s.centring) * 0.3)),
+    ("the pattern roll at a quarter weight", lambda ik: ik.with_settings(roll_weight=0.25 * ik.s.roll_weight)),
     ("the pattern roll let go", lambda ik: ik.with_settings(roll_weight=0.0)),
 )
 

@@ -60,8 +60,11 @@ class JointPlanSettings:
     # ring, run-out) and while the arm settles at each ring's start (gun off, time-scaled: there the roll
     # unwinds what it strayed on the free gun-off move). None: the IK settings' roll_weight everywhere.
     ring_roll_weight: float | None = 0.8
-    ring_roll_deadband_deg: float = 1.5  # … roll errors within this are left alone (smoothly)
-    ring_roll_damping: float = 0.3  # … μ of the roll row: where the null space turns the roll weakly, let go
+    # … roll errors within this are left alone (smoothly), and μ of the roll row (where the null space turns the
+    # roll weakly, let go). Held this tight because the film is: the 3-D spray model finds the reference's film
+    # +4.6 / −5.6 % with a 1.5° band and μ 0.3 (roll up to 4.6°), +2.4 / −2.7 % with these (docs/planner2.md)
+    ring_roll_deadband_deg: float = 0.25
+    ring_roll_damping: float = 0.05
     ring_roll_centring: float | None = 1.0  # … the rolls' pull to mid-range (shares the hose twist, keeps j10 off
     # its barrier while the roll is held; None: the IK settings')
     hold_roll_on_transitions: bool = True  # the ring roll task also on the gun-off moves between rings

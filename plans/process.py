@@ -47,7 +47,7 @@ class Process:
     flux_following_rounds: int = 0  # rounds of curvature compensation judged by the 3-D film (plans/flux_follow.py)
     efficiency_curvature_per_m: tuple[float, ...] = (0.0, 2.5, 5.0, 10.0)
     efficiency: tuple[float, ...] = (0.60, 0.62, 0.645, 0.68)
-    overlap_d: float | None = None  # D / W; None: chosen by the interlacing search near 0.3
+    overlap_d: float | None = None  # D / W; None: the evenest pair (interlacing.choose_even, d ≈ 0.43)
     interlacing_c: float | None = None  # C / W; None: chosen with d
     interlacing: bool = True  # false: pass B repaints pass A's rings (c = 0)
     ring_method: str = "parallel-speed"  # plans/rings.py: parallel-speed | parallel | offset(-speed) | normal(-speed)

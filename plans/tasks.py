@@ -49,12 +49,13 @@ _LEFTOVER = re.compile(r"(tasks(-[0-9a-f]{16})?\.npz|tasks\.yaml)(\.tmp)?")
 OFF_MOVE_STEP_M = 0.005  # sample spacing of gun-off moves
 SPEED_COMPENSATED = ("normal-speed", "parallel-speed", "offset-speed")  # sweep speed also follows the local wall pitch
 # the interlaced film's largest relative ripple (√v / f̄) over a duct's range of local wall pitch above which
-# plan_tasks takes a larger overlap: the reference duct's pair is at 2.3 %, which gives its ±4.6 % film
+# plan_tasks takes a larger overlap (the paper's pair had 2.3 % over the reference's range, and a ±4.6 % film)
 RIPPLE_BUDGET = 0.025
 # the task plan's own film (1-D model, where it is judged): beyond this largest deviation from its mean the
-# chosen pair gives way to more overlap (plan_tasks, _even_film); the joint plan adds up to about a point
-FILM_BUDGET = 0.05
-FILM_SEARCH_D = (0.35, 0.40, 0.45, 0.50)
+# chosen pair gives way to more overlap (plan_tasks, _even_film). The joint plan and the 3-D spray add a few
+# tenths of a point (docs/planner1.md), against the ±5 % film target of a family duct (the reference: 2.3 %)
+FILM_BUDGET = 0.04
+FILM_SEARCH_D = (0.45, 0.47, 0.50)
 MIN_OFF_MOVE_S = 0.5  # a gun-off move takes at least this long (pass B repainting pass A's last ring)
 ARRAY_NAMES = ("t", "nozzle", "axis", "pattern", "spot", "spot_speed", "gun_on", "flux", "ring", "segment",
                "roll", "s")
@@ -160,9 +161,10 @@ class TaskPlan:
 
 
 def interlacing_choice(process: Process) -> tuple[float, float]:
-    """(c, d) of the process: as set, or chosen by the interlacing search near d = 0.3; c = 0 if disabled."""
+    """(c, d) of the process: as set, or the evenest pair (:func:`.interlacing.choose_even`); c = 0 if
+    disabled."""
     if process.overlap_d is None:
-        c, d = interlacing.choose()
+        c, d = interlacing.choose_even()
     else:
         c, d = process.interlacing_c, process.overlap_d
     return (c if process.interlacing else 0.0), d
@@ -308,9 +310,9 @@ def _plan_tasks(duct: Duct, process: Process, progress, speed_factor, pair) -> T
         raise PlanError(f"{duct.name}: no ring fits in the duct (length {duct.length_m:.3f} m)")
     robust = None
     if pair is None and _auto_pair(process) and len(planes_a) > 1:
-        # the pair near d = 0.3 is sharp: where this duct's rings keep their wall pitch only to a few per cent
-        # (planes tilted against a steep wall) its ripple grows; then the least overlap whose best pair holds
-        # the ripple over the duct's pitch range is taken (docs/planner1.md, Interlacing)
+        # where this duct's rings keep their wall pitch only loosely (planes tilted against a steep wall) the
+        # ripple grows; then the least overlap whose best pair holds the ripple over the duct's pitch range is
+        # taken (docs/planner1.md, Interlacing)
         lo, hi = _pitch_ratio_range(duct, planes_a, pitch)
         worst = interlacing.worst_relative_std(c, d, lo, hi)
         robust = {"pitch_ratio": [round(lo, 4), round(hi, 4)], "ripple_pct": round(100 * worst, 2)}

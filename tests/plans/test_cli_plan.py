@@ -20,14 +20,14 @@ def test_plan_tasks_only_writes_the_task_plan_and_figures(tmp_path):
                   "--process", str(ROOT / "config" / "process.yaml"), "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
-    assert res["ok"] and res["tasks"]["rings"] == 38
+    assert res["ok"] and res["tasks"]["rings"] == 46
     manifest = yaml.safe_load((out / "tasks" / "tasks.yaml").read_text())
     assert set(res["files"]) == {"coating.png", "interlacing.png", f"tasks/{manifest['arrays']['file']}",
                                  "tasks/tasks.yaml"}
     assert re.fullmatch(r"tasks-[0-9a-f]{16}\.npz", manifest["arrays"]["file"])  # named by its content
     whole = next(row for row in res["coating"] if row["region"] == "whole")
     assert max(whole["dev_pos_pct"], whole["dev_neg_pct"]) <= 6.0
-    assert manifest["format"] == "ductpaint-tasks" and len(manifest["gun_events"]) == 2 * 38
+    assert manifest["format"] == "ductpaint-tasks" and len(manifest["gun_events"]) == 2 * 46
 
 
 def test_a_bad_duct_file_is_one_line_and_nothing_is_written(tmp_path):
@@ -55,7 +55,10 @@ def test_interlacing_regions_and_point(tmp_path):
     r = ductpaint("interlacing", "--json", "--figure", str(tmp_path / "f.png"))
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
-    assert len(res["regions"]) == 4 and 0.29 <= res["chosen"]["d"] <= 0.31
+    assert len(res["regions"]) == 4 and 0.29 <= res["paper"]["d"] <= 0.31
+    # the planner's default pair leaves a film evener than the paper's least-variance pair
+    assert res["planner"]["max_deviation"] < 0.6 * res["paper"]["max_deviation"]
+    assert res["planner"]["c"] == pytest.approx((1 - res["planner"]["d"]) / 2)
     assert (tmp_path / "f.png").stat().st_size > 10_000
     r = ductpaint("interlacing", "--c", "0.1715", "--d", "0.3", "--json")
     res = json.loads(r.stdout)

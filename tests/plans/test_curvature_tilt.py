@@ -101,14 +101,16 @@ def test_on_the_reference_duct_the_axis_tilts_towards_the_centre_of_the_rings_cu
         # the pattern's long axis stays across the stroke, at right angles to the spray axis
         assert np.abs(np.sum(across * axis, axis=1)).max() < 1e-9
     assert math.radians(2.0) < worst <= PROC.tilt_max_rad + 1e-9  # the fillets' κg reaches 1.1 /m
-    # ring 11 (pass A, through the lower-right fillet of the second bend): angle and side from κg
-    seg = tp.rings[11]
-    sl = slice(seg.i_start, seg.i_end + 1)
-    path = ring_path(reference_duct, tp_plane(reference_duct, seg), PROC.samples_per_ring, seg.direction)
-    kg = geodesic_curvature(path, PROC.pattern_length_m)
-    alpha = np.arctan2(np.sum(tp.axis[sl] * path.across, axis=1), -np.sum(tp.axis[sl] * path.normal, axis=1))
-    assert np.allclose(alpha, np.arctan(PROC.standoff_m * kg / 4), atol=1e-9)
-    assert kg.max() > 1.0
+    # every ring (the most curved: through the lower-right fillet of the second bend): angle and side from κg
+    most = 0.0
+    for seg in tp.rings:
+        sl = slice(seg.i_start, seg.i_end + 1)
+        path = ring_path(reference_duct, tp_plane(reference_duct, seg), PROC.samples_per_ring, seg.direction)
+        kg = geodesic_curvature(path, PROC.pattern_length_m)
+        alpha = np.arctan2(np.sum(tp.axis[sl] * path.across, axis=1), -np.sum(tp.axis[sl] * path.normal, axis=1))
+        assert np.allclose(alpha, np.arctan(PROC.standoff_m * kg / 4), atol=1e-9)
+        most = max(most, float(np.abs(kg).max()))
+    assert most > 1.0
 
 
 def tp_plane(duct, seg):

@@ -9,7 +9,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ductpaint.plans import coating, family, tasks
+from ductpaint.plans import coating, family, interlacing, tasks
 from ductpaint.plans.duct import load_duct
 from ductpaint.plans.process import load_process, parse_process
 from tests.plans.p1_ducts import DUCT_YAML
@@ -32,13 +32,14 @@ def drawn(tmp_path_factory):
 
 
 def test_a_duct_whose_last_rings_leave_the_outlet_end_thin_takes_more_overlap(drawn):
-    # family-0-038 (2.23 m): the robust pair's last ring ends 0.07 m short of the outlet and the film at the
-    # judged band's edge falls to 0.77 of the design; with more overlap the rings end where the film holds
-    duct = load_duct(drawn / "family-0-038.yaml", standoff_m=PROC.standoff_m)
+    # family-0-031: with the default pair its last rings end short of the outlet and the film at the judged
+    # band's edge falls 5.8 % below the mean; with more overlap the rings end where the film holds
+    duct = load_duct(drawn / "family-0-031.yaml", standoff_m=PROC.standoff_m)
     tp = tasks.plan_tasks(duct, PROC)
     f = tp.figures["interlacing_film"]
     first, *others = f["tried"]
-    assert first["overlap_d"] == tp.figures["interlacing_robustness"]["taken"]["overlap_d"]  # the pair chosen before
+    c0, d0 = interlacing.choose_even()
+    assert (first["interlacing_c"], first["overlap_d"]) == (round(c0, 4), round(d0, 4))  # the pair chosen before
     assert first["deviation_pct"] > 100 * tasks.FILM_BUDGET and others
     assert f["taken"] == {"interlacing_c": round(tp.c, 4), "overlap_d": round(tp.d, 4)} and tp.d > first["overlap_d"]
     assert _judged(duct, tp) <= tasks.FILM_BUDGET

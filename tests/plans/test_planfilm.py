@@ -57,8 +57,9 @@ def test_the_joint_plan_film_is_the_task_film_up_to_the_pattern_roll(short_plan)
     # the plan's own figure is this module's prediction
     own = film_figures(predicted_film(plan, duct, proc, robot, design, grid))
     assert plan.figures["film_from_joints"]["dev_pos"] == pytest.approx(own["dev_pos"], abs=1e-5)
-    # the pattern turned 30° about the spray axis: the stripes narrow and the film shows it
-    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    # the pattern turned 60° about the spray axis: the stripes narrow and the film shows it (the default pair's
+    # overlap evens out stripes narrowed by up to about 50°, in the 1-D model)
+    c, s = math.cos(math.radians(60)), math.sin(math.radians(60))
     turned = c * rec.pattern + s * np.cross(rec.axis, rec.pattern)
     bad = film_figures(coating.simulate(duct, replace(rec, pattern=turned), proc, design, grid))
     assert max(bad["dev_pos"], bad["dev_neg"]) > max(own["dev_pos"], own["dev_neg"]) + 0.08
@@ -87,13 +88,13 @@ def _turned(predicted, degrees: float):
 
 def test_a_joint_plan_whose_own_film_leaves_the_tolerance_is_not_written(short_plan, monkeypatch):
     # the plan's own film (its FK) judged where the film is due, against the process tolerance: a pattern the
-    # joints turn 30° off the task's leaves stripes beyond ±10 %; the refusal gives the spot and says it is the arm
+    # joints turn 60° off the task's leaves stripes beyond ±10 %; the refusal gives the spot and says it is the arm
     from ductpaint.plans import jointplan, placement
 
     duct, proc, tp, plan, _ = short_plan
     assert coating.out_of_tolerance(predicted_film(plan, duct, proc, load_robot(duct), tp.design_thickness_m()),
                                     duct.length_m, proc) is None  # the plan as made is within
-    monkeypatch.setattr(jointplan, "predicted_film", _turned(predicted_film, 30.0))
+    monkeypatch.setattr(jointplan, "predicted_film", _turned(predicted_film, 60.0))
     with pytest.raises(PlanError, match=r"film from the joint plan: \d\.\d{3} of the design film at s 0\.\d{3} m, θ "
                                         r"\d+°.*the task plan's own film there is .*the arm does not turn the pattern"):
         plan_joints(tp, duct, CELL, proc)

@@ -174,16 +174,16 @@ def test_a_task_writer_killed_at_each_step_leaves_a_whole_task_plan(plan, tmp_pa
 
 
 def test_a_steep_s_takes_the_overlap_whose_film_holds_its_wall_pitch_range_by_itself():
-    """The steep S's ring planes keep the wall pitch only within −6/+7 %: the pair near d = 0.3 ripples ±13 %
-    there. The task plan takes the least overlap whose best pair holds the ripple budget over that range, with
-    no process-file setting, and its film holds; a pair set in the process file is used as set; the
-    reference's pair needs nothing."""
+    """The steep S's ring planes keep the wall pitch only within −6/+7 %: even the default (evenest) pair ripples
+    beyond the budget there. The task plan takes the least overlap whose best pair holds the ripple budget over
+    that range, with no process-file setting, and its film holds; a pair set in the process file is used as
+    set (the paper's, with fewer rings); the reference's pair needs nothing."""
     process = Process()
     duct = load_duct(member("steep"), standoff_m=process.standoff_m)
     tp = plan_tasks(duct, process)
     rob = tp.figures["interlacing_robustness"]
     lo, hi = rob["pitch_ratio"]
-    c0, d0 = interlacing.choose()
+    c0, d0 = interlacing.choose_even()
     assert lo < 0.96 and hi > 1.05 and rob["ripple_pct"] == pytest.approx(
         100 * interlacing.worst_relative_std(c0, d0, lo, hi), abs=0.01) and rob["ripple_pct"] > 100 * RIPPLE_BUDGET
     taken = rob["taken"]
@@ -193,9 +193,10 @@ def test_a_steep_s_takes_the_overlap_whose_film_holds_its_wall_pitch_range_by_it
     whole = {r["region"]: r for r in coating.table(coating.simulate_tasks(duct, tp))}["whole"]
     assert max(whole["dev_pos_pct"], whole["dev_neg_pct"]) < 6.0
     # a pair set in the process file is used as set, ripple or not (and has fewer rings)
-    tp2 = plan_tasks(duct, dataclasses.replace(process, overlap_d=d0, interlacing_c=c0))
-    assert (tp2.c, tp2.d) == (c0, d0) and "interlacing_robustness" not in tp2.figures
+    cp, dp = interlacing.choose()
+    tp2 = plan_tasks(duct, dataclasses.replace(process, overlap_d=dp, interlacing_c=cp))
+    assert (tp2.c, tp2.d) == (cp, dp) and "interlacing_robustness" not in tp2.figures
     assert len(tp2.rings) < len(tp.rings)
     ref = plan_tasks(load_duct(ROOT / "config" / "duct-s.yaml", standoff_m=process.standoff_m), process)
     assert (ref.c, ref.d) == (c0, d0) and "taken" not in ref.figures["interlacing_robustness"]
-    assert ref.figures["rings"] == 38
+    assert ref.figures["rings"] == 46
