@@ -211,6 +211,10 @@ class Trajectory:
         """Per knot interval and joint: the largest |velocity|, |acceleration| and |jerk|."""
         return spline.interval_peaks(self.t, self._qd, spline.Coefficients(self._c0, self._c1, self._c2, self._c3))
 
+    def position_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per knot interval and joint, the least and greatest position of the spline."""
+        return spline.position_range(self.t, spline.Coefficients(self._c0, self._c1, self._c2, self._c3))
+
     def peaks(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
         """Per joint, the largest |velocity|, |acceleration| and |jerk| of the spline and the time of each."""
         pk = self.interval_peaks()
@@ -427,6 +431,7 @@ def plan_problems(plan: Plan, cell: CellConfig, where: str = "plan") -> list[str
     if problems:
         return problems
     traj = plan.trajectory()
+    lo, hi = traj.position_range()  # the spline between the knots too: it is what the cycle sends
     for i, j in enumerate(cell.joints):
         span = j.position_max - j.position_min
         bad = np.flatnonzero((plan.q[:, i] < j.position_min - 1e-9 * span)
@@ -435,6 +440,15 @@ def plan_problems(plan: Plan, cell: CellConfig, where: str = "plan") -> list[str
             k = int(bad[0])
             problems.append(f"{where}: joint {j.name} at t = {plan.t[k]:.3f} s: position {plan.q[k, i]:.6g} "
                             f"{j.unit} outside its limits [{j.position_min:g}, {j.position_max:g}]")
+            continue
+        bad = np.flatnonzero((lo[:, i] < j.position_min - 1e-9 * span) | (hi[:, i] > j.position_max + 1e-9 * span))
+        if bad.size:
+            k = int(bad[0])
+            x = lo[k, i] if lo[k, i] < j.position_min - 1e-9 * span else hi[k, i]
+            problems.append(f"{where}: joint {j.name} between t = {plan.t[k]:.3f} and {plan.t[k + 1]:.3f} s: the "
+                            f"spline between the knots reaches {x:.6g} {j.unit}, outside its limits "
+                            f"[{j.position_min:g}, {j.position_max:g}] (the cell would hold it there as a fault): "
+                            "plan again")
     vmax, amax, jmax = traj.peaks()
     for label, (peak, at), key, unit in (
         ("velocity", vmax, "velocity_max", "/s"),

@@ -57,3 +57,51 @@ def interval_peaks(t: np.ndarray, qd: np.ndarray, c: Coefficients) -> IntervalPe
     a0 = 2.0 * c.c2
     a = np.maximum(np.abs(a0), np.abs(a0 + 6.0 * h * c.c3))
     return IntervalPeaks(v, a, np.abs(6.0 * c.c3), x_v)
+
+
+def position_range(t: np.ndarray, c: Coefficients) -> tuple[np.ndarray, np.ndarray]:
+    """Per knot interval and joint, the least and greatest position (each (N−1, n)): at an end of the
+    interval or where the velocity c1 + 2 c2 x + 3 c3 x² is zero inside it."""
+    h = np.diff(t)[:, None]
+    a, b, cc = 3.0 * c.c3, 2.0 * c.c2, c.c1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = np.sqrt(np.maximum(b * b - 4.0 * a * cc, 0.0))
+        quad = np.abs(a) > 1e-300
+        r1 = np.where(quad, (-b + disc) / (2.0 * a), np.where(np.abs(b) > 1e-300, -cc / b, 0.0))
+        r2 = np.where(quad, (-b - disc) / (2.0 * a), r1)
+    real = (b * b - 4.0 * a * cc >= 0.0) | ~quad
+
+    def at(x):
+        return c.c0 + x * (c.c1 + x * (c.c2 + x * c.c3))
+
+    cands = [c.c0, at(np.broadcast_to(h, c.c0.shape))]
+    for r in (r1, r2):
+        inside = real & (r > 0.0) & (r < h)
+        cands.append(np.where(inside, at(np.where(inside, r, 0.0)), c.c0))
+    return np.minimum.reduce(cands), np.maximum.reduce(cands)
+
+
+def hold_at_limits(t: np.ndarray, q: np.ndarray, qd: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                   tol: float = 1e-9) -> np.ndarray:
+    """Knot velocities ``qd`` with which the spline stays within [lower, upper] between the knots: where an
+    interval's cubic leaves a limit, that interval is made monotone (Fritsch–Carlson: each end's velocity of
+    the secant's sign, zero against it or where the secant is, at most three times it), so it stays between its
+    two knots, which are within the limits. A C2 spline through knots that come to rest on a limit dips past it
+    by micrometres between them (the steep S's exit), which the cell's limit guard holds as a fault; the cost is
+    a jump in acceleration at the knots changed, where the joint comes to rest or turns. Intervals once
+    monotone stay so (their end velocities only shrink), so at most N − 1 passes."""
+    qd = np.array(qd, dtype=float, copy=True)
+    span = np.maximum(np.asarray(upper, float) - np.asarray(lower, float), 1.0)
+    h = np.diff(t)[:, None]
+    slope = np.diff(q, axis=0) / h
+    for _ in range(q.shape[0]):
+        lo, hi = position_range(t, coefficients(t, q, qd))
+        bad = (lo < lower - tol * span) | (hi > upper + tol * span)
+        if not bad.any():
+            break
+        for end in (0, 1):
+            k, i = np.nonzero(bad)
+            v, s = qd[k + end, i], slope[k, i]
+            v = np.where((s == 0.0) | (v * s < 0.0), 0.0, np.where(np.abs(v) > 3.0 * np.abs(s), 3.0 * s, v))
+            qd[k + end, i] = v
+    return qd
