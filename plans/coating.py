@@ -136,7 +136,9 @@ class Stroke:
     """One gun-on interval, sampled along its way, with the column coordinate φ increasing.
 
     phi: column coordinate (angle [rad] on a duct, position [m] on a plate) · s: station [m] · y: distance
-    travelled from the on point [m] · mass: Q ζ η / V [m²] · width, length: pattern W, L [m] · cos_psi.
+    travelled from the on point [m] · mass: Q ζ η / V [m²] · width, length: pattern W, L [m] · cos_psi ·
+    skew [1/m]: the pattern's turn about the wall normal per metre of stroke, off the across direction, signed
+    for the column's across coordinate x (towards larger s): a point at x dwells 1/(1 − skew · x) as long.
     """
 
     phi: np.ndarray
@@ -146,6 +148,7 @@ class Stroke:
     width: np.ndarray
     length: np.ndarray
     cos_psi: np.ndarray
+    skew: np.ndarray | None = None
 
 
 def deposit(grid: WallGrid, strokes: list[Stroke]) -> np.ndarray:
@@ -174,11 +177,13 @@ def deposit(grid: WallGrid, strokes: list[Stroke]) -> np.ndarray:
         W = np.interp(phi, st.phi, st.width)
         L = np.interp(phi, st.phi, st.length)
         cpsi = np.interp(phi, st.phi, st.cos_psi)
+        skew = np.zeros_like(phi) if st.skew is None else np.interp(phi, st.phi, st.skew)
         if grid.periodic:
             gc = np.mod(cols, nt)
         else:
             keep = (cols >= 0) & (cols < nt)
-            cols, gc, s_c, y, mass, W, L, cpsi = (a[keep] for a in (cols, cols, s_c, y, mass, W, L, cpsi))
+            cols, gc, s_c, y, mass, W, L, cpsi, skew = (a[keep] for a in (cols, cols, s_c, y, mass, W, L, cpsi,
+                                                                          skew))
         r = (s_c - grid.s[0]) / ds
         band = math.ceil(0.5 * wmax / (ds * 0.75)) + 2
         r0 = np.floor(r).astype(int)
@@ -193,6 +198,8 @@ def deposit(grid: WallGrid, strokes: list[Stroke]) -> np.ndarray:
         inside = ok & (a2 > 0.0)
         a2 = np.where(inside, a2, 0.0)
         val = (mass * 1.5 / W)[:, None] * a2
+        if st.skew is not None:  # a turning pattern sweeps its ends along the stroke: one edge dwells longer
+            val /= np.maximum(1.0 - skew[:, None] * x, 0.2)
         ends = (y < 0.5 * L) | (y > y_end - 0.5 * L)  # only there has a point seen part of the footprint
         if ends.any():
             hc = np.sqrt(a2[ends]) * (0.5 * L[ends])[:, None] + 1e-12
@@ -269,17 +276,24 @@ def strokes_on_duct(duct: Duct, record: SprayRecord, process: Process) -> list[S
         mass = q * process.solids_fraction * process.eta(kappa) / speed
         scale = lam / process.standoff_m
         W, L = process.width_m * scale, process.pattern_length_m * scale
+        skew = None
         if record.pattern is not None:
             pat = np.asarray(record.pattern[sl], float)
             ca = np.clip(np.abs(np.sum(pat * nu, axis=1)) / np.linalg.norm(pat, axis=1), 0.0, 1.0)
             sa = np.sqrt(1.0 - ca * ca)
             W, L = np.hypot(W * ca, L * sa), np.hypot(L * ca, W * sa)
+            # the pattern's turn off the across direction (either end of its long axis: it is symmetric),
+            # per metre of travel: a point at x along ν moves by −(dψ/dt) x along the stroke
+            p = pat * np.sign(np.sum(pat * nu, axis=1) + 1e-300)[:, None]
+            psi = np.unwrap(np.arctan2(np.sum(np.cross(nu, p) * N, axis=1), np.sum(nu * p, axis=1)))
+            skew = np.gradient(psi, y) * np.sign(np.sum(nu * xs, axis=1))
         y_o = y[order]
         if order.step == -1:
             y_o = y[-1] - y_o
         phi_o = np.maximum.accumulate(phi[order])  # tolerate jitter: peripheral strokes only
         phi_o = phi_o + np.arange(phi_o.size) * 1e-12
-        out.append(Stroke(phi_o, s[order], y_o, mass[order], W[order], L[order], cos_psi[order]))
+        out.append(Stroke(phi_o, s[order], y_o, mass[order], W[order], L[order], cos_psi[order],
+                          None if skew is None else skew[order]))
     return out
 
 

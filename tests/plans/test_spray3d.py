@@ -137,6 +137,35 @@ def test_on_a_duct_the_film_is_the_1d_models_where_that_one_holds(ring):
     assert spots["thinnest"]["film_vs_mean"] == pytest.approx(1 - c3.stats["whole"]["dev_neg"], abs=1e-3)
 
 
+def test_a_pattern_turning_along_the_stroke_skews_the_stripe_in_both_models(ring):
+    # the pattern turned off the across direction by an angle that swings ±6° twice round every ring: its
+    # rate sweeps the long axis's ends along the stroke, so one edge of each stripe dwells longer (1/(1 − ψ̇x/V)).
+    # The 3-D model sees that from the poses; the 1-D model from the pattern's turn per metre of stroke.
+    import dataclasses
+
+    duct, proc, tp = ring
+    wall = spray3d.Wall.for_duct(duct, proc)
+    plain3 = spray3d.simulate(wall, spray3d.poses_from_tasks(tp), proc, tp.design_thickness_m())
+    psi = np.zeros(tp.t.size)
+    for seg in tp.rings:
+        k = np.arange(seg.i_start, seg.i_end + 1)
+        u = (tp.t[k] - tp.t[k[0]]) / (tp.t[k[-1]] - tp.t[k[0]])
+        psi[k] = math.radians(6.0) * np.sin(4 * math.pi * u + seg.ring)
+    x, z = tp.pattern, tp.axis
+    turned = np.cos(psi)[:, None] * x + np.sin(psi)[:, None] * np.cross(z, x)
+    tp2 = dataclasses.replace(tp, pattern=turned)
+    c3 = spray3d.simulate(wall, spray3d.poses_from_tasks(tp2), proc, tp.design_thickness_m())
+    c1 = coating.simulate(duct, coating.SprayRecord.from_tasks(tp2), proc, tp.design_thickness_m(), wall.grid)
+
+    def dev(c):
+        return max(c.stats["whole"]["dev_pos"], c.stats["whole"]["dev_neg"])
+
+    assert dev(c3) > dev(plain3) + 0.01  # the turning costs the film more than a point (not the narrowing)
+    assert dev(c1) == pytest.approx(dev(c3), abs=0.006)
+    for k in ("dev_pos", "dev_neg"):
+        assert c1.stats["whole"][k] == pytest.approx(c3.stats["whole"][k], abs=0.008)
+
+
 def test_a_wall_with_no_paint_yet_has_no_thinnest_or_thickest_spot(ring):
     # a short run's report: the whole-duct region got no paint; no 0/0 (a numpy warning), the spots are null
     import warnings
