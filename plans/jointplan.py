@@ -28,7 +28,6 @@ from ductpaint.plans.planfile import GunEvent, JointSpec, Plan, Segment
 from ductpaint.plans.planfilm import film_figures, predicted_film
 from ductpaint.plans.ringpath import unit
 from ductpaint.plans.robot import HOSE_LIMIT_DEG, JOINTS, Robot
-from ductpaint.plans.spline import hold_at_limits
 from ductpaint.plans.timing import c2_spline
 
 
@@ -69,18 +68,18 @@ _RING_POSTURES = (
 )
 
 
-def _spline_limit_problems(traj, robot) -> list[str]:
-    """Where the spline between the knots leaves a joint's limits (the knots are checked on their own)."""
+def _spline_limit_problems(traj, cell: CellConfig) -> list[str]:
+    """Where the spline between the knots leaves the cell's joint limits (the knots keep LIMIT_INSET inside)."""
     lo, hi = traj.position_range()
     out = []
-    for i, name in enumerate(JOINTS):
-        span = robot.upper[i] - robot.lower[i]
-        bad = np.flatnonzero((lo[:, i] < robot.lower[i] - 1e-9 * span) | (hi[:, i] > robot.upper[i] + 1e-9 * span))
+    for i, j in enumerate(cell.joints):
+        tol = 1e-9 * (j.position_max - j.position_min)  # as the plan's load check (planfile.plan_problems)
+        bad = np.flatnonzero((lo[:, i] < j.position_min - tol) | (hi[:, i] > j.position_max + tol))
         if bad.size:
             k = int(bad[0])
-            out.append(f"joint {name} between t = {traj.t[k]:.3f} and {traj.t[k + 1]:.3f} s: the spline reaches "
-                       f"{lo[k, i] if lo[k, i] < robot.lower[i] else hi[k, i]:.6g}, outside "
-                       f"[{robot.lower[i]:g}, {robot.upper[i]:g}]")
+            out.append(f"joint {j.name} between t = {traj.t[k]:.3f} and {traj.t[k + 1]:.3f} s: the spline reaches "
+                       f"{lo[k, i] if lo[k, i] < j.position_min else hi[k, i]:.6g}, outside "
+                       f"[{j.position_min:g}, {j.position_max:g}]")
     return out
 
 
@@ -90,7 +89,6 @@ def _timed(pl: Planner, cell: CellConfig, settings: JointPlanSettings):
     for _ in range(12):
         t, Q, spans = pl.time()
         _, qd = c2_spline(t, Q)
-        qd = hold_at_limits(t, Q, qd, pl.robot.lower, pl.robot.upper)  # no dip past a limit a joint rests on
         plan_traj = Plan("tmp", JointSpec.from_cell(cell), t, Q, qd).trajectory()
         peaks = _peaks_in(plan_traj, spans, pl.vmax, pl.amax, pl.jmax)
         again = False
@@ -187,7 +185,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         pl.ring_slow = {r: f for r, f in pl.ring_slow.items() if r not in again}
         t, Q, qd, spans, plan_traj = _timed(pl, cell, settings)
     pl.timers["timing_s"] = time.perf_counter() - t0
-    problems = robot.limit_problems(Q, t) or _spline_limit_problems(plan_traj, robot)
+    problems = robot.limit_problems(Q, t) or _spline_limit_problems(plan_traj, cell)
     if problems:
         raise PlanError("the joint plan leaves the arm's limits: " + "; ".join(problems[:3]))
     # segments and gun events

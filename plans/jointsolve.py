@@ -71,6 +71,9 @@ class JointPlanSettings:
     film: bool = True  # figures["film_from_joints"]: the film from the plan's own FK (≈ 1 s; needs a Duct)
 
 
+LIMIT_INSET = 1e-4  # share of a joint's range the plan keeps inside each of its limits (0.125 mm of the boom's)
+
+
 def robot_for(duct, cell: CellConfig, hose_limit_deg: float, settings: JointPlanSettings) -> Robot:
     robot = load_robot(duct, behind_m=settings.behind_m, hose_limit_deg=hose_limit_deg,
                        height_m=settings.height_m, lateral_m=settings.lateral_m)
@@ -81,12 +84,14 @@ def robot_for(duct, cell: CellConfig, hose_limit_deg: float, settings: JointPlan
         kind = "prismatic" if i < 3 else "revolute"
         if j.kind != kind:
             raise PlanError(f"cell {cell.name!r}: joint {j.name} is {j.kind}, the arm's is {kind}")
-        # plan within both the arm's and the cell's range
-        robot.lower[i] = max(robot.lower[i], j.position_min)
-        robot.upper[i] = min(robot.upper[i], j.position_max)
-        if robot.lower[i] >= robot.upper[i]:
+        # plan within both the arm's and the cell's range, LIMIT_INSET of it inside: a joint the IK holds on a
+        # limit (the boom retracted at the exit) rests there, and the C2 spline through such knots dips past
+        # them between (the steep S: 2.2 µm), which the cell's limit guard holds as a fault
+        lo, hi = max(robot.lower[i], j.position_min), min(robot.upper[i], j.position_max)
+        if lo >= hi:
             raise PlanError(f"cell {cell.name!r}: joint {j.name} range [{j.position_min:g}, {j.position_max:g}]"
                             " does not overlap the arm's")
+        robot.lower[i], robot.upper[i] = lo + LIMIT_INSET * (hi - lo), hi - LIMIT_INSET * (hi - lo)
     return robot
 
 

@@ -80,28 +80,3 @@ def position_range(t: np.ndarray, c: Coefficients) -> tuple[np.ndarray, np.ndarr
         cands.append(np.where(inside, at(np.where(inside, r, 0.0)), c.c0))
     return np.minimum.reduce(cands), np.maximum.reduce(cands)
 
-
-def hold_at_limits(t: np.ndarray, q: np.ndarray, qd: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                   tol: float = 1e-9) -> np.ndarray:
-    """Knot velocities ``qd`` with which the spline stays within [lower, upper] between the knots: where an
-    interval's cubic leaves a limit, that interval is made monotone (Fritsch–Carlson: each end's velocity of
-    the secant's sign, zero against it or where the secant is, at most three times it), so it stays between its
-    two knots, which are within the limits. A C2 spline through knots that come to rest on a limit dips past it
-    by micrometres between them (the steep S's exit), which the cell's limit guard holds as a fault; the cost is
-    a jump in acceleration at the knots changed, where the joint comes to rest or turns. Intervals once
-    monotone stay so (their end velocities only shrink), so at most N − 1 passes."""
-    qd = np.array(qd, dtype=float, copy=True)
-    span = np.maximum(np.asarray(upper, float) - np.asarray(lower, float), 1.0)
-    h = np.diff(t)[:, None]
-    slope = np.diff(q, axis=0) / h
-    for _ in range(q.shape[0]):
-        lo, hi = position_range(t, coefficients(t, q, qd))
-        bad = (lo < lower - tol * span) | (hi > upper + tol * span)
-        if not bad.any():
-            break
-        for end in (0, 1):
-            k, i = np.nonzero(bad)
-            v, s = qd[k + end, i], slope[k, i]
-            v = np.where((s == 0.0) | (v * s < 0.0), 0.0, np.where(np.abs(v) > 3.0 * np.abs(s), 3.0 * s, v))
-            qd[k + end, i] = v
-    return qd
