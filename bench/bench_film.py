@@ -16,6 +16,9 @@ each as +/− (largest deviations above and below the whole duct's mean), % of t
 of the mean, the thinnest and thickest spot (s, θ) and the time the model took (wall and CPU seconds; the
 3-D times include FK and the wall's set-up).
 
+A demo whose job does not end done (a fault) is reported as failed, with its summary, and the bench goes on to
+the next duct.
+
 With the demo, a pause mid-ring (``--pause-ring``, default the ring whose spray-centre path curves most within
 the wall; paused 60 % along it, resumed 3 s later; the demo runs to the end of that ring): where the valve
 closed and where it reopened (the spray centre on the wall from the commanded positions of the joint log at
@@ -142,7 +145,11 @@ def bench_duct(name: str, cache: Path, demo: bool, pause: str | None = None) -> 
     if kept.get("fingerprint") == fp and Path(kept["demo"]["run_dir"]).is_dir():
         d, t_demo = kept["demo"], kept["time"]
     else:
-        d, t_demo = timed(lambda: cli(["demo", "--plan", str(folder), "--run-dir", str(runs), "--no-zenoh"]))
+        try:
+            d, t_demo = timed(lambda: cli(["demo", "--plan", str(folder), "--run-dir", str(runs), "--no-zenoh"]))
+        except SystemExit as exc:  # a job that did not end done (a fault): reported, the other ducts still run
+            out["demo"] = {"failed": str(exc)[:600]}
+            return out
         done.write_text(json.dumps({"fingerprint": fp, "demo": d, "time": t_demo}))
     out["demo"] = {"rings": f"{d['rings_painted']}/{d['rings_planned']}", "run_dir": d["run_dir"],
                    "time": t_demo}
@@ -270,7 +277,10 @@ def main() -> int:
         if not args.json:
             print(f"{name}: gun on {r['gun_on_s']} s" + (f", planned in {r['planning_s']} s" if r["planning_s"] else
                                                          ", plan from the cache")
-                  + (f", demo {r['demo']['rings']} rings in {r['demo']['time']['wall_s']} s" if "demo" in r else ""))
+                  + (f", demo {r['demo']['rings']} rings in {r['demo']['time']['wall_s']} s"
+                     if "rings" in r.get("demo", {}) else ""))
+            if "failed" in r.get("demo", {}):
+                print(f"  the demo FAILED: {r['demo']['failed']}")
             for key, label in ROWS:
                 if key not in r:
                     continue
