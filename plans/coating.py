@@ -283,10 +283,14 @@ def strokes_on_duct(duct: Duct, record: SprayRecord, process: Process) -> list[S
             sa = np.sqrt(1.0 - ca * ca)
             W, L = np.hypot(W * ca, L * sa), np.hypot(L * ca, W * sa)
             # the pattern's turn off the across direction (either end of its long axis: it is symmetric),
-            # per metre of travel: a point at x along ν moves by −(dψ/dt) x along the stroke
+            # per metre of travel: a point at x along ν moves by −(dψ/dt) x along the stroke. A wall point
+            # dwells under the pattern while it travels its length L, so the turn is taken over L (a per-cycle
+            # derivative would turn the jitter of measured positions into skew)
             p = pat * np.sign(np.sum(pat * nu, axis=1) + 1e-300)[:, None]
             psi = np.unwrap(np.arctan2(np.sum(np.cross(nu, p) * N, axis=1), np.sum(nu * p, axis=1)))
-            skew = np.gradient(psi, y) * np.sign(np.sum(nu * xs, axis=1))
+            ya, yb = np.maximum(y - 0.5 * L, y[0]), np.minimum(y + 0.5 * L, y[-1])
+            skew = ((np.interp(yb, y, psi) - np.interp(ya, y, psi)) / np.maximum(yb - ya, 1e-9)
+                    * np.sign(np.sum(nu * xs, axis=1)))
         y_o = y[order]
         if order.step == -1:
             y_o = y[-1] - y_o
