@@ -56,13 +56,17 @@ def _peaks_in(traj, spans, vmax, amax, jmax):
 
 # the postures a ring block is solved again in, in turn, while its slowing would take its flux out of the gun's
 # range: the strongest pull to the centreline with the mid-range pulls weakened (the posture G alone wants),
-# then also the pattern roll held at a quarter of its weight, then let go (its task row is what turns a roll
+# then the pattern roll given up where the null space turns it weakly (its row damped, μ 0.3, with a 1.5° band:
+# near a straight wrist), then held at a quarter of its weight, then let go (its task row is what turns a roll
 # joint fast where the wrist is nearly straight; loosening it costs film, so it comes last, and the film check
 # judges what it cost)
 _RING_POSTURES = (
     ("lambda 1 and the mid-range pulls at 30 %",
      lambda ik: ik.with_settings(lam=1.0, centring=ik.s.centring * 0.3,
                                  roll_centring=(ik.s.roll_centring or ik.s.centring) * 0.3)),
+    ("the pattern roll's row damped", lambda ik: ik.with_settings(roll_damping=max(ik.s.roll_damping, 0.3),
+                                                                  roll_deadband_rad=max(ik.s.roll_deadband_rad,
+                                                                                        math.radians(1.5)))),
     ("the pattern roll at a quarter weight", lambda ik: ik.with_settings(roll_weight=0.25 * ik.s.roll_weight)),
     ("the pattern roll let go", lambda ik: ik.with_settings(roll_weight=0.0)),
 )

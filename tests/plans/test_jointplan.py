@@ -131,8 +131,10 @@ def test_slowed_rings_keep_the_film_by_scaling_the_flux():
     vmax, _, _ = plan.trajectory().peaks()
     assert vmax[0][9] <= 0.08 * 1.01
     # slowed so far that the flux would leave the gun's range: refused, naming the ring
+    # (in turn: the posture G wants, the roll's row damped, the roll at a quarter weight, the roll let go)
     with pytest.raises(PlanError, match=r"ring 0: slowed [0-9.]+ times .* flux [0-9.]+ L/min would leave .*"
-                       r"also solved again with .*the pattern roll let go"):
+                       r"also solved again with lambda 1 .* and with the pattern roll's row damped and with the "
+                       r"pattern roll at a quarter weight and with the pattern roll let go"):
         plan_joints(tp, duct, _slow_wrist_cell(0.02))
 
 
