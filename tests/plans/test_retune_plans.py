@@ -51,8 +51,18 @@ def test_a_ring_block_short_of_clearance_is_solved_again_with_the_wall_barrier_o
 
 @pytest.mark.slow
 def test_a_ring_slowed_past_the_guns_flux_range_is_solved_again_in_another_posture():
-    # refused before: ring 11 slowed 3.82 times (j6 at 25.8 times its jerk limit), flux 0.044 L/min < 0.05
-    plan = _plan("family-0-015")
-    f = plan.figures
+    # the named member `long`: its last pass-A ring (s 3.32 m, the arm at full reach, the wrist nearly straight)
+    # would be slowed 7.2 times for the joints (flux 0.024 L/min, below the gun's 0.05) with the pattern roll
+    # held tight; solved again with the roll's row damped it is slowed 2.2 times and the film holds. (family-0-015,
+    # this test's duct until the evenest pair, now keeps its flux in range without another posture.)
+    cell = load_cell(ROOT / "config" / "cell.yaml")
+    process = load_process(None)
+    duct = load_duct(ROOT / "config" / "family" / "long.yaml", standoff_m=process.standoff_m)
+    tp = plan_tasks(duct, process)
+    from ductpaint.plans.placement import plan as place_and_plan
+
+    f = place_and_plan(tp, duct, cell, process).figures
     _within_bounds(f)
-    assert any(r.startswith("ring 11: slowed") and "solved again" in r for r in f["retunes"])
+    assert any(r.startswith("ring 26: slowed") and "solved again with the pattern roll's row damped" in r
+               for r in f["retunes"]), f["retunes"]
+    assert f["slowed_rings"][26] * 0.05 < 0.17 <= f["slowed_rings"][26] * 0.30  # its flux within the gun's range

@@ -44,7 +44,7 @@ def start_service():
 @pytest.fixture(scope="session")
 def tiny_plan(tmp_path_factory):
     """A plan made by ``ductpaint plan`` (so it records its duct, process and arm): a straight duct Ø 0.6 m ×
-    0.35 m, 5 rings, about 98 s of plan (some 15 s to plan)."""
+    0.35 m, 6 rings, about 115 s of plan (some 15 s to plan)."""
     import json
     import subprocess
 

@@ -290,7 +290,10 @@ def test_the_page_shows_the_rings_and_the_film_of_a_planned_duct(cell_dir, tiny_
     wait_page(browser, lambda d: d.execute_script("return hmi.layout && hmi.layout.duct !== null"),
               "the unrolled duct")
     layout = browser.execute_script("return hmi.layout")
-    assert layout["plan"] == name and len(layout["rings"]) == 5 and layout["duct"]["length_m"] == 0.35
+    from ductpaint.plans.planfile import load_plan
+
+    n = len(load_plan(plan).rings)
+    assert layout["plan"] == name and len(layout["rings"]) == n >= 5 and layout["duct"]["length_m"] == 0.35
     assert all(len(r["pts"]) > 10 and 0 <= r["pts"][0][0] <= 0.35 for r in layout["rings"])
     mark = w.mark()
     click(browser, "enable")
@@ -314,7 +317,7 @@ def test_the_page_shows_the_rings_and_the_film_of_a_planned_duct(cell_dir, tiny_
     w.wait_entered("done", mark, timeout=300)
     wait_page(browser, lambda d: d.execute_script("return hmi.film && hmi.film.band_m !== null"), "a judged band")
     status = browser.execute_script("return hmi.status")
-    assert status == {str(r): "painted" for r in range(5)}, status
+    assert status == {str(r): "painted" for r in range(n)}, status
     film = browser.execute_script("return hmi.film")
     assert 0.9 < film["spots"]["thinnest"]["film"] <= film["spots"]["thickest"]["film"] < 1.1, film["spots"]
     assert "in tolerance" in text(browser, "film-figures")

@@ -114,9 +114,11 @@ def test_a_plan_without_its_duct_gets_its_rings_by_plan_time(cell_dir):
 @pytest.mark.slow
 def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
     v = FilmView.open(tiny_plan)
-    assert v.note is None and v.layout["duct"]["length_m"] == 0.35 and len(v.layout["rings"]) == 5
+    n = len(v.plan.rings)
+    n_a = sum(1 for r in v.plan.rings if r.pass_ == "A")
+    assert v.note is None and v.layout["duct"]["length_m"] == 0.35 and len(v.layout["rings"]) == n >= 4
     films = [f for f in _feed(v) if f is not None]
-    assert [f["version"] for f in films] == [1, 2, 3, 4, 5]  # one update per ring
+    assert [f["version"] for f in films] == list(range(1, n + 1))  # one update per ring
     last = films[-1]
     # both passes painted: the film on the judged band is the design film within the tolerance (the plan's
     # own prediction from its joints: ±6 %)
@@ -127,14 +129,15 @@ def test_the_film_is_predicted_ring_by_ring_from_the_executed_states(tiny_plan):
     # only where both passes painted
     import base64
 
-    after_a = films[2]
+    after_a = films[n_a - 1]
     assert after_a["spots"] is None and after_a["band_m"] is None
     film = np.frombuffer(base64.b64decode(after_a["image"]["film"]), np.uint8)
     painted = (film[film > 0] - 1) / 254 * 2.0  # the image's bytes: film 0 … FILM_SPAN (2)
     assert 0.3 < np.median(painted) < 0.7
     assert not np.frombuffer(base64.b64decode(after_a["image"]["flags"]), np.uint8).any()
-    # at the end both passes painted between s 0.04 and 0.20 m (pass B's ring centres): that band is judged
-    assert last["band_m"][0] == 0.05 and 0.19 < last["band_m"][1] < 0.21  # from the edge band on
+    # at the end both passes painted between pass B's first and last ring centres (s 0.066 and 0.264 m), within
+    # the edge bands (0.05 m of the 0.35 m): that band is judged
+    assert 0.05 <= last["band_m"][0] <= 0.07 and 0.19 < last["band_m"][1] <= 0.30
     # the job ran as planned, so its film is the plan's own (Planner I's 1-D model on the plan's knots), here
     # judged on the same band
     from ductpaint.hmi.film import GRID_M
