@@ -24,7 +24,7 @@ from ductpaint.plans import coating
 from ductpaint.plans.duct import Duct
 from ductpaint.plans.errors import PlanError
 from ductpaint.plans.jointsolve import JointPlanSettings, Planner, Progress
-from ductpaint.plans.planfile import GunEvent, JointSpec, Plan, Segment
+from ductpaint.plans.planfile import GunEvent, JointSpec, Plan, Segment, spline_limit_problems
 from ductpaint.plans.planfilm import film_figures, predicted_film
 from ductpaint.plans.ringpath import unit
 from ductpaint.plans.robot import HOSE_LIMIT_DEG, JOINTS, Robot
@@ -70,21 +70,6 @@ _RING_POSTURES = (
     ("the pattern roll at a quarter weight", lambda ik: ik.with_settings(roll_weight=0.25 * ik.s.roll_weight)),
     ("the pattern roll let go", lambda ik: ik.with_settings(roll_weight=0.0)),
 )
-
-
-def _spline_limit_problems(traj, cell: CellConfig) -> list[str]:
-    """Where the spline between the knots leaves the cell's joint limits (the knots keep LIMIT_INSET inside)."""
-    lo, hi = traj.position_range()
-    out = []
-    for i, j in enumerate(cell.joints):
-        tol = 1e-9 * (j.position_max - j.position_min)  # as the plan's load check (planfile.plan_problems)
-        bad = np.flatnonzero((lo[:, i] < j.position_min - tol) | (hi[:, i] > j.position_max + tol))
-        if bad.size:
-            k = int(bad[0])
-            out.append(f"joint {j.name} between t = {traj.t[k]:.3f} and {traj.t[k + 1]:.3f} s: the spline reaches "
-                       f"{lo[k, i] if lo[k, i] < j.position_min else hi[k, i]:.6g}, outside "
-                       f"[{j.position_min:g}, {j.position_max:g}]")
-    return out
 
 
 def _timed(pl: Planner, cell: CellConfig, settings: JointPlanSettings):
@@ -189,7 +174,7 @@ def plan_joints(task_plan, duct, cell: CellConfig, process=None, progress: Progr
         pl.ring_slow = {r: f for r, f in pl.ring_slow.items() if r not in again}
         t, Q, qd, spans, plan_traj = _timed(pl, cell, settings)
     pl.timers["timing_s"] = time.perf_counter() - t0
-    problems = robot.limit_problems(Q, t) or _spline_limit_problems(plan_traj, cell)
+    problems = robot.limit_problems(Q, t) or [text for _, text in spline_limit_problems(plan_traj, cell)]
     if problems:
         raise PlanError("the joint plan leaves the arm's limits: " + "; ".join(problems[:3]))
     # segments and gun events

@@ -412,6 +412,23 @@ def check_against_cell(plan: Plan, cell: CellConfig, where: str = "plan") -> Non
         raise many(PlanError, problems)
 
 
+def spline_limit_problems(traj: Trajectory, cell: CellConfig) -> list[tuple[str, str]]:
+    """(joint, text) for each joint whose spline leaves the cell's limits between the knots, at its first such
+    interval (within 1e-9 of the joint's range)."""
+    lo, hi = traj.position_range()
+    out = []
+    for i, j in enumerate(cell.joints):
+        tol = 1e-9 * (j.position_max - j.position_min)
+        bad = np.flatnonzero((lo[:, i] < j.position_min - tol) | (hi[:, i] > j.position_max + tol))
+        if bad.size:
+            k = int(bad[0])
+            x = lo[k, i] if lo[k, i] < j.position_min - tol else hi[k, i]
+            out.append((j.name, f"joint {j.name} between t = {traj.t[k]:.3f} and {traj.t[k + 1]:.3f} s: the spline "
+                                f"between the knots reaches {x:.6g} {j.unit}, outside its limits "
+                                f"[{j.position_min:g}, {j.position_max:g}]"))
+    return out
+
+
 def plan_problems(plan: Plan, cell: CellConfig, where: str = "plan") -> list[str]:
     names = plan.joint_names
     if names != cell.joint_names:
@@ -431,24 +448,19 @@ def plan_problems(plan: Plan, cell: CellConfig, where: str = "plan") -> list[str
     if problems:
         return problems
     traj = plan.trajectory()
-    lo, hi = traj.position_range()  # the spline between the knots too: it is what the cycle sends
+    knots_out = set()
     for i, j in enumerate(cell.joints):
         span = j.position_max - j.position_min
         bad = np.flatnonzero((plan.q[:, i] < j.position_min - 1e-9 * span)
                              | (plan.q[:, i] > j.position_max + 1e-9 * span))
         if bad.size:
             k = int(bad[0])
+            knots_out.add(j.name)
             problems.append(f"{where}: joint {j.name} at t = {plan.t[k]:.3f} s: position {plan.q[k, i]:.6g} "
                             f"{j.unit} outside its limits [{j.position_min:g}, {j.position_max:g}]")
-            continue
-        bad = np.flatnonzero((lo[:, i] < j.position_min - 1e-9 * span) | (hi[:, i] > j.position_max + 1e-9 * span))
-        if bad.size:
-            k = int(bad[0])
-            x = lo[k, i] if lo[k, i] < j.position_min - 1e-9 * span else hi[k, i]
-            problems.append(f"{where}: joint {j.name} between t = {plan.t[k]:.3f} and {plan.t[k + 1]:.3f} s: the "
-                            f"spline between the knots reaches {x:.6g} {j.unit}, outside its limits "
-                            f"[{j.position_min:g}, {j.position_max:g}] (the cell would hold it there as a fault): "
-                            "plan again")
+    # the spline between the knots too: it is what the cycle sends
+    problems += [f"{where}: {text} (the cell would hold it there as a fault): plan again"
+                 for name, text in spline_limit_problems(traj, cell) if name not in knots_out]
     vmax, amax, jmax = traj.peaks()
     for label, (peak, at), key, unit in (
         ("velocity", vmax, "velocity_max", "/s"),
